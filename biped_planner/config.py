@@ -1,0 +1,244 @@
+"""Robot and planner parameters: one home (YAML under msg_config/config), frozen validated dataclasses."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+
+
+def default_config_dir() -> Path:
+    """Directory holding robot.yaml and planner.yaml (source tree, or the installed share/)."""
+    here = Path(__file__).resolve().parent
+    candidates = [here.parent / "msg_config" / "config", here / "config"]
+    try:  # installed as a ROS package: share/biped_planner/config
+        import sys
+
+        candidates.append(Path(sys.prefix) / "share" / "biped_planner" / "config")
+    except Exception:  # pragma: no cover
+        pass
+    for path in candidates:
+        if (path / "robot.yaml").is_file():
+            return path
+    raise ConfigError(f"robot.yaml not found in any of {[str(c) for c in candidates]}")
+
+
+def _positive(name: str, value: Any) -> float:
+    v = float(value)
+    if not math.isfinite(v) or v <= 0.0:
+        raise ConfigError(f"{name} must be a positive finite number, got {value!r}")
+    return v
+
+
+def _interval(name: str, value: Any, allow_equal: bool = False) -> tuple[float, float]:
+    lo, hi = (float(v) for v in value)
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi or (lo == hi and not allow_equal):
+        raise ConfigError(f"{name} must be an interval [lo, hi] with lo < hi, got {value!r}")
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    """A rigid link: mass (kg), length (m), rotational inertia about its CoM (kg m^2)."""
+
+    mass_kg: float
+    length_m: float
+    inertia_kg_m2: float
+
+
+@dataclass(frozen=True)
+class FootParams(LinkParams):
+    """The foot: a rigid sole of length_m with the ankle ankle_height_m above it."""
+
+    ankle_height_m: float = 0.035
+    forefoot_ratio: float = 0.5
+
+    @property
+    def heel_to_ankle_m(self) -> float:
+        """Distance along the sole from the heel to the point below the ankle (m)."""
+        return self.length_m * (1.0 - self.forefoot_ratio)
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Relative joint limits in the URDF convention (rad), effort (N m) and velocity (rad/s)."""
+
+    ankle_rad: tuple[float, float]
+    knee_rad: tuple[float, float]
+    hip_rad: tuple[float, float]
+    effort_n_m: float
+    velocity_rad_s: float
+
+    def for_joint(self, kind: str) -> tuple[float, float]:
+        """Position limits for a joint kind: 'ankle', 'knee' or 'hip'."""
+        return {"ankle": self.ankle_rad, "knee": self.knee_rad, "hip": self.hip_rad}[kind]
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Table 1 of the paper: the seven-link planar biped (legs identical)."""
+
+    gravity_m_s2: float
+    foot: FootParams
+    tibia: LinkParams
+    femur: LinkParams
+    torso: LinkParams
+    joint_limits: JointLimits
+
+    @property
+    def total_mass_kg(self) -> float:
+        """Mass of the whole robot (kg)."""
+        return 2 * (self.foot.mass_kg + self.tibia.mass_kg + self.femur.mass_kg) + self.torso.mass_kg
+
+    @property
+    def leg_length_m(self) -> float:
+        """Hip height above the sole with the leg straight (m)."""
+        return self.foot.ankle_height_m + self.tibia.length_m + self.femur.length_m
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """IPOPT limits and tolerances."""
+
+    max_iter: int = 3000
+    tol: float = 1e-8
+    constr_viol_tol: float = 1e-9
+    acceptable_tol: float = 1e-6
+    max_wall_time_s: float = 120.0
+    linear_solver: str = "mumps"
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Table 2 of the paper plus the project's documented readings (paper-notes.md)."""
+
+    intervals_per_phase: int
+    dsp_fraction: float
+    dsp1_fraction_bounds: tuple[float, float]
+    weight: float
+    k_zmp: float
+    tanh_alpha_m: float
+    zmp_transition_fraction: float
+    friction_coefficient: float
+    clearance_height_m: float
+    foot_angle_bounds_rad: tuple[float, float]
+    leg_angle_offset_bounds_rad: tuple[float, float]
+    torso_angle_offset_bounds_rad: tuple[float, float]
+    angular_rate_bound_rad_s: float
+    angular_acceleration_bound_rad_s2: float
+    contact_force_bound_body_weights: float
+    reachable_step_length_m: tuple[float, float]
+    reachable_speed_m_s: tuple[float, float]
+    reachable_step_period_s: tuple[float, float]
+    reachable_clearance_height_m: tuple[float, float]
+    paper_step_length_m: float
+    paper_speed_m_s: float
+    solver: SolverOptions = field(default_factory=SolverOptions)
+
+    def with_overrides(self, **changes: Any) -> PlannerParams:
+        """A copy with some fields replaced (validated again)."""
+        new = replace(self, **changes)
+        _validate_planner(new)
+        return new
+
+
+def _link(name: str, d: dict[str, Any]) -> LinkParams:
+    return LinkParams(
+        mass_kg=_positive(f"{name}.mass_kg", d["mass_kg"]),
+        length_m=_positive(f"{name}.length_m", d["length_m"]),
+        inertia_kg_m2=_positive(f"{name}.inertia_kg_m2", d["inertia_kg_m2"]),
+    )
+
+
+def load_robot(path: str | Path | None = None) -> RobotParams:
+    """Load and validate robot.yaml (defaults to the packaged one)."""
+    path = Path(path) if path else default_config_dir() / "robot.yaml"
+    try:
+        d = yaml.safe_load(path.read_text())
+        foot = d["foot"]
+        ratio = float(foot["forefoot_ratio"])
+        if not 0.0 < ratio < 1.0:
+            raise ConfigError(f"foot.forefoot_ratio must lie in (0, 1), got {ratio}")
+        jl = d["joint_limits"]
+        return RobotParams(
+            gravity_m_s2=_positive("gravity_m_s2", d["gravity_m_s2"]),
+            foot=FootParams(
+                mass_kg=_positive("foot.mass_kg", foot["mass_kg"]),
+                length_m=_positive("foot.length_m", foot["length_m"]),
+                inertia_kg_m2=_positive("foot.inertia_kg_m2", foot["inertia_kg_m2"]),
+                ankle_height_m=_positive("foot.ankle_height_m", foot["ankle_height_m"]),
+                forefoot_ratio=ratio,
+            ),
+            tibia=_link("tibia", d["tibia"]),
+            femur=_link("femur", d["femur"]),
+            torso=_link("torso", d["torso"]),
+            joint_limits=JointLimits(
+                ankle_rad=_interval("joint_limits.ankle_rad", jl["ankle_rad"]),
+                knee_rad=_interval("joint_limits.knee_rad", jl["knee_rad"]),
+                hip_rad=_interval("joint_limits.hip_rad", jl["hip_rad"]),
+                effort_n_m=_positive("joint_limits.effort_n_m", jl["effort_n_m"]),
+                velocity_rad_s=_positive("joint_limits.velocity_rad_s", jl["velocity_rad_s"]),
+            ),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: invalid robot parameters: {exc!r}") from exc
+
+
+def _validate_planner(p: PlannerParams) -> None:
+    if p.intervals_per_phase < 2:
+        raise ConfigError("transcription.intervals_per_phase must be at least 2")
+    if not 0.0 < p.dsp_fraction < 1.0:
+        raise ConfigError("timing.dsp_fraction must lie in (0, 1)")
+    lo, hi = p.dsp1_fraction_bounds
+    if not 0.0 < lo <= hi < 1.0:
+        raise ConfigError("timing.dsp1_fraction_bounds must satisfy 0 < lo <= hi < 1")
+    if not 0.0 <= p.weight <= 1.0:
+        raise ConfigError("objective.weight must lie in [0, 1]")
+    if not 0.0 <= p.zmp_transition_fraction <= 1.0:
+        raise ConfigError("zmp_reference.transition_fraction must lie in [0, 1]")
+    for name in ("k_zmp", "tanh_alpha_m", "friction_coefficient", "angular_rate_bound_rad_s",
+                 "angular_acceleration_bound_rad_s2", "contact_force_bound_body_weights"):
+        _positive(name, getattr(p, name))
+
+
+def load_planner(path: str | Path | None = None) -> PlannerParams:
+    """Load and validate planner.yaml (defaults to the packaged one)."""
+    path = Path(path) if path else default_config_dir() / "planner.yaml"
+    try:
+        d = yaml.safe_load(path.read_text())
+        b, r, s = d["bounds"], d["reachable"], d.get("solver", {})
+        params = PlannerParams(
+            intervals_per_phase=int(d["transcription"]["intervals_per_phase"]),
+            dsp_fraction=float(d["timing"]["dsp_fraction"]),
+            dsp1_fraction_bounds=_interval("timing.dsp1_fraction_bounds",
+                                           d["timing"]["dsp1_fraction_bounds"], allow_equal=True),
+            weight=float(d["objective"]["weight"]),
+            k_zmp=float(d["objective"]["k_zmp"]),
+            tanh_alpha_m=float(d["objective"]["tanh_alpha_m"]),
+            zmp_transition_fraction=float(d["zmp_reference"]["transition_fraction"]),
+            friction_coefficient=float(d["contact"]["friction_coefficient"]),
+            clearance_height_m=float(d["swing"]["clearance_height_m"]),
+            foot_angle_bounds_rad=_interval("bounds.foot_angle_rad", b["foot_angle_rad"]),
+            leg_angle_offset_bounds_rad=_interval("bounds.leg_angle_offset_rad", b["leg_angle_offset_rad"]),
+            torso_angle_offset_bounds_rad=_interval("bounds.torso_angle_offset_rad",
+                                                    b["torso_angle_offset_rad"]),
+            angular_rate_bound_rad_s=float(b["angular_rate_rad_s"]),
+            angular_acceleration_bound_rad_s2=float(b["angular_acceleration_rad_s2"]),
+            contact_force_bound_body_weights=float(b["contact_force_body_weights"]),
+            reachable_step_length_m=_interval("reachable.step_length_m", r["step_length_m"]),
+            reachable_speed_m_s=_interval("reachable.speed_m_s", r["speed_m_s"]),
+            reachable_step_period_s=_interval("reachable.step_period_s", r["step_period_s"]),
+            reachable_clearance_height_m=_interval("reachable.clearance_height_m", r["clearance_height_m"]),
+            paper_step_length_m=float(d["paper_case"]["step_length_m"]),
+            paper_speed_m_s=float(d["paper_case"]["speed_m_s"]),
+            solver=SolverOptions(**s),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: invalid planner parameters: {exc!r}") from exc
+    _validate_planner(params)
+    return params

@@ -1,0 +1,140 @@
+"""The planning core's entry point: plan(request) -> GaitPlan. No ROS here."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .config import PlannerParams, RobotParams, load_planner, load_robot
+from .errors import SolverFailedError, SolverTimeoutError
+from .gaits import GAIT_TYPES, make_gait
+from .guess import GuessBuilder
+from .model import BipedModel
+from .request import PlanRequest, validate_request
+from .solution import GaitPlan, PhaseTrajectory, SolverStats, compute_metrics, verify
+from .transcription import GaitTranscription
+
+SUCCESS_STATUSES = ("Solve_Succeeded",)
+TIMEOUT_STATUSES = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
+
+
+@dataclass
+class _GaitSolver:
+    transcription: GaitTranscription
+    solver: ca.Function
+    guesses: GuessBuilder
+    constraint_fn: ca.Function
+    build_time_s: float
+
+
+class Planner:
+    """Holds the model and one NLP per gait, built on first use and kept for the process's lifetime."""
+
+    def __init__(self, robot: RobotParams | None = None, params: PlannerParams | None = None,
+                 ipopt_options: dict | None = None) -> None:
+        self.robot = robot or load_robot()
+        self.params = params or load_planner()
+        self.model = BipedModel(self.robot)
+        self._ipopt_options = ipopt_options or {}
+        self._solvers: dict[str, _GaitSolver] = {}
+        self._build_lock = threading.Lock()
+
+    def solver_for(self, gait_type: str) -> _GaitSolver:
+        """The (cached) NLP and solver of a gait."""
+        with self._build_lock:
+            if gait_type not in self._solvers:
+                t0 = time.perf_counter()
+                tr = GaitTranscription(self.model, make_gait(gait_type, self.params.dsp1_fraction_bounds),
+                                       self.params)
+                s = self.params.solver
+                opts = {
+                    "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+                    "ipopt.max_iter": s.max_iter, "ipopt.tol": s.tol, "ipopt.constr_viol_tol": s.constr_viol_tol,
+                    "ipopt.acceptable_tol": s.acceptable_tol, "ipopt.max_wall_time": s.max_wall_time_s,
+                    "ipopt.linear_solver": s.linear_solver,
+                }
+                opts.update(self._ipopt_options)
+                solver = ca.nlpsol(f"plan_{gait_type}", "ipopt", tr.nlp, opts)
+                constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
+                self._solvers[gait_type] = _GaitSolver(tr, solver, GuessBuilder(tr), constraint_fn,
+                                                       time.perf_counter() - t0)
+            return self._solvers[gait_type]
+
+    def warm_up(self, gait_types: tuple[str, ...] = GAIT_TYPES) -> None:
+        """Build the NLPs ahead of the first request."""
+        for g in gait_types:
+            self.solver_for(g)
+
+    def plan(self, request: PlanRequest, *, solver_options: dict | None = None,
+             iteration_callback: Callable[[int], None] | None = None) -> GaitPlan:
+        """Validate, solve and verify one periodic step. Raises a PlannerError subclass on failure."""
+        request = validate_request(request, self.params)
+        gs = self.solver_for(request.gait_type)
+        tr = gs.transcription
+        lbx, ubx = tr.bounds(request)
+        x0 = (gs.guesses.random(request, lbx, ubx) if request.guess == "random"
+              else gs.guesses.default(request, lbx, ubx))
+        p = np.array(tr.param_vector(request))
+        solver = gs.solver
+        if solver_options:
+            opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False}
+            opts.update(solver_options)
+            solver = ca.nlpsol("plan_custom", "ipopt", tr.nlp, opts)
+        t0 = time.perf_counter()
+        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg, p=p)
+        solve_time = time.perf_counter() - t0
+        stats = solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        iterations = int(stats.get("iter_count", -1))
+        if status not in SUCCESS_STATUSES:
+            err = SolverTimeoutError if status in TIMEOUT_STATUSES else SolverFailedError
+            raise err(status, iterations, solve_time)
+        x = np.asarray(sol["x"]).ravel()
+        g = np.asarray(gs.constraint_fn(x, p)).ravel()
+        violation = float(np.max(np.maximum(tr.lbg - g, 0) + np.maximum(g - tr.ubg, 0), initial=0.0))
+        violation = max(violation, float(np.max(np.maximum(lbx - x, 0) + np.maximum(x - ubx, 0))))
+        plan = GaitPlan(
+            gait=tr.gait, request=request, phases=self._phases(tr, x, request), model=self.model,
+            solver=SolverStats(status=status, success=True, iterations=iterations, solve_time_s=solve_time,
+                               build_time_s=gs.build_time_s, n_variables=tr.layout.size,
+                               n_constraints=int(tr.g.numel()), objective=float(sol["f"])),
+            raw_solution=x, raw_multipliers={"lam_x": np.asarray(sol["lam_x"]).ravel(),
+                                             "lam_g": np.asarray(sol["lam_g"]).ravel()})
+        plan.metrics = compute_metrics(plan)
+        plan.verification = verify(plan, tr.path_functions, p, violation)
+        return plan
+
+    def _phases(self, tr: GaitTranscription, x: np.ndarray, request: PlanRequest) -> list[PhaseTrajectory]:
+        m = self.model
+        groups = {k: float(v) for k, v in tr.group_durations(np.array(tr.param_vector(request))).items()}
+        anchors = {k: (float(a), float(b)) for k, (a, b) in tr.zmp_reference_anchors(request.step_length_m).items()}
+        out, t, elapsed, swapped = [], 0.0, {"ssp": 0.0, "dsp": 0.0}, False
+        for ph in tr.gait.phases:
+            get = lambda name, ph=ph: tr.layout.get(x, f"{ph.name}.{name}")  # noqa: E731
+            swapped = swapped or ph.starts_with_reset
+            dur = float(get("duration")[0, 0])
+            out.append(PhaseTrajectory(
+                phase=ph, t_start=t, duration=dur, swapped=swapped,
+                frame_offset_x=request.step_length_m if swapped else 0.0,
+                q=get("q"), qd=get("qd"), qdd=get("qdd"), u=get("u"), forces=get("lam") * m.body_weight_n,
+                group_offset=elapsed[ph.group], group_duration=groups[ph.group],
+                zmp_reference=anchors[ph.group]))
+            t += dur
+            elapsed[ph.group] += dur
+        return out
+
+
+_default_planner: Planner | None = None
+
+
+def plan(request: PlanRequest) -> GaitPlan:
+    """Plan with a process-wide default Planner (built on first call)."""
+    global _default_planner
+    if _default_planner is None:
+        _default_planner = Planner()
+    return _default_planner.plan(request)

@@ -1,0 +1,82 @@
+"""Plan requests: typed, with units, validated before any solve."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from .config import PlannerParams
+from .errors import InvalidRequestError, UnreachableRequestError
+from .gaits import GAIT_TYPES
+
+GUESS_TYPES = ("default", "random")
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What to plan. None for weight / clearance means the configured default."""
+
+    gait_type: str
+    speed_m_s: float
+    step_length_m: float
+    weight: float | None = None
+    clearance_height_m: float | None = None
+    guess: str = "default"
+    seed: int = 0
+
+    @property
+    def step_period_s(self) -> float:
+        """T = step_length / speed (s)."""
+        return self.step_length_m / self.speed_m_s
+
+
+def _finite(field: str, value: object) -> float:
+    if isinstance(value, bool):
+        raise InvalidRequestError(field, f"must be a number, got {value!r}")
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        raise InvalidRequestError(field, f"must be a number, got {value!r}") from None
+    if math.isnan(v):
+        raise InvalidRequestError(field, "is NaN")
+    if math.isinf(v):
+        raise InvalidRequestError(field, "is infinite")
+    return v
+
+
+def _within(field: str, value: float, bounds: tuple[float, float], unit: str) -> None:
+    lo, hi = bounds
+    if not lo <= value <= hi:
+        raise UnreachableRequestError(
+            field, f"{value:g} {unit} is outside what this robot can reach [{lo:g}, {hi:g}] {unit}")
+
+
+def validate_request(request: PlanRequest, params: PlannerParams) -> PlanRequest:
+    """Check every field; return the request with defaults filled in. Raises InvalidRequestError."""
+    if not isinstance(request.gait_type, str) or request.gait_type not in GAIT_TYPES:
+        shown = repr(request.gait_type)
+        shown = shown if len(shown) <= 40 else shown[:37] + "..."
+        raise InvalidRequestError("gait_type", f"unknown gait type {shown}; expected one of {GAIT_TYPES}")
+    speed = _finite("speed_m_s", request.speed_m_s)
+    step = _finite("step_length_m", request.step_length_m)
+    if speed <= 0.0:
+        raise InvalidRequestError("speed_m_s", f"must be positive, got {speed:g} m/s")
+    if step <= 0.0:
+        raise InvalidRequestError("step_length_m", f"must be positive, got {step:g} m")
+    weight = params.weight if request.weight is None else _finite("weight", request.weight)
+    if not 0.0 <= weight <= 1.0:
+        raise InvalidRequestError("weight", f"must lie in [0, 1], got {weight:g}")
+    clearance = (params.clearance_height_m if request.clearance_height_m is None
+                 else _finite("clearance_height_m", request.clearance_height_m))
+    if clearance < 0.0:
+        raise InvalidRequestError("clearance_height_m", f"must not be negative, got {clearance:g} m")
+    if request.guess not in GUESS_TYPES:
+        raise InvalidRequestError("guess", f"unknown initial guess {request.guess!r}; expected {GUESS_TYPES}")
+    if isinstance(request.seed, bool) or not isinstance(request.seed, int) or request.seed < 0:
+        raise InvalidRequestError("seed", f"must be a non-negative integer, got {request.seed!r}")
+    _within("step_length_m", step, params.reachable_step_length_m, "m")
+    _within("speed_m_s", speed, params.reachable_speed_m_s, "m/s")
+    _within("step_period_s (step_length / speed)", step / speed, params.reachable_step_period_s, "s")
+    _within("clearance_height_m", clearance, params.reachable_clearance_height_m, "m")
+    return replace(request, speed_m_s=speed, step_length_m=step, weight=weight,
+                   clearance_height_m=clearance)

@@ -1,0 +1,315 @@
+"""Multiphase Hermite-Simpson transcription of one gait, built once and reused for every request.
+
+Per phase: N intervals, 2N + 1 points (knots and midpoints, separated form), at each point the state
+(q, qd), the acceleration qdd, the torques u and the contact forces lam (in body weights). At every
+point: equations of motion, contact acceleration of every non-root contact, and the path inequalities.
+Request values (speed, step length, weight, clearance) are NLP parameters, so nothing is rebuilt per
+request; request-dependent bounds (phase durations) are numbers passed at solve time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .config import PlannerParams
+from .gaits import Gait, Phase, touchdown_contacts
+from .model import JOINT_KINDS, JOINT_MATRIX, JOINT_OFFSET, N_Q, RELABEL, BipedModel
+from .request import PlanRequest
+
+PARAM_NAMES = ("speed_m_s", "step_length_m", "weight", "clearance_height_m")
+POINT_BLOCKS = ("q", "qd", "qdd", "u", "lam")
+
+
+class Layout:
+    """Named blocks of a flat symbolic vector; decoding goes by name, never by raw strides."""
+
+    def __init__(self, prefix: str) -> None:
+        self.prefix = prefix
+        self.blocks: dict[str, tuple[int, int, int]] = {}
+        self._parts: list[ca.SX] = []
+        self.size = 0
+
+    def add(self, name: str, rows: int, cols: int = 1) -> ca.SX:
+        sym = ca.SX.sym(f"{self.prefix}{name}", rows, cols)
+        self.blocks[name] = (self.size, rows, cols)
+        self._parts.append(ca.vec(sym))
+        self.size += rows * cols
+        return sym
+
+    def vector(self) -> ca.SX:
+        return ca.vertcat(*self._parts)
+
+    def get(self, flat: np.ndarray, name: str) -> np.ndarray:
+        off, rows, cols = self.blocks[name]
+        return np.asarray(flat[off:off + rows * cols]).reshape((rows, cols), order="F")
+
+    def put(self, flat: np.ndarray, name: str, value: np.ndarray | float) -> None:
+        off, rows, cols = self.blocks[name]
+        flat[off:off + rows * cols] = np.broadcast_to(value, (rows, cols)).reshape(-1, order="F")
+
+
+@dataclass
+class ConstraintBlock:
+    name: str
+    size: int
+    kind: str  # "eq" (= 0) or "ineq" (>= 0)
+
+
+def clearance_curve(t: ca.SX, t_ssp: ca.SX, height: ca.SX) -> ca.SX:
+    """Eq. 26: f(t) = h * (t (t - T_SSP) / ((T_SSP/2) (T_SSP/2 - T_SSP)))^2 (m)."""
+    return height * (t * (t - t_ssp) / ((t_ssp / 2) * (t_ssp / 2 - t_ssp))) ** 2
+
+
+class GaitTranscription:
+    """The NLP of one gait; `solver` is created once."""
+
+    def __init__(self, model: BipedModel, gait: Gait, params: PlannerParams) -> None:
+        self.model, self.gait, self.params = model, gait, params
+        self.n_intervals = params.intervals_per_phase
+        self.n_points = 2 * self.n_intervals + 1
+        self.layout = Layout(f"{gait.name}.")
+        self.p = ca.SX.sym("p", len(PARAM_NAMES))
+        self.constraint_blocks: list[ConstraintBlock] = []
+        self._g: list[ca.SX] = []
+        self.path_functions: dict[str, ca.Function] = {}
+        self._build()
+
+    # --- request-dependent timing -------------------------------------------------------------
+    def group_durations(self, p: ca.SX | np.ndarray) -> dict[str, ca.SX]:
+        """Durations of the SSP and DSP groups (s) from speed and step length."""
+        period = p[1] / p[0]
+        t_dsp = self.params.dsp_fraction * period
+        return {"ssp": period - t_dsp, "dsp": t_dsp}
+
+    def duration_bounds(self, request: PlanRequest) -> dict[str, tuple[float, float]]:
+        """Numeric bounds (s) on each phase duration for a request."""
+        groups = self.group_durations(np.array(self.param_vector(request)))
+        out = {}
+        for ph in self.gait.phases:
+            lo, hi = ph.duration_fraction_bounds or (1.0, 1.0)
+            out[ph.name] = (lo * float(groups[ph.group]), hi * float(groups[ph.group]))
+        return out
+
+    @staticmethod
+    def param_vector(request: PlanRequest) -> list[float]:
+        return [request.speed_m_s, request.step_length_m, float(request.weight),
+                float(request.clearance_height_m)]
+
+    def nominal_contact_x(self, point: str, step_length: ca.SX | float) -> ca.SX | float:
+        """Where a contact point sits (m, phase frame): support heel 0, support toe l_f, rear toe l_f - L."""
+        lf = self.model.robot.foot.length_m
+        return {"support_heel": 0.0, "support_toe": lf, "swing_toe": lf - step_length,
+                "swing_heel": -step_length}[point]
+
+    def zmp_reference_anchors(self, step_length: ca.SX | float) -> dict[str, tuple]:
+        """(start, end) of the desired ZMP (m) over each group, in that group's frame."""
+        ssp = next(ph for ph in self.gait.phases if ph.group == "ssp")
+        last_dsp = [ph for ph in self.gait.phases if ph.group == "dsp"][-1]
+        nx = self.nominal_contact_x
+        lo = ca.fmax(nx(last_dsp.support_polygon[0], step_length), nx(ssp.support_polygon[0], step_length))
+        hi = ca.fmin(nx(last_dsp.support_polygon[1], step_length), nx(ssp.support_polygon[1], step_length))
+        transition = lo + self.params.zmp_transition_fraction * (hi - lo)
+        heel_strike_point = nx(ssp.support_polygon[1], step_length)  # the support toe
+        return {"ssp": (transition, heel_strike_point),
+                "dsp": (heel_strike_point - step_length, transition)}
+
+    # --- building ------------------------------------------------------------------------------
+    def _add_constraint(self, name: str, expr: ca.SX, kind: str) -> None:
+        expr = ca.vec(expr)
+        if expr.numel() == 0:
+            return
+        self.constraint_blocks.append(ConstraintBlock(name, expr.numel(), kind))
+        self._g.append(expr)
+
+    def _path_function(self, phase: Phase) -> ca.Function:
+        """Per point: equalities (= 0), inequalities (>= 0) and the running cost, as one Function."""
+        m, prm = self.model, self.params
+        q, qd, qdd, u = m.q, m.qd, m.qdd, m.u
+        n_force = len(phase.force_names)
+        lam = ca.SX.sym("lam", n_force)  # body weights
+        t_phase = ca.SX.sym("t_phase")  # time since the phase start (s)
+        t_group = ca.SX.sym("t_group")  # time since the start of the phase's group (s)
+        dur_group = ca.SX.sym("dur_group")
+        p = ca.SX.sym("p", len(PARAM_NAMES))
+        weight, clearance = p[2], p[3]
+        bw = m.body_weight_n
+        forces = bw * lam
+
+        eqs = [m.eom_residual(phase.contacts)(q, qd, qdd, u, forces) / bw,
+               m.contact_acceleration(phase.contacts)(q, qd, qdd)]
+        eq_names = ["dynamics"] * 9 + ["contact_acceleration"] * (eqs[1].numel())
+
+        ineqs, ineq_names = [], []
+        joints = ca.DM(JOINT_MATRIX) @ q + ca.DM(JOINT_OFFSET)
+        for j, kind in enumerate(JOINT_KINDS):
+            lo, hi = m.robot.joint_limits.for_joint(kind)
+            ineqs += [joints[j] - lo, hi - joints[j]]
+            ineq_names += ["joint_limit"] * 2
+        # Friction cone (eq. 25) per foot in contact: |F_x| <= mu * sum F_y over that foot's contacts
+        # (in body weights).
+        names = phase.force_names
+        for side in ("support", "swing"):
+            fx = [lam[i] for i, n in enumerate(names) if n.startswith(side) and n.endswith("_fx")]
+            fy = [lam[i] for i, n in enumerate(names) if n.startswith(side) and n.endswith("_fy")]
+            if fx:
+                normal = sum(fy)
+                ineqs += [prm.friction_coefficient * normal - fx[0], prm.friction_coefficient * normal + fx[0]]
+                ineq_names += ["friction_cone"] * 2
+        # ZMP (eq. 21) inside the support polygon.
+        zmp, _ = m.zmp(q, qd, qdd)
+        rear = m.point_expr(phase.support_polygon[0])[0]
+        front = m.point_expr(phase.support_polygon[1])[0]
+        ineqs += [zmp - rear, front - zmp]
+        ineq_names += ["zmp_in_support_polygon"] * 2
+        # Feet never below the ground; in SSP the swing toe and heel stay above f(t) (eq. 26).
+        t_ssp = self.group_durations(p)["ssp"]
+        floor = clearance_curve(t_phase, t_ssp, clearance) if phase.swing_clearance else 0.0
+        for point in phase.airborne_points:
+            y = m.point_expr(point)[1]
+            is_swing_foot = point.startswith("swing_")
+            ineqs.append(y - (floor if is_swing_foot else 0.0))
+            ineq_names.append("swing_clearance" if (is_swing_foot and phase.swing_clearance) else "above_ground")
+
+        # Running cost (eq. 32): w * sum u^2 + (1 - w) * k_zmp * e * tanh(e / alpha), e = ZMP - ZMP_des.
+        start, end = self.zmp_reference_anchors(p[1])[phase.group]
+        zmp_des = start + (end - start) * t_group / dur_group
+        err = zmp - zmp_des
+        cost = (weight * ca.sumsqr(u)
+                + (1 - weight) * prm.k_zmp * err * ca.tanh(err / prm.tanh_alpha_m))
+        fn = ca.Function(
+            f"path_{phase.name}", [q, qd, qdd, u, lam, t_phase, t_group, dur_group, p],
+            [ca.vertcat(*eqs), ca.vertcat(*ineqs), cost, zmp, zmp_des],
+            ["q", "qd", "qdd", "u", "lam", "t_phase", "t_group", "dur_group", "p"],
+            ["eq", "ineq", "cost", "zmp", "zmp_des"])
+        fn.eq_names = eq_names  # type: ignore[attr-defined]
+        fn.ineq_names = ineq_names  # type: ignore[attr-defined]
+        return fn
+
+    def _build(self) -> None:
+        m, L = self.model, self.layout
+        n, npts = self.n_intervals, self.n_points
+        groups = self.group_durations(self.p)
+        step_length = self.p[1]
+        sym: dict[str, dict[str, ca.SX]] = {}
+        objective = 0
+        group_elapsed: dict[str, ca.SX] = {"ssp": 0, "dsp": 0}
+        for ph in self.gait.phases:
+            blocks = {
+                "q": L.add(f"{ph.name}.q", N_Q, npts), "qd": L.add(f"{ph.name}.qd", N_Q, npts),
+                "qdd": L.add(f"{ph.name}.qdd", N_Q, npts), "u": L.add(f"{ph.name}.u", 6, npts),
+                "lam": L.add(f"{ph.name}.lam", len(ph.force_names), npts),
+                "duration": L.add(f"{ph.name}.duration", 1, 1),
+            }
+            sym[ph.name] = blocks
+            dur = blocks["duration"]
+            fn = self._path_function(ph)
+            self.path_functions[ph.name] = fn
+            tau = ca.DM(np.linspace(0.0, 1.0, npts)).T
+            t_phase = dur * tau
+            t_group = group_elapsed[ph.group] + t_phase
+            eq, ineq, cost, _, _ = fn.map(npts)(
+                blocks["q"], blocks["qd"], blocks["qdd"], blocks["u"], blocks["lam"], t_phase, t_group,
+                ca.repmat(groups[ph.group], 1, npts), ca.repmat(self.p, 1, npts))
+            self._add_constraint(f"{ph.name}.path_eq", eq, "eq")
+            self._add_constraint(f"{ph.name}.path_ineq", ineq, "ineq")
+            group_elapsed[ph.group] = group_elapsed[ph.group] + dur
+
+            # Hermite-Simpson (separated): x_{k+1} - x_k = h/6 (f_k + 4 f_m + f_{k+1}),
+            # x_m = (x_k + x_{k+1}) / 2 + h/8 (f_k - f_{k+1}), with x = (q, qd), f = (qd, qdd).
+            x = ca.vertcat(blocks["q"], blocks["qd"])
+            f = ca.vertcat(blocks["qd"], blocks["qdd"])
+            h = dur / n
+            k0, km, k1 = slice(0, npts - 1, 2), slice(1, npts, 2), slice(2, npts, 2)
+            self._add_constraint(f"{ph.name}.collocation",
+                                 x[:, k1] - x[:, k0] - h / 6 * (f[:, k0] + 4 * f[:, km] + f[:, k1]), "eq")
+            self._add_constraint(f"{ph.name}.interpolation",
+                                 x[:, km] - (x[:, k0] + x[:, k1]) / 2 - h / 8 * (f[:, k0] - f[:, k1]), "eq")
+            # Simpson quadrature of the running cost.
+            objective += ca.sum2(h / 6 * (cost[:, k0] + 4 * cost[:, km] + cost[:, k1]))
+
+        # Phase durations of a group add up to the group's duration (a group of one is fixed by bounds).
+        for group, total in groups.items():
+            members = [sym[ph.name]["duration"] for ph in self.gait.phases if ph.group == group]
+            if len(members) > 1:
+                self._add_constraint(f"{group}.duration_sum", sum(members) - total, "eq")
+
+        # Linkage between consecutive phases; the last links back to the first (periodic gait).
+        phases = self.gait.phases
+        for i, ph in enumerate(phases):
+            prev = phases[i - 1]
+            end_q, end_qd = sym[prev.name]["q"][:, -1], sym[prev.name]["qd"][:, -1]
+            start_q, start_qd = sym[ph.name]["q"][:, 0], sym[ph.name]["qd"][:, 0]
+            link = "periodicity" if i == 0 else f"{prev.name}_to_{ph.name}"
+            if ph.starts_with_reset:
+                # Heel strike (eqs. 28-30): swing heel on the ground, one step ahead, at rest; then the
+                # legs swap (eq. 19) and the frame moves to the new support heel.
+                heel = ca.substitute([m.point_expr("swing_heel")], [m.q], [end_q])[0]
+                heel_vel = ca.substitute([ca.jacobian(m.point_expr("swing_heel"), m.q) @ m.qd],
+                                         [m.q, m.qd], [end_q, end_qd])[0]
+                self._add_constraint(f"{link}.heel_strike_position", heel - ca.vertcat(step_length, 0), "eq")
+                self._add_constraint(f"{link}.heel_strike_velocity", heel_vel, "eq")
+                end_q, end_qd = ca.DM(RELABEL) @ end_q, ca.DM(RELABEL) @ end_qd
+            self._add_constraint(f"{link}.state", ca.vertcat(start_q - end_q, start_qd - end_qd), "eq")
+            # Contacts made at the phase start: the point lands where it should, at rest.
+            for c in touchdown_contacts(prev, ph):
+                pos = ca.substitute([m.point_expr(c.point)], [m.q], [start_q])[0]
+                vel = ca.substitute([ca.jacobian(m.point_expr(c.point), m.q) @ m.qd], [m.q, m.qd],
+                                    [start_q, start_qd])[0]
+                target = ca.vertcat(self.nominal_contact_x(c.point, step_length), 0)
+                rows = [i for i, d in enumerate("xy") if d in c.directions]
+                self._add_constraint(f"{link}.touchdown_{c.point}",
+                                     ca.vertcat(pos[rows] - target[rows], vel[rows]), "eq")
+
+        self.symbols = sym
+        self.x = L.vector()
+        self.g = ca.vertcat(*self._g)
+        self.objective = objective
+        self.lbg = np.concatenate([np.zeros(b.size) for b in self.constraint_blocks])
+        self.ubg = np.concatenate([np.zeros(b.size) if b.kind == "eq" else np.full(b.size, np.inf)
+                                   for b in self.constraint_blocks])
+        self.nlp = {"x": self.x, "p": self.p, "f": self.objective, "g": self.g}
+
+    # --- bounds --------------------------------------------------------------------------------
+    def bounds(self, request: PlanRequest) -> tuple[np.ndarray, np.ndarray]:
+        """Box bounds on every decision variable for a request."""
+        prm = self.params
+        lbx = np.full(self.layout.size, -np.inf)
+        ubx = np.full(self.layout.size, np.inf)
+        half_pi = np.pi / 2
+        q_lo = np.array([prm.foot_angle_bounds_rad[0]] + [half_pi + prm.leg_angle_offset_bounds_rad[0]] * 2
+                        + [half_pi + prm.torso_angle_offset_bounds_rad[0]]
+                        + [half_pi + prm.leg_angle_offset_bounds_rad[0]] * 2 + [prm.foot_angle_bounds_rad[0]])
+        q_hi = np.array([prm.foot_angle_bounds_rad[1]] + [half_pi + prm.leg_angle_offset_bounds_rad[1]] * 2
+                        + [half_pi + prm.torso_angle_offset_bounds_rad[1]]
+                        + [half_pi + prm.leg_angle_offset_bounds_rad[1]] * 2 + [prm.foot_angle_bounds_rad[1]])
+        effort = self.model.robot.joint_limits.effort_n_m
+        fmax = prm.contact_force_bound_body_weights
+        durations = self.duration_bounds(request)
+        for ph in self.gait.phases:
+            put = self.layout.put
+            put(lbx, f"{ph.name}.q", q_lo[:, None])
+            put(ubx, f"{ph.name}.q", q_hi[:, None])
+            put(lbx, f"{ph.name}.qd", -prm.angular_rate_bound_rad_s)
+            put(ubx, f"{ph.name}.qd", prm.angular_rate_bound_rad_s)
+            put(lbx, f"{ph.name}.qdd", -prm.angular_acceleration_bound_rad_s2)
+            put(ubx, f"{ph.name}.qdd", prm.angular_acceleration_bound_rad_s2)
+            put(lbx, f"{ph.name}.u", -effort)
+            put(ubx, f"{ph.name}.u", effort)
+            # Unilateral contact (eq. 25): normal forces >= 0.
+            lam_lo = np.array([0.0 if nm.endswith("_fy") else -fmax for nm in ph.force_names])
+            put(lbx, f"{ph.name}.lam", lam_lo[:, None])
+            put(ubx, f"{ph.name}.lam", fmax)
+            lo, hi = durations[ph.name]
+            put(lbx, f"{ph.name}.duration", lo)
+            put(ubx, f"{ph.name}.duration", hi)
+        return lbx, ubx
+
+    def constraint_names(self) -> list[str]:
+        """One name per row of g (block name), for reporting the worst violation."""
+        out: list[str] = []
+        for b in self.constraint_blocks:
+            out += [b.name] * b.size
+        return out

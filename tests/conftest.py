@@ -1,0 +1,41 @@
+"""Shared fixtures: one Planner per test session (NLPs are built once), paper-case plans per gait."""
+
+from __future__ import annotations
+
+import pytest
+
+from biped_planner.config import load_planner, load_robot
+from biped_planner.model import BipedModel
+
+
+@pytest.fixture(scope="session")
+def robot():
+    return load_robot()
+
+
+@pytest.fixture(scope="session")
+def params():
+    return load_planner()
+
+
+@pytest.fixture(scope="session")
+def model(robot):
+    return BipedModel(robot)
+
+
+@pytest.fixture(scope="session")
+def planner():
+    from biped_planner.planner import Planner
+
+    return Planner()
+
+
+@pytest.fixture(scope="session")
+def paper_plans(planner, params):
+    """Both gaits of the paper case (step 0.4095 m, 0.5119 m/s) from the default guess."""
+    from biped_planner.request import PlanRequest
+
+    return {
+        gait: planner.plan(PlanRequest(gait, params.paper_speed_m_s, params.paper_step_length_m))
+        for gait in ("two_phase", "three_phase")
+    }

@@ -1,0 +1,97 @@
+"""The paper case for both gaits from the default guess: converged, and physically right on a dense grid."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from biped_planner.model import POINT_NAMES
+from biped_planner.solution import dense_times
+
+pytestmark = pytest.mark.slow
+GAITS = ("two_phase", "three_phase")
+
+
+@pytest.mark.parametrize("gait", GAITS)
+def test_converged_and_constraints_hold(paper_plans, gait):
+    plan = paper_plans[gait]
+    v = plan.verification
+    assert plan.solver.status == "Solve_Succeeded"
+    # Every NLP constraint and bound at the collocation points.
+    assert v["max_constraint_violation"] < 1e-6
+    # Path inequalities between the collocation points (reported; the interpolants are cubic/quadratic).
+    assert v["max_path_violation_between_points"] < 1e-2
+    # Pinned contacts stay put on the dense grid (acceleration-level constraints + HS integration).
+    assert v["max_contact_drift_m"] < 1e-5
+    assert v["periodicity_error"] < 1e-6
+    # Equations of motion of the interpolated motion vs torques and forces, relative to the largest
+    # generalized-force term: 1e-9 at collocation points, a few per cent between them (N = 20).
+    assert v["max_dynamics_residual"] < 0.05
+
+
+@pytest.mark.parametrize("gait", GAITS)
+def test_zmp_inside_support_polygon_everywhere(paper_plans, gait):
+    plan = paper_plans[gait]
+    smp = plan.sample(dense_times(plan))
+    assert np.all(smp.zmp_x >= smp.support_min_x - 1e-4)
+    assert np.all(smp.zmp_x <= smp.support_max_x + 1e-4)
+    # The ZMP of eq. 21 equals the centre of pressure of the explicit contact forces.
+    f = smp.contact_forces
+    pts = smp.points
+    x = {n: pts[0, POINT_NAMES.index(n)] for n in ("support_heel", "support_toe", "swing_heel", "swing_toe")}
+    normal = f[1] + f[3] + f[5] + f[7]
+    cop = (x["support_heel"] * f[1] + x["support_toe"] * f[3] + x["swing_heel"] * f[5]
+           + x["swing_toe"] * f[7]) / normal
+    assert np.max(np.abs(cop - smp.zmp_x)) < 5e-3
+    # Unilateral contact and friction on the dense grid.
+    assert np.all(f[[1, 3, 5, 7]] >= -1e-3 * plan.model.body_weight_n)
+
+
+@pytest.mark.parametrize("gait", GAITS)
+def test_energy_balance(paper_plans, gait):
+    """Contacts are stationary and there is no impact: dE/dt = sum u_i * joint rate_i, so the work of
+    the joint torques up to t equals E(t) - E(0), and over a periodic step it is zero."""
+    plan = paper_plans[gait]
+    t = dense_times(plan)
+    smp = plan.sample(t)
+    energy = smp.mechanical_energy_j
+    power = np.sum(smp.joint_torques * smp.joint_velocities, axis=0)
+    work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])
+    scale = np.trapezoid(np.abs(power), t)
+    assert np.max(np.abs(energy - energy[0] - work)) < 0.02 * scale
+    assert abs(energy[-1] - energy[0]) < 1e-6 * abs(energy[0])
+
+
+@pytest.mark.parametrize("gait", GAITS)
+def test_step_geometry_clearance_and_timing(paper_plans, gait, params):
+    plan = paper_plans[gait]
+    step = params.paper_step_length_m
+    ssp = plan.phases[0]
+    assert ssp.duration == pytest.approx(0.75 * step / params.paper_speed_m_s, rel=1e-9)
+    assert plan.period_s == pytest.approx(step / params.paper_speed_m_s, rel=1e-9)
+    lo, hi = params.dsp1_fraction_bounds
+    t_dsp = 0.25 * plan.period_s
+    if gait == "three_phase":
+        assert lo * t_dsp - 1e-9 <= plan.t_dsp1_s <= hi * t_dsp + 1e-9
+    else:
+        assert plan.t_dsp1_s == pytest.approx(t_dsp)
+    pts = plan.sample([0.0, ssp.duration]).points
+    toe, heel = POINT_NAMES.index("swing_toe"), POINT_NAMES.index("swing_heel")
+    sup_heel, sup_toe = POINT_NAMES.index("support_heel"), POINT_NAMES.index("support_toe")
+    # Eqs. 28-29: toe-off 0.2495 m behind the support heel, heel strike 0.2495 m ahead of its toe.
+    assert pts[0, sup_heel, 0] - pts[0, toe, 0] == pytest.approx(step - 0.16, abs=1e-5)
+    assert pts[1, toe, 0] == pytest.approx(0.0, abs=1e-6)
+    assert pts[0, heel, 1] - pts[0, sup_toe, 1] == pytest.approx(step - 0.16, abs=1e-6)
+    assert pts[1, heel, 1] == pytest.approx(0.0, abs=1e-6)
+    # Eq. 26: swing toe and heel above the clearance curve during the SSP (collocation + dense).
+    t = np.linspace(0.0, ssp.duration, 601)
+    smp = plan.sample(t)
+    curve = params.clearance_height_m * (t * (t - ssp.duration) / (-(ssp.duration / 2) ** 2)) ** 2
+    assert np.all(smp.points[1, toe] >= curve - 1e-4)
+    assert np.all(smp.points[1, heel] >= curve - 1e-4)
+    assert smp.points[1, toe].max() > params.clearance_height_m - 1e-4
+
+
+def test_three_phase_has_positive_transition_margin_two_phase_does_not(paper_plans):
+    assert paper_plans["two_phase"].metrics["transition_margin_m"] <= 0.0
+    assert paper_plans["three_phase"].metrics["transition_margin_m"] > 0.01

@@ -1,0 +1,65 @@
+"""Bad requests raise typed errors naming the field, before any NLP is built or solved."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from biped_planner.errors import InvalidRequestError, UnreachableRequestError
+from biped_planner.request import PlanRequest, validate_request
+
+GOOD = {"gait_type": "three_phase", "speed_m_s": 0.5119, "step_length_m": 0.4095}
+
+
+@pytest.mark.parametrize(("change", "field", "error"), [
+    ({"speed_m_s": math.nan}, "speed_m_s", InvalidRequestError),
+    ({"speed_m_s": math.inf}, "speed_m_s", InvalidRequestError),
+    ({"speed_m_s": -math.inf}, "speed_m_s", InvalidRequestError),
+    ({"speed_m_s": 0.0}, "speed_m_s", InvalidRequestError),
+    ({"speed_m_s": -0.5}, "speed_m_s", InvalidRequestError),
+    ({"speed_m_s": 1e308}, "speed_m_s", UnreachableRequestError),
+    ({"speed_m_s": "fast"}, "speed_m_s", InvalidRequestError),
+    ({"step_length_m": math.nan}, "step_length_m", InvalidRequestError),
+    ({"step_length_m": -0.4}, "step_length_m", InvalidRequestError),
+    ({"step_length_m": 0.0}, "step_length_m", InvalidRequestError),
+    ({"step_length_m": 3.0}, "step_length_m", UnreachableRequestError),
+    ({"step_length_m": 0.05}, "step_length_m", UnreachableRequestError),
+    ({"speed_m_s": 0.16, "step_length_m": 0.55}, "step_period_s (step_length / speed)", UnreachableRequestError),
+    ({"gait_type": "running"}, "gait_type", InvalidRequestError),
+    ({"gait_type": ""}, "gait_type", InvalidRequestError),
+    ({"gait_type": "two_phase\x00"}, "gait_type", InvalidRequestError),
+    ({"gait_type": None}, "gait_type", InvalidRequestError),
+    ({"weight": 1.5}, "weight", InvalidRequestError),
+    ({"weight": -0.1}, "weight", InvalidRequestError),
+    ({"weight": math.nan}, "weight", InvalidRequestError),
+    ({"clearance_height_m": -0.01}, "clearance_height_m", InvalidRequestError),
+    ({"clearance_height_m": 0.5}, "clearance_height_m", UnreachableRequestError),
+    ({"guess": "magic"}, "guess", InvalidRequestError),
+    ({"seed": -1}, "seed", InvalidRequestError),
+])
+def test_bad_request_raises_typed_error_naming_the_field(params, change, field, error):
+    t0 = time.perf_counter()
+    with pytest.raises(error) as info:
+        validate_request(PlanRequest(**{**GOOD, **change}), params)
+    assert time.perf_counter() - t0 < 1.0  # "well under a second" (issue 2); it takes microseconds
+    assert info.value.field == field
+    assert field.split(" ")[0] in str(info.value)
+
+
+def test_good_request_gets_defaults(params):
+    req = validate_request(PlanRequest(**GOOD), params)
+    assert req.weight == params.weight and req.clearance_height_m == params.clearance_height_m
+    assert req.step_period_s == pytest.approx(0.8, abs=1e-3)
+
+
+def test_planner_rejects_bad_request_without_building(params):
+    from biped_planner.planner import Planner
+
+    planner = Planner(params=params)
+    t0 = time.perf_counter()
+    with pytest.raises(InvalidRequestError):
+        planner.plan(PlanRequest(**{**GOOD, "speed_m_s": math.nan}))
+    assert time.perf_counter() - t0 < 0.5
+    assert planner._solvers == {}  # nothing was built for it
