@@ -42,11 +42,11 @@ class Planner:
         self.model = BipedModel(self.robot)
         self._ipopt_options = ipopt_options or {}
         self._solvers: dict[str, _GaitSolver] = {}
-        self._build_lock = threading.Lock()
+        self._build_locks = {g: threading.Lock() for g in GAIT_TYPES}  # one per gait: builds don't queue
 
     def solver_for(self, gait_type: str) -> _GaitSolver:
         """The (cached) NLP and solver of a gait."""
-        with self._build_lock:
+        with self._build_locks[gait_type]:
             if gait_type not in self._solvers:
                 t0 = time.perf_counter()
                 tr = GaitTranscription(self.model, make_gait(gait_type, self.params.dsp1_fraction_bounds),

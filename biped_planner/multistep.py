@@ -1,0 +1,78 @@
+"""Several steps of a periodic plan on one uniform time grid, with left/right joint names (ROS-free)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .solution import GaitPlan
+
+LEGS = ("left", "right")
+
+
+@dataclass
+class SteppedSamples:
+    """Uniformly sampled multi-step motion. Joint arrays are (6, n) in the order of `joint_names`."""
+
+    t: np.ndarray  # s, from 0, uniform
+    joint_names: list[str]
+    positions: np.ndarray  # rad
+    velocities: np.ndarray  # rad/s
+    accelerations: np.ndarray  # rad/s^2
+    efforts: np.ndarray  # N m
+    zmp_x: np.ndarray  # m, frame of the first support heel at toe-off
+    zmp_desired_x: np.ndarray
+    support_min_x: np.ndarray
+    support_max_x: np.ndarray
+    phase_index: np.ndarray  # index into phase_names
+    phase_names: list[str]
+    step_index: np.ndarray
+    support_leg: list[str]  # per sample: which leg is the SSP support leg of that step
+
+
+def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: list[str],
+                 first_support_leg: str = "left") -> SteppedSamples:
+    """Repeat the periodic step num_steps times, legs swapped every step, sampled at rate_hz from t = 0.
+
+    joint_names lists six names: the left leg's hip, knee, ankle, then the right leg's (any naming; the
+    order is what matters). Step k's SSP support leg is first_support_leg for even k, the other leg for
+    odd k; each step moves the frame forward by one step length.
+    """
+    if num_steps < 1:
+        raise ValueError("num_steps must be at least 1")
+    if not np.isfinite(rate_hz) or rate_hz <= 0:
+        raise ValueError("rate_hz must be a positive number")
+    if len(joint_names) != 6:
+        raise ValueError("joint_names must name six joints: left hip, knee, ankle, right hip, knee, ankle")
+    if first_support_leg not in LEGS:
+        raise ValueError(f"first_support_leg must be one of {LEGS}")
+    period = plan.period_s
+    total = num_steps * period
+    n = int(np.floor(total * rate_hz + 1e-9)) + 1
+    t = np.arange(n) / rate_hz
+    step = np.minimum((t // period).astype(int), num_steps - 1)
+    local = np.clip(t - step * period, 0.0, period)
+    smp = plan.sample(local)
+    # LEG_JOINT_NAMES order: a_hip, a_knee, a_ankle, b_hip, b_knee, b_ankle (a = SSP support leg).
+    a_is_left = (step % 2 == 0) == (first_support_leg == "left")
+    order_a_left = np.arange(6)
+    order_b_left = np.array([3, 4, 5, 0, 1, 2])
+
+    def to_left_right(arr: np.ndarray) -> np.ndarray:
+        out = np.empty_like(arr)
+        out[:, a_is_left] = arr[order_a_left][:, a_is_left]
+        out[:, ~a_is_left] = arr[order_b_left][:, ~a_is_left]
+        return out
+
+    shift = step * plan.request.step_length_m
+    other = {"left": "right", "right": "left"}
+    return SteppedSamples(
+        t=t, joint_names=list(joint_names),
+        positions=to_left_right(smp.joint_positions), velocities=to_left_right(smp.joint_velocities),
+        accelerations=to_left_right(smp.joint_accelerations), efforts=to_left_right(smp.joint_torques),
+        zmp_x=smp.zmp_x + shift, zmp_desired_x=smp.zmp_desired_x + shift,
+        support_min_x=smp.support_min_x + shift, support_max_x=smp.support_max_x + shift,
+        phase_index=smp.phase_index, phase_names=[p.phase.label for p in plan.phases], step_index=step,
+        support_leg=[first_support_leg if k % 2 == 0 else other[first_support_leg] for k in step],
+    )

@@ -1,0 +1,96 @@
+"""The main job: start the real node, plan both gaits of the paper case through its service, record bags,
+print the two gaits side by side. `python -m biped_planner.ros.main_job [--bag-dir DIR]`."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from biped_planner_interfaces.srv import PlanGait
+
+from ..cli import format_table
+from ..config import load_planner
+
+# GaitMetrics field -> key of the core's summary (the table's rows).
+METRIC_KEYS = {
+    "gait_type": "gait", "solver_status": "status", "iterations": "iterations", "solve_time": "solve_time_s",
+    "build_time": "build_time_s", "t_dsp1": "t_dsp1_s", "transition_margin": "transition_margin_m",
+    "min_margin": "min_margin_m", "energy": "energy_j", "torque_squared": "torque_squared",
+    "cost_of_transport": "cost_of_transport", "peak_torque": "peak_torque_n_m",
+    "hip_height_min": "hip_height_min_m", "hip_height_max": "hip_height_max_m",
+    "max_dynamics_residual": "max_dynamics_residual", "max_constraint_violation": "max_constraint_violation",
+    "max_path_violation_between_points": "max_path_violation_between_points",
+    "max_contact_drift": "max_contact_drift_m", "periodicity_error": "periodicity_error",
+}
+
+
+def summary_from_metrics(msg) -> dict:
+    return {key: getattr(msg, field) for field, key in METRIC_KEYS.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--bag-dir", default="bags")
+    parser.add_argument("--timeout", type=float, default=900.0, help="s per plan")
+    args = parser.parse_args(argv)
+    params = load_planner()
+    exe = shutil.which("biped_planner_node", path=str(Path(sys.executable).parent)) or "biped_planner_node"
+    bag_dir = Path(args.bag_dir).resolve()
+    print(f"starting {exe} (bags -> {bag_dir})", flush=True)
+    node_proc = subprocess.Popen([exe, "--ros-args", "-p", f"bag_dir:={bag_dir}"])
+    rclpy.init()
+    node = rclpy.create_node("biped_planner_main_job")
+    try:
+        client = node.create_client(PlanGait, "/biped_planner/plan_gait")
+        if not client.wait_for_service(timeout_sec=60.0):
+            print("error: the node's service did not come up", file=sys.stderr)
+            return 1
+        summaries, bags = [], []
+        for gait in ("two_phase", "three_phase"):
+            request = PlanGait.Request(gait_type=gait, speed=params.paper_speed_m_s,
+                                       step_length=params.paper_step_length_m)
+            future = client.call_async(request)
+            t0, shown = time.monotonic(), 0.0
+            tty = sys.stdout.isatty()
+            while not future.done():
+                rclpy.spin_once(node, timeout_sec=0.5)
+                elapsed = time.monotonic() - t0
+                if tty:
+                    print(f"\r{gait}: planning ... {elapsed:6.1f} s", end="", flush=True)
+                elif elapsed - shown >= 5.0:
+                    shown = elapsed
+                    print(f"{gait}: planning ... {elapsed:6.1f} s", flush=True)
+                if time.monotonic() - t0 > args.timeout:
+                    print(f"\nerror: {gait} did not answer in {args.timeout:.0f} s", file=sys.stderr)
+                    return 1
+            response = future.result()
+            print(f"\r{gait}: {response.message}" if tty else f"{gait}: {response.message}")
+            if not response.success:
+                print(f"error: {gait} failed (code {response.error_code.val}): {response.message}", file=sys.stderr)
+                return 1
+            summaries.append(summary_from_metrics(response.metrics))
+            bags.append(response.bag_path)
+        print()
+        print(f"paper case: step length {params.paper_step_length_m} m, speed {params.paper_speed_m_s} m/s")
+        print(format_table(summaries))
+        print()
+        for b in bags:
+            print(f"bag: {b}")
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        node_proc.terminate()
+        try:
+            node_proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            node_proc.kill()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,12 @@
+# Zero-moment point of a planned gait, sampled on the trajectory's time grid.
+# x positions (m) in header.frame_id: x forward, origin at the first support heel at toe-off.
+std_msgs/Header header
+builtin_interfaces/Duration[] time_from_start
+float64[] zmp_x                 # ZMP of eq. 21 (m)
+float64[] zmp_desired_x         # desired ZMP reference (m)
+float64[] support_min_x         # rear end of the support polygon (m)
+float64[] support_max_x         # front end of the support polygon (m)
+uint8[] phase                   # index into phase_names, per sample
+string[] phase_names            # e.g. ["SSP", "DSP1", "DSP2"]
+float64 transition_margin       # ZMP margin at the DSP -> SSP switch (m), negative outside
+float64 min_margin              # smallest ZMP margin over the step (m)
