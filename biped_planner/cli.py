@@ -79,6 +79,19 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_urdf(args: argparse.Namespace) -> int:
+    from .config import load_robot
+    from .urdf import make_urdf
+
+    text = make_urdf(load_robot())
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="biped-planner", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -92,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the random initial guess")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_plan)
+    u = sub.add_parser("urdf", help="print (or write) the robot's URDF generated from robot.yaml")
+    u.add_argument("--out", default=None)
+    u.set_defaults(func=cmd_urdf)
     try:
         from .ros import cli_ros
 
