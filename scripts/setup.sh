@@ -10,7 +10,7 @@ VENV=${BIPED_VENV:-$ROOT/.venv}
 find_python() {
   for p in "${PYTHON:-}" python3.12 /root/.pyenv/versions/3.12.1/bin/python python3.11 python3; do
     [ -n "$p" ] && command -v "$p" >/dev/null 2>&1 || continue
-    if "$p" -c 'import sys; sys.exit(0 if sys.version_info[:2] in ((3, 12), (3, 11)) else 1)'; then
+    if "$p" -c "import sys; sys.exit(0 if sys.version_info[:2] in ((3, 12), (3, 11)) else 1)" 2>/dev/null; then
       echo "$p"; return 0
     fi
   done
