@@ -44,7 +44,7 @@ class GuessBuilder:
         for ph in tr.gait.phases:
             nf = len(ph.force_names)
             zz = z[: 6 + nf]
-            res = m.eom_residual(ph.contacts)(m.q, m.qd, m.qdd, zz[:6], m.body_weight_n * zz[6:])
+            res = m.eom_residual(ph.contacts)(m.q, m.qd, m.qdd, zz[:6], m.body_weight_n * zz[6:])[0]
             jac = ca.jacobian(res, zz)
             self._force_split[ph.name] = ca.Function(
                 f"split_{ph.name}", [m.q, m.qd, m.qdd], [jac, ca.substitute(res, zz, ca.DM.zeros(6 + nf))])

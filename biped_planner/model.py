@@ -132,16 +132,28 @@ class BipedModel:
             "forward_dynamics_pinned", [q, qd, self.u],
             [ca.solve(self._mass_matrix9[2:, 2:], (generalized_torque - self._bias9)[2:])],
             ["q", "qd", "u"], ["qdd"])
-        self._eom_lhs = self._mass_matrix9[:, 2:] @ qdd + self._bias9 - generalized_torque
+        # Lagrange form (reference; tests check the two forms agree).
+        self.inverse_dynamics_lagrange = ca.Function(
+            "inverse_dynamics_lagrange", [q, qd, qdd, self.u],
+            [self._mass_matrix9[:, 2:] @ qdd + self._bias9 - generalized_torque], ["q", "qd", "qdd", "u"], ["Q"])
 
-        # Link CoM accelerations and the ZMP (eq. 21, rotational sign from the moment balance with
-        # counter-clockwise angles: + sum I_i qdd_i; tests check it equals the contact-force CoP).
+        # Link CoM accelerations, shared by the equations of motion and the ZMP.
         num, den = 0, 0
-        for (mass, inertia, _, angle_index), com in zip(self._links, coms):
+        virtual_work = -generalized_torque
+        for (mass, inertia, com_world, angle_index), com in zip(self._links, coms):
             jac = ca.jacobian(com, q)
             acc = jac @ qdd + ca.jacobian(jac @ qd, q) @ qd
+            # Same equations as M qdd + h, written as sum_i J_i^T m_i (a_i - g) + I_i qdd_i: about a
+            # quarter of the expression size, which is what the NLP's derivatives cost.
+            jac9 = self._rest(ca.jacobian(com_world, q9))
+            virtual_work += jac9.T @ (mass * (acc + ca.vertcat(0, g)))
+            virtual_work[2 + angle_index] += inertia * qdd[angle_index]
+            # ZMP (eq. 21), rotational sign from the moment balance with counter-clockwise angles:
+            # + sum I_i qdd_i (tests check it equals the centre of pressure of the contact forces).
             num += mass * (acc[1] + g) * com[0] - mass * acc[0] * com[1] + inertia * qdd[angle_index]
             den += mass * (acc[1] + g)
+        self._eom_lhs = virtual_work
+        self._zmp_expr = (num / den, den)
         self.zmp = ca.Function("zmp", [q, qd, qdd], [num / den, den], ["q", "qd", "qdd"],
                                ["zmp_x", "normal_force"])
         # Point velocities (base at rest).
@@ -198,15 +210,20 @@ class BipedModel:
         return self._rest(ca.vertcat(*picked))
 
     def eom_residual(self, contacts: tuple[Contact, ...]) -> ca.Function:
-        """r(q, qd, qdd, u, lam) = M qdd + h - S^T u - J_c^T lam (9 rows, N and N m); lam in N."""
+        """r(q, qd, qdd, u, lam) = M qdd + h - S^T u - J_c^T lam (9 rows, N and N m); lam in N.
+
+        Outputs: residual, acceleration of the non-root contacts, ZMP x (eq. 21), total normal force.
+        """
         if contacts not in self._eom_cache:
             n_force = sum(len(c.directions) for c in contacts)
             lam = ca.SX.sym("lam", n_force)
             jac = ca.vertcat(*[self._contact_rows9(c) for c in contacts])
             res = self._eom_lhs - jac.T @ lam
+            acc = self.contact_acceleration(contacts)(self.q, self.qd, self.qdd)
+            outputs = ca.cse([res, acc, self._zmp_expr[0], self._zmp_expr[1]])
             self._eom_cache[contacts] = ca.Function(
-                "eom_residual", [self.q, self.qd, self.qdd, self.u, lam], [res],
-                ["q", "qd", "qdd", "u", "lam"], ["residual"])
+                "eom_residual", [self.q, self.qd, self.qdd, self.u, lam], outputs,
+                ["q", "qd", "qdd", "u", "lam"], ["residual", "contact_acc", "zmp_x", "normal_force"])
         return self._eom_cache[contacts]
 
     def eom_scale_terms(self) -> ca.Function:

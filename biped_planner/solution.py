@@ -293,7 +293,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
                                       t_local, t_group, np.full(k, ph.group_duration),
                                       np.repeat(np.asarray(p)[:, None], k, axis=1))
         ineq = np.asarray(ineq)
-        res = m.eom_residual(ph.phase.contacts).map(k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"])
+        res = m.eom_residual(ph.phase.contacts).map(k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"])[0]
         worst_res = max(worst_res, float(np.max(np.abs(np.asarray(res)))))
         worst_scale = max(worst_scale, float(np.max(np.asarray(scale_fn.map(k)(v["q"], v["qd"], v["qdd"], v["u"])))))
         names = fn.ineq_names

@@ -138,9 +138,9 @@ class GaitTranscription:
         bw = m.body_weight_n
         forces = bw * lam
 
-        eqs = [m.eom_residual(phase.contacts)(q, qd, qdd, u, forces) / bw,
-               m.contact_acceleration(phase.contacts)(q, qd, qdd)]
-        eq_names = ["dynamics"] * 9 + ["contact_acceleration"] * (eqs[1].numel())
+        residual, contact_acc, zmp, _ = m.eom_residual(phase.contacts)(q, qd, qdd, u, forces)
+        eqs = [residual / bw, contact_acc]
+        eq_names = ["dynamics"] * 9 + ["contact_acceleration"] * contact_acc.numel()
 
         ineqs, ineq_names = [], []
         joints = ca.DM(JOINT_MATRIX) @ q + ca.DM(JOINT_OFFSET)
@@ -159,7 +159,6 @@ class GaitTranscription:
                 ineqs += [prm.friction_coefficient * normal - fx[0], prm.friction_coefficient * normal + fx[0]]
                 ineq_names += ["friction_cone"] * 2
         # ZMP (eq. 21) inside the support polygon.
-        zmp, _ = m.zmp(q, qd, qdd)
         rear = m.point_expr(phase.support_polygon[0])[0]
         front = m.point_expr(phase.support_polygon[1])[0]
         ineqs += [zmp - rear, front - zmp]
@@ -181,7 +180,7 @@ class GaitTranscription:
                 + (1 - weight) * prm.k_zmp * err * ca.tanh(err / prm.tanh_alpha_m))
         fn = ca.Function(
             f"path_{phase.name}", [q, qd, qdd, u, lam, t_phase, t_group, dur_group, p],
-            [ca.vertcat(*eqs), ca.vertcat(*ineqs), cost, zmp, zmp_des],
+            ca.cse([ca.vertcat(*eqs), ca.vertcat(*ineqs), cost, zmp, zmp_des]),
             ["q", "qd", "qdd", "u", "lam", "t_phase", "t_group", "dur_group", "p"],
             ["eq", "ineq", "cost", "zmp", "zmp_des"])
         fn.eq_names = eq_names  # type: ignore[attr-defined]

@@ -87,7 +87,7 @@ def _flat_support_forward_dynamics(model, q, qd, u):
     eom = model.eom_residual(FLAT_SUPPORT_FOOT)
     acc = model.contact_acceleration(FLAT_SUPPORT_FOOT)
     z = ca.SX.sym("z", 10)
-    res = ca.vertcat(eom(q, qd, z[:7], u, z[7:]), acc(q, qd, z[:7]))
+    res = ca.vertcat(eom(q, qd, z[:7], u, z[7:])[0], acc(q, qd, z[:7]))
     lin = ca.Function("lin", [z], [ca.jacobian(res, z), res])
     jac, r0 = (np.asarray(v) for v in lin(np.zeros(10)))
     sol = np.linalg.solve(jac, -r0.ravel())
@@ -128,3 +128,15 @@ def test_reset_map_is_an_involution_and_mirrors_every_point(model):
         assert np.allclose(joint_angles(q_new), joint_angles(q)[::-1])
         q_back, qd_back, _ = model.reset(q_new, qd_new)
         assert np.allclose(q_back, q) and np.allclose(qd_back, qd)
+
+
+def test_virtual_work_equations_equal_the_lagrangian_ones(model):
+    """The NLP's equations of motion (sum J_i^T m_i (a_i - g) + I qdd) equal M qdd + h of the Lagrangian."""
+    contacts = FLAT_SUPPORT_FOOT
+    eom = model.eom_residual(contacts)
+    for _ in range(20):
+        q, qd, qdd = random_q(1)[:, 0], RNG.uniform(-3, 3, 7), RNG.uniform(-50, 50, 7)
+        u = RNG.uniform(-30, 30, 6)
+        lagrange = np.asarray(model.inverse_dynamics_lagrange(q, qd, qdd, u)).ravel()
+        virtual_work = np.asarray(eom(q, qd, qdd, u, np.zeros(3))[0]).ravel()
+        assert np.allclose(virtual_work, lagrange, rtol=1e-10, atol=1e-9)
