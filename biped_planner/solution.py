@@ -299,7 +299,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
         names = fn.ineq_names
         zmp_rows = [i for i, nm in enumerate(names) if nm == "zmp_in_support_polygon"]
         worst_ineq = max(worst_ineq, float(np.max(np.maximum(-ineq, 0.0))))
-        worst_zmp_out = max(worst_zmp_out, float(np.max(np.maximum(-ineq[zmp_rows], 0.0))))
+        worst_zmp_out = max(worst_zmp_out, float(np.max(np.maximum(-ineq[zmp_rows], 0.0), initial=0.0)))
         # Contact points held where they landed (position drift between collocation points).
         pts = np.asarray(m.points.map(k)(v["q"])).reshape(2, k, 10)
         for c in ph.phase.contacts:

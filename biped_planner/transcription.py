@@ -21,6 +21,9 @@ from .request import PlanRequest
 
 PARAM_NAMES = ("speed_m_s", "step_length_m", "weight", "clearance_height_m")
 POINT_BLOCKS = ("q", "qd", "qdd", "u", "lam")
+# Typical magnitudes (rad, rad/s, rad/s^2, N m, body weights): the NLP sees value / scale. Measured on the
+# paper case: three-phase 105 -> 85 iterations, two-phase unchanged (docs/benchmark.md).
+VARIABLE_SCALES = {"q": 1.0, "qd": 5.0, "qdd": 50.0, "u": 20.0, "lam": 1.0}
 
 
 class Layout:
@@ -29,26 +32,32 @@ class Layout:
     def __init__(self, prefix: str) -> None:
         self.prefix = prefix
         self.blocks: dict[str, tuple[int, int, int]] = {}
+        self.scales: dict[str, float] = {}
         self._parts: list[ca.SX] = []
         self.size = 0
 
-    def add(self, name: str, rows: int, cols: int = 1) -> ca.SX:
+    def add(self, name: str, rows: int, cols: int = 1, scale: float = 1.0) -> ca.SX:
+        """A block of variables; the NLP sees value / scale (so scaled variables are O(1))."""
         sym = ca.SX.sym(f"{self.prefix}{name}", rows, cols)
         self.blocks[name] = (self.size, rows, cols)
+        self.scales[name] = scale
         self._parts.append(ca.vec(sym))
         self.size += rows * cols
-        return sym
+        return sym * scale
 
     def vector(self) -> ca.SX:
         return ca.vertcat(*self._parts)
 
     def get(self, flat: np.ndarray, name: str) -> np.ndarray:
+        """Physical values of a block from the NLP vector."""
         off, rows, cols = self.blocks[name]
-        return np.asarray(flat[off:off + rows * cols]).reshape((rows, cols), order="F")
+        return self.scales[name] * np.asarray(flat[off:off + rows * cols]).reshape((rows, cols), order="F")
 
     def put(self, flat: np.ndarray, name: str, value: np.ndarray | float) -> None:
+        """Write physical values of a block into the NLP vector."""
         off, rows, cols = self.blocks[name]
-        flat[off:off + rows * cols] = np.broadcast_to(value, (rows, cols)).reshape(-1, order="F")
+        flat[off:off + rows * cols] = (np.broadcast_to(value, (rows, cols)).reshape(-1, order="F")
+                                       / self.scales[name])
 
 
 @dataclass
@@ -196,10 +205,11 @@ class GaitTranscription:
         objective = 0
         group_elapsed: dict[str, ca.SX] = {"ssp": 0, "dsp": 0}
         for ph in self.gait.phases:
+            sc = VARIABLE_SCALES
             blocks = {
-                "q": L.add(f"{ph.name}.q", N_Q, npts), "qd": L.add(f"{ph.name}.qd", N_Q, npts),
-                "qdd": L.add(f"{ph.name}.qdd", N_Q, npts), "u": L.add(f"{ph.name}.u", 6, npts),
-                "lam": L.add(f"{ph.name}.lam", len(ph.force_names), npts),
+                "q": L.add(f"{ph.name}.q", N_Q, npts, sc["q"]), "qd": L.add(f"{ph.name}.qd", N_Q, npts, sc["qd"]),
+                "qdd": L.add(f"{ph.name}.qdd", N_Q, npts, sc["qdd"]), "u": L.add(f"{ph.name}.u", 6, npts, sc["u"]),
+                "lam": L.add(f"{ph.name}.lam", len(ph.force_names), npts, sc["lam"]),
                 "duration": L.add(f"{ph.name}.duration", 1, 1),
             }
             sym[ph.name] = blocks
