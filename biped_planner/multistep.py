@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .model import POINT_NAMES
 from .solution import GaitPlan
 
 LEGS = ("left", "right")
@@ -29,6 +30,9 @@ class SteppedSamples:
     phase_names: list[str]
     step_index: np.ndarray
     support_leg: list[str]  # per sample: which leg is the SSP support leg of that step
+    foot_forces: np.ndarray  # (4, n) N: left fx, left fz, right fx, right fz (ground on foot)
+    hip_position: np.ndarray  # (2, n) m: x forward, z up, same frame as the ZMP
+    torso_pitch: np.ndarray  # rad, about +y (URDF): positive leans the torso forward
 
 
 def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: list[str],
@@ -67,6 +71,12 @@ def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: li
 
     shift = step * plan.request.step_length_m
     other = {"left": "right", "right": "left"}
+    # FOOT_FORCE_NAMES: a_heel_fx, a_heel_fy, a_toe_fx, a_toe_fy, b_heel_fx, b_heel_fy, b_toe_fx, b_toe_fy
+    f = smp.contact_forces
+    per_leg = np.stack([f[0] + f[2], f[1] + f[3], f[4] + f[6], f[5] + f[7]])  # a fx, a fz, b fx, b fz
+    foot_forces = np.where(a_is_left, per_leg, per_leg[[2, 3, 0, 1]])
+    hip = smp.points[:, POINT_NAMES.index("hip")].copy()
+    hip[0] += shift
     return SteppedSamples(
         t=t, joint_names=list(joint_names),
         positions=to_left_right(smp.joint_positions), velocities=to_left_right(smp.joint_velocities),
@@ -75,4 +85,5 @@ def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: li
         support_min_x=smp.support_min_x + shift, support_max_x=smp.support_max_x + shift,
         phase_index=smp.phase_index, phase_names=[p.phase.label for p in plan.phases], step_index=step,
         support_leg=[first_support_leg if k % 2 == 0 else other[first_support_leg] for k in step],
+        foot_forces=foot_forces, hip_position=hip, torso_pitch=-(smp.link_angles[3] - np.pi / 2),
     )

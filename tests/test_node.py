@@ -116,7 +116,7 @@ def test_bag_reads_back_with_rosbags_and_mcap_with_crcs(ros_session):
     # Independent reader 1: rosbags.
     topics = _read_with_rosbags(bag)
     assert set(topics) == {"/biped_planner/plan_request", "/biped_planner/joint_trajectory", "/biped_planner/zmp",
-                           "/biped_planner/metrics", "/joint_states"}
+                           "/biped_planner/metrics", "/joint_states", "/biped_planner/base_pose"}
     traj = topics["/biped_planner/joint_trajectory"][0][1]
     assert len(traj.points) == len(r.trajectory.points)
     assert np.allclose([p.positions for p in traj.points], [p.positions for p in r.trajectory.points])
@@ -138,7 +138,7 @@ def test_bag_reads_back_with_rosbags_and_mcap_with_crcs(ros_session):
         reader = make_reader(f, validate_crcs=True)
         assert reader.get_header().profile == "ros2"
         summary = reader.get_summary()
-        assert summary.statistics.message_count == 4 + len(states)
+        assert summary.statistics.message_count == 4 + 2 * len(states)
         assert summary.chunk_indexes
         raw = {ch.topic: msg.data for _, ch, msg in reader.iter_messages()}
         for schema in summary.schemas.values():

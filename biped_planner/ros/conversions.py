@@ -5,12 +5,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from biped_planner_interfaces.msg import GaitMetrics, ZmpTrajectory
+from biped_planner_interfaces.msg import GaitMetrics, ResolvedPlanRequest, ZmpTrajectory
 from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ..multistep import SteppedSamples
+from ..multistep import SteppedSamples, sample_steps
 from ..solution import GaitPlan
 
 
@@ -21,6 +22,23 @@ def duration(t_s: float) -> Duration:
 
 def stamp(t_ns: int) -> Time:
     return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+
+
+def plan_messages(plan: GaitPlan, num_steps: int, sample_rate_hz: float, joint_names: list[str],
+                  first_support_leg: str, frame_id: str, friction_coefficient: float):
+    """Everything a plan becomes on the wire: (samples, trajectory, zmp, metrics, resolved request)."""
+    samples = sample_steps(plan, num_steps, sample_rate_hz, joint_names, first_support_leg)
+    return (samples, joint_trajectory(samples, frame_id),
+            zmp_trajectory(samples, plan, frame_id, friction_coefficient), gait_metrics(plan, frame_id),
+            resolved_request(plan, num_steps, sample_rate_hz))
+
+
+def resolved_request(plan: GaitPlan, num_steps: int, sample_rate_hz: float) -> ResolvedPlanRequest:
+    """The request as planned (defaults filled in), for the bag."""
+    r = plan.request
+    return ResolvedPlanRequest(gait_type=r.gait_type, speed=r.speed_m_s, step_length=r.step_length_m,
+                               weight=float(r.weight), clearance=float(r.clearance_height_m), num_steps=num_steps,
+                               sample_rate=sample_rate_hz, initial_guess=r.guess, seed=r.seed)
 
 
 def joint_trajectory(samples: SteppedSamples, frame_id: str) -> JointTrajectory:
@@ -35,7 +53,8 @@ def joint_trajectory(samples: SteppedSamples, frame_id: str) -> JointTrajectory:
     return msg
 
 
-def zmp_trajectory(samples: SteppedSamples, plan: GaitPlan, frame_id: str) -> ZmpTrajectory:
+def zmp_trajectory(samples: SteppedSamples, plan: GaitPlan, frame_id: str,
+                   friction_coefficient: float) -> ZmpTrajectory:
     msg = ZmpTrajectory()
     msg.header.frame_id = frame_id
     msg.time_from_start = [duration(float(t)) for t in samples.t]
@@ -45,6 +64,9 @@ def zmp_trajectory(samples: SteppedSamples, plan: GaitPlan, frame_id: str) -> Zm
     msg.support_max_x = samples.support_max_x.tolist()
     msg.phase = samples.phase_index.astype(np.uint8).tobytes()
     msg.phase_names = list(samples.phase_names)
+    (msg.left_foot_force_x, msg.left_foot_force_z, msg.right_foot_force_x,
+     msg.right_foot_force_z) = (row.tolist() for row in samples.foot_forces)
+    msg.friction_coefficient = float(friction_coefficient)
     msg.transition_margin = float(plan.metrics["transition_margin_m"])
     msg.min_margin = float(plan.metrics["min_margin_m"])
     return msg
@@ -85,6 +107,21 @@ def joint_states(samples: SteppedSamples, start_ns: int) -> list[tuple[int, Join
         msg.position = samples.positions[:, i].tolist()
         msg.velocity = samples.velocities[:, i].tolist()
         msg.effort = samples.efforts[:, i].tolist()
+        out.append((t_ns, msg))
+    return out
+
+
+def base_poses(samples: SteppedSamples, start_ns: int, frame_id: str) -> list[tuple[int, PoseStamped]]:
+    """(log time, pose of base_link: the pelvis at the hips) along the plan's timeline, in frame_id."""
+    out = []
+    for i, t in enumerate(samples.t):
+        t_ns = start_ns + int(round(float(t) * 1e9))
+        msg = PoseStamped()
+        msg.header.stamp = stamp(t_ns)
+        msg.header.frame_id = frame_id
+        msg.pose.position.x, msg.pose.position.z = float(samples.hip_position[0, i]), float(samples.hip_position[1, i])
+        half = 0.5 * float(samples.torso_pitch[i])  # rotation about +y
+        msg.pose.orientation.w, msg.pose.orientation.y = math.cos(half), math.sin(half)
         out.append((t_ns, msg))
     return out
 

@@ -10,21 +10,18 @@ so parameter services and BUSY answers are served during a solve.
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import rclpy
-from biped_planner_interfaces.msg import GaitMetrics, PlanningErrorCode, ResolvedPlanRequest, ZmpTrajectory
+from biped_planner_interfaces.msg import GaitMetrics, PlanningErrorCode, ZmpTrajectory
 from biped_planner_interfaces.srv import PlanGait
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
@@ -37,17 +34,15 @@ from ..errors import (
     UnreachableRequestError,
     VerificationError,
 )
-from ..multistep import SteppedSamples, sample_steps
 from ..planner import Planner
 from ..request import PlanRequest
 from ..urdf import DEFAULT_JOINT_NAMES, make_urdf
 from . import conversions
-from .bag import BagError, BagMessage, QosSpec, TopicSpec, write_bag
+from .bag import BagError
+from .recording import record_plan
 
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LATCHED_SPEC = QosSpec(durability="transient_local", reliability="reliable", depth=1)
-STREAM_SPEC = QosSpec(durability="volatile", reliability="reliable", depth=100)
 MAX_SAMPLE_RATE_HZ = 1000.0
 MAX_STEPS = 50
 ERROR_CODES = {
@@ -103,7 +98,6 @@ class PlannerNode(Node):
                  "ipopt.max_iter": int(self._param("max_iterations"))}
         self.planner = planner or Planner(ipopt_options=ipopt)
         self._solve_lock = threading.Lock()
-        self._bag_seq = 0
         group = ReentrantCallbackGroup()
         self.trajectory_pub = self.create_publisher(JointTrajectory, "~/joint_trajectory", LATCHED)
         self.zmp_pub = self.create_publisher(ZmpTrajectory, "~/zmp", LATCHED)
@@ -167,21 +161,18 @@ class PlannerNode(Node):
         received = self.get_clock().now().to_msg()
         plan_request, steps, rate = self._knobs(request)
         plan = self.planner.plan(plan_request)
-        resolved = ResolvedPlanRequest(
-            gait_type=plan.request.gait_type, speed=plan.request.speed_m_s, step_length=plan.request.step_length_m,
-            weight=float(plan.request.weight), clearance=float(plan.request.clearance_height_m), num_steps=steps,
-            sample_rate=rate, initial_guess=plan.request.guess, seed=plan.request.seed)
-        resolved.header.stamp = received
         frame = str(self._param("frame_id"))
-        samples = sample_steps(plan, steps, rate, list(self._param("joint_names")),
-                               str(self._param("first_support_leg")))
-        trajectory = conversions.joint_trajectory(samples, frame)
+        samples, trajectory, zmp, metrics, resolved = conversions.plan_messages(
+            plan, steps, rate, list(self._param("joint_names")), str(self._param("first_support_leg")), frame,
+            self.planner.params.friction_coefficient)
+        resolved.header.stamp = received
         problems = conversions.trajectory_problems(trajectory)
         if problems:
             raise VerificationError("trajectory fails the controller's rules: " + "; ".join(problems[:3]))
-        zmp = conversions.zmp_trajectory(samples, plan, frame)
-        metrics = conversions.gait_metrics(plan, frame)
-        bag_path = self._record(resolved, trajectory, zmp, metrics, samples) if self._param("record_bags") else ""
+        bag_path = ""
+        if self._param("record_bags"):
+            bag_path = str(record_plan(Path(str(self._param("bag_dir"))), resolved, trajectory, zmp, metrics,
+                                       samples, frame, self._topic_names()))
         # Publish only a complete, verified, recorded plan.
         self.trajectory_pub.publish(trajectory)
         self.zmp_pub.publish(zmp)
@@ -195,25 +186,10 @@ class PlannerNode(Node):
         self.get_logger().info(response.message + (f"; bag {bag_path}" if bag_path else ""))
         return response
 
-    def _record(self, request: ResolvedPlanRequest, trajectory: JointTrajectory, zmp: ZmpTrajectory,
-                metrics: GaitMetrics, samples: SteppedSamples) -> str:
-        start_ns = time.time_ns()
-        topics = [
-            TopicSpec(self.resolve_topic_name("~/plan_request"), "biped_planner_interfaces/msg/ResolvedPlanRequest",
-                      LATCHED_SPEC),
-            TopicSpec(self.trajectory_pub.topic_name, "trajectory_msgs/msg/JointTrajectory", LATCHED_SPEC),
-            TopicSpec(self.zmp_pub.topic_name, "biped_planner_interfaces/msg/ZmpTrajectory", LATCHED_SPEC),
-            TopicSpec(self.metrics_pub.topic_name, "biped_planner_interfaces/msg/GaitMetrics", LATCHED_SPEC),
-            TopicSpec("/joint_states", "sensor_msgs/msg/JointState", STREAM_SPEC),
-        ]
-        messages = [BagMessage(topics[i].name, start_ns, serialize_message(m))
-                    for i, m in enumerate((request, trajectory, zmp, metrics))]
-        messages += [BagMessage("/joint_states", t_ns, serialize_message(m))
-                     for t_ns, m in conversions.joint_states(samples, start_ns)]
-        self._bag_seq += 1
-        when = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
-        name = f"plan_{when}_{os.getpid()}_{self._bag_seq:04d}_{metrics.gait_type}"
-        return str(write_bag(Path(str(self._param("bag_dir"))).expanduser().resolve(), name, topics, messages))
+    def _topic_names(self) -> dict[str, str]:
+        return {"request": self.resolve_topic_name("~/plan_request"), "trajectory": self.trajectory_pub.topic_name,
+                "zmp": self.zmp_pub.topic_name, "metrics": self.metrics_pub.topic_name,
+                "base_pose": self.resolve_topic_name("~/base_pose")}
 
 
 def main(args: list[str] | None = None) -> None:

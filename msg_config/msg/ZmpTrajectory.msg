@@ -8,5 +8,11 @@ float64[] support_min_x         # rear end of the support polygon (m)
 float64[] support_max_x         # front end of the support polygon (m)
 uint8[] phase                   # index into phase_names, per sample
 string[] phase_names            # e.g. ["SSP", "DSP1", "DSP2"]
+# Ground reaction on each foot (sum over its contact points), per sample (N); zero when in the air.
+float64[] left_foot_force_x
+float64[] left_foot_force_z
+float64[] right_foot_force_x
+float64[] right_foot_force_z
+float64 friction_coefficient    # mu of the friction cones the plan respects
 float64 transition_margin       # ZMP margin at the DSP -> SSP switch (m), negative outside
 float64 min_margin              # smallest ZMP margin over the step (m)
