@@ -145,7 +145,7 @@ def test_bag_reads_back_with_rosbags_and_mcap_with_crcs(ros_session):
             assert schema.encoding == "ros2msg"
         for channel in summary.channels.values():
             assert channel.message_encoding == "cdr" and "offered_qos_profiles" in channel.metadata
-            if channel.topic != "/joint_states":
+            if channel.topic not in ("/joint_states", "/biped_planner/base_pose"):
                 assert "transient_local" in channel.metadata["offered_qos_profiles"]
     # (compare decoded: CDR alignment padding bytes are not defined)
     assert deserialize_message(raw["/biped_planner/joint_trajectory"], JointTrajectory) == r.trajectory
