@@ -1,0 +1,261 @@
+"""Studies that solve and record: the weight sweep (paper section 4.4) and the paper reproduction."""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import load_robot
+from ..errors import PlannerError
+from ..model import BipedModel
+from ..planner import Planner
+from ..request import PlanRequest
+from ..urdf import DEFAULT_JOINT_NAMES
+from . import conversions
+from .recording import record_plan
+from .report import fig_zmp, load_bag, plt, report_bag
+
+WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
+GAITS = ("two_phase", "three_phase")
+@dataclass
+class Outcome:
+    gait: str
+    weight: float
+    guess: str
+    seed: int
+    success: bool
+    status: str
+    iterations: int
+    solve_time_s: float
+    objective: float | None = None
+    energy_j: float | None = None
+    transition_margin_m: float | None = None
+    t_dsp1_s: float | None = None
+    bag: str | None = None
+    message: str = ""
+
+
+def solve_and_record(planner: Planner, request: PlanRequest, bag_dir: Path | None) -> Outcome:
+    """One solve; on success its bag (if bag_dir). Failures are outcomes, not exceptions."""
+    w = planner.params.weight if request.weight is None else request.weight
+    try:
+        plan = planner.plan(request)
+    except PlannerError as exc:
+        return Outcome(request.gait_type, w, request.guess, request.seed, False, getattr(exc, "status", exc.code),
+                       getattr(exc, "iterations", 0), getattr(exc, "solve_time_s", 0.0), message=str(exc))
+    bag = None
+    if bag_dir is not None:
+        samples, traj, zmp, metrics, resolved = conversions.plan_messages(
+            plan, 1, 100.0, list(DEFAULT_JOINT_NAMES), "left", "world", planner.params.friction_coefficient)
+        bag = str(record_plan(bag_dir, resolved, traj, zmp, metrics, samples, "world"))
+    m = plan.metrics
+    return Outcome(request.gait_type, w, request.guess, request.seed, True, plan.solver.status,
+                   plan.solver.iterations, plan.solver.solve_time_s, plan.solver.objective, m["energy_j"],
+                   m["transition_margin_m"], m["t_dsp1_s"], bag)
+
+
+def _progress(text: str) -> None:
+    print(text, flush=True)
+
+
+def sweep(planner: Planner, out: Path, bag_dir: Path, weights=WEIGHTS) -> list[Outcome]:
+    """Both gaits for every weight: record, then energy vs w (fig. 12) and the ZMP per w (fig. 13)."""
+    p = planner.params
+    results = []
+    for gait in GAITS:
+        for w in weights:
+            request = PlanRequest(gait, p.paper_speed_m_s, p.paper_step_length_m, weight=w)
+            r = solve_and_record(planner, request, bag_dir)
+            _progress(f"sweep {gait} w={w:g}: {r.status} ({r.iterations} it, {r.solve_time_s:.1f} s)"
+                      + (f", energy {r.energy_j:.2f} J" if r.success else ""))
+            results.append(r)
+    out.mkdir(parents=True, exist_ok=True)
+    draw_sweep(results, out)
+    return results
+
+
+def draw_sweep(results: list[Outcome], out: Path) -> list[Path]:
+    """Fig. 12 (energy vs w) and fig. 13 (ZMP per w) from the sweep's bags."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for gait, marker in zip(GAITS, ("o-", "s-")):
+        pts = [(r.weight, r.energy_j) for r in results if r.gait == gait and r.success]
+        if pts:
+            ax.plot(*zip(*pts), marker, label=gait)
+        for r in results:
+            if r.gait == gait and not r.success:
+                ax.annotate(f"{gait}: no solution", (r.weight, ax.get_ylim()[0]), fontsize=7, rotation=90)
+    ax.set_xlabel("weight w (eq. 32)")
+    ax.set_ylabel("mechanical work per step (J)")
+    ax.set_title("Energy against the weight w (paper fig. 12)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    energy_path = out / "energy_vs_weight.png"
+    fig.savefig(energy_path, dpi=90)
+    plt.close(fig)
+    weights = sorted({r.weight for r in results})
+    fig, axes = plt.subplots(len(weights), 2, figsize=(10, 2.6 * len(weights)), squeeze=False)
+    for i, w in enumerate(weights):
+        for j, gait in enumerate(GAITS):
+            r = next((r for r in results if r.gait == gait and r.weight == w), None)
+            ax = axes[i][j]
+            if r is None or not r.success or not r.bag:
+                ax.text(0.5, 0.5, f"{gait}, w = {w:g}: no solution\n({r.status if r else 'not run'})",
+                        ha="center", va="center", transform=ax.transAxes)
+                ax.set_axis_off()
+                continue
+            fig_zmp(load_bag(Path(r.bag)), Path(), ax=ax)
+    fig.suptitle("ZMP per weight w (paper fig. 13): left two-phase, right three-phase")
+    fig.tight_layout()
+    zmp_path = out / "zmp_per_weight.png"
+    fig.savefig(zmp_path, dpi=80)
+    plt.close(fig)
+    return [energy_path, zmp_path]
+
+
+def random_guess_study(planner: Planner, n: int = 10) -> list[Outcome]:
+    """The paper's protocol: n seeded uniform-random initial guesses per gait (paper case)."""
+    p = planner.params
+    out = []
+    for gait in GAITS:
+        for seed in range(n):
+            r = solve_and_record(planner, PlanRequest(gait, p.paper_speed_m_s, p.paper_step_length_m,
+                                                      guess="random", seed=seed), None)
+            _progress(f"random {gait} seed {seed}: {r.status} ({r.iterations} it, {r.solve_time_s:.1f} s)"
+                      + (f", objective {r.objective:.4f}" if r.success else ""))
+            out.append(r)
+    return out
+
+
+def _fmt(v, fmt: str = "{:.4f}") -> str:
+    return "-" if v is None else fmt.format(v)
+
+
+def machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import os
+
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def reproduce(out: Path, bag_dir: Path, n_random: int = 10) -> Path:
+    """Everything of the paper: both gaits, random guesses, sweep, figures and out/results.md."""
+    t_start = time.perf_counter()
+    out = Path(out)
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    planner = Planner()
+    p = planner.params
+    paper_case = {g: solve_and_record(planner, PlanRequest(g, p.paper_speed_m_s, p.paper_step_length_m), bag_dir)
+                  for g in GAITS}
+    model = BipedModel(load_robot())
+    data = {}
+    for g, r in paper_case.items():
+        _progress(f"paper case {g}: {r.status} ({r.iterations} it, {r.solve_time_s:.1f} s)")
+        if r.success:
+            data[g] = load_bag(Path(r.bag))
+            report_bag(data[g], fig_dir / g, model)
+    randoms = random_guess_study(planner, n_random)
+    sweep_results = sweep(planner, fig_dir, bag_dir)
+    text = results_markdown(paper_case, data, randoms, sweep_results, time.perf_counter() - t_start)
+    path = out / "results.md"
+    path.write_text(text)
+    (out / "results.json").write_text(json.dumps({
+        "paper_case": {g: vars(r) for g, r in paper_case.items()},
+        "random_guesses": [vars(r) for r in randoms], "sweep": [vars(r) for r in sweep_results]}, indent=1))
+    return path
+
+
+def results_markdown(paper_case: dict, data: dict, randoms: list[Outcome], sweep_results: list[Outcome],
+                     elapsed_s: float) -> str:
+    """The comparison table and its notes; every number comes from the bags' metrics or the outcomes."""
+    lines = ["# Reproducing Liu et al. 2021: results", "",
+             f"Generated by `biped-planner reproduce` on {machine()} in {elapsed_s / 60:.1f} min. "
+             "Every number of ours below is read from the recorded bags (`GaitMetrics`) or the solver outcomes; "
+             "figures are in `figures/`.", "",
+             "## Paper case (step length 0.4095 m, speed 0.5119 m/s, w = 0.5, default initial guess)", "",
+             "| quantity | paper two-phase | ours two-phase | paper three-phase | ours three-phase |",
+             "|---|---|---|---|---|"]
+    met = {g: d.metrics for g, d in data.items()}
+
+    def ours(g, field, fmt="{:.4f}"):
+        return _fmt(getattr(met[g], field), fmt) if g in met else "no solution"
+
+    e2 = met["two_phase"].energy if "two_phase" in met else None
+    e3 = met["three_phase"].energy if "three_phase" in met else None
+    rows = [
+        ("T_DSP1 (s)", "- (0.2, whole DSP)", ours("two_phase", "t_dsp1"), "0.1161", ours("three_phase", "t_dsp1")),
+        ("T_DSP1 / T_DSP", "-", "1", "0.58", _fmt(met["three_phase"].t_dsp1 / (0.25 * met["three_phase"].period),
+                                                  "{:.2f}") if "three_phase" in met else "-"),
+        ("ZMP margin at DSP -> SSP (m)", "0", ours("two_phase", "transition_margin"), "0.053",
+         ours("three_phase", "transition_margin")),
+        ("min ZMP margin over the step (m)", "-", ours("two_phase", "min_margin"), "-",
+         ours("three_phase", "min_margin")),
+        ("energy, eq. 31 (J)", "915", "not reproducible", "1040", "not reproducible"),
+        ("mechanical work per step (J)", "-", ours("two_phase", "energy", "{:.2f}"), "-",
+         ours("three_phase", "energy", "{:.2f}")),
+        ("energy ratio gait2 / gait1", "1.14 (eq. 31)", "", "", _fmt(e3 / e2 if e2 and e3 else None, "{:.3f}")),
+        ("torque-squared integral (N^2 m^2 s)", "-", ours("two_phase", "torque_squared", "{:.1f}"), "-",
+         ours("three_phase", "torque_squared", "{:.1f}")),
+        ("cost of transport", "-", ours("two_phase", "cost_of_transport"), "-",
+         ours("three_phase", "cost_of_transport")),
+        ("hip height min / max (m)", "cycloid-like arc",
+         f"{ours('two_phase', 'hip_height_min')} / {ours('two_phase', 'hip_height_max')}", "cycloid-like arc",
+         f"{ours('three_phase', 'hip_height_min')} / {ours('three_phase', 'hip_height_max')}"),
+        ("iterations (default guess)", "593 (mean of 10 random)", ours("two_phase", "iterations", "{}"),
+         "1782 (mean of 10 random)", ours("three_phase", "iterations", "{}")),
+        ("solve time (s)", "181 (i7-8550U, MATLAB, numerical derivatives)", ours("two_phase", "solve_time", "{:.2f}"),
+         "546", ours("three_phase", "solve_time", "{:.2f}")),
+        ("dynamics residual, dense (rel.)", "-", ours("two_phase", "max_dynamics_residual", "{:.1e}"), "-",
+         ours("three_phase", "max_dynamics_residual", "{:.1e}")),
+    ]
+    lines += [f"| {' | '.join(r)} |" for r in rows]
+    lines += ["", "## The paper's protocol: 10 random initial guesses per gait", "",
+              "| gait | converged | iterations median / max | solve time median / max (s) | optimal costs min / max | "
+              "distinct optima (to 1e-3) |", "|---|---|---|---|---|---|"]
+    for g in GAITS:
+        rs = [r for r in randoms if r.gait == g]
+        ok = [r for r in rs if r.success]
+        if ok:
+            it = np.array([r.iterations for r in ok])
+            ts = np.array([r.solve_time_s for r in ok])
+            obj = np.array([r.objective for r in ok])
+            distinct = len(np.unique(np.round(obj, 3)))
+            lines.append(f"| {g} | {len(ok)} / {len(rs)} | {np.median(it):.0f} / {it.max()} | {np.median(ts):.1f} / "
+                         f"{ts.max():.1f} | {obj.min():.4f} / {obj.max():.4f} | {distinct} |")
+        else:
+            lines.append(f"| {g} | 0 / {len(rs)} | - | - | - | - |")
+    failures = sorted({r.status for r in randoms if not r.success})
+    if failures:
+        lines += ["", f"Failed random starts ended with: {', '.join(failures)}."]
+    lines += ["", "## Weight sweep (paper section 4.4)", "", "| w | two-phase work (J) | two-phase ZMP margin (m) | "
+              "three-phase work (J) | three-phase ZMP margin (m) |", "|---|---|---|---|---|"]
+    for w in sorted({r.weight for r in sweep_results}):
+        cells = [f"{w:g}"]
+        for g in GAITS:
+            r = next(r for r in sweep_results if r.gait == g and r.weight == w)
+            cells += ([_fmt(r.energy_j, "{:.2f}"), _fmt(r.transition_margin_m)] if r.success
+                      else [f"no solution ({r.status})", "-"])
+        lines.append(f"| {' | '.join(cells)} |")
+    lines += ["", "![energy vs w](figures/energy_vs_weight.png)", "", "![ZMP per w](figures/zmp_per_weight.png)", ""]
+    for g in data:
+        lines += [f"## Figures: {g}", ""]
+        for name, caption in (("joint_angles", "joint angles (paper figs. 3, 7)"),
+                              ("joint_velocities", "joint velocities (figs. 4, 8)"),
+                              ("stick_diagram", "stick diagram with the clearance curve (figs. 5, 9)"),
+                              ("hip_height", "hip height (figs. 6, 10)"), ("zmp", "ZMP (fig. 11)"),
+                              ("torques_forces", "torques and ground reactions with friction cones")):
+            lines += [f"![{g} {caption}](figures/{g}/{name}.png)", ""]
+    return "\n".join(lines) + "\n"
