@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -20,6 +19,12 @@ from .solution import GaitPlan, PhaseTrajectory, SolverStats, compute_metrics, v
 from .transcription import GaitTranscription
 
 SUCCESS_STATUSES = ("Solve_Succeeded",)
+# IPOPT warm start from a neighbouring solution: keep the point and multipliers, start near the barrier's end.
+WARM_START_OPTIONS = {
+    "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_bound_frac": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
+    "ipopt.warm_start_slack_bound_frac": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
+}
 TIMEOUT_STATUSES = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
 
 
@@ -30,6 +35,8 @@ class _GaitSolver:
     guesses: GuessBuilder
     constraint_fn: ca.Function
     build_time_s: float
+    options: dict
+    warm_solver: ca.Function | None = None
 
 
 class Planner:
@@ -62,7 +69,7 @@ class Planner:
                 solver = ca.nlpsol(f"plan_{gait_type}", "ipopt", tr.nlp, opts)
                 constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
                 self._solvers[gait_type] = _GaitSolver(tr, solver, GuessBuilder(tr), constraint_fn,
-                                                       time.perf_counter() - t0)
+                                                       time.perf_counter() - t0, opts)
             return self._solvers[gait_type]
 
     def warm_up(self, gait_types: tuple[str, ...] = GAIT_TYPES) -> None:
@@ -70,23 +77,35 @@ class Planner:
         for g in gait_types:
             self.solver_for(g)
 
-    def plan(self, request: PlanRequest, *, solver_options: dict | None = None,
-             iteration_callback: Callable[[int], None] | None = None) -> GaitPlan:
-        """Validate, solve and verify one periodic step. Raises a PlannerError subclass on failure."""
+    def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None,
+             solver_options: dict | None = None) -> GaitPlan:
+        """Validate, solve and verify one periodic step. Raises a PlannerError subclass on failure.
+
+        warm_start: a converged plan of the same gait (a neighbouring request) to start from, with its
+        multipliers. solver_options: extra IPOPT options for this call (builds a one-off solver).
+        """
         request = validate_request(request, self.params)
         gs = self.solver_for(request.gait_type)
         tr = gs.transcription
         lbx, ubx = tr.bounds(request)
-        x0 = (gs.guesses.random(request, lbx, ubx) if request.guess == "random"
-              else gs.guesses.default(request, lbx, ubx))
         p = np.array(tr.param_vector(request))
-        solver = gs.solver
+        solver, extra = gs.solver, {}
+        if warm_start is not None:
+            if warm_start.gait.name != request.gait_type or warm_start.raw_solution is None:
+                raise ValueError("warm_start must be a plan of the same gait")
+            x0 = np.clip(warm_start.raw_solution, lbx, ubx)
+            extra = {"lam_x0": warm_start.raw_multipliers["lam_x"], "lam_g0": warm_start.raw_multipliers["lam_g"]}
+            if gs.warm_solver is None:
+                gs.warm_solver = ca.nlpsol(f"warm_{request.gait_type}", "ipopt", tr.nlp,
+                                           {**gs.options, **WARM_START_OPTIONS})
+            solver = gs.warm_solver
+        else:
+            x0 = (gs.guesses.random(request, lbx, ubx) if request.guess == "random"
+                  else gs.guesses.default(request, lbx, ubx))
         if solver_options:
-            opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False}
-            opts.update(solver_options)
-            solver = ca.nlpsol("plan_custom", "ipopt", tr.nlp, opts)
+            solver = ca.nlpsol("plan_custom", "ipopt", tr.nlp, {**gs.options, **solver_options})
         t0 = time.perf_counter()
-        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg, p=p)
+        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg, p=p, **extra)
         solve_time = time.perf_counter() - t0
         stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))

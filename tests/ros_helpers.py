@@ -24,9 +24,11 @@ def isolated_ros_env() -> dict[str, str]:
     return dict(os.environ)
 
 
-def start_node(bag_dir: Path, log_path: Path, *params: str) -> subprocess.Popen:
+def start_node(bag_dir: Path, log_path: Path, *params: str, namespace: str = "") -> subprocess.Popen:
     """Start biped_planner_node through its console entry point, in its own process."""
     args = [NODE_EXE, "--ros-args", "-p", f"bag_dir:={bag_dir}", "-p", "warm_up:=false"]
+    if namespace:
+        args += ["-r", f"__ns:={namespace}"]
     for p in params:
         args += ["-p", p]
     log = open(log_path, "w")  # noqa: SIM115 (closed with the process)

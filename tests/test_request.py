@@ -35,7 +35,7 @@ GOOD = {"gait_type": "three_phase", "speed_m_s": 0.5119, "step_length_m": 0.4095
     ({"weight": -0.1}, "weight", InvalidRequestError),
     ({"weight": math.nan}, "weight", InvalidRequestError),
     ({"clearance_height_m": -0.01}, "clearance_height_m", InvalidRequestError),
-    ({"clearance_height_m": 0.5}, "clearance_height_m", UnreachableRequestError),
+    ({"clearance_height_m": 0.6}, "clearance_height_m", UnreachableRequestError),
     ({"guess": "magic"}, "guess", InvalidRequestError),
     ({"seed": -1}, "seed", InvalidRequestError),
 ])

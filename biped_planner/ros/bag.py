@@ -22,6 +22,8 @@ from mcap.writer import CompressionType, Writer
 from .msgdefs import schema_text, type_hash
 
 ROSBAG2_VERSION = 9  # Jazzy
+# Fault injection for the reliability tests: seconds to sleep after each message written (0 = off).
+WRITE_DELAY_ENV = "BIPED_PLANNER_TEST_BAG_WRITE_DELAY_S"
 INFINITE = {"sec": 9223372036, "nsec": 854775807}
 PARTIAL_PREFIX = ".partial-"
 
@@ -83,7 +85,11 @@ def write_bag(root: Path, name: str, topics: list[TopicSpec], messages: Iterable
                     topic=t.name, message_encoding="cdr", schema_id=schema_id,
                     metadata={"offered_qos_profiles": yaml.safe_dump([t.qos.as_dict()], sort_keys=False),
                               "topic_type_hash": type_hash(t.type_name)})
+            delay = float(os.environ.get(WRITE_DELAY_ENV, "0") or 0)
             for seq, msg in enumerate(messages):
+                if delay > 0:
+                    stream.flush()
+                    time.sleep(delay)
                 writer.add_message(channel_id=channel_ids[msg.topic], log_time=msg.log_time_ns,
                                    publish_time=msg.log_time_ns, data=msg.data, sequence=seq)
                 counts[msg.topic] += 1

@@ -89,6 +89,9 @@ class PlannerNode(Node):
         self.declare_parameter("max_iterations", defaults.solver.max_iter, ParameterDescriptor(
             description="IPOPT iteration limit per solve, read at start-up",
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)], **read_only))
+        self.declare_parameter("intervals_per_phase", defaults.intervals_per_phase, ParameterDescriptor(
+            description="Hermite-Simpson intervals per phase, read at start-up",
+            integer_range=[IntegerRange(from_value=2, to_value=200, step=1)], **read_only))
         self.declare_parameter("record_bags", True, ParameterDescriptor(description="record every plan as a bag"))
         self.declare_parameter("bag_dir", "bags", ParameterDescriptor(description="folder the bags land in"))
         self.declare_parameter("warm_up", True, ParameterDescriptor(
@@ -96,7 +99,10 @@ class PlannerNode(Node):
 
         ipopt = {"ipopt.max_wall_time": float(self._param("max_solve_time_s")),
                  "ipopt.max_iter": int(self._param("max_iterations"))}
-        self.planner = planner or Planner(ipopt_options=ipopt)
+        if planner is None:
+            params = defaults.with_overrides(intervals_per_phase=int(self._param("intervals_per_phase")))
+            planner = Planner(params=params, ipopt_options=ipopt)
+        self.planner = planner
         self._solve_lock = threading.Lock()
         group = ReentrantCallbackGroup()
         self.trajectory_pub = self.create_publisher(JointTrajectory, "~/joint_trajectory", LATCHED)

@@ -31,7 +31,7 @@ reachable:
   step_length_m: [0.2, 0.6]
   speed_m_s: [0.15, 1.2]
   step_period_s: [0.4, 2.0]
-  clearance_height_m: [0.0, 0.15]
+  clearance_height_m: [0.0, 0.5]    # coarse: the solver is the judge of what the leg can lift
 paper_case:
   step_length_m: 0.4095
   speed_m_s: 0.5119
