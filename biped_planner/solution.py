@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .gaits import Gait, Phase
+from .gaits import Gait, Phase, relabel_point
 from .model import JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES, RELABEL, BipedModel
 from .stability import signed_margin, transition_margin
 
@@ -176,7 +176,7 @@ class GaitPlan:
             out["zmp"][sel] = zmp + ph.frame_offset_x
             out["energy"][sel] = np.asarray(m.energy.map(k)(v["q"], v["qd"])).ravel()
             out["sp_lo"][sel], out["sp_hi"][sel] = lo + ph.frame_offset_x, hi + ph.frame_offset_x
-            pts_a = pts[:, [names.index(_relabel_name(nm)) for nm in names]] if ph.swapped else pts
+            pts_a = pts[:, [names.index(relabel_point(nm)) for nm in names]] if ph.swapped else pts
             pts_a = pts_a.copy()
             pts_a[0] += ph.frame_offset_x
             out["points"][:, :, sel] = pts_a
@@ -189,12 +189,6 @@ class GaitPlan:
             contact_forces=out["forces"], zmp_x=out["zmp"], zmp_desired_x=out["zmp_des"],
             support_min_x=out["sp_lo"], support_max_x=out["sp_hi"], points=out["points"],
             mechanical_energy_j=out["energy"])
-
-    def uniform_times(self, rate_hz: float) -> np.ndarray:
-        """Sample times at rate_hz from 0 to T inclusive of 0 (the end is added if it is not on the grid)."""
-        n = int(np.floor(self.period_s * rate_hz + 1e-9))
-        t = np.arange(n + 1) / rate_hz
-        return t
 
     def _foot_forces(self, ph: PhaseTrajectory, forces: np.ndarray) -> np.ndarray:
         out = np.zeros((8, forces.shape[1]))
@@ -219,14 +213,6 @@ class GaitPlan:
         return out
 
 
-def _relabel_name(name: str) -> str:
-    if name.startswith("support_"):
-        return "swing_" + name[8:]
-    if name.startswith("swing_"):
-        return "support_" + name[6:]
-    return name
-
-
 def compute_metrics(plan: GaitPlan) -> dict[str, float]:
     """Energy and stability figures of a plan (dense sampling, 10x the collocation grid)."""
     m = plan.model
@@ -242,7 +228,7 @@ def compute_metrics(plan: GaitPlan) -> dict[str, float]:
     margin = signed_margin(smp.zmp_x, smp.support_min_x, smp.support_max_x)
     # DSP -> SSP switch: end of the last DSP phase (left value) and start of the SSP (right value);
     # periodicity makes the two frames coincide.
-    last, ssp = plan.phases[-1], plan.phases[0]
+    last = plan.phases[-1]
     left = plan.sample([plan.period_s])
     right = plan.sample([0.0])
     shift = last.frame_offset_x
@@ -265,7 +251,6 @@ def compute_metrics(plan: GaitPlan) -> dict[str, float]:
         "zmp_tracking_rms_m": float(np.sqrt(np.mean((smp.zmp_x - smp.zmp_desired_x) ** 2))),
         "ssp_start_zmp_x_m": float(right.zmp_x[0]),
         "dsp_end_zmp_x_m": float(left.zmp_x[0] - shift),
-        "_ssp_duration": ssp.duration,
     }
 
 

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-import platform
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..bench import machine_info
 from ..config import load_robot
 from ..errors import PlannerError
 from ..model import BipedModel
@@ -137,17 +137,8 @@ def _fmt(v, fmt: str = "{:.4f}") -> str:
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import os
-
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    info = machine_info()
+    return f"{info['cpu']}, {info['cores']} cores, Python {info['python']}, CasADi {info['casadi']}"
 
 
 def reproduce(out: Path, bag_dir: Path, n_random: int = 10) -> Path:
