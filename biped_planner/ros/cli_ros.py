@@ -154,9 +154,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .studies import reproduce
+    from .studies import reproduce, rewrite_results
 
-    path = reproduce(Path(args.out), Path(args.bag_dir), args.random_guesses)
+    path = (rewrite_results(Path(args.out)) if args.reuse
+            else reproduce(Path(args.out), Path(args.bag_dir), args.random_guesses))
     print(f"wrote {path}")
     return 0
 
@@ -196,4 +197,5 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     rp.add_argument("--out", default="docs")
     rp.add_argument("--bag-dir", default="bags")
     rp.add_argument("--random-guesses", type=int, default=10)
+    rp.add_argument("--reuse", action="store_true", help="rewrite results.md from results.json and its bags")
     rp.set_defaults(func=cmd_reproduce)

@@ -164,16 +164,88 @@ def reproduce(out: Path, bag_dir: Path, n_random: int = 10) -> Path:
     path = out / "results.md"
     path.write_text(text)
     (out / "results.json").write_text(json.dumps({
+        "elapsed_s": time.perf_counter() - t_start, "machine": machine(),
         "paper_case": {g: vars(r) for g, r in paper_case.items()},
         "random_guesses": [vars(r) for r in randoms], "sweep": [vars(r) for r in sweep_results]}, indent=1))
     return path
 
 
+def differences_text(met: dict, randoms: list[Outcome], sweep_results: list[Outcome]) -> list[str]:
+    """Where ours differs from the paper, and the reasons found (numbers from the same data as the table)."""
+    out = ["## Where ours differs from the paper, and why", ""]
+    if "two_phase" in met and "three_phase" in met:
+        m2, m3 = met["two_phase"], met["three_phase"]
+        out += [
+            "- **Energy (eq. 31).** The paper's `power = sum_k |tau_k q_k|` multiplies torques by joint *angles*, "
+            "not rates, and sums over collocation points without a time step: its unit is N m rad, it depends on "
+            "N and on where each angle's zero is, so 915 J / 1040 J cannot be reproduced. We report the mechanical "
+            f"work (integral of sum |u_i * joint rate_i| dt): {m2.energy:.2f} J and {m3.energy:.2f} J, a "
+            f"three-/two-phase ratio of {m3.energy / m2.energy:.3f} where the paper's eq. 31 gives 1.14. The "
+            f"torque-squared integral, which the optimiser minimises, is {m3.torque_squared:.1f} against "
+            f"{m2.torque_squared:.1f}. "
+            + (f"With our readings of the open points (friction 0.7, the desired ZMP of docs/model.md) the two gaits "
+               f"cost the same work within {abs(m3.energy / m2.energy - 1):.1%}: the paper's 14 % is not confirmed."
+               if abs(m3.energy / m2.energy - 1) < 0.02 else
+               f"The three-phase gait costs {m3.energy / m2.energy - 1:+.1%} work."),
+            f"- **T_DSP1.** {m3.t_dsp1:.4f} s ({m3.t_dsp1 / (0.25 * m3.period):.0%} of the DSP) against 0.1161 s "
+            "(58 %). The optimum is local and shaped by choices the paper does not state (the desired ZMP, "
+            "friction coefficient, joint limits)"
+            + ("; the random starts find more than one optimum (table above)."
+               if len({round(r.objective, 3) for r in randoms if r.success and r.gait == "three_phase"}) > 1
+               else "."),
+            f"- **ZMP margin at DSP -> SSP.** Three-phase {m3.transition_margin:.4f} m, as the paper's 0.053 m "
+            "(one third of the foot). Two-phase: "
+            f"{m2.transition_margin:.4f} m; the polygons meet in the heel point only, so this margin is at most 0 "
+            "by definition, and the one-sided ZMP values sit within "
+            f"{abs(m2.transition_margin) * 1000:.0f} mm of that point (the paper draws it on the point: 0).",
+            f"- **Hip height.** Between {m2.hip_height_min:.3f} and {m2.hip_height_max:.3f} m (two-phase), "
+            f"{m3.hip_height_min:.3f} and {m3.hip_height_max:.3f} m (three-phase); the maximum is the straight-leg "
+            "hip height (0.612 m): the support knee reaches its limit 0 (the singular, straight knee the paper "
+            "describes) and the hip draws an arc over it during the SSP (figures below).",
+        ]
+    ok = [r for r in sweep_results if r.success]
+    for gait in GAITS:
+        pts = sorted((r.weight, r.energy_j) for r in ok if r.gait == gait)
+        if len(pts) >= 2:
+            falls = all(b[1] <= a[1] + 1e-6 for a, b in zip(pts, pts[1:]))
+            out.append(f"- **Sweep, {gait}.** Work {' -> '.join(f'{e:.2f}' for _, e in pts)} J for w = "
+                       f"{', '.join(f'{w:g}' for w, _ in pts)}: "
+                       + ("falls as w grows, as in the paper." if falls else "not monotonic in w, unlike the paper."))
+    failed = [r for r in sweep_results if not r.success]
+    two_w1 = next((r for r in sweep_results if r.gait == "two_phase" and r.weight == 1.0), None)
+    if two_w1 is not None and two_w1.success:
+        out.append("- **Sweep, w = 1.** The paper's two-phase gait did not converge at w = 1; ours did, with exact "
+                   "derivatives (the ZMP then no longer follows the reference, see the ZMP figure per w).")
+    if failed:
+        listed = ", ".join(f"{r.gait} w={r.weight:g} ({r.status})" for r in failed)
+        out.append(f"- Sweep points without a solution: {listed}.")
+    rs = [r for r in randoms if r.success]
+    if rs:
+        out.append(f"- **Solver effort.** {len(rs)} of {len(randoms)} random starts converged, median "
+                   f"{np.median([r.iterations for r in rs]):.0f} iterations; the paper averaged 593 (two-phase) and "
+                   "1782 (three-phase) iterations with numerical derivatives. Times are of this machine (above), "
+                   "not the paper's i7-8550U laptop.")
+    return out + [""]
+
+
+def rewrite_results(out: Path) -> Path:
+    """results.md again from results.json and the recorded bags (no solving), e.g. after a text change."""
+    out = Path(out)
+    saved = json.loads((out / "results.json").read_text())
+    paper_case = {g: Outcome(**r) for g, r in saved["paper_case"].items()}
+    data = {g: load_bag(Path(r.bag)) for g, r in paper_case.items() if r.success}
+    text = results_markdown(paper_case, data, [Outcome(**r) for r in saved["random_guesses"]],
+                            [Outcome(**r) for r in saved["sweep"]], saved["elapsed_s"], saved.get("machine"))
+    path = out / "results.md"
+    path.write_text(text)
+    return path
+
+
 def results_markdown(paper_case: dict, data: dict, randoms: list[Outcome], sweep_results: list[Outcome],
-                     elapsed_s: float) -> str:
+                     elapsed_s: float, machine_text: str | None = None) -> str:
     """The comparison table and its notes; every number comes from the bags' metrics or the outcomes."""
     lines = ["# Reproducing Liu et al. 2021: results", "",
-             f"Generated by `biped-planner reproduce` on {machine()} in {elapsed_s / 60:.1f} min. "
+             f"Generated by `biped-planner reproduce` on {machine_text or machine()} in {elapsed_s / 60:.1f} min. "
              "Every number of ours below is read from the recorded bags (`GaitMetrics`) or the solver outcomes; "
              "figures are in `figures/`.", "",
              "## Paper case (step length 0.4095 m, speed 0.5119 m/s, w = 0.5, default initial guess)", "",
@@ -241,6 +313,7 @@ def results_markdown(paper_case: dict, data: dict, randoms: list[Outcome], sweep
                       else [f"no solution ({r.status})", "-"])
         lines.append(f"| {' | '.join(cells)} |")
     lines += ["", "![energy vs w](figures/energy_vs_weight.png)", "", "![ZMP per w](figures/zmp_per_weight.png)", ""]
+    lines += differences_text(met, randoms, sweep_results)
     for g in data:
         lines += [f"## Figures: {g}", ""]
         for name, caption in (("joint_angles", "joint angles (paper figs. 3, 7)"),
