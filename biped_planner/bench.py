@@ -216,6 +216,12 @@ def main_bench(args) -> int:
     cfg = BenchConfig(repeats=args.repeats, random_guesses=args.random_guesses,
                       baseline_time_limit_s=args.baseline_time_limit, intervals_per_phase=args.intervals)
     gaits = tuple(args.gait) if args.gait else GAIT_TYPES
+    if args.node_latency:
+        from .ros.latency import measure_node_overhead
+
+        print(json.dumps([measure_node_overhead(args.node_latency, g, rec) for g in ("two_phase",)
+                          for rec in (False, True)], indent=1))
+        return 0
     report = run_bench(cfg, gaits, progress=lambda s: print(s, flush=True))
     text = json.dumps(report, indent=1, default=float)
     print(text)

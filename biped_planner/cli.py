@@ -113,6 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--baseline-time-limit", type=float, default=300.0, help="s")
     b.add_argument("--intervals", type=int, default=None, help="collocation intervals per phase (tiny runs)")
     b.add_argument("--gait", action="append", choices=("two_phase", "three_phase"))
+    b.add_argument("--node-latency", type=int, default=0, metavar="N",
+                   help="only measure what the node adds to a solve, over N calls (needs rclpy)")
     b.set_defaults(func=lambda a: __import__("biped_planner.bench", fromlist=["main_bench"]).main_bench(a))
     u = sub.add_parser("urdf", help="print (or write) the robot's URDF generated from robot.yaml")
     u.add_argument("--out", default=None)

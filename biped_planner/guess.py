@@ -5,7 +5,6 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .model import N_Q, RELABEL
 from .request import PlanRequest
 from .transcription import GaitTranscription
 
@@ -116,5 +115,3 @@ class GuessBuilder:
             tr.layout.put(x0, f"{ph.name}.duration", dur)
         return np.clip(x0, lbx, ubx)
 
-
-__all__ = ["GuessBuilder", "N_Q", "RELABEL"]
