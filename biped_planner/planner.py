@@ -19,9 +19,10 @@ from .solution import GaitPlan, PhaseTrajectory, SolverStats, compute_metrics, v
 from .transcription import GaitTranscription
 
 SUCCESS_STATUSES = ("Solve_Succeeded",)
-# IPOPT warm start from a neighbouring solution: keep the point and multipliers, start near the barrier's end.
+# IPOPT warm start from a neighbouring solution (time-scaled to the new period): keep the point and the
+# multipliers, start with a small barrier (mu_init 1e-4 measured best of 1e-6 / 1e-4 / 1e-2).
 WARM_START_OPTIONS = {
-    "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4, "ipopt.warm_start_bound_push": 1e-9,
     "ipopt.warm_start_bound_frac": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
     "ipopt.warm_start_slack_bound_frac": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
 }
@@ -93,7 +94,7 @@ class Planner:
         if warm_start is not None:
             if warm_start.gait.name != request.gait_type or warm_start.raw_solution is None:
                 raise ValueError("warm_start must be a plan of the same gait")
-            x0 = np.clip(warm_start.raw_solution, lbx, ubx)
+            x0 = np.clip(self._time_scaled(tr, warm_start, request), lbx, ubx)
             extra = {"lam_x0": warm_start.raw_multipliers["lam_x"], "lam_g0": warm_start.raw_multipliers["lam_g"]}
             if gs.warm_solver is None:
                 gs.warm_solver = ca.nlpsol(f"warm_{request.gait_type}", "ipopt", tr.nlp,
@@ -127,6 +128,17 @@ class Planner:
         plan.metrics = compute_metrics(plan)
         plan.verification = verify(plan, tr.path_functions, p, violation)
         return plan
+
+    @staticmethod
+    def _time_scaled(tr: GaitTranscription, previous: GaitPlan, request: PlanRequest) -> np.ndarray:
+        """The previous solution stretched to the new step period: rates x s, accelerations x s^2, durations / s."""
+        x = previous.raw_solution.copy()
+        s = previous.period_s / request.step_period_s
+        for ph in tr.gait.phases:
+            for name, factor in (("qd", s), ("qdd", s * s), ("duration", 1.0 / s)):
+                block = f"{ph.name}.{name}"
+                tr.layout.put(x, block, tr.layout.get(x, block) * factor)
+        return x
 
     def _phases(self, tr: GaitTranscription, x: np.ndarray, request: PlanRequest) -> list[PhaseTrajectory]:
         m = self.model
