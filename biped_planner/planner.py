@@ -20,7 +20,8 @@ from .transcription import GaitTranscription
 
 SUCCESS_STATUSES = ("Solve_Succeeded",)
 # IPOPT warm start from a neighbouring solution (time-scaled to the new period): keep the point and the
-# multipliers, start with a small barrier (mu_init 1e-4 measured best of 1e-6 / 1e-4 / 1e-2).
+# multipliers, start with a small barrier. Two-phase neighbours (+-5/10 %): mu_init 1e-6 median 3.1 s,
+# 1e-4 1.7 s (fewest iterations), 1e-2 1.65 s.
 WARM_START_OPTIONS = {
     "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4, "ipopt.warm_start_bound_push": 1e-9,
     "ipopt.warm_start_bound_frac": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
