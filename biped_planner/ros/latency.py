@@ -43,7 +43,18 @@ def measure_node_overhead(calls: int = 5, gait: str = "two_phase", record_bags: 
             rounds.append(rt)
             ipopt.append(r.metrics.solve_time)
             overheads.append(rt - r.metrics.solve_time)
+        # The core's own share (initial guess, verification, metrics): plan() wall time minus IPOPT's.
+        from ..request import PlanRequest
+
+        core = []
+        for _ in range(calls):
+            t0 = time.perf_counter()
+            plan = node.planner.plan(PlanRequest(gait, params.paper_speed_m_s, params.paper_step_length_m))
+            core.append(time.perf_counter() - t0 - plan.solver.solve_time_s)
+        node_only = [o - statistics.median(core) for o in overheads]
         return {"gait": gait, "calls": calls, "record_bags": record_bags,
+                "core_overhead_median_ms": 1e3 * statistics.median(core),
+                "node_only_median_ms": 1e3 * statistics.median(node_only),
                 "round_trip_median_s": statistics.median(rounds), "ipopt_median_s": statistics.median(ipopt),
                 "overhead_median_ms": 1e3 * statistics.median(overheads), "overhead_max_ms": 1e3 * max(overheads)}
     finally:
