@@ -39,15 +39,14 @@ class GuessBuilder:
         self.tr = tr
         m = tr.model
         z = ca.SX.sym("z", 6 + 5)
-        self._force_split_map: dict[str, ca.Function] = {}
+        self._force_split: dict[str, ca.Function] = {}
         for ph in tr.gait.phases:
             nf = len(ph.force_names)
             zz = z[: 6 + nf]
             res = m.eom_residual(ph.contacts)(m.q, m.qd, m.qdd, zz[:6], m.body_weight_n * zz[6:])[0]
             jac = ca.jacobian(res, zz)
-            split = ca.Function(f"split_{ph.name}", [m.q, m.qd, m.qdd],
-                                [jac, ca.substitute(res, zz, ca.DM.zeros(6 + nf))])
-            self._force_split_map[ph.name] = split.map(tr.n_points)
+            self._force_split[ph.name] = ca.Function(
+                f"split_{ph.name}", [m.q, m.qd, m.qdd], [jac, ca.substitute(res, zz, ca.DM.zeros(6 + nf))])
 
     def random(self, request: PlanRequest, lbx: np.ndarray, ubx: np.ndarray) -> np.ndarray:
         """The paper's protocol: every variable uniform within its bounds (seeded)."""
@@ -104,13 +103,13 @@ class GuessBuilder:
                 q[0, :] = 0.0
             qd = np.gradient(q, t, axis=1)
             qdd = np.gradient(qd, t, axis=1)
-            # Torques and forces that satisfy the equations of motion of the guessed motion (least norm),
-            # all points at once.
-            n_z = 6 + len(ph.force_names)
-            jac, res0 = self._force_split_map[ph.name](q, qd, qdd)
-            jac = np.asarray(jac).reshape(9, tr.n_points, n_z, order="F").transpose(1, 0, 2)
-            z = -np.einsum("nij,nj->ni", np.linalg.pinv(jac), np.asarray(res0).T)
-            u, lam = z[:, :6].T, z[:, 6:].T
+            u = np.zeros((6, tr.n_points))
+            lam = np.zeros((len(ph.force_names), tr.n_points))
+            split = self._force_split[ph.name]
+            for j in range(tr.n_points):
+                jac, res0 = (np.asarray(v) for v in split(q[:, j], qd[:, j], qdd[:, j]))
+                z = np.linalg.lstsq(jac, -res0.ravel(), rcond=None)[0]
+                u[:, j], lam[:, j] = z[:6], z[6:]
             for name, value in (("q", q), ("qd", qd), ("qdd", qdd), ("u", u), ("lam", lam)):
                 tr.layout.put(x0, f"{ph.name}.{name}", value)
             tr.layout.put(x0, f"{ph.name}.duration", dur)
