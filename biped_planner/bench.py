@@ -187,19 +187,17 @@ def markdown(report: dict) -> str:
         _f(r["default_guess"][k], "{:.2f}") for k in ("min_s", "median_s", "max_s")))
     row("default guess: time per iteration (ms)", lambda r: _f(
         r["default_guess"]["per_iteration_s"] and 1e3 * r["default_guess"]["per_iteration_s"], "{:.0f}"))
-    row("random guesses converged", lambda r: f"{r['random_guess']['converged']} / {r['random_guess']['runs']}")
-    row("random: iterations median / max", lambda r: f"{_f(r['random_guess']['iterations_median'], '{:.0f}')} / "
-        f"{_f(r['random_guess']['iterations_max'], '{}')}")
-    row("random: wall median / max (s)", lambda r: f"{_f(r['random_guess']['median_s'], '{:.1f}')} / "
-        f"{_f(r['random_guess']['max_s'], '{:.1f}')}")
-    row("random: optimal cost min / max", lambda r: f"{_f(r['random_guess']['cost_min'], '{:.4f}')} / "
-        f"{_f(r['random_guess']['cost_max'], '{:.4f}')}")
-    row("warm start (+-5 %, +-10 % speed, step): converged", lambda r: f"{r['warm_start']['converged']} / "
-        f"{r['warm_start']['runs']}")
-    row("warm start: iterations median / max", lambda r: f"{_f(r['warm_start']['iterations_median'], '{:.0f}')} / "
-        f"{_f(r['warm_start']['iterations_max'], '{}')}")
-    row("warm start: wall median / max (s)", lambda r: f"{_f(r['warm_start']['median_s'], '{:.2f}')} / "
-        f"{_f(r['warm_start']['max_s'], '{:.2f}')}")
+    def pair(label: str, block: str, keys: tuple[str, str], fmts: tuple[str, str]) -> None:
+        row(label, lambda r: " / ".join(_f(r[block][k], f) for k, f in zip(keys, fmts)))
+
+    pair("random guesses converged", "random_guess", ("converged", "runs"), ("{}", "{}"))
+    pair("random: iterations median / max", "random_guess", ("iterations_median", "iterations_max"), ("{:.0f}", "{}"))
+    pair("random: wall median / max (s)", "random_guess", ("median_s", "max_s"), ("{:.1f}", "{:.1f}"))
+    pair("random: optimal cost min / max", "random_guess", ("cost_min", "cost_max"), ("{:.4f}", "{:.4f}"))
+    pair("warm start (+-5 %, +-10 % speed, step): converged", "warm_start", ("converged", "runs"), ("{}", "{}"))
+    pair("warm start: iterations median / max", "warm_start", ("iterations_median", "iterations_max"),
+         ("{:.0f}", "{}"))
+    pair("warm start: wall median / max (s)", "warm_start", ("median_s", "max_s"), ("{:.2f}", "{:.2f}"))
     row("baseline (finite differences + quasi-Newton)", lambda r: f"{r['baseline']['status']}, "
         f"{r['baseline']['iterations']} it, {r['baseline']['median_s']:.1f} s")
     row("speed-up vs baseline", lambda r: ("> " if r["speedup_is_lower_bound"] else "") + _f(

@@ -250,11 +250,6 @@ class BipedModel:
                 ["q", "qd", "qdd"], ["acc"])
         return self._acc_cache[contacts]
 
-    def point(self, name: str, q: ca.SX | np.ndarray) -> ca.SX:
-        """Position (2,) of a named point, base at the origin."""
-        return ca.substitute([self._points[name]], [self.q], [q])[0] if isinstance(q, ca.SX) else \
-            np.asarray(self.points(q))[:, POINT_NAMES.index(name)]
-
     def point_expr(self, name: str) -> ca.SX:
         """Symbolic position of a named point as a function of self.q."""
         return self._points[name]

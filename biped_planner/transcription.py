@@ -315,10 +315,3 @@ class GaitTranscription:
             put(lbx, f"{ph.name}.duration", lo)
             put(ubx, f"{ph.name}.duration", hi)
         return lbx, ubx
-
-    def constraint_names(self) -> list[str]:
-        """One name per row of g (block name), for reporting the worst violation."""
-        out: list[str] = []
-        for b in self.constraint_blocks:
-            out += [b.name] * b.size
-        return out
