@@ -19,6 +19,7 @@ Actuation: u = six joint torques, each conjugate to its relative joint angle in 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -226,6 +227,7 @@ class BipedModel:
                 ["q", "qd", "qdd", "u", "lam"], ["residual", "contact_acc", "zmp_x", "normal_force"])
         return self._eom_cache[contacts]
 
+    @cached_property
     def eom_scale_terms(self) -> ca.Function:
         """Magnitudes of the terms of the equations of motion: |M qdd|, |h|, |S^T u| (inf-norms)."""
         gen_torque = ca.vertcat(ca.DM.zeros(2), ca.DM(JOINT_MATRIX).T @ self.u)

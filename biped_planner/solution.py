@@ -267,7 +267,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
     m = plan.model
     worst_res, worst_scale, worst_ineq, worst_contact = 0.0, 0.0, 0.0, 0.0
     worst_zmp_out = 0.0
-    scale_fn = m.eom_scale_terms()
+    scale_fn = m.eom_scale_terms
     for ph in plan.phases:
         fn = path_functions[ph.phase.name]
         t_local = np.linspace(0.0, ph.duration, DENSE_FACTOR * ph.n_intervals + 1)

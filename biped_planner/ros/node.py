@@ -54,13 +54,13 @@ ERROR_CODES = {
 }
 
 
-def _float_param(description: str, lo: float, hi: float, step: float = 0.0) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description,
-                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=step)])
+def _float_param(description: str, lo: float, hi: float, read_only: bool = False) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, read_only=read_only,
+                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
 
 
-def _int_param(description: str, lo: int, hi: int) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description,
+def _int_param(description: str, lo: int, hi: int, read_only: bool = False) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, read_only=read_only,
                                integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)])
 
 
@@ -83,15 +83,12 @@ class PlannerNode(Node):
         self.declare_parameter("weight", defaults.weight, _float_param("default w of eq. 32", 0.0, 1.0))
         self.declare_parameter("clearance_height_m", defaults.clearance_height_m, _float_param(
             "default swing clearance h of eq. 26 (m)", *defaults.reachable_clearance_height_m))
-        self.declare_parameter("max_solve_time_s", defaults.solver.max_wall_time_s, ParameterDescriptor(
-            description="IPOPT wall-time limit per solve (s), read at start-up",
-            floating_point_range=[FloatingPointRange(from_value=0.001, to_value=3600.0, step=0.0)], **read_only))
-        self.declare_parameter("max_iterations", defaults.solver.max_iter, ParameterDescriptor(
-            description="IPOPT iteration limit per solve, read at start-up",
-            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)], **read_only))
-        self.declare_parameter("intervals_per_phase", defaults.intervals_per_phase, ParameterDescriptor(
-            description="Hermite-Simpson intervals per phase, read at start-up",
-            integer_range=[IntegerRange(from_value=2, to_value=200, step=1)], **read_only))
+        self.declare_parameter("max_solve_time_s", defaults.solver.max_wall_time_s, _float_param(
+            "IPOPT wall-time limit per solve (s), read at start-up", 0.001, 3600.0, read_only=True))
+        self.declare_parameter("max_iterations", defaults.solver.max_iter, _int_param(
+            "IPOPT iteration limit per solve, read at start-up", 1, 100000, read_only=True))
+        self.declare_parameter("intervals_per_phase", defaults.intervals_per_phase, _int_param(
+            "Hermite-Simpson intervals per phase, read at start-up", 2, 200, read_only=True))
         self.declare_parameter("record_bags", True, ParameterDescriptor(description="record every plan as a bag"))
         self.declare_parameter("bag_dir", "bags", ParameterDescriptor(description="folder the bags land in"))
         self.declare_parameter("warm_up", True, ParameterDescriptor(
