@@ -105,24 +105,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the random initial guess")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_plan)
-    b = sub.add_parser("bench", help="benchmark: NLP size, build, default/random/warm-start solves, baseline")
-    b.add_argument("--json", default=None, help="also write the JSON report here")
-    b.add_argument("--markdown", default=None, help="also write a Markdown table here (docs/benchmark.md)")
-    b.add_argument("--repeats", type=int, default=5)
-    b.add_argument("--random-guesses", type=int, default=10)
-    b.add_argument("--baseline-time-limit", type=float, default=300.0, help="s")
-    b.add_argument("--intervals", type=int, default=None, help="collocation intervals per phase (tiny runs)")
-    b.add_argument("--gait", action="append", choices=("two_phase", "three_phase"))
-    b.add_argument("--node-latency", type=int, default=0, metavar="N",
-                   help="only measure what the node adds to a solve, over N calls (needs rclpy)")
-    b.set_defaults(func=lambda a: __import__("biped_planner.bench", fromlist=["main_bench"]).main_bench(a))
     u = sub.add_parser("urdf", help="print (or write) the robot's URDF generated from robot.yaml")
     u.add_argument("--out", default=None)
     u.set_defaults(func=cmd_urdf)
     try:
+        from .analysis import cli as analysis_cli
         from .ros import cli_ros
 
         cli_ros.add_commands(sub)
+        analysis_cli.add_commands(sub)
     except ImportError:  # rclpy or the interface package not installed: core commands only
         pass
     return parser

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from biped_planner.bench import BenchConfig, markdown, run_bench
+from biped_planner.analysis.bench import BenchConfig, markdown, run_bench
 
 pytestmark = pytest.mark.slow
 

@@ -12,8 +12,8 @@ pytest.importorskip("rclpy")
 
 @pytest.fixture(scope="module")
 def recorded(planner, params, tmp_path_factory):
+    from biped_planner.analysis.studies import solve_and_record
     from biped_planner.request import PlanRequest
-    from biped_planner.ros.studies import solve_and_record
 
     bag_dir = tmp_path_factory.mktemp("bags")
     out = {}
@@ -25,7 +25,7 @@ def recorded(planner, params, tmp_path_factory):
 
 
 def test_report_writes_every_figure(recorded, tmp_path):
-    from biped_planner.ros.report import report
+    from biped_planner.analysis.report import report
 
     written = report([Path(r.bag) for r in recorded.values()], tmp_path)
     names = {"joint_angles.png", "joint_velocities.png", "stick_diagram.png", "hip_height.png", "zmp.png",
@@ -39,8 +39,8 @@ def test_report_writes_every_figure(recorded, tmp_path):
 
 
 def test_results_table_numbers_are_the_bag_metrics(recorded):
-    from biped_planner.ros.report import load_bag
-    from biped_planner.ros.studies import Outcome, results_markdown
+    from biped_planner.analysis.report import load_bag
+    from biped_planner.analysis.studies import Outcome, results_markdown
 
     data = {g: load_bag(Path(r.bag)) for g, r in recorded.items()}
     randoms = [Outcome("two_phase", 0.5, "random", 0, False, "Infeasible_Problem_Detected", 12, 0.5),
@@ -60,8 +60,8 @@ def test_results_table_numbers_are_the_bag_metrics(recorded):
 
 
 def test_report_on_a_damaged_bag_fails_clearly(recorded, tmp_path):
+    from biped_planner.analysis.report import report
     from biped_planner.ros.bag import BagError, mcap_path
-    from biped_planner.ros.report import report
 
     src = mcap_path(Path(recorded["two_phase"].bag))
     for name, data in (("truncated", src.read_bytes()[:5000]), ("garbage", b"\x89MCAP0\r\n" + b"\xff" * 4000)):

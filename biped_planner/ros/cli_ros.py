@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 import time
@@ -16,14 +15,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .bag import BagError, read_bag
+from .msgdefs import message_class
 
 CODE_NAMES = {v: k for k, v in vars(PlanningErrorCode).items() if k.isupper() and isinstance(v, int)}
-
-
-def message_class(type_name: str) -> type:
-    """'pkg/msg/Name' -> the generated Python class."""
-    pkg, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 def qos_from_recording(qos: dict) -> QoSProfile:
@@ -130,38 +124,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
         rclpy.shutdown()
 
 
-def cmd_report(args: argparse.Namespace) -> int:
-    from .report import report
-
-    try:
-        written = report([Path(b) for b in args.bags], Path(args.out))
-    except BagError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    for bag, files in written.items():
-        print(f"{bag}: {len(files)} figures in {Path(args.out) / bag}")
-    return 0
-
-
-def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..planner import Planner
-    from .studies import sweep
-
-    results = sweep(Planner(), Path(args.out), Path(args.bag_dir))
-    print(json.dumps([vars(r) for r in results], indent=1) if args.json else
-          f"figures: {Path(args.out) / 'energy_vs_weight.png'}, {Path(args.out) / 'zmp_per_weight.png'}")
-    return 0 if any(r.success for r in results) else 1
-
-
-def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .studies import reproduce, rewrite_results
-
-    path = (rewrite_results(Path(args.out)) if args.reuse
-            else reproduce(Path(args.out), Path(args.bag_dir), args.random_guesses))
-    print(f"wrote {path}")
-    return 0
-
-
 def add_commands(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("call", help="call a running biped_planner_node's ~/plan_gait service")
     c.add_argument("--gait", required=True)
@@ -184,18 +146,3 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--discovery-wait", type=float, default=1.0, help="s before the first message")
     r.add_argument("--linger", type=float, default=1.0, help="s to keep publishing latched topics after the end")
     r.set_defaults(func=cmd_replay)
-    rep = sub.add_parser("report", help="draw the figures of recorded plan bags (no re-solving)")
-    rep.add_argument("bags", nargs="+")
-    rep.add_argument("--out", required=True)
-    rep.set_defaults(func=cmd_report)
-    sw = sub.add_parser("sweep", help="both gaits for w in {0, 0.25, 0.5, 0.75, 1}: bags and figs. 12-13")
-    sw.add_argument("--out", default="sweep")
-    sw.add_argument("--bag-dir", default="bags")
-    sw.add_argument("--json", action="store_true")
-    sw.set_defaults(func=cmd_sweep)
-    rp = sub.add_parser("reproduce", help="the paper's study: both gaits, random guesses, sweep, results.md")
-    rp.add_argument("--out", default="docs")
-    rp.add_argument("--bag-dir", default="bags")
-    rp.add_argument("--random-guesses", type=int, default=10)
-    rp.add_argument("--reuse", action="store_true", help="rewrite results.md from results.json and its bags")
-    rp.set_defaults(func=cmd_reproduce)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import re
 import sys
@@ -100,3 +101,9 @@ def type_hash(type_name: str) -> str:
         if entry.get("type_name") == f"{pkg}/{kind}/{name}":
             return str(entry.get("hash_string", ""))
     return ""
+
+
+def message_class(type_name: str) -> type:
+    """'pkg/msg/Name' -> the generated Python class."""
+    pkg, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)

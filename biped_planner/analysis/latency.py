@@ -12,7 +12,7 @@ from biped_planner_interfaces.srv import PlanGait
 from rclpy.executors import MultiThreadedExecutor
 
 from ..config import load_planner
-from .node import PlannerNode
+from ..ros.node import PlannerNode
 
 
 def measure_node_overhead(calls: int = 5, gait: str = "two_phase", record_bags: bool = True,

@@ -15,8 +15,8 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 
 from ..config import load_robot  # noqa: E402
 from ..model import POINT_NAMES, BipedModel  # noqa: E402
-from .bag import BagError, read_bag  # noqa: E402
-from .cli_ros import message_class  # noqa: E402
+from ..ros.bag import BagError, read_bag  # noqa: E402
+from ..ros.msgdefs import message_class  # noqa: E402
 
 JOINT_LABELS = ("hip", "knee", "ankle")
 LEG_COLORS = {"left": "tab:blue", "right": "tab:red"}

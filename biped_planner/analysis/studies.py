@@ -9,15 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bench import machine_info
 from ..config import load_robot
 from ..errors import PlannerError
 from ..model import BipedModel
 from ..planner import Planner
 from ..request import PlanRequest
+from ..ros import conversions
+from ..ros.recording import record_plan
 from ..urdf import DEFAULT_JOINT_NAMES
-from . import conversions
-from .recording import record_plan
+from .bench import machine_info
 from .report import fig_zmp, load_bag, plt, report_bag
 
 WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)

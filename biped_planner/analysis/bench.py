@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .config import load_planner
-from .errors import PlannerError
-from .gaits import GAIT_TYPES
-from .planner import Planner
-from .request import PlanRequest, validate_request
+from ..config import load_planner
+from ..errors import PlannerError
+from ..gaits import GAIT_TYPES
+from ..planner import Planner
+from ..request import PlanRequest, validate_request
 
 
 @dataclass
@@ -215,7 +215,7 @@ def main_bench(args) -> int:
                       baseline_time_limit_s=args.baseline_time_limit, intervals_per_phase=args.intervals)
     gaits = tuple(args.gait) if args.gait else GAIT_TYPES
     if args.node_latency:
-        from .ros.latency import measure_node_overhead
+        from .latency import measure_node_overhead
 
         print(json.dumps([measure_node_overhead(args.node_latency, g, rec) for g in ("two_phase",)
                           for rec in (False, True)], indent=1))

@@ -1,0 +1,71 @@
+"""`biped-planner report | sweep | reproduce | bench`: offline tools (bags, studies, the benchmark)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from ..ros.bag import BagError
+    from .report import report
+
+    try:
+        written = report([Path(b) for b in args.bags], Path(args.out))
+    except BagError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for bag, files in written.items():
+        print(f"{bag}: {len(files)} figures in {Path(args.out) / bag}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from ..planner import Planner
+    from .studies import sweep
+
+    results = sweep(Planner(), Path(args.out), Path(args.bag_dir))
+    print(json.dumps([vars(r) for r in results], indent=1) if args.json else
+          f"figures: {Path(args.out) / 'energy_vs_weight.png'}, {Path(args.out) / 'zmp_per_weight.png'}")
+    return 0 if any(r.success for r in results) else 1
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .studies import reproduce, rewrite_results
+
+    path = (rewrite_results(Path(args.out)) if args.reuse
+            else reproduce(Path(args.out), Path(args.bag_dir), args.random_guesses))
+    print(f"wrote {path}")
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register the offline tools' sub-commands."""
+    rep = sub.add_parser("report", help="draw the figures of recorded plan bags (no re-solving)")
+    rep.add_argument("bags", nargs="+")
+    rep.add_argument("--out", required=True)
+    rep.set_defaults(func=cmd_report)
+    sw = sub.add_parser("sweep", help="both gaits for w in {0, 0.25, 0.5, 0.75, 1}: bags and figs. 12-13")
+    sw.add_argument("--out", default="sweep")
+    sw.add_argument("--bag-dir", default="bags")
+    sw.add_argument("--json", action="store_true")
+    sw.set_defaults(func=cmd_sweep)
+    rp = sub.add_parser("reproduce", help="the paper's study: both gaits, random guesses, sweep, results.md")
+    rp.add_argument("--out", default="docs")
+    rp.add_argument("--bag-dir", default="bags")
+    rp.add_argument("--random-guesses", type=int, default=10)
+    rp.add_argument("--reuse", action="store_true", help="rewrite results.md from results.json and its bags")
+    rp.set_defaults(func=cmd_reproduce)
+    b = sub.add_parser("bench", help="benchmark: NLP size, build, default/random/warm-start solves, baseline")
+    b.add_argument("--json", default=None, help="also write the JSON report here")
+    b.add_argument("--markdown", default=None, help="also write a Markdown table here (docs/benchmark.md)")
+    b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--random-guesses", type=int, default=10)
+    b.add_argument("--baseline-time-limit", type=float, default=300.0, help="s")
+    b.add_argument("--intervals", type=int, default=None, help="collocation intervals per phase (tiny runs)")
+    b.add_argument("--gait", action="append", choices=("two_phase", "three_phase"))
+    b.add_argument("--node-latency", type=int, default=0, metavar="N",
+                   help="only measure what the node adds to a solve, over N calls (needs rclpy)")
+    b.set_defaults(func=lambda a: __import__("biped_planner.analysis.bench", fromlist=["main_bench"]).main_bench(a))
