@@ -116,6 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
         analysis_cli.add_commands(sub)
     except ImportError:  # rclpy or the interface package not installed: core commands only
         pass
+    try:
+        from .sim import cli as sim_cli
+    except ImportError:  # mujoco not installed: no simulation commands
+        sim_cli = None
+    if sim_cli is not None:
+        sim_cli.add_commands(sub)
     return parser
 
 
