@@ -6,6 +6,7 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(trajectory_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/PlanningErrorCode.msg"
@@ -13,7 +14,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/GaitMetrics.msg"
   "msg/ResolvedPlanRequest.msg"
   "srv/PlanGait.srv"
-  DEPENDENCIES builtin_interfaces std_msgs trajectory_msgs
+  "action/PlanGait.action"
+  DEPENDENCIES builtin_interfaces std_msgs trajectory_msgs action_msgs
 )
 
 # Built from the PyPI wheels of ROS 2 Jazzy, the dependencies' imported targets point at the wheel

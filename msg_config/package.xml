@@ -3,7 +3,7 @@
 <package format="3">
   <name>biped_planner_interfaces</name>
   <version>0.1.0</version>
-  <description>Service and messages of biped_planner: PlanGait, ZmpTrajectory, GaitMetrics, PlanningErrorCode.</description>
+  <description>Action, service and messages of biped_planner: PlanGait (action and service), ZmpTrajectory, GaitMetrics, PlanningErrorCode, ResolvedPlanRequest.</description>
   <maintainer email="dev@biped-planner.invalid">biped_planner developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -12,6 +12,7 @@
   <depend>builtin_interfaces</depend>
   <depend>std_msgs</depend>
   <depend>trajectory_msgs</depend>
+  <depend>action_msgs</depend>
   <exec_depend>rosidl_default_runtime</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>
 

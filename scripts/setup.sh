@@ -31,9 +31,10 @@ if [ "$(cat "$VENV/.deps_stamp" 2>/dev/null)" != "$deps_stamp" ]; then
   echo "$deps_stamp" > "$VENV/.deps_stamp"
 fi
 
-iface_stamp=$(stamp msg_config/CMakeLists.txt msg_config/package.xml msg_config/msg/*.msg msg_config/srv/*.srv)
+iface_stamp=$(stamp msg_config/CMakeLists.txt msg_config/package.xml msg_config/msg/*.msg msg_config/srv/*.srv \
+  msg_config/action/*.action)
 if [ "$(cat "$VENV/.iface_stamp" 2>/dev/null)" != "$iface_stamp" ] \
-   || ! "$PY" -c 'import biped_planner_interfaces.srv' 2>/dev/null; then
+   || ! "$PY" -c 'import biped_planner_interfaces.action' 2>/dev/null; then
   echo "[setup] building biped_planner_interfaces (rosidl) into the venv"
   build=$ROOT/build/biped_planner_interfaces
   rm -rf "$build" && mkdir -p "$build"
@@ -43,7 +44,7 @@ if [ "$(cat "$VENV/.iface_stamp" 2>/dev/null)" != "$iface_stamp" ] \
          -DBIPED_FIX_WHEEL_INCLUDES=ON -DBUILD_TESTING=OFF > cmake.log 2>&1 \
     && make -j"$(nproc)" > make.log 2>&1 && make install > install.log 2>&1) \
     || { echo "[setup] interface build failed; logs in $build" >&2; tail -30 "$build"/*.log >&2; exit 1; }
-  "$PY" -c 'import biped_planner_interfaces.srv'
+  "$PY" -c 'import biped_planner_interfaces.srv, biped_planner_interfaces.action'
   echo "$iface_stamp" > "$VENV/.iface_stamp"
 fi
 

@@ -13,6 +13,16 @@ float64[] left_foot_force_x
 float64[] left_foot_force_z
 float64[] right_foot_force_x
 float64[] right_foot_force_z
+# Ground reaction at each contact point (heel and toe of each foot), per sample (N), zero off contact:
+# the centre of pressure of every phase follows from these and the points' x positions.
+float64[] left_heel_force_x
+float64[] left_heel_force_z
+float64[] left_toe_force_x
+float64[] left_toe_force_z
+float64[] right_heel_force_x
+float64[] right_heel_force_z
+float64[] right_toe_force_x
+float64[] right_toe_force_z
 float64 friction_coefficient    # mu of the friction cones the plan respects
 float64 transition_margin       # ZMP margin at the DSP -> SSP switch (m), negative outside
 float64 min_margin              # smallest ZMP margin over the step (m)
