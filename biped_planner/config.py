@@ -114,6 +114,35 @@ class SolverOptions:
 
 
 @dataclass(frozen=True)
+class MeshRefinement:
+    """How the mesh is refined after a solve (planner.yaml, mesh_refinement)."""
+
+    max_rounds: int = 4
+    count_factors: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0)
+    error_order: float = 3.0
+    target_fraction: float = 0.3
+    max_interval_growth: float = 2.0
+
+
+@dataclass(frozen=True)
+class VerificationThresholds:
+    """The verification gate (planner.yaml, verification): limits every answered plan meets, dense grid."""
+
+    dense_samples_per_interval: int = 10
+    dense_max_spacing_s: float = 0.001
+    dynamics_residual_rel: float = 1e-3
+    force_tolerance_body_weights: float = 1e-3
+    distance_tolerance_m: float = 1e-4
+    joint_position_tolerance_rad: float = 1e-3
+    joint_velocity_tolerance_rad_s: float = 1e-2
+    effort_tolerance_n_m: float = 0.1
+    zmp_outside_support_m: float = 1e-3
+    contact_drift_m: float = 1e-4
+    periodicity: float = 1e-6
+    collocation_violation: float = 1e-6
+
+
+@dataclass(frozen=True)
 class PlannerParams:
     """Table 2 of the paper plus the project's documented readings (paper-notes.md)."""
 
@@ -139,6 +168,12 @@ class PlannerParams:
     paper_step_length_m: float
     paper_speed_m_s: float
     solver: SolverOptions = field(default_factory=SolverOptions)
+    mesh: MeshRefinement = field(default_factory=MeshRefinement)
+    verification: VerificationThresholds = field(default_factory=VerificationThresholds)
+
+    def interval_counts(self) -> tuple[int, ...]:
+        """The ladder of interval counts a phase may take (count_factors x intervals_per_phase)."""
+        return tuple(sorted({max(2, int(round(f * self.intervals_per_phase))) for f in self.mesh.count_factors}))
 
     def with_overrides(self, **changes: Any) -> PlannerParams:
         """A copy with some fields replaced (validated again)."""
@@ -201,9 +236,25 @@ def _validate_planner(p: PlannerParams) -> None:
         raise ConfigError("objective.weight must lie in [0, 1]")
     if not 0.0 <= p.zmp_transition_fraction <= 1.0:
         raise ConfigError("zmp_reference.transition_fraction must lie in [0, 1]")
+    m = p.mesh
+    if m.max_rounds < 0 or not m.count_factors or min(m.count_factors) < 1.0:
+        raise ConfigError("mesh_refinement: max_rounds >= 0 and count_factors >= 1 required")
+    if not (m.error_order > 0 and 0 < m.target_fraction <= 1 and m.max_interval_growth > 1):
+        raise ConfigError("mesh_refinement: error_order > 0, target_fraction in (0, 1], max_interval_growth > 1")
+    if p.verification.dense_samples_per_interval < 2:
+        raise ConfigError("verification.dense_samples_per_interval must be at least 2")
+    for name, value in vars(p.verification).items():
+        _positive(f"verification.{name}", value)
     for name in ("k_zmp", "tanh_alpha_m", "friction_coefficient", "angular_rate_bound_rad_s",
                  "angular_acceleration_bound_rad_s2", "contact_force_bound_body_weights"):
         _positive(name, getattr(p, name))
+
+
+def _mesh_refinement(d: dict[str, Any]) -> MeshRefinement:
+    d = dict(d)
+    if "count_factors" in d:
+        d["count_factors"] = tuple(float(f) for f in d["count_factors"])
+    return MeshRefinement(**d)
 
 
 def load_planner(path: str | Path | None = None) -> PlannerParams:
@@ -237,6 +288,8 @@ def load_planner(path: str | Path | None = None) -> PlannerParams:
             paper_step_length_m=float(d["paper_case"]["step_length_m"]),
             paper_speed_m_s=float(d["paper_case"]["speed_m_s"]),
             solver=SolverOptions(**s),
+            mesh=_mesh_refinement(d.get("mesh_refinement", {})),
+            verification=VerificationThresholds(**d.get("verification", {})),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: invalid planner parameters: {exc!r}") from exc

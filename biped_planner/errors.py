@@ -52,6 +52,27 @@ class SolverTimeoutError(SolverFailedError):
 
 
 class VerificationError(PlannerError):
-    """The solver reported success but the solution fails the physics checks on the dense resampling."""
+    """The solver converged but the plan fails the verification gate on the dense resampling.
+
+    `failures` names each failing check with its figure and threshold; `figures` holds every figure.
+    """
 
     code = "verification_failed"
+
+    def __init__(self, message: str, failures: tuple[str, ...] = (), figures: dict[str, float] | None = None,
+                 intervals_per_phase: tuple[int, ...] = ()) -> None:
+        super().__init__(message)
+        self.failures = failures
+        self.figures = dict(figures or {})
+        self.intervals_per_phase = intervals_per_phase
+
+
+class PlanCancelledError(PlannerError):
+    """The caller cancelled the solve (cancel event set); no plan is returned."""
+
+    code = "cancelled"
+
+    def __init__(self, iterations: int, elapsed_s: float) -> None:
+        super().__init__(f"cancelled after {iterations} iterations ({elapsed_s:.2f} s)")
+        self.iterations = iterations
+        self.elapsed_s = elapsed_s

@@ -6,7 +6,8 @@ import casadi as ca
 import numpy as np
 
 from .request import PlanRequest
-from .transcription import GaitTranscription
+from .solution import GaitPlan
+from .transcription import GaitTranscription, Mesh
 
 # Shape of the default guess (rad, m): foot pitch at toe-off and at heel strike, hip height, swing lift.
 TOE_OFF_FOOT_ANGLE_RAD = -0.5
@@ -53,7 +54,22 @@ class GuessBuilder:
         rng = np.random.default_rng(request.seed)
         return rng.uniform(lbx, ubx)
 
-    def default(self, request: PlanRequest, lbx: np.ndarray, ubx: np.ndarray) -> np.ndarray:
+    def from_plan(self, plan: GaitPlan, request: PlanRequest, mesh: Mesh, lbx: np.ndarray,
+                  ubx: np.ndarray) -> np.ndarray:
+        """A plan of this gait resampled on `mesh` (its interpolants) and stretched to the request's period:
+        rates x s, accelerations x s^2, durations / s, with s = old period / new period."""
+        tr = self.tr
+        scale = plan.period_s / request.step_period_s
+        x0 = np.zeros(tr.layout.size)
+        for i, (ph, old) in enumerate(zip(tr.gait.phases, plan.phases)):
+            v = old.interpolate(mesh.point_fractions(i) * old.duration)
+            for name, value in (("q", v["q"]), ("qd", v["qd"] * scale), ("qdd", v["qdd"] * scale**2),
+                                ("u", v["u"]), ("lam", v["forces"] / tr.model.body_weight_n)):
+                tr.layout.put(x0, f"{ph.name}.{name}", value)
+            tr.layout.put(x0, f"{ph.name}.duration", old.duration / scale)
+        return np.clip(x0, lbx, ubx)
+
+    def default(self, request: PlanRequest, lbx: np.ndarray, ubx: np.ndarray, mesh: Mesh) -> np.ndarray:
         """A walking-like kinematic guess with forces and torques from the equations of motion."""
         tr, m = self.tr, self.tr.model
         r = m.robot
@@ -94,19 +110,19 @@ class GuessBuilder:
             return np.array([support_foot, ts, fs, np.pi / 2, fw, tw, swing_foot])
 
         t_start = {"ssp": 0.0, "dsp": groups["ssp"]}
-        for ph in tr.gait.phases:
+        for i, ph in enumerate(tr.gait.phases):
             dur = durations[ph.name]
-            t = t_start[ph.group] + np.linspace(0.0, dur, tr.n_points)
+            t = t_start[ph.group] + dur * mesh.point_fractions(i)
             t_start[ph.group] += dur
             q = np.stack([pose(ti, ph.group) for ti in t], axis=1)
             if ph.group == "ssp":
                 q[0, :] = 0.0
             qd = np.gradient(q, t, axis=1)
             qdd = np.gradient(qd, t, axis=1)
-            u = np.zeros((6, tr.n_points))
-            lam = np.zeros((len(ph.force_names), tr.n_points))
+            u = np.zeros((6, t.size))
+            lam = np.zeros((len(ph.force_names), t.size))
             split = self._force_split[ph.name]
-            for j in range(tr.n_points):
+            for j in range(t.size):
                 jac, res0 = (np.asarray(v) for v in split(q[:, j], qd[:, j], qdd[:, j]))
                 z = np.linalg.lstsq(jac, -res0.ravel(), rcond=None)[0]
                 u[:, j], lam[:, j] = z[:6], z[6:]

@@ -1,24 +1,33 @@
-"""The planning core's entry point: plan(request) -> GaitPlan. No ROS here."""
+"""The planning core's entry point: plan(request) -> GaitPlan, verified. No ROS here.
+
+A plan is answered only if it passes the verification gate (planner.yaml, verification) on the dense
+resampling of its interpolants. The first solve uses the uniform mesh of intervals_per_phase; while the
+gate fails, the mesh is refined where the dense figures say (biped_planner.mesh) and the problem is
+solved again from the previous plan resampled on the new mesh, up to mesh_refinement.max_rounds.
+"""
 
 from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
 from .config import PlannerParams, RobotParams, load_planner, load_robot
-from .errors import SolverFailedError, SolverTimeoutError
-from .gaits import GAIT_TYPES, make_gait
+from .errors import PlanCancelledError, SolverFailedError, SolverTimeoutError, VerificationError
+from .gaits import make_gait
 from .guess import GuessBuilder
+from .mesh import refine
 from .model import BipedModel
 from .request import PlanRequest, validate_request
 from .solution import GaitPlan, PhaseTrajectory, SolverStats, compute_metrics, verify
-from .transcription import GaitTranscription
+from .transcription import GaitTranscription, Mesh
 
 SUCCESS_STATUSES = ("Solve_Succeeded",)
+TIMEOUT_STATUSES = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
 # IPOPT warm start from a neighbouring solution (time-scaled to the new period): keep the point and the
 # multipliers, start with a small barrier. Two-phase neighbours (+-5/10 %): mu_init 1e-6 median 3.1 s,
 # 1e-4 1.7 s (fewest iterations), 1e-2 1.65 s.
@@ -27,22 +36,124 @@ WARM_START_OPTIONS = {
     "ipopt.warm_start_bound_frac": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
     "ipopt.warm_start_slack_bound_frac": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
 }
-TIMEOUT_STATUSES = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
+# A refinement round starts from the previous plan resampled on the new mesh (primal point only): a small
+# barrier and bound push keep IPOPT near that point instead of re-centering it.
+RESUME_OPTIONS = {"ipopt.mu_init": 1e-6, "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6}
+PROGRESS_PERIOD_S = 0.1  # progress callbacks at most 10 Hz
+
+
+@dataclass(frozen=True)
+class SolveProgress:
+    """One IPOPT iteration as reported to a progress callback (infeasibilities of the scaled NLP)."""
+
+    iteration: int  # within the current refinement round
+    objective: float
+    primal_infeasibility: float  # largest violation of a constraint or bound
+    dual_infeasibility: float  # largest |gradient of the Lagrangian|
+    refinement_round: int  # 0 = the first mesh
+    intervals_per_phase: tuple[int, ...]
+    elapsed_s: float  # since plan() started
+
+
+class _IterationHook(ca.Callback):
+    """IPOPT's intermediate callback: reports progress, stops on cancel or at the overall deadline."""
+
+    def __init__(self, name: str, nx: int, ng: int, np_: int) -> None:
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.np_ = nx, ng, np_
+        self.handler: Callable[[dict], bool] | None = None
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "stop"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        n = ca.nlpsol_out(i)
+        sizes = {"f": 1, "x": self.nx, "lam_x": self.nx, "g": self.ng, "lam_g": self.ng, "lam_p": self.np_}
+        return ca.Sparsity.dense(sizes[n]) if n in sizes else ca.Sparsity(0, 0)
+
+    def eval(self, arg: list) -> list:
+        stop = self.handler(dict(zip([ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())], arg))) \
+            if self.handler else False
+        return [1 if stop else 0]
 
 
 @dataclass
 class _GaitSolver:
+    """One NLP (gait x interval counts) and its solvers, built once per process."""
+
     transcription: GaitTranscription
     solver: ca.Function
     guesses: GuessBuilder
     constraint_fn: ca.Function
     build_time_s: float
     options: dict
-    warm_solver: ca.Function | None = None
+    hook: _IterationHook
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    warm_solver: ca.Function | None = None  # built on first use (warm start with multipliers)
+    resume_solver: ca.Function | None = None  # built on first use (refinement rounds)
+
+    def variant(self, kind: str) -> ca.Function:
+        """The solver for a kind of start: 'cold', 'warm' (point + multipliers) or 'resume' (point only)."""
+        if kind == "cold":
+            return self.solver
+        attr, extra = {"warm": ("warm_solver", WARM_START_OPTIONS), "resume": ("resume_solver", RESUME_OPTIONS)}[kind]
+        if getattr(self, attr) is None:
+            name = f"{kind}_{self.transcription.gait.name}_{'_'.join(map(str, self.transcription.counts))}"
+            setattr(self, attr, ca.nlpsol(name, "ipopt", self.transcription.nlp, {**self.options, **extra}))
+        return getattr(self, attr)
+
+
+class _Run:
+    """Book-keeping of one plan() call across refinement rounds: progress, cancel, deadline."""
+
+    def __init__(self, progress: Callable[[SolveProgress], None] | None, cancel: threading.Event | None,
+                 deadline_s: float) -> None:
+        self.progress, self.cancel, self.deadline_s = progress, cancel, deadline_s
+        self.t0 = time.perf_counter()
+        self.round, self.counts, self.iteration = 0, (), 0
+        self.last_report = -np.inf
+        self.cancelled = self.timed_out = False
+        self.lbg = self.ubg = self.lbx = self.ubx = self.p = None
+        self.grad: ca.Function | None = None
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def on_iteration(self, values: dict) -> bool:
+        """Called by IPOPT each iteration; True stops the solve."""
+        self.iteration += 1
+        if self.cancel is not None and self.cancel.is_set():
+            self.cancelled = True
+            return True
+        if self.elapsed() > self.deadline_s:
+            self.timed_out = True
+            return True
+        now = self.elapsed()
+        if self.progress is not None and now - self.last_report >= PROGRESS_PERIOD_S:
+            self.last_report = now
+            x = np.asarray(values["x"]).ravel()
+            g = np.asarray(values["g"]).ravel()
+            primal = float(max(np.max(np.maximum(self.lbg - g, 0) + np.maximum(g - self.ubg, 0), initial=0.0),
+                               np.max(np.maximum(self.lbx - x, 0) + np.maximum(x - self.ubx, 0), initial=0.0)))
+            grad = np.asarray(self.grad(x, self.p, 1.0, values["lam_g"])[2]).ravel()
+            dual = float(np.max(np.abs(grad + np.asarray(values["lam_x"]).ravel()), initial=0.0))
+            self.progress(SolveProgress(self.iteration, float(values["f"]), primal, dual, self.round, self.counts,
+                                        now))
+        return False
 
 
 class Planner:
-    """Holds the model and one NLP per gait, built on first use and kept for the process's lifetime."""
+    """Holds the model and the NLPs (per gait and interval counts), built on first use and kept."""
 
     def __init__(self, robot: RobotParams | None = None, params: PlannerParams | None = None,
                  ipopt_options: dict | None = None) -> None:
@@ -50,68 +161,132 @@ class Planner:
         self.params = params or load_planner()
         self.model = BipedModel(self.robot)
         self._ipopt_options = ipopt_options or {}
-        self._solvers: dict[str, _GaitSolver] = {}
-        self._build_locks = {g: threading.Lock() for g in GAIT_TYPES}  # one per gait: builds don't queue
+        self._solvers: dict[tuple[str, tuple[int, ...]], _GaitSolver] = {}
+        self._locks_guard = threading.Lock()
+        self._build_locks: dict[tuple[str, tuple[int, ...]], threading.Lock] = {}
 
-    def solver_for(self, gait_type: str) -> _GaitSolver:
-        """The (cached) NLP and solver of a gait."""
-        with self._build_locks[gait_type]:
-            if gait_type not in self._solvers:
+    def base_counts(self, gait_type: str) -> tuple[int, ...]:
+        """Interval counts of the first mesh: intervals_per_phase in every phase."""
+        n_phases = len(make_gait(gait_type, self.params.dsp1_fraction_bounds).phases)
+        return (self.params.intervals_per_phase,) * n_phases
+
+    @property
+    def max_wall_time_s(self) -> float:
+        """Wall-time limit of one plan() call, all refinement rounds together (s)."""
+        return float(self._ipopt_options.get("ipopt.max_wall_time", self.params.solver.max_wall_time_s))
+
+    def solver_for(self, gait_type: str, counts: tuple[int, ...] | None = None) -> _GaitSolver:
+        """The (cached) NLP and solver of a gait on a mesh of the given interval counts (default: first mesh)."""
+        counts = tuple(counts or self.base_counts(gait_type))
+        key = (gait_type, counts)
+        with self._locks_guard:
+            lock = self._build_locks.setdefault(key, threading.Lock())
+        with lock:  # one per NLP: builds of different NLPs don't queue
+            if key not in self._solvers:
                 t0 = time.perf_counter()
                 tr = GaitTranscription(self.model, make_gait(gait_type, self.params.dsp1_fraction_bounds),
-                                       self.params)
+                                       self.params, counts)
                 s = self.params.solver
+                hook = _IterationHook(f"progress_{gait_type}_{'_'.join(map(str, counts))}", tr.layout.size,
+                                      int(tr.g.numel()), int(tr.p.numel()))
                 opts = {
                     "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
                     "ipopt.max_iter": s.max_iter, "ipopt.tol": s.tol, "ipopt.constr_viol_tol": s.constr_viol_tol,
                     "ipopt.acceptable_tol": s.acceptable_tol, "ipopt.max_wall_time": s.max_wall_time_s,
-                    "ipopt.linear_solver": s.linear_solver,
+                    "ipopt.linear_solver": s.linear_solver, "iteration_callback": hook,
                 }
                 opts.update(self._ipopt_options)
-                solver = ca.nlpsol(f"plan_{gait_type}", "ipopt", tr.nlp, opts)
+                solver = ca.nlpsol(f"plan_{gait_type}_{'_'.join(map(str, counts))}", "ipopt", tr.nlp, opts)
                 constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
-                self._solvers[gait_type] = _GaitSolver(tr, solver, GuessBuilder(tr), constraint_fn,
-                                                       time.perf_counter() - t0, opts)
-            return self._solvers[gait_type]
+                self._solvers[key] = _GaitSolver(tr, solver, GuessBuilder(tr), constraint_fn,
+                                                 time.perf_counter() - t0, opts, hook)
+            return self._solvers[key]
 
-    def warm_up(self, gait_types: tuple[str, ...] = GAIT_TYPES) -> None:
-        """Build the NLPs ahead of the first request."""
+    def warm_up(self, gait_types: tuple[str, ...] = ("two_phase", "three_phase")) -> None:
+        """Build the first-mesh NLPs ahead of the first request."""
         for g in gait_types:
             self.solver_for(g)
 
     def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None,
-             solver_options: dict | None = None) -> GaitPlan:
-        """Validate, solve and verify one periodic step. Raises a PlannerError subclass on failure.
+             solver_options: dict | None = None, progress: Callable[[SolveProgress], None] | None = None,
+             cancel: threading.Event | None = None, refine_mesh: bool = True) -> GaitPlan:
+        """Validate, solve, verify (refining the mesh as needed) one periodic step.
 
-        warm_start: a converged plan of the same gait (a neighbouring request) to start from, with its
-        multipliers. solver_options: extra IPOPT options for this call (builds a one-off solver).
+        Raises a PlannerError subclass: InvalidRequestError / UnreachableRequestError before any solve,
+        SolverFailedError / SolverTimeoutError, PlanCancelledError (cancel set: within one iteration),
+        VerificationError (the gate still fails after refinement; nothing is returned).
+        warm_start: a converged plan of the same gait (a neighbouring request) to start from, on its mesh,
+        with its multipliers. solver_options: extra IPOPT options (builds a one-off solver; no refinement
+        solver variants). progress: called from the solving thread at most every 0.1 s.
         """
         request = validate_request(request, self.params)
-        gs = self.solver_for(request.gait_type)
+        run = _Run(progress, cancel, self.max_wall_time_s)
+        if warm_start is not None and (warm_start.gait.name != request.gait_type or warm_start.raw_solution is None):
+            raise ValueError("warm_start must be a plan of the same gait")
+        mesh = warm_start.mesh if warm_start is not None else Mesh.uniform(self.base_counts(request.gait_type))
+        previous: GaitPlan | None = None
+        stats: list[SolverStats] = []
+        max_rounds = self.params.mesh.max_rounds if refine_mesh else 0
+        for round_index in range(max_rounds + 1):
+            run.round, run.counts = round_index, mesh.counts
+            gs = self.solver_for(request.gait_type, mesh.counts)
+            tr = gs.transcription
+            lbx, ubx = tr.bounds(request)
+            p = tr.nlp_parameters(request, mesh)
+            extra: dict = {}
+            if previous is not None:
+                kind, x0 = "resume", gs.guesses.from_plan(previous, request, mesh, lbx, ubx)
+            elif warm_start is not None:
+                kind = "warm"
+                x0 = np.clip(self._time_scaled(tr, warm_start, request), lbx, ubx)
+                extra = {"lam_x0": warm_start.raw_multipliers["lam_x"], "lam_g0": warm_start.raw_multipliers["lam_g"]}
+            else:
+                kind = "cold"
+                x0 = (gs.guesses.random(request, lbx, ubx) if request.guess == "random"
+                      else gs.guesses.default(request, lbx, ubx, mesh))
+            solver = (ca.nlpsol("plan_custom", "ipopt", tr.nlp, {**gs.options, **solver_options})
+                      if solver_options else gs.variant(kind))
+            plan = self._solve(gs, solver, run, request, mesh, x0, lbx, ubx, p, extra)
+            stats.append(plan.solver)
+            plan.solver = _combined(stats)
+            check = verify(plan, tr.path_functions, p[: len(tr.param_vector(request))],
+                           plan.verification["max_constraint_violation"], self.params.verification)
+            plan.verification, plan.verification_failures = check.figures, check.failures
+            if check.passed:
+                plan.metrics = compute_metrics(plan, self.params.verification)
+                return plan
+            next_mesh = refine(mesh, check.interval_errors, self.params.interval_counts(), self.params.mesh)
+            if next_mesh is None or round_index == max_rounds:
+                break
+            previous, mesh = plan, next_mesh
+        raise VerificationError(
+            f"{request.gait_type}: the plan fails the verification gate after {len(stats)} mesh(es) "
+            f"(intervals per phase {mesh.counts}): " + "; ".join(check.failures),
+            check.failures, check.figures, mesh.counts)
+
+    def _solve(self, gs: _GaitSolver, solver: ca.Function, run: _Run, request: PlanRequest, mesh: Mesh,
+               x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, p: np.ndarray, extra: dict) -> GaitPlan:
+        """One IPOPT solve on one mesh -> an unverified GaitPlan (raises on failure, cancel, timeout)."""
         tr = gs.transcription
-        lbx, ubx = tr.bounds(request)
-        p = np.array(tr.param_vector(request))
-        solver, extra = gs.solver, {}
-        if warm_start is not None:
-            if warm_start.gait.name != request.gait_type or warm_start.raw_solution is None:
-                raise ValueError("warm_start must be a plan of the same gait")
-            x0 = np.clip(self._time_scaled(tr, warm_start, request), lbx, ubx)
-            extra = {"lam_x0": warm_start.raw_multipliers["lam_x"], "lam_g0": warm_start.raw_multipliers["lam_g"]}
-            if gs.warm_solver is None:
-                gs.warm_solver = ca.nlpsol(f"warm_{request.gait_type}", "ipopt", tr.nlp,
-                                           {**gs.options, **WARM_START_OPTIONS})
-            solver = gs.warm_solver
-        else:
-            x0 = (gs.guesses.random(request, lbx, ubx) if request.guess == "random"
-                  else gs.guesses.default(request, lbx, ubx))
-        if solver_options:
-            solver = ca.nlpsol("plan_custom", "ipopt", tr.nlp, {**gs.options, **solver_options})
-        t0 = time.perf_counter()
-        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg, p=p, **extra)
-        solve_time = time.perf_counter() - t0
-        stats = solver.stats()
+        run.lbg, run.ubg, run.lbx, run.ubx, run.p, run.iteration = tr.lbg, tr.ubg, lbx, ubx, p, 0
+        if run.progress is not None:
+            run.grad = gs.solver.get_function("nlp_grad")  # for the dual infeasibility
+        with gs.lock:
+            gs.hook.handler = run.on_iteration
+            t0 = time.perf_counter()
+            try:
+                sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg, p=p, **extra)
+            finally:
+                gs.hook.handler = None
+            solve_time = time.perf_counter() - t0
+            stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))
         iterations = int(stats.get("iter_count", -1))
+        if run.cancelled:
+            raise PlanCancelledError(iterations, run.elapsed())
+        if run.timed_out:
+            raise SolverTimeoutError("Maximum_WallTime_Exceeded", iterations, run.elapsed(),
+                                     f"all refinement rounds together exceed {run.deadline_s:g} s")
         if status not in SUCCESS_STATUSES:
             err = SolverTimeoutError if status in TIMEOUT_STATUSES else SolverFailedError
             raise err(status, iterations, solve_time)
@@ -119,16 +294,14 @@ class Planner:
         g = np.asarray(gs.constraint_fn(x, p)).ravel()
         violation = float(np.max(np.maximum(tr.lbg - g, 0) + np.maximum(g - tr.ubg, 0), initial=0.0))
         violation = max(violation, float(np.max(np.maximum(lbx - x, 0) + np.maximum(x - ubx, 0))))
-        plan = GaitPlan(
-            gait=tr.gait, request=request, phases=self._phases(tr, x, request), model=self.model,
+        return GaitPlan(
+            gait=tr.gait, request=request, phases=self._phases(tr, x, request, mesh), model=self.model,
             solver=SolverStats(status=status, success=True, iterations=iterations, solve_time_s=solve_time,
                                build_time_s=gs.build_time_s, n_variables=tr.layout.size,
                                n_constraints=int(tr.g.numel()), objective=float(sol["f"])),
+            verification={"max_constraint_violation": violation},
             raw_solution=x, raw_multipliers={"lam_x": np.asarray(sol["lam_x"]).ravel(),
                                              "lam_g": np.asarray(sol["lam_g"]).ravel()})
-        plan.metrics = compute_metrics(plan)
-        plan.verification = verify(plan, tr.path_functions, p, violation)
-        return plan
 
     @staticmethod
     def _time_scaled(tr: GaitTranscription, previous: GaitPlan, request: PlanRequest) -> np.ndarray:
@@ -141,17 +314,18 @@ class Planner:
                 tr.layout.put(x, block, tr.layout.get(x, block) * factor)
         return x
 
-    def _phases(self, tr: GaitTranscription, x: np.ndarray, request: PlanRequest) -> list[PhaseTrajectory]:
+    def _phases(self, tr: GaitTranscription, x: np.ndarray, request: PlanRequest,
+                mesh: Mesh) -> list[PhaseTrajectory]:
         m = self.model
         groups = {k: float(v) for k, v in tr.group_durations(np.array(tr.param_vector(request))).items()}
         anchors = {k: (float(a), float(b)) for k, (a, b) in tr.zmp_reference_anchors(request.step_length_m).items()}
         out, t, elapsed, swapped = [], 0.0, {"ssp": 0.0, "dsp": 0.0}, False
-        for ph in tr.gait.phases:
+        for ph, fractions in zip(tr.gait.phases, mesh.fractions):
             get = lambda name, ph=ph: tr.layout.get(x, f"{ph.name}.{name}")  # noqa: E731
             swapped = swapped or ph.starts_with_reset
             dur = float(get("duration")[0, 0])
             out.append(PhaseTrajectory(
-                phase=ph, t_start=t, duration=dur, swapped=swapped,
+                phase=ph, t_start=t, duration=dur, fractions=np.asarray(fractions, float), swapped=swapped,
                 frame_offset_x=request.step_length_m if swapped else 0.0,
                 q=get("q"), qd=get("qd"), qdd=get("qdd"), u=get("u"), forces=get("lam") * m.body_weight_n,
                 group_offset=elapsed[ph.group], group_duration=groups[ph.group],
@@ -159,6 +333,16 @@ class Planner:
             t += dur
             elapsed[ph.group] += dur
         return out
+
+
+def _combined(rounds: list[SolverStats]) -> SolverStats:
+    """Solver figures of a plan over its refinement rounds: the last round's status, size and objective,
+    iterations and solve time summed, build time of the NLPs used."""
+    last = rounds[-1]
+    return SolverStats(status=last.status, success=last.success, iterations=sum(r.iterations for r in rounds),
+                       solve_time_s=sum(r.solve_time_s for r in rounds), build_time_s=last.build_time_s,
+                       n_variables=last.n_variables, n_constraints=last.n_constraints, objective=last.objective,
+                       rounds=len(rounds), round_iterations=tuple(r.iterations for r in rounds))
 
 
 _default_planner: Planner | None = None

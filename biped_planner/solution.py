@@ -13,9 +13,11 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .config import VerificationThresholds
 from .gaits import Gait, Phase, relabel_point
 from .model import JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES, RELABEL, BipedModel
 from .stability import signed_margin, transition_margin
+from .transcription import Mesh
 
 # Output joints, per physical leg, hip -> ankle: indices into the model's joint vector
 # (support_ankle, support_knee, support_hip, swing_hip, swing_knee, swing_ankle).
@@ -23,7 +25,7 @@ LEG_JOINT_NAMES = ("a_hip", "a_knee", "a_ankle", "b_hip", "b_knee", "b_ankle")
 _MODEL_TO_LEG = np.array([2, 1, 0, 3, 4, 5])
 FOOT_FORCE_NAMES = ("a_heel_fx", "a_heel_fy", "a_toe_fx", "a_toe_fy",
                     "b_heel_fx", "b_heel_fy", "b_toe_fx", "b_toe_fy")
-DENSE_FACTOR = 10  # verification samples per collocation interval
+DEFAULT_THRESHOLDS = VerificationThresholds()
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,7 @@ class PhaseTrajectory:
     phase: Phase
     t_start: float
     duration: float
+    fractions: np.ndarray  # each interval's fraction of the phase duration (the mesh; sums to 1)
     swapped: bool  # True after the heel-strike leg swap: model 'support' is physical leg b
     frame_offset_x: float  # add to phase-frame x to get step-frame x (m)
     q: np.ndarray
@@ -55,14 +58,25 @@ class PhaseTrajectory:
 
     @property
     def n_intervals(self) -> int:
-        return (self.q.shape[1] - 1) // 2
+        return len(self.fractions)
+
+    @property
+    def knots(self) -> np.ndarray:
+        """Interval ends in phase time (s), N + 1 values from 0 to the duration."""
+        knots = np.concatenate([[0.0], np.cumsum(self.fractions)]) * self.duration
+        knots[-1] = self.duration
+        return knots
+
+    def interval_of(self, t_local: np.ndarray) -> np.ndarray:
+        """Index of the interval holding each phase time (the last interval holds the phase end)."""
+        return np.clip(np.searchsorted(self.knots, t_local, side="right") - 1, 0, self.n_intervals - 1)
 
     def interpolate(self, t_local: np.ndarray) -> dict[str, np.ndarray]:
         """Hermite-Simpson interpolants at phase times t_local (s): q, qd cubic; qdd, u, forces quadratic."""
-        n = self.n_intervals
-        h = self.duration / n
-        k = np.clip(np.floor(t_local / h).astype(int), 0, n - 1)
-        s = np.clip(t_local / h - k, 0.0, 1.0)
+        knots = self.knots
+        k = self.interval_of(t_local)
+        h = knots[k + 1] - knots[k]
+        s = np.clip((t_local - knots[k]) / h, 0.0, 1.0)
         i0, im, i1 = 2 * k, 2 * k + 1, 2 * k + 2
 
         def quad(a: np.ndarray) -> np.ndarray:
@@ -110,6 +124,8 @@ class SolverStats:
     n_variables: int
     n_constraints: int
     objective: float
+    rounds: int = 1  # solves on successive meshes (1 = no refinement)
+    round_iterations: tuple[int, ...] = ()
 
 
 @dataclass
@@ -125,6 +141,16 @@ class GaitPlan:
     verification: dict[str, float] = field(default_factory=dict)
     raw_solution: np.ndarray | None = field(default=None, repr=False)
     raw_multipliers: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    verification_failures: tuple[str, ...] = ()
+
+    @property
+    def mesh(self) -> Mesh:
+        """The collocation mesh the plan was solved on."""
+        return Mesh(tuple(ph.fractions for ph in self.phases))
+
+    @property
+    def intervals_per_phase(self) -> tuple[int, ...]:
+        return tuple(ph.n_intervals for ph in self.phases)
 
     @property
     def period_s(self) -> float:
@@ -207,23 +233,70 @@ class GaitPlan:
             "n_constraints": self.solver.n_constraints, "objective": self.solver.objective,
             "step_length_m": self.request.step_length_m, "speed_m_s": self.request.speed_m_s,
             "period_s": self.period_s, "weight": self.request.weight,
+            "intervals_per_phase": list(self.intervals_per_phase), "mesh_rounds": self.solver.rounds,
+            "round_iterations": list(self.solver.round_iterations), "verified": not self.verification_failures,
         }
         out.update(self.metrics)
         out.update(self.verification)
         return out
 
 
-def compute_metrics(plan: GaitPlan) -> dict[str, float]:
-    """Energy and stability figures of a plan (dense sampling, 10x the collocation grid)."""
+def _quadratic_coefficients(a: np.ndarray) -> np.ndarray:
+    """Per interval, f0 + b s + c s^2 through the knot, midpoint and knot values: (rows, N, 3)."""
+    f0, fm, f1 = a[:, 0:-1:2], a[:, 1::2], a[:, 2::2]
+    return np.stack([f0, -3 * f0 + 4 * fm - f1, 2 * f0 - 4 * fm + 2 * f1], axis=-1)
+
+
+def mechanical_work(plan: GaitPlan) -> float:
+    """Integral of sum_j |u_j * joint rate_j| dt over the step (J), exact for the interpolants.
+
+    Per interval the torque is quadratic and the joint rate cubic in s = (t - t_k) / h, so each joint's
+    power is a quintic; its roots in (0, 1) (sign changes on a 64-cell grid, refined by Newton) split the
+    interval into pieces of one sign, each integrated exactly with the antiderivative.
+    """
+    polys = []  # ascending coefficients in s of each (interval, joint) power, already times h
+    i0 = slice(0, -1, 2)
+    for ph in plan.phases:
+        h = np.diff(ph.knots)
+        u = _quadratic_coefficients(ph.u)  # (6, N, 3)
+        acc = _quadratic_coefficients(JOINT_MATRIX @ ph.qdd)  # joint accelerations (6, N, 3)
+        rate0 = (JOINT_MATRIX @ ph.qd)[:, i0]
+        rate = np.stack([rate0, h * acc[..., 0], h * acc[..., 1] / 2, h * acc[..., 2] / 3], axis=-1)
+        power = np.zeros(u.shape[:2] + (6,))
+        for a in range(3):
+            for b in range(4):
+                power[..., a + b] += u[..., a] * rate[..., b]
+        polys.append((power * h[None, :, None]).reshape(-1, 6))
+    c = np.concatenate(polys)
+    anti = np.concatenate([np.zeros((len(c), 1)), c / np.arange(1, 7)], axis=1)  # P(s), P(0) = 0
+    grid = np.linspace(0.0, 1.0, 65)
+
+    def val(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return np.sum(coeffs[:, None, :] * x[..., None] ** np.arange(coeffs.shape[1]), axis=-1)
+
+    g = np.broadcast_to(grid, (len(c), grid.size))
+    pv = val(c, g)
+    lo, hi, plo, phi = g[:, :-1], g[:, 1:], pv[:, :-1], pv[:, 1:]
+    change = plo * phi < 0
+    root = np.where(change, lo - plo * (hi - lo) / np.where(change, phi - plo, 1.0), lo)
+    deriv = c[:, 1:] * np.arange(1, 6)
+    for _ in range(4):  # Newton, kept inside the cell
+        step = val(c, root) / np.where(np.abs(val(deriv, root)) > 0, val(deriv, root), 1.0)
+        root = np.where(change, np.clip(root - step, lo, hi), lo)
+    a_lo, a_root, a_hi = val(anti, lo), val(anti, root), val(anti, hi)
+    return float(np.sum(np.abs(a_root - a_lo) + np.abs(a_hi - a_root)))
+
+
+def compute_metrics(plan: GaitPlan, thresholds: VerificationThresholds = DEFAULT_THRESHOLDS) -> dict[str, float]:
+    """Energy and stability figures of a plan (ZMP figures on the dense grid, work exact)."""
     m = plan.model
-    t = dense_times(plan)
+    t = dense_times(plan, thresholds)
     smp = plan.sample(t)
-    power = np.abs(smp.joint_torques * smp.joint_velocities).sum(axis=0)
-    work = float(np.trapezoid(power, t))
+    work = mechanical_work(plan)
     torque_sq = 0.0
     for ph in plan.phases:  # Simpson, as in the objective
         usq = (ph.u**2).sum(axis=0)
-        h = ph.duration / ph.n_intervals
+        h = np.diff(ph.knots)
         torque_sq += float(np.sum(h / 6 * (usq[0:-1:2] + 4 * usq[1::2] + usq[2::2])))
     margin = signed_margin(smp.zmp_x, smp.support_min_x, smp.support_max_x)
     # DSP -> SSP switch: end of the last DSP phase (left value) and start of the SSP (right value);
@@ -254,56 +327,148 @@ def compute_metrics(plan: GaitPlan) -> dict[str, float]:
     }
 
 
-def dense_times(plan: GaitPlan) -> np.ndarray:
-    """DENSE_FACTOR samples per collocation interval over the whole step (phase ends included)."""
-    parts = [ph.t_start + np.linspace(0.0, ph.duration, DENSE_FACTOR * ph.n_intervals + 1)
-             for ph in plan.phases]
+def phase_dense_times(ph: PhaseTrajectory, thresholds: VerificationThresholds = DEFAULT_THRESHOLDS) -> np.ndarray:
+    """Dense phase times (s): per interval at least dense_samples_per_interval cells, none longer than
+    dense_max_spacing_s; interval ends included."""
+    knots = ph.knots
+    parts = []
+    for a, b in zip(knots[:-1], knots[1:]):
+        cells = max(thresholds.dense_samples_per_interval, int(np.ceil((b - a) / thresholds.dense_max_spacing_s)))
+        parts.append(np.linspace(a, b, cells + 1)[:-1])
+    parts.append([ph.duration])
+    return np.concatenate(parts)
+
+
+def dense_times(plan: GaitPlan, thresholds: VerificationThresholds = DEFAULT_THRESHOLDS) -> np.ndarray:
+    """The dense verification grid over the whole step (s), phase ends included."""
+    parts = [ph.t_start + phase_dense_times(ph, thresholds) for ph in plan.phases]
     return np.unique(np.clip(np.concatenate(parts), 0.0, plan.period_s))
 
 
-def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray,
-           collocation_violation: float) -> dict[str, float]:
-    """Physics checks on the dense resampling (10x the collocation grid) of every phase."""
-    m = plan.model
-    worst_res, worst_scale, worst_ineq, worst_contact = 0.0, 0.0, 0.0, 0.0
-    worst_zmp_out = 0.0
-    scale_fn = m.eom_scale_terms
+# Path-inequality rows (transcription) -> the threshold that bounds their violation on the dense grid.
+INEQUALITY_TOLERANCES = {
+    "joint_limit": "joint_position_tolerance_rad", "joint_velocity_limit": "joint_velocity_tolerance_rad_s",
+    "friction_cone": "force_tolerance_body_weights", "zmp_in_support_polygon": "zmp_outside_support_m",
+    "zmp_margin": "zmp_outside_support_m", "swing_clearance": "distance_tolerance_m",
+    "above_ground": "distance_tolerance_m", "heel_approach": "distance_tolerance_m",
+    "foot_rotation_rate": "joint_velocity_tolerance_rad_s",
+}
+# Figure reported for each inequality kind (the largest violation, in the row's own unit).
+INEQUALITY_FIGURES = {
+    "joint_limit": "max_joint_position_violation_rad", "joint_velocity_limit": "max_joint_velocity_violation_rad_s",
+    "friction_cone": "max_friction_violation_body_weights", "zmp_in_support_polygon": "max_zmp_outside_support_m",
+    "zmp_margin": "max_zmp_margin_violation_m", "swing_clearance": "max_clearance_violation_m",
+    "above_ground": "max_clearance_violation_m", "heel_approach": "max_clearance_violation_m",
+    "foot_rotation_rate": "max_foot_rotation_rate_violation_rad_s",
+}
+
+
+@dataclass
+class Verification:
+    """Outcome of the verification gate: figures, failing checks, and per-interval errors for refinement.
+
+    interval_errors[i][k] is the worst local figure in interval k of phase i divided by its threshold
+    (<= 1 passes); global figures (periodicity, collocation violation) are not attributed to intervals.
+    """
+
+    figures: dict[str, float]
+    failures: tuple[str, ...]
+    interval_errors: list[np.ndarray]
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures
+
+
+def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray, collocation_violation: float,
+           thresholds: VerificationThresholds = DEFAULT_THRESHOLDS) -> Verification:
+    """The verification gate on the dense resampling of every phase's interpolants.
+
+    p: the request's NLP parameters (speed, step length, weight, clearance). Checks the equations of
+    motion (residual relative to the largest generalized-force term over the step), every path inequality
+    of the transcription, unilateral forces and the effort limit, contact drift, periodicity, and the NLP
+    constraints at the collocation points.
+    """
+    m, th = plan.model, thresholds
+    bw = m.body_weight_n
+    effort = m.robot.joint_limits.effort_n_m
+    figures = {name: 0.0 for name in set(INEQUALITY_FIGURES.values())}
+    figures.update(max_unilateral_violation_body_weights=0.0, max_effort_violation_n_m=0.0, max_contact_drift_m=0.0)
+    residuals, worst_scale, local = [], 0.0, []
     for ph in plan.phases:
         fn = path_functions[ph.phase.name]
-        t_local = np.linspace(0.0, ph.duration, DENSE_FACTOR * ph.n_intervals + 1)
-        v = ph.interpolate(t_local)
+        t_local = phase_dense_times(ph, th)
         k = t_local.size
-        t_group = ph.group_offset + t_local
-        _, ineq, _, _, _ = fn.map(k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"] / m.body_weight_n,
-                                      t_local, t_group, np.full(k, ph.group_duration),
+        v = ph.interpolate(t_local)
+        _, ineq, _, _, _ = fn.map(k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"] / bw, t_local,
+                                      ph.group_offset + t_local, np.full(k, ph.group_duration),
                                       np.repeat(np.asarray(p)[:, None], k, axis=1))
         ineq = np.asarray(ineq)
-        res = m.eom_residual(ph.phase.contacts).map(k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"])[0]
-        worst_res = max(worst_res, float(np.max(np.abs(np.asarray(res)))))
-        worst_scale = max(worst_scale, float(np.max(np.asarray(scale_fn.map(k)(v["q"], v["qd"], v["qdd"], v["u"])))))
-        names = fn.ineq_names
-        zmp_rows = [i for i, nm in enumerate(names) if nm == "zmp_in_support_polygon"]
-        worst_ineq = max(worst_ineq, float(np.max(np.maximum(-ineq, 0.0))))
-        worst_zmp_out = max(worst_zmp_out, float(np.max(np.maximum(-ineq[zmp_rows], 0.0), initial=0.0)))
-        # Contact points held where they landed (position drift between collocation points).
+        ratio = np.zeros(k)  # worst violation / tolerance at each sample
+        for row, name in enumerate(fn.ineq_names):
+            violation = np.maximum(-ineq[row], 0.0)
+            key = INEQUALITY_FIGURES[name]
+            figures[key] = max(figures[key], float(violation.max()))
+            ratio = np.maximum(ratio, violation / getattr(th, INEQUALITY_TOLERANCES[name]))
+        normal_rows = [i for i, n in enumerate(ph.phase.force_names) if n.endswith("_fy")]
+        unilateral = np.max(np.maximum(-v["forces"][normal_rows] / bw, 0.0), axis=0)
+        over_effort = np.max(np.maximum(np.abs(v["u"]) - effort, 0.0), axis=0)
+        figures["max_unilateral_violation_body_weights"] = max(figures["max_unilateral_violation_body_weights"],
+                                                               float(unilateral.max()))
+        figures["max_effort_violation_n_m"] = max(figures["max_effort_violation_n_m"], float(over_effort.max()))
+        ratio = np.maximum(ratio, np.maximum(unilateral / th.force_tolerance_body_weights,
+                                             over_effort / th.effort_tolerance_n_m))
+        # Contact points held where they are at the phase start (drift between collocation points).
         pts = np.asarray(m.points.map(k)(v["q"])).reshape(2, k, 10)
+        drift = np.zeros(k)
         for c in ph.phase.contacts:
             j = POINT_NAMES.index(c.point)
-            start = pts[:, 0, j]
-            for d, axis in (("x", 0), ("y", 1)):
+            for axis, d in enumerate("xy"):
                 if d in c.directions:
-                    worst_contact = max(worst_contact, float(np.max(np.abs(pts[axis, :, j] - start[axis]))))
+                    drift = np.maximum(drift, np.abs(pts[axis, :, j] - pts[axis, 0, j]))
+        figures["max_contact_drift_m"] = max(figures["max_contact_drift_m"], float(drift.max()))
+        ratio = np.maximum(ratio, drift / th.contact_drift_m)
+        res = np.asarray(m.eom_residual(ph.phase.contacts).map(k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"])[0])
+        residuals.append(np.max(np.abs(res), axis=0))
+        worst_scale = max(worst_scale, float(np.max(np.asarray(m.eom_scale_terms.map(k)(v["q"], v["qd"], v["qdd"],
+                                                                                         v["u"])))))
+        local.append((ph, t_local, ratio))
+    interval_errors = []
+    for (ph, t_local, ratio), res in zip(local, residuals):
+        ratio = np.maximum(ratio, res / worst_scale / th.dynamics_residual_rel)
+        idx = ph.interval_of(t_local)
+        errors = np.zeros(ph.n_intervals)
+        np.maximum.at(errors, idx, ratio)
+        # A sample on a knot belongs to both intervals it bounds.
+        on_knot = np.isin(t_local, ph.knots[1:-1])
+        np.maximum.at(errors, np.maximum(idx[on_knot] - 1, 0), ratio[on_knot])
+        interval_errors.append(errors)
     first, last = plan.phases[0], plan.phases[-1]
-    periodicity = max(float(np.max(np.abs(first.q[:, 0] - last.q[:, -1]))),
-                      float(np.max(np.abs(first.qd[:, 0] - last.qd[:, -1]))))
-    toe_off_vy = float(np.asarray(m.point_velocities(first.q[:, 0], first.qd[:, 0]))[1, POINT_NAMES.index("swing_toe")])
-    return {
-        "max_dynamics_residual": worst_res / worst_scale,
-        "max_dynamics_residual_abs": worst_res,
-        "max_constraint_violation": collocation_violation,
-        "max_path_violation_between_points": worst_ineq,
-        "max_zmp_outside_support_m": worst_zmp_out,
-        "max_contact_drift_m": worst_contact,
-        "periodicity_error": periodicity,
-        "toe_off_toe_vertical_velocity_m_s": toe_off_vy,
-    }
+    worst_res = max(float(r.max()) for r in residuals)
+    figures.update(
+        max_dynamics_residual=worst_res / worst_scale, max_dynamics_residual_abs=worst_res,
+        max_constraint_violation=collocation_violation,
+        periodicity_error=max(float(np.max(np.abs(first.q[:, 0] - last.q[:, -1]))),
+                              float(np.max(np.abs(first.qd[:, 0] - last.qd[:, -1])))),
+        toe_off_toe_vertical_velocity_m_s=float(np.asarray(m.point_velocities(first.q[:, 0], first.qd[:, 0]))[
+            1, POINT_NAMES.index("swing_toe")]),
+        max_path_violation_ratio=float(max(e.max() for e in interval_errors)),
+    )
+    checks = (
+        ("max_dynamics_residual", th.dynamics_residual_rel, "dynamics residual (relative)"),
+        ("max_friction_violation_body_weights", th.force_tolerance_body_weights, "friction cone (body weights)"),
+        ("max_unilateral_violation_body_weights", th.force_tolerance_body_weights, "unilateral force (body weights)"),
+        ("max_clearance_violation_m", th.distance_tolerance_m, "clearance / ground (m)"),
+        ("max_joint_position_violation_rad", th.joint_position_tolerance_rad, "joint position limit (rad)"),
+        ("max_joint_velocity_violation_rad_s", th.joint_velocity_tolerance_rad_s, "joint velocity limit (rad/s)"),
+        ("max_effort_violation_n_m", th.effort_tolerance_n_m, "effort limit (N m)"),
+        ("max_zmp_outside_support_m", th.zmp_outside_support_m, "ZMP outside the support polygon (m)"),
+        ("max_zmp_margin_violation_m", th.zmp_outside_support_m, "ZMP margin (m)"),
+        ("max_foot_rotation_rate_violation_rad_s", th.joint_velocity_tolerance_rad_s, "foot rotation rate (rad/s)"),
+        ("max_contact_drift_m", th.contact_drift_m, "contact drift (m)"),
+        ("periodicity_error", th.periodicity, "periodicity"),
+        ("max_constraint_violation", th.collocation_violation, "constraints at collocation points"),
+    )
+    failures = tuple(f"{label} {figures[key]:.3g} > {limit:.3g}" for key, limit, label in checks
+                     if not figures[key] <= limit)
+    return Verification(figures, failures, interval_errors)

@@ -3,8 +3,9 @@
 Per phase: N intervals, 2N + 1 points (knots and midpoints, separated form), at each point the state
 (q, qd), the acceleration qdd, the torques u and the contact forces lam (in body weights). At every
 point: equations of motion, contact acceleration of every non-root contact, and the path inequalities.
-Request values (speed, step length, weight, clearance) are NLP parameters, so nothing is rebuilt per
-request; request-dependent bounds (phase durations) are numbers passed at solve time.
+Request values (speed, step length, weight, clearance) and the mesh (each interval's fraction of its
+phase) are NLP parameters, so one NLP per gait and interval counts serves every request and every mesh
+of those counts; request-dependent bounds (phase durations) are numbers passed at solve time.
 """
 
 from __future__ import annotations
@@ -67,6 +68,38 @@ class ConstraintBlock:
     kind: str  # "eq" (= 0) or "ineq" (>= 0)
 
 
+@dataclass(frozen=True)
+class Mesh:
+    """Collocation mesh: per phase, each interval's fraction of the phase duration (each sums to 1)."""
+
+    fractions: tuple[np.ndarray, ...]
+
+    @staticmethod
+    def uniform(counts: tuple[int, ...]) -> Mesh:
+        return Mesh(tuple(np.full(n, 1.0 / n) for n in counts))
+
+    @property
+    def counts(self) -> tuple[int, ...]:
+        return tuple(len(f) for f in self.fractions)
+
+    def point_fractions(self, phase_index: int) -> np.ndarray:
+        """Times of the 2N + 1 points (knots and midpoints) as fractions of the phase duration."""
+        return point_fractions(self.fractions[phase_index])
+
+    def vector(self) -> list[float]:
+        return [float(v) for f in self.fractions for v in f]
+
+
+def point_fractions(fractions: np.ndarray) -> np.ndarray:
+    """Knots and midpoints (2N + 1 values in [0, 1]) of intervals with the given fractions."""
+    knots = np.concatenate([[0.0], np.cumsum(fractions)])
+    knots[-1] = 1.0
+    out = np.empty(2 * len(fractions) + 1)
+    out[0::2] = knots
+    out[1::2] = 0.5 * (knots[:-1] + knots[1:])
+    return out
+
+
 def clearance_curve(t: ca.SX, t_ssp: ca.SX, height: ca.SX) -> ca.SX:
     """Eq. 26: f(t) = h * (t (t - T_SSP) / ((T_SSP/2) (T_SSP/2 - T_SSP)))^2 (m)."""
     return height * (t * (t - t_ssp) / ((t_ssp / 2) * (t_ssp / 2 - t_ssp))) ** 2
@@ -75,12 +108,16 @@ def clearance_curve(t: ca.SX, t_ssp: ca.SX, height: ca.SX) -> ca.SX:
 class GaitTranscription:
     """The NLP of one gait; `solver` is created once."""
 
-    def __init__(self, model: BipedModel, gait: Gait, params: PlannerParams) -> None:
+    def __init__(self, model: BipedModel, gait: Gait, params: PlannerParams,
+                 counts: tuple[int, ...] | None = None) -> None:
         self.model, self.gait, self.params = model, gait, params
-        self.n_intervals = params.intervals_per_phase
-        self.n_points = 2 * self.n_intervals + 1
+        self.counts = counts or (params.intervals_per_phase,) * len(gait.phases)
+        if len(self.counts) != len(gait.phases) or min(self.counts) < 2:
+            raise ValueError(f"one interval count >= 2 per phase expected, got {self.counts}")
         self.layout = Layout(f"{gait.name}.")
-        self.p = ca.SX.sym("p", len(PARAM_NAMES))
+        self.p_request = ca.SX.sym("p", len(PARAM_NAMES))
+        self.p_mesh = [ca.SX.sym(f"mesh_{ph.name}", n) for ph, n in zip(gait.phases, self.counts)]
+        self.p = ca.vertcat(self.p_request, *self.p_mesh)
         self.constraint_blocks: list[ConstraintBlock] = []
         self._g: list[ca.SX] = []
         self.path_functions: dict[str, ca.Function] = {}
@@ -104,8 +141,15 @@ class GaitTranscription:
 
     @staticmethod
     def param_vector(request: PlanRequest) -> list[float]:
+        """The request's NLP parameters (speed, step length, weight, clearance)."""
         return [request.speed_m_s, request.step_length_m, float(request.weight),
                 float(request.clearance_height_m)]
+
+    def nlp_parameters(self, request: PlanRequest, mesh: Mesh) -> np.ndarray:
+        """The whole NLP parameter vector: request values, then the mesh's interval fractions."""
+        if mesh.counts != self.counts:
+            raise ValueError(f"mesh counts {mesh.counts} do not match this NLP's {self.counts}")
+        return np.array(self.param_vector(request) + mesh.vector())
 
     def nominal_contact_x(self, point: str, step_length: ca.SX | float) -> ca.SX | float:
         """Where a contact point sits (m, phase frame): support heel 0, support toe l_f, rear toe l_f - L."""
@@ -157,6 +201,10 @@ class GaitTranscription:
             lo, hi = m.robot.joint_limits.for_joint(kind)
             ineqs += [joints[j] - lo, hi - joints[j]]
             ineq_names += ["joint_limit"] * 2
+        joint_rates = ca.DM(JOINT_MATRIX) @ qd
+        vmax = m.robot.joint_limits.velocity_rad_s
+        ineqs += [vmax - joint_rates, vmax + joint_rates]
+        ineq_names += ["joint_velocity_limit"] * 12
         # Friction cone (eq. 25) per foot in contact: |F_x| <= mu * sum F_y over that foot's contacts
         # (in body weights).
         names = phase.force_names
@@ -198,13 +246,13 @@ class GaitTranscription:
 
     def _build(self) -> None:
         m, L = self.model, self.layout
-        n, npts = self.n_intervals, self.n_points
-        groups = self.group_durations(self.p)
-        step_length = self.p[1]
+        groups = self.group_durations(self.p_request)
+        step_length = self.p_request[1]
         sym: dict[str, dict[str, ca.SX]] = {}
         objective = 0
         group_elapsed: dict[str, ca.SX] = {"ssp": 0, "dsp": 0}
-        for ph in self.gait.phases:
+        for ph, n, frac in zip(self.gait.phases, self.counts, self.p_mesh):
+            npts = 2 * n + 1
             sc = VARIABLE_SCALES
             blocks = {
                 "q": L.add(f"{ph.name}.q", N_Q, npts, sc["q"]), "qd": L.add(f"{ph.name}.qd", N_Q, npts, sc["qd"]),
@@ -216,12 +264,16 @@ class GaitTranscription:
             dur = blocks["duration"]
             fn = self._path_function(ph)
             self.path_functions[ph.name] = fn
-            tau = ca.DM(np.linspace(0.0, 1.0, npts)).T
+            # Point times from the mesh parameters: knots at the cumulated fractions, midpoints between.
+            knots = ca.vertcat(0, ca.cumsum(frac))
+            tau = ca.SX(1, npts)
+            tau[0, 0::2] = knots.T
+            tau[0, 1::2] = 0.5 * (knots[:-1] + knots[1:]).T
             t_phase = dur * tau
             t_group = group_elapsed[ph.group] + t_phase
             eq, ineq, cost, _, _ = fn.map(npts)(
                 blocks["q"], blocks["qd"], blocks["qdd"], blocks["u"], blocks["lam"], t_phase, t_group,
-                ca.repmat(groups[ph.group], 1, npts), ca.repmat(self.p, 1, npts))
+                ca.repmat(groups[ph.group], 1, npts), ca.repmat(self.p_request, 1, npts))
             self._add_constraint(f"{ph.name}.path_eq", eq, "eq")
             self._add_constraint(f"{ph.name}.path_ineq", ineq, "ineq")
             group_elapsed[ph.group] = group_elapsed[ph.group] + dur
@@ -230,12 +282,13 @@ class GaitTranscription:
             # x_m = (x_k + x_{k+1}) / 2 + h/8 (f_k - f_{k+1}), with x = (q, qd), f = (qd, qdd).
             x = ca.vertcat(blocks["q"], blocks["qd"])
             f = ca.vertcat(blocks["qd"], blocks["qdd"])
-            h = dur / n
+            h = dur * frac.T  # interval lengths (s), 1 x N
             k0, km, k1 = slice(0, npts - 1, 2), slice(1, npts, 2), slice(2, npts, 2)
+            hh = ca.repmat(h, x.shape[0], 1)
             self._add_constraint(f"{ph.name}.collocation",
-                                 x[:, k1] - x[:, k0] - h / 6 * (f[:, k0] + 4 * f[:, km] + f[:, k1]), "eq")
+                                 x[:, k1] - x[:, k0] - hh / 6 * (f[:, k0] + 4 * f[:, km] + f[:, k1]), "eq")
             self._add_constraint(f"{ph.name}.interpolation",
-                                 x[:, km] - (x[:, k0] + x[:, k1]) / 2 - h / 8 * (f[:, k0] - f[:, k1]), "eq")
+                                 x[:, km] - (x[:, k0] + x[:, k1]) / 2 - hh / 8 * (f[:, k0] - f[:, k1]), "eq")
             # Simpson quadrature of the running cost.
             objective += ca.sum2(h / 6 * (cost[:, k0] + 4 * cost[:, km] + cost[:, k1]))
 

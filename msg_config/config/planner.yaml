@@ -1,7 +1,32 @@
 # Optimisation parameters: Liu et al. 2021 Table 2, plus the readings of shared/docs/paper-notes.md.
 # SI units; fractions are dimensionless.
 transcription:
-  intervals_per_phase: 20        # Hermite-Simpson intervals per phase (paper: N = 20)
+  intervals_per_phase: 20        # Hermite-Simpson intervals per phase of the first mesh (paper: N = 20)
+# Mesh refinement: after a solve, the dense verification figures of every interval decide the next mesh.
+# Each phase's intervals are redistributed so that the predicted error is equal in all of them (error
+# equidistribution, as ICLOCS2 / GPOPS-II do); a phase whose error cannot be met with its current count
+# moves up the count ladder. Interval fractions are NLP parameters, so one NLP serves every mesh of a count.
+mesh_refinement:
+  max_rounds: 4                  # re-solves after the first mesh, at most
+  count_factors: [1.0, 1.5, 2.0, 3.0]  # interval counts a phase may take, x intervals_per_phase
+  error_order: 3.0               # local error assumed ~ h^order when predicting a new mesh's error
+  target_fraction: 0.3           # aim each interval's predicted error at this fraction of its threshold
+  max_interval_growth: 2.0       # an interval may grow at most by this factor in one round
+# The verification gate: every answered plan meets these on the dense resampling of what is published
+# (the Hermite-Simpson interpolants); a plan that fails them after refinement is VERIFICATION_FAILED.
+verification:
+  dense_samples_per_interval: 10         # dense grid: this many samples per collocation interval, and
+  dense_max_spacing_s: 0.001             # never coarser than this (a 1 kHz controller sees no worse)
+  dynamics_residual_rel: 1.0e-3          # |M qdd + h - S^T u - J_c^T lam| / largest generalized-force term
+  force_tolerance_body_weights: 1.0e-3   # friction cones and unilateral contact forces (0.29 N here)
+  distance_tolerance_m: 1.0e-4           # swing clearance curve and feet above the ground
+  joint_position_tolerance_rad: 1.0e-3   # joint position limits (robot.yaml, the URDF's limits)
+  joint_velocity_tolerance_rad_s: 1.0e-2 # joint velocity limit (robot.yaml, the URDF's limit)
+  effort_tolerance_n_m: 0.1              # joint effort limit (robot.yaml, the URDF's limit)
+  zmp_outside_support_m: 1.0e-3          # ZMP outside its support polygon
+  contact_drift_m: 1.0e-4                # a contact point's motion while it is held on the ground
+  periodicity: 1.0e-6                    # |state at the step end - state at the step start| (rad, rad/s)
+  collocation_violation: 1.0e-6          # every NLP constraint and bound at the collocation points
 timing:
   dsp_fraction: 0.25             # T_DSP / T: Table 2, 0.2 s of 0.8 s (the text's 20 % loses to the table)
   dsp1_fraction_bounds: [0.5, 0.8]  # T_DSP1 / T_DSP: Table 2, [0.1, 0.16] s of 0.2 s
