@@ -63,3 +63,23 @@ def call(node, client, request, timeout: float = 300.0):
     rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
     assert future.done(), "service call timed out"
     return future.result()
+
+
+def fast_planner_yaml(folder: Path, intervals_per_phase: int = 4) -> Path:
+    """A planner.yaml for node tests where physics is not the point: a coarse mesh, no refinement, an open gate.
+
+    The verification gate is the core's business (tests/test_planner.py); here it would refuse every coarse plan.
+    """
+    import yaml
+
+    from biped_planner.config import default_config_dir
+
+    d = yaml.safe_load((default_config_dir() / "planner.yaml").read_text())
+    d["transcription"]["intervals_per_phase"] = intervals_per_phase
+    d.setdefault("mesh_refinement", {})["max_rounds"] = 0
+    for key in list(d.get("verification", {})):
+        if key not in ("dense_samples_per_interval", "dense_max_spacing_s"):
+            d["verification"][key] = 1e9
+    path = Path(folder) / "planner_fast.yaml"
+    path.write_text(yaml.safe_dump(d, sort_keys=False))
+    return path

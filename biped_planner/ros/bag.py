@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,8 +61,12 @@ class BagMessage:
     data: bytes  # CDR
 
 
-def write_bag(root: Path, name: str, topics: list[TopicSpec], messages: Iterable[BagMessage]) -> Path:
-    """Write a complete bag folder root/name atomically; returns its path. Raises BagError."""
+def write_bag(root: Path, name: str, topics: list[TopicSpec], messages: Iterable[BagMessage],
+              abort: Callable[[], bool] | None = None) -> Path:
+    """Write a complete bag folder root/name atomically; returns its path. Raises BagError.
+
+    `abort` is polled before each message: when it turns true the partial folder is removed and BagError raised.
+    """
     root = Path(root)
     final = root / name
     partial = root / f"{PARTIAL_PREFIX}{name}"
@@ -87,6 +91,8 @@ def write_bag(root: Path, name: str, topics: list[TopicSpec], messages: Iterable
                               "topic_type_hash": type_hash(t.type_name)})
             delay = float(os.environ.get(WRITE_DELAY_ENV, "0") or 0)
             for seq, msg in enumerate(messages):
+                if abort is not None and abort():
+                    raise BagError("recording interrupted (node shutting down); partial bag removed")
                 if delay > 0:
                     stream.flush()
                     time.sleep(delay)

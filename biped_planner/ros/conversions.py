@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 from biped_planner_interfaces.msg import GaitMetrics, ResolvedPlanRequest, ZmpTrajectory
@@ -24,11 +26,21 @@ def stamp(t_ns: int) -> Time:
     return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
 
 
+@dataclass(frozen=True)
+class TrajectoryContent:
+    """Which optional JointTrajectoryPoint fields the trajectory carries (positions always)."""
+
+    velocities: bool = True
+    accelerations: bool = True
+    efforts: bool = True
+
+
 def plan_messages(plan: GaitPlan, num_steps: int, sample_rate_hz: float, joint_names: list[str],
-                  first_support_leg: str, frame_id: str, friction_coefficient: float):
+                  first_support_leg: str, frame_id: str, friction_coefficient: float,
+                  content: TrajectoryContent = TrajectoryContent()):
     """Everything a plan becomes on the wire: (samples, trajectory, zmp, metrics, resolved request)."""
     samples = sample_steps(plan, num_steps, sample_rate_hz, joint_names, first_support_leg)
-    return (samples, joint_trajectory(samples, frame_id),
+    return (samples, joint_trajectory(samples, frame_id, content),
             zmp_trajectory(samples, plan, frame_id, friction_coefficient), gait_metrics(plan, frame_id),
             resolved_request(plan, num_steps, sample_rate_hz))
 
@@ -38,16 +50,21 @@ def resolved_request(plan: GaitPlan, num_steps: int, sample_rate_hz: float) -> R
     r = plan.request
     return ResolvedPlanRequest(gait_type=r.gait_type, speed=r.speed_m_s, step_length=r.step_length_m,
                                weight=float(r.weight), clearance=float(r.clearance_height_m), num_steps=num_steps,
-                               sample_rate=sample_rate_hz, initial_guess=r.guess, seed=r.seed)
+                               sample_rate=sample_rate_hz, initial_guess=r.guess, seed=r.seed, profile=r.profile)
 
 
-def joint_trajectory(samples: SteppedSamples, frame_id: str) -> JointTrajectory:
-    """joint_trajectory_controller-ready: positions, velocities, accelerations, efforts; stamp zero."""
+def joint_trajectory(samples: SteppedSamples, frame_id: str,
+                     content: TrajectoryContent = TrajectoryContent()) -> JointTrajectory:
+    """joint_trajectory_controller-ready: positions, and the optional fields `content` asks for; stamp zero."""
     msg = JointTrajectory()
     msg.header.frame_id = frame_id
     msg.joint_names = list(samples.joint_names)
-    pos, vel, acc, eff = (a.T.tolist() for a in (samples.positions, samples.velocities,
-                                                  samples.accelerations, samples.efforts))
+    n = len(samples.t)
+    empty = [[]] * n
+    pos = samples.positions.T.tolist()
+    vel = samples.velocities.T.tolist() if content.velocities else empty
+    acc = samples.accelerations.T.tolist() if content.accelerations else empty
+    eff = samples.efforts.T.tolist() if content.efforts else empty
     msg.points = [JointTrajectoryPoint(positions=pos[i], velocities=vel[i], accelerations=acc[i], effort=eff[i],
                                        time_from_start=duration(float(t))) for i, t in enumerate(samples.t)]
     return msg
@@ -66,6 +83,10 @@ def zmp_trajectory(samples: SteppedSamples, plan: GaitPlan, frame_id: str,
     msg.phase_names = list(samples.phase_names)
     (msg.left_foot_force_x, msg.left_foot_force_z, msg.right_foot_force_x,
      msg.right_foot_force_z) = (row.tolist() for row in samples.foot_forces)
+    # SteppedSamples.contact_point_forces rows: left heel fx, fz, left toe fx, fz, right heel fx, fz, right toe fx, fz.
+    (msg.left_heel_force_x, msg.left_heel_force_z, msg.left_toe_force_x, msg.left_toe_force_z,
+     msg.right_heel_force_x, msg.right_heel_force_z, msg.right_toe_force_x,
+     msg.right_toe_force_z) = (row.tolist() for row in samples.contact_point_forces)
     msg.friction_coefficient = float(friction_coefficient)
     msg.transition_margin = float(plan.metrics["transition_margin_m"])
     msg.min_margin = float(plan.metrics["min_margin_m"])
@@ -93,59 +114,36 @@ def gait_metrics(plan: GaitPlan, frame_id: str) -> GaitMetrics:
     msg.max_path_violation_between_points = float(v["max_path_violation_between_points"])
     msg.max_contact_drift = float(v["max_contact_drift_m"])
     msg.periodicity_error = float(v["periodicity_error"])
+    msg.intervals_per_phase = [int(ph.n_intervals) for ph in plan.phases]
+    msg.profile = str(r.profile)
+    figures = {k: float(x) for k, x in v.items() if isinstance(x, (int, float, np.floating, np.integer))}
+    msg.verification_names, msg.verification_values = list(figures), list(figures.values())
     return msg
 
 
-def joint_states(samples: SteppedSamples, start_ns: int) -> list[tuple[int, JointState]]:
-    """(log time, JointState) along the plan's own timeline, starting at start_ns."""
-    out = []
+def joint_state(samples: SteppedSamples, i: int, stamp_ns: int) -> JointState:
+    """Sample i as a JointState stamped stamp_ns."""
+    msg = JointState()
+    msg.header.stamp = stamp(stamp_ns)
+    msg.name = list(samples.joint_names)
+    msg.position = samples.positions[:, i].tolist()
+    msg.velocity = samples.velocities[:, i].tolist()
+    msg.effort = samples.efforts[:, i].tolist()
+    return msg
+
+
+def base_pose(samples: SteppedSamples, i: int, stamp_ns: int, frame_id: str) -> PoseStamped:
+    """Pose of base_link (the pelvis at the hips) at sample i, in frame_id: x forward, z up, pitch about +y."""
+    msg = PoseStamped()
+    msg.header.stamp = stamp(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.pose.position.x, msg.pose.position.z = float(samples.hip_position[0, i]), float(samples.hip_position[1, i])
+    half = 0.5 * float(samples.torso_pitch[i])  # rotation about +y
+    msg.pose.orientation.w, msg.pose.orientation.y = math.cos(half), math.sin(half)
+    return msg
+
+
+def sample_times_ns(samples: SteppedSamples, start_ns: int) -> Iterator[tuple[int, int]]:
+    """(sample index, log time) along the plan's own timeline, starting at start_ns."""
     for i, t in enumerate(samples.t):
-        t_ns = start_ns + int(round(float(t) * 1e9))
-        msg = JointState()
-        msg.header.stamp = stamp(t_ns)
-        msg.name = list(samples.joint_names)
-        msg.position = samples.positions[:, i].tolist()
-        msg.velocity = samples.velocities[:, i].tolist()
-        msg.effort = samples.efforts[:, i].tolist()
-        out.append((t_ns, msg))
-    return out
-
-
-def base_poses(samples: SteppedSamples, start_ns: int, frame_id: str) -> list[tuple[int, PoseStamped]]:
-    """(log time, pose of base_link: the pelvis at the hips) along the plan's timeline, in frame_id."""
-    out = []
-    for i, t in enumerate(samples.t):
-        t_ns = start_ns + int(round(float(t) * 1e9))
-        msg = PoseStamped()
-        msg.header.stamp = stamp(t_ns)
-        msg.header.frame_id = frame_id
-        msg.pose.position.x, msg.pose.position.z = float(samples.hip_position[0, i]), float(samples.hip_position[1, i])
-        half = 0.5 * float(samples.torso_pitch[i])  # rotation about +y
-        msg.pose.orientation.w, msg.pose.orientation.y = math.cos(half), math.sin(half)
-        out.append((t_ns, msg))
-    return out
-
-
-def trajectory_problems(msg: JointTrajectory, expected_joints: int = 6) -> list[str]:
-    """What joint_trajectory_controller would reject: names, sizes, time ordering, non-finite values."""
-    problems = []
-    names = list(msg.joint_names)
-    if len(names) != expected_joints or len(set(names)) != len(names) or any(not n for n in names):
-        problems.append(f"joint_names must be {expected_joints} distinct non-empty names, got {names}")
-    if msg.header.stamp.sec != 0 or msg.header.stamp.nanosec != 0:
-        problems.append("header.stamp must be zero (start now)")
-    if not msg.points:
-        problems.append("no points")
-    last = -1.0
-    for i, p in enumerate(msg.points):
-        t = p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
-        if t <= last:
-            problems.append(f"point {i}: time_from_start not strictly increasing")
-        last = t
-        for field in ("positions", "velocities", "accelerations", "effort"):
-            values = list(getattr(p, field))
-            if len(values) != len(names):
-                problems.append(f"point {i}: {field} has {len(values)} values for {len(names)} joints")
-            elif not all(math.isfinite(x) for x in values):
-                problems.append(f"point {i}: {field} not finite")
-    return problems
+        yield i, start_ns + int(round(float(t) * 1e9))

@@ -1,67 +1,134 @@
 """biped_planner_node: a thin ROS 2 adapter over the planning core.
 
-Service ~/plan_gait (biped_planner_interfaces/srv/PlanGait). Publishes ~/joint_trajectory, ~/zmp and
-~/metrics (reliable + transient_local, depth 1) and robot_description (the URDF, latched), and records every
-successful plan as a rosbag2 MCAP bag. Concurrency policy: one solve at a time; a request that arrives
-while another is being solved is answered at once with error_code BUSY. The executor is multi-threaded,
-so parameter services and BUSY answers are served during a solve.
+Action and service ~/plan_gait (biped_planner_interfaces/action/PlanGait with feedback and cancel, and
+srv/PlanGait for one-shot calls; the two share the name, their DDS topics differ). Publishes ~/joint_trajectory,
+~/zmp, ~/metrics, ~/markers and robot_description (reliable + transient_local, depth 1), /diagnostics, and
+records every successful plan as a rosbag2 MCAP bag.
+
+Concurrency policy: one solve at a time. A service call that arrives during a solve is answered BUSY at
+once; an action goal that arrives during a solve is rejected (the only reason this node rejects a goal).
+The solve runs in a worker thread; the executor (multi-threaded) keeps serving parameters, BUSY answers,
+cancel requests and feedback meanwhile. SIGINT / SIGTERM cancel a running solve, answer its caller
+(CANCELLED), finish or remove a bag being written, and exit 0 within 2 s.
 """
 
 from __future__ import annotations
 
+import ctypes
+import gc
 import math
+import os
+import signal
+import sys
 import threading
 import time
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import rclpy
+from biped_planner_interfaces.action import PlanGait as PlanGaitAction
 from biped_planner_interfaces.msg import GaitMetrics, PlanningErrorCode, ZmpTrajectory
 from biped_planner_interfaces.srv import PlanGait
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
 
 from ..config import load_planner
 from ..errors import (
     InvalidRequestError,
+    PlanCancelledError,
     PlannerError,
     SolverFailedError,
     SolverTimeoutError,
     UnreachableRequestError,
     VerificationError,
 )
-from ..planner import Planner
-from ..request import PlanRequest
-from ..urdf import DEFAULT_JOINT_NAMES, make_urdf
+from ..multistep import SteppedSamples, validate_sample_rate
+from ..planner import Planner, SolveProgress
+from ..request import PlanRequest, validate_request
+from ..urdf import make_urdf
 from . import conversions
 from .bag import BagError
+from .jtc import JtcConfig, trajectory_problems
+from .markers import plan_markers
+from .params import MAX_SAMPLE_RATE_HZ, MAX_STEPS, ParameterTable
 from .recording import record_plan
 
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-MAX_SAMPLE_RATE_HZ = 1000.0
-MAX_STEPS = 50
+CONTROLLER_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.VOLATILE)  # what JTC's ~/joint_trajectory subscribes with
 ERROR_CODES = {
     UnreachableRequestError: PlanningErrorCode.UNREACHABLE,
     InvalidRequestError: PlanningErrorCode.INVALID_REQUEST,
     SolverTimeoutError: PlanningErrorCode.TIMEOUT,
     SolverFailedError: PlanningErrorCode.SOLVER_FAILED,
     VerificationError: PlanningErrorCode.VERIFICATION_FAILED,
+    PlanCancelledError: PlanningErrorCode.CANCELLED,
 }
+CODE_NAMES = {v: k for k, v in vars(PlanningErrorCode).items() if k.isupper() and isinstance(v, int)}
+FEEDBACK_PERIOD_S = 0.1  # feedback at most 10 Hz
+POLL_S = 0.01  # how often a waiting callback looks at its job
+ABANDON_AFTER_CANCEL_S = 0.15  # a job that does not stop by then (NLP build) is answered CANCELLED anyway
+BAG_GRACE_S = 1.0  # after SIGINT / SIGTERM a bag being written may complete for this long, then it is removed
+DRAIN_S = 1.5  # at shutdown: wait this long at most for callers to be answered
+PREVIEW_PERIOD_S = 0.02
 
 
-def _float_param(description: str, lo: float, hi: float, read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, read_only=read_only,
-                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
+class NodeNameInUse(RuntimeError):
+    """Another node with this node's name and namespace is in the ROS graph."""
 
 
-def _int_param(description: str, lo: int, hi: int, read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, read_only=read_only,
-                               integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)])
+@dataclass
+class Outcome:
+    """What a caller is answered (the fields shared by the service response and the action result)."""
+
+    success: bool
+    code: int
+    message: str
+    trajectory: JointTrajectory = field(default_factory=JointTrajectory)
+    zmp: ZmpTrajectory = field(default_factory=ZmpTrajectory)
+    metrics: GaitMetrics = field(default_factory=GaitMetrics)
+    bag_path: str = ""
+
+    def fill(self, msg):
+        """Copy into a PlanGait.Response or PlanGaitAction.Result."""
+        msg.success, msg.message, msg.bag_path = self.success, self.message, self.bag_path
+        msg.error_code.val = self.code
+        msg.trajectory, msg.zmp, msg.metrics = self.trajectory, self.zmp, self.metrics
+        return msg
+
+
+@dataclass
+class _Job:
+    """One solve in its worker thread."""
+
+    cancel: threading.Event
+    started: float = field(default_factory=time.monotonic)
+    stage: str = "building"
+    progress: SolveProgress | None = None
+    outcome: Outcome | None = None
+    done: threading.Event = field(default_factory=threading.Event)
+
+
+def _trim_memory() -> None:
+    """Give freed heap back to the OS after a plan (large trajectories leave big free arenas behind)."""
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 class PlannerNode(Node):
@@ -69,83 +136,201 @@ class PlannerNode(Node):
 
     def __init__(self, planner: Planner | None = None, **kwargs) -> None:
         super().__init__("biped_planner", **kwargs)
-        defaults = planner.params if planner else load_planner()
-        read_only = {"read_only": True}
-        self.declare_parameter("joint_names", list(DEFAULT_JOINT_NAMES), ParameterDescriptor(
-            description="trajectory joint names: left hip, knee, ankle, right hip, knee, ankle", **read_only))
-        self.declare_parameter("first_support_leg", "left", ParameterDescriptor(
-            description="SSP support leg of the first step: left | right"))
-        self.declare_parameter("frame_id", "world", ParameterDescriptor(
-            description="frame of the ZMP x positions (origin at the first support heel at toe-off)"))
-        self.declare_parameter("sample_rate_hz", 100.0, _float_param(
-            "trajectory / JointState sample rate (Hz)", 1.0, MAX_SAMPLE_RATE_HZ))
-        self.declare_parameter("num_steps", 1, _int_param("steps emitted per plan (legs swap each step)", 1, MAX_STEPS))
-        self.declare_parameter("weight", defaults.weight, _float_param("default w of eq. 32", 0.0, 1.0))
-        self.declare_parameter("clearance_height_m", defaults.clearance_height_m, _float_param(
-            "default swing clearance h of eq. 26 (m)", *defaults.reachable_clearance_height_m))
-        self.declare_parameter("max_solve_time_s", defaults.solver.max_wall_time_s, _float_param(
-            "IPOPT wall-time limit per solve (s), read at start-up", 0.001, 3600.0, read_only=True))
-        self.declare_parameter("max_iterations", defaults.solver.max_iter, _int_param(
-            "IPOPT iteration limit per solve, read at start-up", 1, 100000, read_only=True))
-        self.declare_parameter("intervals_per_phase", defaults.intervals_per_phase, _int_param(
-            "Hermite-Simpson intervals per phase, read at start-up", 2, 200, read_only=True))
-        self.declare_parameter("record_bags", True, ParameterDescriptor(description="record every plan as a bag"))
-        self.declare_parameter("bag_dir", "bags", ParameterDescriptor(description="folder the bags land in"))
-        self.declare_parameter("warm_up", True, ParameterDescriptor(
-            description="build both gaits' NLPs at start-up, in the background", **read_only))
-
-        ipopt = {"ipopt.max_wall_time": float(self._param("max_solve_time_s")),
-                 "ipopt.max_iter": int(self._param("max_iterations"))}
+        self.declare_parameter("planner_yaml", "", ParameterDescriptor(
+            description="planner.yaml to load instead of the packaged one (read at start-up)", read_only=True))
+        yaml_path = str(self.get_parameter("planner_yaml").value)
+        defaults = planner.params if planner else load_planner(yaml_path or None)
+        self.params = ParameterTable(self, defaults)
+        self._check_name_unique(float(self._param("unique_name_check_s")))
         if planner is None:
-            params = defaults.with_overrides(intervals_per_phase=int(self._param("intervals_per_phase")))
-            planner = Planner(params=params, ipopt_options=ipopt)
+            overrides = {"intervals_per_phase": int(self._param("intervals_per_phase"))}
+            if int(self._param("mesh_refinement_rounds")) >= 0:
+                overrides["mesh"] = replace(defaults.mesh, max_rounds=int(self._param("mesh_refinement_rounds")))
+            planner = Planner(params=defaults.with_overrides(**overrides), ipopt_options={
+                "ipopt.max_wall_time": float(self._param("max_solve_time_s")),
+                "ipopt.max_iter": int(self._param("max_iterations"))})
         self.planner = planner
         self._solve_lock = threading.Lock()
+        self._job: _Job | None = None
+        self._stopping = threading.Event()
+        self._stop_time = math.inf
+        self._callers = 0  # callbacks still to answer (for the shutdown drain)
+        self._callers_lock = threading.Lock()
+        self._last_samples: SteppedSamples | None = None
+        self._last_trajectory: JointTrajectory | None = None
+        self._stats = {"plans": 0, "refused": 0, "last": None}
         group = ReentrantCallbackGroup()
         self.trajectory_pub = self.create_publisher(JointTrajectory, "~/joint_trajectory", LATCHED)
         self.zmp_pub = self.create_publisher(ZmpTrajectory, "~/zmp", LATCHED)
         self.metrics_pub = self.create_publisher(GaitMetrics, "~/metrics", LATCHED)
+        self.markers_pub = self.create_publisher(MarkerArray, "~/markers", LATCHED)
         self.description_pub = self.create_publisher(String, "robot_description", LATCHED)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.preview_states_pub = self.create_publisher(JointState, "/joint_states", 10)
+        self.preview_pose_pub = self.create_publisher(PoseStamped, "~/base_pose", 10)
+        self.controller_pub = None
+        if self._param("controller_topic"):
+            self.controller_pub = self.create_publisher(
+                JointTrajectory, str(self._param("controller_topic")), CONTROLLER_QOS, callback_group=group,
+                event_callbacks=PublisherEventCallbacks(matched=self._on_controller_matched))
         self.description_pub.publish(String(data=make_urdf(self.planner.robot, tuple(self._param("joint_names")))))
-        self.service = self.create_service(PlanGait, "~/plan_gait", self._on_plan_gait, callback_group=group)
+        self.service = self.create_service(PlanGait, "~/plan_gait", self._on_service, callback_group=group)
+        self.action = ActionServer(self, PlanGaitAction, "~/plan_gait", execute_callback=self._on_goal_execute,
+                                   goal_callback=self._on_goal, cancel_callback=self._on_cancel,
+                                   callback_group=group)
+        self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
+        self._preview_timer = None
+        self._preview_t0 = time.monotonic()
+        self.add_post_set_parameters_callback(lambda _: self._update_preview())  # preview on/off at run time
+        self._update_preview()
         if self._param("warm_up"):
             threading.Thread(target=self._warm_up, name="nlp_warm_up", daemon=True).start()
-        self.get_logger().info(f"ready: service {self.resolve_service_name('~/plan_gait')} "
-                               "(one solve at a time, BUSY otherwise)")
+        self.get_logger().info(f"ready: action and service {self.resolve_service_name('~/plan_gait')} "
+                               "(one solve at a time: service BUSY, action goal rejected)")
 
     def _param(self, name: str):
-        return self.get_parameter(name).value
+        return self.params.value(name)
+
+    def _check_name_unique(self, wait_s: float) -> None:
+        """Raise NodeNameInUse if discovery shows another node of this name within wait_s seconds."""
+        me = (self.get_name(), self.get_namespace())
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            if self.get_node_names_and_namespaces().count(me) > 1:
+                fqn = self.get_fully_qualified_name()
+                raise NodeNameInUse(
+                    f"a node named {fqn} is already running in ROS domain {os.environ.get('ROS_DOMAIN_ID', '0')}; "
+                    "two would both answer every request and both record. Rename this one, e.g. "
+                    "`--ros-args -r __node:=biped_planner_2` or `-r __ns:=/robot2`")
+            time.sleep(0.05)
 
     def _warm_up(self) -> None:
         t0 = time.perf_counter()
         self.planner.warm_up()
         self.get_logger().info(f"NLPs of both gaits built in {time.perf_counter() - t0:.1f} s")
 
-    # --- service --------------------------------------------------------------------------------
-    def _on_plan_gait(self, request: PlanGait.Request, response: PlanGait.Response) -> PlanGait.Response:
+    # --- shutdown -------------------------------------------------------------------------------
+    def request_stop(self) -> None:
+        """Cancel the running solve; callers are answered CANCELLED; no new solve starts."""
+        if not self._stopping.is_set():
+            self._stop_time = time.monotonic()
+            self._stopping.set()
+        job = self._job
+        if job is not None:
+            job.cancel.set()
+
+    def pending_callers(self) -> int:
+        """Callbacks that have not answered yet."""
+        return self._callers
+
+    def solve_running(self) -> bool:
+        """A worker thread is still inside a solve (e.g. an NLP build, which cannot be interrupted)."""
+        return self._solve_lock.locked()
+
+    def _recording_aborted(self) -> bool:
+        return time.monotonic() - self._stop_time > BAG_GRACE_S
+
+    # --- service and action ---------------------------------------------------------------------
+    def _on_service(self, request: PlanGait.Request, response: PlanGait.Response) -> PlanGait.Response:
         if not self._solve_lock.acquire(blocking=False):
-            return self._fail(response, PlanningErrorCode.BUSY, "another plan is being solved; try again")
+            outcome = self._refused(PlanningErrorCode.BUSY, "another plan is being solved; try again")
+        else:
+            outcome = self._serve(request, threading.Event(), None)
+        return outcome.fill(response)
+
+    def _on_goal(self, goal: PlanGaitAction.Goal) -> GoalResponse:
+        if self._stopping.is_set() or not self._solve_lock.acquire(blocking=False):
+            self.get_logger().warning("plan_gait goal rejected: another plan is being solved (BUSY)")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT  # the accepted goal owns the solve lock until its job ends
+
+    def _on_cancel(self, goal_handle) -> CancelResponse:
+        job = self._job
+        if job is not None:
+            job.cancel.set()
+        return CancelResponse.ACCEPT
+
+    def _on_goal_execute(self, goal_handle) -> PlanGaitAction.Result:
+        def feedback(job: _Job) -> None:
+            p = job.progress
+            fb = PlanGaitAction.Feedback(stage=job.stage, elapsed=time.monotonic() - job.started)
+            if p is not None:
+                fb.iteration, fb.objective = int(p.iteration), float(p.objective)
+                fb.primal_infeasibility = float(p.primal_infeasibility)
+                fb.dual_infeasibility = float(p.dual_infeasibility)
+                fb.refinement_round = int(p.refinement_round)
+                fb.intervals_per_phase = [int(n) for n in p.intervals_per_phase]
+            goal_handle.publish_feedback(fb)
+
+        cancel = threading.Event()
+        outcome = self._serve(goal_handle.request, cancel, feedback, lambda: goal_handle.is_cancel_requested)
+        result = outcome.fill(PlanGaitAction.Result())
+        if outcome.success:
+            goal_handle.succeed()
+        elif outcome.code == PlanningErrorCode.CANCELLED and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        return result
+
+    def _serve(self, request, cancel: threading.Event, feedback, cancel_requested=lambda: False) -> Outcome:
+        """Run one plan (the solve lock is held by the caller) in a worker thread; wait for it, or for a cancel."""
+        with self._callers_lock:
+            self._callers += 1
         try:
-            return self._plan(request, response)
+            job = _Job(cancel=cancel)
+            if self._stopping.is_set():
+                self._solve_lock.release()
+                return self._refused(PlanningErrorCode.CANCELLED, "node is shutting down")
+            self._job = job
+            threading.Thread(target=self._work, args=(request, job), name="plan_job", daemon=True).start()
+            sent, cancelled_at = 0.0, math.inf
+            while not job.done.wait(POLL_S):
+                if self._stopping.is_set() or cancel_requested():
+                    cancel.set()
+                if cancel.is_set():
+                    cancelled_at = min(cancelled_at, time.monotonic())
+                    if time.monotonic() - cancelled_at > ABANDON_AFTER_CANCEL_S and job.stage != "recording":
+                        # Not stopped by now (an NLP build or a verification cannot be interrupted): answer anyway;
+                        # the worker publishes nothing (it checks the cancel before recording) and frees the lock.
+                        return self._refused(PlanningErrorCode.CANCELLED, f"cancelled while {job.stage}")
+                if feedback is not None and time.monotonic() - sent >= FEEDBACK_PERIOD_S:
+                    sent = time.monotonic()
+                    feedback(job)
+            return job.outcome
+        finally:
+            with self._callers_lock:
+                self._callers -= 1
+
+    def _refused(self, code: int, message: str) -> Outcome:
+        self.get_logger().warning(f"plan_gait refused ({CODE_NAMES.get(code, code)}): {message}")
+        self._stats["refused"] += 1
+        self._stats["last"] = (code, message, None)
+        self._publish_diagnostics()
+        return Outcome(False, code, message)
+
+    def _work(self, request, job: _Job) -> None:
+        """Worker thread: plan, convert, check, record, publish; always ends with job.outcome and the lock free."""
+        try:
+            job.outcome = self._plan(request, job)
         except PlannerError as exc:
             code = next((c for cls, c in ERROR_CODES.items() if isinstance(exc, cls)), PlanningErrorCode.INTERNAL_ERROR)
-            return self._fail(response, code, str(exc))
+            stopping = code == PlanningErrorCode.CANCELLED and self._stopping.is_set()
+            reason = "node is shutting down: " if stopping else ""
+            job.outcome = self._refused(code, reason + str(exc))
         except BagError as exc:
-            return self._fail(response, PlanningErrorCode.RECORDING_FAILED, f"plan not recorded, not published: {exc}")
+            job.outcome = self._refused(PlanningErrorCode.RECORDING_FAILED, f"plan not recorded, not published: {exc}")
         except Exception as exc:  # keep serving whatever happens  # noqa: BLE001
             self.get_logger().error(f"internal error: {exc!r}")
-            return self._fail(response, PlanningErrorCode.INTERNAL_ERROR, f"internal error: {exc!r}")
+            job.outcome = self._refused(PlanningErrorCode.INTERNAL_ERROR, f"internal error: {exc!r}")
         finally:
+            self._job = None
+            job.done.set()
             self._solve_lock.release()
+            _trim_memory()
 
-    def _fail(self, response: PlanGait.Response, code: int, message: str) -> PlanGait.Response:
-        response.success = False
-        response.error_code.val = code
-        response.message = message
-        self.get_logger().warning(f"plan_gait refused (code {code}): {message}")
-        return response
-
-    def _knobs(self, request: PlanGait.Request) -> tuple[PlanRequest, int, float]:
+    def _knobs(self, request) -> tuple[PlanRequest, int, float]:
+        """The core request with the node's defaults filled in, checked before any solve."""
         rate = float(request.sample_rate) if request.sample_rate != 0.0 else float(self._param("sample_rate_hz"))
         if not math.isfinite(rate) or not 0.0 < rate <= MAX_SAMPLE_RATE_HZ:
             raise InvalidRequestError("sample_rate", f"must lie in (0, {MAX_SAMPLE_RATE_HZ:g}] Hz, got {rate:g}")
@@ -157,58 +342,168 @@ class PlannerNode(Node):
             weight=request.weight if request.use_weight else float(self._param("weight")),
             clearance_height_m=(request.clearance if request.clearance != 0.0
                                 else float(self._param("clearance_height_m"))),
-            guess=request.initial_guess or "default", seed=int(request.seed))
+            guess=request.initial_guess or "default", seed=int(request.seed),
+            profile=request.profile or str(self._param("profile")))
+        checked = validate_request(plan_request, self.planner.params)
+        validate_sample_rate(rate, checked.step_period_s)
         return plan_request, steps, rate
 
-    def _plan(self, request: PlanGait.Request, response: PlanGait.Response) -> PlanGait.Response:
+    def _content(self) -> conversions.TrajectoryContent:
+        return conversions.TrajectoryContent(velocities=bool(self._param("trajectory_velocities")),
+                                             accelerations=bool(self._param("trajectory_accelerations")),
+                                             efforts=bool(self._param("trajectory_efforts")))
+
+    def jtc_config(self) -> JtcConfig:
+        """The controller configuration this node's trajectories are checked against (docs/controllers/)."""
+        return JtcConfig(joints=tuple(self._param("joint_names")),
+                         command_interfaces=tuple(self._param("controller_command_interfaces")),
+                         allow_nonzero_velocity_at_trajectory_end=True)
+
+    def _progress(self, job: _Job):
+        def on_progress(p: SolveProgress) -> None:
+            job.stage, job.progress = "solving", p
+        return on_progress
+
+    def _plan(self, request, job: _Job) -> Outcome:
         received = self.get_clock().now().to_msg()
         plan_request, steps, rate = self._knobs(request)
-        plan = self.planner.plan(plan_request)
+        plan = self.planner.plan(plan_request, progress=self._progress(job), cancel=job.cancel)
+        job.stage = "verifying"
         frame = str(self._param("frame_id"))
         samples, trajectory, zmp, metrics, resolved = conversions.plan_messages(
             plan, steps, rate, list(self._param("joint_names")), str(self._param("first_support_leg")), frame,
-            self.planner.params.friction_coefficient)
+            self.planner.params.friction_coefficient, self._content())
         resolved.header.stamp = received
-        problems = conversions.trajectory_problems(trajectory)
+        problems = trajectory_problems(trajectory, self.jtc_config())
         if problems:
-            raise VerificationError("trajectory fails the controller's rules: " + "; ".join(problems[:3]))
+            raise VerificationError("trajectory fails joint_trajectory_controller's rules: " + "; ".join(problems[:3]))
+        if job.cancel.is_set():
+            raise PlanCancelledError(plan.solver.iterations, time.monotonic() - job.started)
+        job.stage = "recording"
         bag_path = ""
         if self._param("record_bags"):
             bag_path = str(record_plan(Path(str(self._param("bag_dir"))), resolved, trajectory, zmp, metrics,
-                                       samples, frame, self._topic_names()))
+                                       samples, frame, self._topic_names(), abort=self._recording_aborted))
         # Publish only a complete, verified, recorded plan.
         self.trajectory_pub.publish(trajectory)
         self.zmp_pub.publish(zmp)
         self.metrics_pub.publish(metrics)
-        response.success = True
-        response.error_code.val = PlanningErrorCode.SUCCESS
-        response.message = (f"{plan.gait.name}: {plan.solver.iterations} iterations, {plan.solver.solve_time_s:.2f} s, "
-                            f"energy {plan.metrics['energy_j']:.2f} J, "
-                            f"transition margin {plan.metrics['transition_margin_m']:.4f} m")
-        response.trajectory, response.zmp, response.metrics, response.bag_path = trajectory, zmp, metrics, bag_path
-        self.get_logger().info(response.message + (f"; bag {bag_path}" if bag_path else ""))
-        return response
+        self.markers_pub.publish(plan_markers(samples, frame))
+        self._last_samples, self._last_trajectory = samples, trajectory
+        self._preview_t0 = time.monotonic()
+        if self.controller_pub is not None:
+            self.controller_pub.publish(trajectory)
+        message = (f"{plan.gait.name}: {plan.solver.iterations} iterations, {plan.solver.solve_time_s:.2f} s, "
+                   f"mesh {list(metrics.intervals_per_phase)}, energy {plan.metrics['energy_j']:.2f} J, "
+                   f"transition margin {plan.metrics['transition_margin_m']:.4f} m")
+        self.get_logger().info(message + (f"; bag {bag_path}" if bag_path else ""))
+        self._stats["plans"] += 1
+        self._stats["last"] = (PlanningErrorCode.SUCCESS, message, metrics)
+        self._publish_diagnostics()
+        return Outcome(True, PlanningErrorCode.SUCCESS, message, trajectory, zmp, metrics, bag_path)
 
     def _topic_names(self) -> dict[str, str]:
         return {"request": self.resolve_topic_name("~/plan_request"), "trajectory": self.trajectory_pub.topic_name,
                 "zmp": self.zmp_pub.topic_name, "metrics": self.metrics_pub.topic_name,
                 "base_pose": self.resolve_topic_name("~/base_pose")}
 
+    # --- controller, preview, diagnostics -------------------------------------------------------
+    def _on_controller_matched(self, info) -> None:
+        if info.current_count_change > 0 and self._last_trajectory is not None:
+            self.get_logger().info(f"a subscriber matched {self.controller_pub.topic_name}: re-sending the last plan")
+            self.controller_pub.publish(self._last_trajectory)
+
+    def _update_preview(self) -> None:
+        on = bool(self._param("preview"))
+        if on and self._preview_timer is None:
+            self._preview_t0 = time.monotonic()
+            self._preview_timer = self.create_timer(PREVIEW_PERIOD_S, self._preview_tick)
+        elif not on and self._preview_timer is not None:
+            self.destroy_timer(self._preview_timer)
+            self._preview_timer = None
+
+    def _preview_tick(self) -> None:
+        """Publish the last plan's sample for the current wall time, looping at real time."""
+        samples = self._last_samples
+        if samples is None or len(samples.t) == 0:
+            return
+        dt = float(samples.t[1] - samples.t[0]) if len(samples.t) > 1 else 1.0
+        loop = float(samples.t[-1]) + dt
+        i = min(int(((time.monotonic() - self._preview_t0) % loop) / dt), len(samples.t) - 1)
+        now_ns = self.get_clock().now().nanoseconds
+        self.preview_states_pub.publish(conversions.joint_state(samples, i, now_ns))
+        self.preview_pose_pub.publish(conversions.base_pose(samples, i, now_ns, str(self._param("frame_id"))))
+
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: planner",
+                                  hardware_id=self.get_fully_qualified_name())
+        last = self._stats["last"]
+        values = {"plans_served": self._stats["plans"], "requests_refused": self._stats["refused"],
+                  "state": "solving" if self._solve_lock.locked() else "idle"}
+        if last is None:
+            status.level, status.message = DiagnosticStatus.OK, "no plan yet"
+        else:
+            code, message, metrics = last
+            status.level = DiagnosticStatus.OK if code in (PlanningErrorCode.SUCCESS, PlanningErrorCode.BUSY,
+                                                           PlanningErrorCode.CANCELLED) else DiagnosticStatus.WARN
+            status.message = f"last request: {CODE_NAMES.get(code, code)}"
+            values["last_code"], values["last_message"] = CODE_NAMES.get(code, code), message
+            if metrics is not None:
+                values.update(last_solver_status=metrics.solver_status, last_iterations=metrics.iterations,
+                              last_solve_time_s=f"{metrics.solve_time:.3f}",
+                              last_intervals_per_phase=list(metrics.intervals_per_phase))
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(msg)
+
+
+def _exit_now(code: int) -> None:
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = PlannerNode()
+    """Entry point: spin until SIGINT / SIGTERM, then cancel, answer callers and exit 0 within 2 s."""
+    # rclpy's own handlers would shut the context down under running callbacks (callers never answered), and
+    # a background job of a non-interactive shell inherits SIGINT ignored: install ours, unconditionally.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    try:
+        node = PlannerNode()
+    except NodeNameInUse as exc:
+        print(f"biped_planner_node: refusing to start: {exc}", file=sys.stderr)
+        rclpy.shutdown()
+        _exit_now(1)
+    except Exception as exc:  # e.g. a parameter override that fails validation  # noqa: BLE001
+        print(f"biped_planner_node: cannot start: {exc}", file=sys.stderr)
+        rclpy.shutdown()
+        _exit_now(1)
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:
-        executor.spin()
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)  # the handlers run between waits: at most 50 ms late
+        t0 = time.monotonic()
+        node.get_logger().info("signal received: cancelling, answering callers, shutting down")
+        node.request_stop()
+        while (node.pending_callers() or node.solve_running()) and time.monotonic() - t0 < DRAIN_S:
+            executor.spin_once(timeout_sec=0.01)
+        end = time.monotonic() + 0.15  # let the last responses and results leave
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    executor.shutdown(timeout_sec=0.2)
+    node.destroy_node()
+    if rclpy.ok():
+        rclpy.shutdown()
+    # Everything is answered, recorded (fsync'd) and torn down. Do not wait for the interpreter's teardown
+    # (>1 s with CasADi / DDS loaded) or for a worker still inside an NLP build, which cannot be interrupted.
+    _exit_now(0)
 
 
 if __name__ == "__main__":

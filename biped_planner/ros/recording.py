@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable, Iterator
 from datetime import datetime, timezone
 from itertools import count
 from pathlib import Path
@@ -25,8 +26,12 @@ _sequence = count(1)
 
 
 def record_plan(bag_dir: Path, request, trajectory, zmp, metrics, samples: SteppedSamples, frame_id: str,
-                topics: dict[str, str] | None = None) -> Path:
-    """Write the bag of one plan; returns its folder. Raises bag.BagError."""
+                topics: dict[str, str] | None = None, abort: Callable[[], bool] | None = None) -> Path:
+    """Write the bag of one plan; returns its folder. Raises bag.BagError (also when `abort()` turns true).
+
+    The per-sample streams are generated and serialized one message at a time while the bag is written,
+    so a large request never holds all of its JointState / PoseStamped messages at once.
+    """
     names = {**DEFAULT_TOPICS, **(topics or {})}
     start_ns = time.time_ns()
     specs = [
@@ -37,13 +42,15 @@ def record_plan(bag_dir: Path, request, trajectory, zmp, metrics, samples: Stepp
         TopicSpec(names["joint_states"], "sensor_msgs/msg/JointState", STREAM_SPEC),
         TopicSpec(names["base_pose"], "geometry_msgs/msg/PoseStamped", STREAM_SPEC),
     ]
-    messages = [BagMessage(specs[i].name, start_ns, serialize_message(m))
-                for i, m in enumerate((request, trajectory, zmp, metrics))]
-    states = conversions.joint_states(samples, start_ns)
-    poses = conversions.base_poses(samples, start_ns, frame_id)
-    for (t_ns, state), (_, pose) in zip(states, poses):
-        messages.append(BagMessage(names["joint_states"], t_ns, serialize_message(state)))
-        messages.append(BagMessage(names["base_pose"], t_ns, serialize_message(pose)))
+
+    def messages() -> Iterator[BagMessage]:
+        for spec, m in zip(specs, (request, trajectory, zmp, metrics)):
+            yield BagMessage(spec.name, start_ns, serialize_message(m))
+        for i, t_ns in conversions.sample_times_ns(samples, start_ns):
+            yield BagMessage(names["joint_states"], t_ns, serialize_message(conversions.joint_state(samples, i, t_ns)))
+            yield BagMessage(names["base_pose"], t_ns,
+                             serialize_message(conversions.base_pose(samples, i, t_ns, frame_id)))
+
     when = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
     name = f"plan_{when}_{os.getpid()}_{next(_sequence):04d}_{metrics.gait_type}"
-    return write_bag(Path(bag_dir).expanduser().resolve(), name, specs, messages)
+    return write_bag(Path(bag_dir).expanduser().resolve(), name, specs, messages(), abort=abort)

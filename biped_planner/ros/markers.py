@@ -1,0 +1,85 @@
+"""A plan drawn as a visualization_msgs/MarkerArray (RViz, Foxglove): the sampled values, nothing computed.
+
+Namespaces: `footprints` (each stance foot, heel to toe), `support_polygon` (per phase of every step, at the
+phase's middle sample, coloured by phase), `zmp` and `zmp_desired` (paths on the ground), `base_path` (the
+pelvis, base_link). x forward, z up, in the node's frame_id (y = 0 is the sagittal plane).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Point
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ..multistep import SteppedSamples
+
+PHASE_COLOURS = ((0.2, 0.5, 1.0), (1.0, 0.6, 0.1), (0.6, 0.2, 0.9), (0.3, 0.8, 0.3))
+GROUND_Z = 0.001  # m, lines just above the ground plane
+
+
+def _colour(rgb: tuple[float, float, float], a: float = 1.0) -> ColorRGBA:
+    return ColorRGBA(r=float(rgb[0]), g=float(rgb[1]), b=float(rgb[2]), a=a)
+
+
+def _marker(frame_id: str, ns: str, mid: int, kind: int, rgb: tuple[float, float, float], width: float) -> Marker:
+    m = Marker()
+    m.header.frame_id = frame_id
+    m.ns, m.id, m.type, m.action = ns, mid, kind, Marker.ADD
+    m.pose.orientation.w = 1.0
+    m.scale.x = m.scale.y = m.scale.z = width
+    m.color = _colour(rgb)
+    return m
+
+
+def _segments(samples: SteppedSamples) -> list[tuple[int, int, int]]:
+    """(first, last, phase index) of every run of samples with the same step and phase."""
+    key = samples.step_index * 16 + samples.phase_index.astype(int)
+    cuts = np.flatnonzero(np.diff(key)) + 1
+    starts = np.concatenate([[0], cuts])
+    ends = np.concatenate([cuts, [len(key)]]) - 1
+    return [(int(a), int(b), int(samples.phase_index[a])) for a, b in zip(starts, ends)]
+
+
+def _line(frame_id: str, ns: str, mid: int, rgb, xs: np.ndarray, zs: np.ndarray, width: float = 0.005) -> Marker:
+    m = _marker(frame_id, ns, mid, Marker.LINE_STRIP, rgb, width)
+    m.points = [Point(x=float(x), y=0.0, z=float(z)) for x, z in zip(xs, zs)]
+    return m
+
+
+def plan_markers(samples: SteppedSamples, frame_id: str) -> MarkerArray:
+    """Every marker of one plan, DELETEALL first so that a new plan replaces the old drawing."""
+    out = MarkerArray()
+    clear = Marker()
+    clear.header.frame_id, clear.action = frame_id, Marker.DELETEALL
+    out.markers.append(clear)
+    names = list(samples.phase_names)
+    segments = _segments(samples)
+    for k, (a, b, phase) in enumerate(segments):
+        mid = (a + b) // 2
+        lo, hi = float(samples.support_min_x[mid]), float(samples.support_max_x[mid])
+        poly = _marker(frame_id, "support_polygon", k, Marker.CUBE, PHASE_COLOURS[phase % len(PHASE_COLOURS)], 0.0)
+        poly.pose.position.x, poly.pose.position.z = 0.5 * (lo + hi), -0.002 - 0.002 * phase
+        poly.scale.x, poly.scale.y, poly.scale.z = max(hi - lo, 1e-3), 0.10, 0.002
+        poly.color.a = 0.5
+        out.markers.append(poly)
+        label = _marker(frame_id, "phase_labels", k, Marker.TEXT_VIEW_FACING, (1.0, 1.0, 1.0), 0.03)
+        label.pose.position.x, label.pose.position.y, label.pose.position.z = 0.5 * (lo + hi), 0.08, 0.02
+        label.text = f"{names[phase]} (step {int(samples.step_index[mid])})"
+        out.markers.append(label)
+    ssp = names.index("SSP") if "SSP" in names else 0
+    feet = [(a, b) for a, b, phase in segments if phase == ssp]
+    for k, (a, b) in enumerate(feet):
+        mid = (a + b) // 2
+        lo, hi = float(samples.support_min_x[mid]), float(samples.support_max_x[mid])
+        foot = _marker(frame_id, "footprints", k, Marker.CUBE, (0.9, 0.9, 0.9), 0.0)
+        foot.pose.position.x, foot.pose.position.z = 0.5 * (lo + hi), 0.0
+        foot.pose.position.y = 0.06 if samples.support_leg[mid] == "left" else -0.06
+        foot.scale.x, foot.scale.y, foot.scale.z = max(hi - lo, 1e-3), 0.05, 0.004
+        out.markers.append(foot)
+    ground = np.full(len(samples.t), GROUND_Z)
+    out.markers.append(_line(frame_id, "zmp", 0, (1.0, 0.1, 0.1), samples.zmp_x, ground))
+    out.markers.append(_line(frame_id, "zmp_desired", 0, (0.1, 0.9, 0.1), samples.zmp_desired_x, ground + 0.001))
+    out.markers.append(_line(frame_id, "base_path", 0, (1.0, 1.0, 0.2), samples.hip_position[0],
+                             samples.hip_position[1]))
+    return out
