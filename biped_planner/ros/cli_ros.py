@@ -1,4 +1,4 @@
-"""`biped-planner call` (a running node's service) and `biped-planner replay` (a recorded bag)."""
+"""`biped-planner call` (a running node's action, with progress) and `biped-planner replay` (a recorded bag)."""
 
 from __future__ import annotations
 
@@ -9,15 +9,16 @@ import time
 from pathlib import Path
 
 import rclpy
-from biped_planner_interfaces.msg import PlanningErrorCode
-from biped_planner_interfaces.srv import PlanGait
+from biped_planner_interfaces.action import PlanGait as PlanGaitAction
+from rclpy.action import ActionClient
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 
+from . import conversions
 from .bag import BagError, read_bag
 from .msgdefs import message_class
-
-CODE_NAMES = {v: k for k, v in vars(PlanningErrorCode).items() if k.isupper() and isinstance(v, int)}
 
 
 def qos_from_recording(qos: dict) -> QoSProfile:
@@ -34,36 +35,55 @@ def metrics_summary(metrics) -> dict:
     return {k: getattr(metrics, k) for k in fields if k != "header"}
 
 
+def _print_progress(gait: str, fb, stream=sys.stderr) -> None:
+    text = (f"{gait}: {fb.stage:<9} round {fb.refinement_round} mesh {list(fb.intervals_per_phase)} "
+            f"iter {fb.iteration:4d} f {fb.objective:11.5g} inf_pr {fb.primal_infeasibility:8.1e} "
+            f"inf_du {fb.dual_infeasibility:8.1e} {fb.elapsed:6.1f} s")
+    print("\r" + text, end="", file=stream, flush=True)
+
+
 def cmd_call(args: argparse.Namespace) -> int:
+    """Send one PlanGait goal, show its feedback, print the result; Ctrl-C cancels the goal."""
     rclpy.init()
     node = Node("biped_planner_call")
     try:
-        client = node.create_client(PlanGait, args.service)
-        t0 = time.monotonic()
-        while not client.wait_for_service(timeout_sec=0.5):
-            if time.monotonic() - t0 > args.wait:
-                print(f"error: service {args.service} not available after {args.wait:.0f} s", file=sys.stderr)
-                return 3
-        request = PlanGait.Request(
+        client = ActionClient(node, PlanGaitAction, args.action)
+        if not client.wait_for_server(timeout_sec=args.wait):
+            print(f"error: action {args.action} not available after {args.wait:.0f} s", file=sys.stderr)
+            return 3
+        goal = PlanGaitAction.Goal(
             speed=args.speed, step_length=args.step_length, gait_type=args.gait,
             use_weight=args.weight is not None, weight=args.weight or 0.0, clearance=args.clearance or 0.0,
             num_steps=args.num_steps, sample_rate=args.sample_rate or 0.0, initial_guess=args.guess,
-            seed=args.seed)
-        future = client.call_async(request)
+            seed=args.seed, profile=args.profile)
+        show = (lambda m: _print_progress(args.gait, m.feedback)) if not args.json else None
         t0 = time.monotonic()
-        while not future.done():
-            rclpy.spin_once(node, timeout_sec=0.25)
-            elapsed = time.monotonic() - t0
-            if not args.json:
-                print(f"\rplanning {args.gait} ... {elapsed:5.1f} s", end="", file=sys.stderr, flush=True)
-            if elapsed > args.timeout:
-                print(f"\nerror: no answer within {args.timeout:.0f} s", file=sys.stderr)
-                return 4
+        sent = client.send_goal_async(goal, feedback_callback=show)
+        rclpy.spin_until_future_complete(node, sent, timeout_sec=args.wait)
+        handle = sent.result() if sent.done() else None
+        if handle is None or not handle.accepted:
+            print("error: goal rejected: the node is solving another plan (BUSY); try again", file=sys.stderr)
+            return 2
+        result = handle.get_result_async()
+        try:
+            while not result.done():
+                rclpy.spin_once(node, timeout_sec=0.1)
+                if time.monotonic() - t0 > args.timeout:
+                    print(f"\nerror: no answer within {args.timeout:.0f} s; cancelling", file=sys.stderr)
+                    handle.cancel_goal_async()
+                    rclpy.spin_until_future_complete(node, result, timeout_sec=2.0)
+                    return 4
+        except KeyboardInterrupt:
+            print("\ncancelling ...", file=sys.stderr)
+            handle.cancel_goal_async()
+            rclpy.spin_until_future_complete(node, result, timeout_sec=2.0)
+            if not result.done():
+                return 130
         if not args.json:
             print(file=sys.stderr)
-        response = future.result()
+        response = result.result().result
         summary = {"success": response.success, "error_code": response.error_code.val,
-                   "error_name": CODE_NAMES.get(response.error_code.val, "?"), "message": response.message,
+                   "error_name": conversions.CODE_NAMES.get(response.error_code.val, "?"), "message": response.message,
                    "bag_path": response.bag_path, "points": len(response.trajectory.points),
                    "round_trip_s": time.monotonic() - t0}
         if response.success:
@@ -77,16 +97,48 @@ def cmd_call(args: argparse.Namespace) -> int:
         return 0 if response.success else 2
     finally:
         node.destroy_node()
-        rclpy.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+def replay_topic(name: str, namespace: str, remaps: dict[str, str]) -> str:
+    """A recorded topic's name on replay: remapped if asked, else under `namespace` (if any)."""
+    if name in remaps:
+        return remaps[name]
+    ns = namespace.strip("/")
+    return f"/{ns}{name}" if ns else name
+
+
+def _parse_remaps(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        src, sep, dst = item.partition(":=")
+        if not sep or not src.startswith("/") or not dst.startswith("/"):
+            raise ValueError(f"--remap wants /from:=/to, got {item!r}")
+        out[src] = dst
+    return out
+
+
+def _wait_for_subscribers(node: Node, publishers: dict, deadline_s: float) -> bool:
+    """Until every stream topic (volatile: late subscribers would miss it) has a matched subscriber."""
+    streams = [p for (p, latched) in publishers.values() if p is not None and not latched]
+    t_end = time.monotonic() + deadline_s
+    while time.monotonic() < t_end:
+        if all(p.get_subscription_count() > 0 for p in streams):
+            return True
+        time.sleep(0.02)
+    return False
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    """Republish a bag with its timing and QoS once its subscribers match; nothing lost (reliable topics acked)."""
     if not args.rate > 0:
         print("error: --rate must be positive", file=sys.stderr)
         return 2
     try:
+        remaps = _parse_remaps(args.remap)
         messages = list(read_bag(Path(args.bag)))
-    except BagError as exc:
+    except (BagError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if not messages:
@@ -95,17 +147,22 @@ def cmd_replay(args: argparse.Namespace) -> int:
     rclpy.init()
     node = Node("biped_planner_replay")
     try:
-        publishers = {}
+        publishers: dict[str, tuple] = {}
         for m in messages:
             if m.topic not in publishers:
                 try:
                     cls = message_class(m.type_name)
                 except (ImportError, AttributeError, ValueError):
                     print(f"warning: skipping {m.topic}: type {m.type_name} not installed", file=sys.stderr)
-                    publishers[m.topic] = None
+                    publishers[m.topic] = (None, False)
                     continue
-                publishers[m.topic] = node.create_publisher(cls, m.topic, qos_from_recording(m.qos))
-        time.sleep(args.discovery_wait)  # let subscribers match before the first message
+                qos = qos_from_recording(m.qos)
+                pub = node.create_publisher(cls, replay_topic(m.topic, args.namespace, remaps), qos)
+                publishers[m.topic] = (pub, qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+        clock = node.create_publisher(Clock, "/clock", 10) if args.clock else None
+        if args.wait_for_subscribers > 0 and not _wait_for_subscribers(node, publishers, args.wait_for_subscribers):
+            print(f"warning: not every stream topic had a subscriber after {args.wait_for_subscribers:.0f} s; "
+                  "playing anyway", file=sys.stderr)
         t_first = messages[0].log_time_ns
         t0 = time.monotonic()
         for m in messages:
@@ -113,10 +170,17 @@ def cmd_replay(args: argparse.Namespace) -> int:
             delay = due - (time.monotonic() - t0)
             if delay > 0:
                 time.sleep(delay)
-            if publishers[m.topic] is not None:
-                publishers[m.topic].publish(m.data)  # serialized CDR, as recorded
-        print(f"replayed {len(messages)} messages on {sum(p is not None for p in publishers.values())} topics "
-              f"in {time.monotonic() - t0:.2f} s", file=sys.stderr)
+            pub = publishers[m.topic][0]
+            if pub is not None:
+                if clock is not None:
+                    clock.publish(Clock(clock=conversions.stamp(m.log_time_ns)))
+                pub.publish(m.data)  # serialized CDR, as recorded
+        played = time.monotonic() - t0
+        acked = all(p.wait_for_all_acked(Duration(seconds=args.ack_timeout))
+                    for p, _ in publishers.values() if p is not None)
+        print(f"replayed {len(messages)} messages on {sum(p is not None for p, _ in publishers.values())} topics "
+              f"in {played:.2f} s" + ("" if acked else "; WARNING: not every message was acknowledged"),
+              file=sys.stderr)
         time.sleep(args.linger)  # keep latched topics available to late subscribers a moment
         return 0
     finally:
@@ -125,7 +189,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    c = sub.add_parser("call", help="call a running biped_planner_node's ~/plan_gait service")
+    c = sub.add_parser("call", help="send a goal to a running biped_planner_node's ~/plan_gait action, with progress")
     c.add_argument("--gait", required=True)
     c.add_argument("--speed", type=float, required=True, help="m/s")
     c.add_argument("--step-length", type=float, required=True, help="m")
@@ -135,14 +199,20 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--sample-rate", type=float, default=None, help="Hz")
     c.add_argument("--guess", default="", choices=("", "default", "random"))
     c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--service", default="/biped_planner/plan_gait")
-    c.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the service")
+    c.add_argument("--profile", default="", choices=("", "paper", "robust"))
+    c.add_argument("--action", default="/biped_planner/plan_gait")
+    c.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the action server")
     c.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for the answer")
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_call)
     r = sub.add_parser("replay", help="republish a recorded bag with its timing and QoS")
     r.add_argument("bag", help="bag folder (or its .mcap file)")
     r.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
-    r.add_argument("--discovery-wait", type=float, default=1.0, help="s before the first message")
-    r.add_argument("--linger", type=float, default=1.0, help="s to keep publishing latched topics after the end")
+    r.add_argument("--wait-for-subscribers", type=float, default=10.0, metavar="S",
+                   help="wait up to S s until every stream topic has a subscriber (0: start at once)")
+    r.add_argument("--namespace", default="", help="replay every topic under this namespace, e.g. /replay")
+    r.add_argument("--remap", action="append", default=[], metavar="/FROM:=/TO", help="rename one topic")
+    r.add_argument("--clock", action="store_true", help="publish /clock with the recorded times (use_sim_time)")
+    r.add_argument("--ack-timeout", type=float, default=5.0, help="s to wait for reliable subscribers' acks")
+    r.add_argument("--linger", type=float, default=0.5, help="s to keep latched topics up after the end")
     r.set_defaults(func=cmd_replay)

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from biped_planner_interfaces.msg import GaitMetrics, ResolvedPlanRequest, ZmpTrajectory
+from biped_planner_interfaces.msg import GaitMetrics, PlanningErrorCode, ResolvedPlanRequest, ZmpTrajectory
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
@@ -15,6 +15,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ..multistep import SteppedSamples, sample_steps
 from ..solution import GaitPlan
+
+CODE_NAMES = {v: k for k, v in vars(PlanningErrorCode).items() if k.isupper() and isinstance(v, int)}
 
 
 def duration(t_s: float) -> Duration:

@@ -77,7 +77,6 @@ ERROR_CODES = {
     VerificationError: PlanningErrorCode.VERIFICATION_FAILED,
     PlanCancelledError: PlanningErrorCode.CANCELLED,
 }
-CODE_NAMES = {v: k for k, v in vars(PlanningErrorCode).items() if k.isupper() and isinstance(v, int)}
 FEEDBACK_PERIOD_S = 0.1  # feedback at most 10 Hz
 POLL_S = 0.01  # how often a waiting callback looks at its job
 ABANDON_AFTER_CANCEL_S = 0.15  # a job that does not stop by then (NLP build) is answered CANCELLED anyway
@@ -303,7 +302,7 @@ class PlannerNode(Node):
                 self._callers -= 1
 
     def _refused(self, code: int, message: str) -> Outcome:
-        self.get_logger().warning(f"plan_gait refused ({CODE_NAMES.get(code, code)}): {message}")
+        self.get_logger().warning(f"plan_gait refused ({conversions.CODE_NAMES.get(code, code)}): {message}")
         self._stats["refused"] += 1
         self._stats["last"] = (code, message, None)
         self._publish_diagnostics()
@@ -446,8 +445,8 @@ class PlannerNode(Node):
             code, message, metrics = last
             status.level = DiagnosticStatus.OK if code in (PlanningErrorCode.SUCCESS, PlanningErrorCode.BUSY,
                                                            PlanningErrorCode.CANCELLED) else DiagnosticStatus.WARN
-            status.message = f"last request: {CODE_NAMES.get(code, code)}"
-            values["last_code"], values["last_message"] = CODE_NAMES.get(code, code), message
+            status.message = f"last request: {conversions.CODE_NAMES.get(code, code)}"
+            values["last_code"], values["last_message"] = conversions.CODE_NAMES.get(code, code), message
             if metrics is not None:
                 values.update(last_solver_status=metrics.solver_status, last_iterations=metrics.iterations,
                               last_solve_time_s=f"{metrics.solve_time:.3f}",
