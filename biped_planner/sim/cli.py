@@ -1,0 +1,114 @@
+"""`biped-planner simulate` and `simulate-study` (registered by biped_planner.cli when mujoco is installed)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from ..errors import PlannerError
+from .runner import SimConfig
+
+DEFAULTS = SimConfig()
+
+
+def make_request(gait: str, speed: float, step_length: float, profile: str | None = None, **extra: object):
+    """A PlanRequest; `profile` is passed on when the planner has profiles, else refused if set."""
+    from ..request import PlanRequest
+
+    if profile is not None:
+        if "profile" not in {f.name for f in dataclasses.fields(PlanRequest)}:
+            raise ValueError("this planner has no profiles (PlanRequest has no 'profile' field)")
+        extra["profile"] = profile
+    return PlanRequest(gait, speed, step_length, **extra)
+
+
+def add_sim_options(p: argparse.ArgumentParser) -> None:
+    """Gains and simulator settings shared by simulate and simulate-study."""
+    p.add_argument("--rate", type=float, default=DEFAULTS.rate_hz, help="trajectory sample rate (Hz)")
+    p.add_argument("--kd", type=float, default=None, help="derivative gain (N m s/rad); default 2 sqrt(0.1 kp)")
+    p.add_argument("--timestep", type=float, default=DEFAULTS.timestep_s, help="MuJoCo time step (s)")
+    p.add_argument("--contact-time-constant", type=float, default=DEFAULTS.contact_time_constant_s,
+                   help="MuJoCo contact solref time constant (s), critically damped")
+
+
+def config_from(args: argparse.Namespace, **changes: object) -> SimConfig:
+    """SimConfig from the shared options plus per-run changes."""
+    return dataclasses.replace(DEFAULTS, rate_hz=args.rate, kd_n_m_s_rad=args.kd, timestep_s=args.timestep,
+                               contact_time_constant_s=args.contact_time_constant, **changes)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .figures import plot_run
+    from .metrics import format_metrics, run_metrics
+    from .runner import simulate_reference
+
+    config = config_from(args, kp_n_m_rad=args.kp, num_steps=args.steps, torso_mass_scale=args.torso_mass_scale)
+    try:
+        if args.from_bag:
+            from .reference import from_bag
+
+            reference = from_bag(Path(args.from_bag))
+        else:
+            from ..planner import Planner
+            from .reference import from_plan
+
+            request = make_request(args.gait, args.speed, args.step_length, args.profile)
+            if not args.json:
+                print(f"planning {args.gait} ...", file=sys.stderr, flush=True)
+            plan = Planner().plan(request)
+            reference = from_plan(plan, config.num_steps, config.rate_hz, config.first_support_leg)
+    except (PlannerError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    run = simulate_reference(reference, config)
+    metrics = run_metrics(run)
+    if args.figure:
+        metrics["figure"] = str(plot_run(run, Path(args.figure), f"{reference.label}, kp {config.kp_n_m_rad:g}"))
+    if args.bag:
+        from .bag import write_run_bag
+
+        metrics["bag"] = str(write_run_bag(run, Path(args.bag)))
+    print(json.dumps(metrics) if args.json else format_metrics(metrics))
+    return 0 if not run.fell else 1
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from .study import StudySpec, run_study
+
+    spec = StudySpec(gains=tuple(args.kp), num_steps=args.steps, profiles=tuple(args.profile or [None]),
+                     requests=tuple(StudySpec.parse_request(r) for r in args.request) if args.request else None,
+                     mass_scales=tuple(args.torso_mass_scale))
+    run_study(spec, config_from(args), Path(args.out))
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register simulate and simulate-study."""
+    p = sub.add_parser("simulate", help="re-simulate a plan (a bag, or a request planned now) in MuJoCo")
+    p.add_argument("--from-bag", metavar="PLAN_BAG", help="simulate the trajectory of this plan bag")
+    p.add_argument("--gait", choices=("two_phase", "three_phase"), default="two_phase")
+    p.add_argument("--speed", type=float, default=0.5119, help="m/s")
+    p.add_argument("--step-length", type=float, default=0.4095, help="m")
+    p.add_argument("--profile", default=None, help="planner profile (when the planner has profiles)")
+    p.add_argument("--steps", type=int, default=DEFAULTS.num_steps, help="steps to walk")
+    p.add_argument("--kp", type=float, default=DEFAULTS.kp_n_m_rad, help="proportional gain (N m/rad)")
+    p.add_argument("--torso-mass-scale", type=float, default=1.0, help="simulated torso mass / Table 1")
+    add_sim_options(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--figure", metavar="PNG", help="write CoP/ZMP, hip height, torso pitch, stick diagram")
+    p.add_argument("--bag", metavar="DIR", help="record the simulated run as a bag in DIR")
+    p.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("simulate-study", help="requests x gains x model error -> OUT/simulation.md + figures")
+    s.add_argument("--out", default="docs", help="folder of simulation.md (figures in figures/simulation/)")
+    s.add_argument("--kp", type=float, nargs="+", default=[200.0, 400.0, 800.0, 1600.0])
+    s.add_argument("--steps", type=int, default=20)
+    s.add_argument("--torso-mass-scale", type=float, nargs="+", default=[1.0, 1.05])
+    s.add_argument("--request", nargs="*", metavar="SPEED:STEP",
+                   help="requests as speed:step_length (m/s:m); default: the paper case and four others")
+    s.add_argument("--profile", nargs="*", help="planner profiles to compare (when the planner has profiles)")
+    add_sim_options(s)
+    s.set_defaults(func=cmd_study)

@@ -1,0 +1,80 @@
+"""Figures of merit of a simulated run against its plan (SI units in the names)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .mjcf import LEGS
+from .reference import other_leg
+from .runner import STOP_REASONS, SimRun
+
+IMPACT_WINDOW_S = 0.05  # heel strike +- this: where the landing foot's peak normal force is taken
+
+
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(a)))) if a.size else float("nan")
+
+
+def run_metrics(run: SimRun) -> dict[str, object]:
+    """Steps walked, why it stopped, tracking, PD / FF ratio, impacts, support-foot tipping and slip, speed."""
+    ref, cfg = run.reference, run.config
+    joint_error = run.qpos[:, 3:] - run.q_ref
+    pd = run.torque - run.feed_forward
+    impact_sim, impact_plan = [], []
+    tipping, slip = [], []
+    for step in range(ref.num_steps):
+        strike = ref.heel_strike_s(step)
+        leg = LEGS.index(other_leg(ref.support_leg(step)))
+        window = np.abs(run.t - strike) <= IMPACT_WINDOW_S
+        if window.any() and run.t[-1] >= strike + IMPACT_WINDOW_S:
+            impact_sim.append(float(run.foot_force[window, leg, 1].max()))
+            plan_window = np.abs(ref.t - strike) <= IMPACT_WINDOW_S
+            impact_plan.append(float(ref.foot_forces[2 * leg + 1, plan_window].max()))
+        # Single support of this step: the support foot should stay flat and still.
+        ssp = (run.t >= step * ref.period_s) & (run.t < strike)
+        if ssp.any():
+            support = LEGS.index(ref.support_leg(step))
+            tipping.append(float(np.abs(run.foot_pitch[ssp, support]).max()))
+            heel_x = run.foot_points[ssp, support, 0, 0]
+            slip.append(float(heel_x.max() - heel_x.min()))
+    walked_time = max(run.t[-1], 1e-9)
+    return {
+        "gait": ref.label, "kp_n_m_rad": cfg.kp_n_m_rad, "kd_n_m_s_rad": cfg.kd,
+        "torso_mass_scale": cfg.torso_mass_scale, "steps_planned": ref.num_steps,
+        "steps_walked": run.steps_walked, "stop_reason": run.stop_reason,
+        "stop_explanation": STOP_REASONS[run.stop_reason], "t_stop_s": run.t_stop_s,
+        "rms_joint_error_rad": _rms(joint_error), "max_joint_error_rad": float(np.abs(joint_error).max()),
+        "rms_torso_pitch_error_rad": _rms(run.qpos[:, 2] - np.interp(run.t, ref.t, ref.torso_pitch)),
+        "pd_ff_torque_ratio": _rms(pd) / max(_rms(run.feed_forward), 1e-12),
+        "peak_impact_force_n": max(impact_sim, default=float("nan")),
+        "planned_peak_impact_force_n": max(impact_plan, default=float("nan")),
+        "max_support_foot_pitch_rad": max(tipping, default=float("nan")),
+        "max_support_foot_slip_m": max(slip, default=float("nan")),
+        "speed_achieved_m_s": float((run.qpos[-1, 0] - run.qpos[0, 0]) / walked_time),
+        "speed_planned_m_s": ref.speed_m_s,
+        "min_hip_height_m": float(run.qpos[:, 1].min()), "planned_min_hip_height_m": float(ref.hip[1].min()),
+    }
+
+
+METRIC_ROWS = (
+    ("steps_walked", "steps walked", "{}"), ("stop_reason", "stopped because", "{}"),
+    ("rms_joint_error_rad", "RMS joint error (rad)", "{:.4f}"),
+    ("max_joint_error_rad", "max joint error (rad)", "{:.4f}"),
+    ("rms_torso_pitch_error_rad", "RMS torso pitch error (rad)", "{:.4f}"),
+    ("pd_ff_torque_ratio", "PD / FF torque (RMS ratio)", "{:.3f}"),
+    ("peak_impact_force_n", "peak heel-strike force (N)", "{:.0f}"),
+    ("planned_peak_impact_force_n", "planned force, same window (N)", "{:.0f}"),
+    ("max_support_foot_pitch_rad", "support-foot tipping in SSP (rad)", "{:.4f}"),
+    ("max_support_foot_slip_m", "support-foot slip in SSP (m)", "{:.4f}"),
+    ("speed_achieved_m_s", "speed achieved (m/s)", "{:.4f}"),
+    ("speed_planned_m_s", "speed planned (m/s)", "{:.4f}"),
+    ("min_hip_height_m", "min hip height (m)", "{:.4f}"),
+)
+
+
+def format_metrics(metrics: dict[str, object]) -> str:
+    """Readable two-column table of run_metrics."""
+    rows = [(label, fmt.format(metrics[key]) if metrics[key] == metrics[key] else "-")
+            for key, label, fmt in METRIC_ROWS]
+    width = max(len(label) for label, _ in rows)
+    return "\n".join(f"{label.ljust(width)}  {value}" for label, value in rows)

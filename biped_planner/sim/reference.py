@@ -1,0 +1,102 @@
+"""What the simulated controller tracks: the multi-step trajectory as a control stack receives it.
+
+Built from a core GaitPlan (`from_plan`, no ROS) or from a plan bag (`from_bag`, lazily imports the ROS
+reader). Joint arrays are (6, n) in the order left hip, knee, ankle, right hip, knee, ankle (URDF
+convention); positions in the frame of the first support heel at toe-off, x forward, z up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..multistep import LEGS, sample_steps
+from ..solution import GaitPlan
+from ..urdf import DEFAULT_JOINT_NAMES
+
+
+@dataclass
+class Reference:
+    """The sampled multi-step trajectory and the plan's quantities the simulation is compared with."""
+
+    label: str  # gait type
+    t: np.ndarray  # (n,) s, uniform from 0
+    positions: np.ndarray  # (6, n) rad
+    velocities: np.ndarray  # rad/s
+    accelerations: np.ndarray  # rad/s^2
+    efforts: np.ndarray  # N m (the feed-forward)
+    hip: np.ndarray  # (2, n) m, x forward / z up
+    torso_pitch: np.ndarray  # rad about +y (positive leans forward)
+    zmp_x: np.ndarray  # m
+    support_min_x: np.ndarray
+    support_max_x: np.ndarray
+    foot_forces: np.ndarray  # (4, n) N: left fx, fz, right fx, fz (ground on foot)
+    period_s: float
+    ssp_duration_s: float
+    num_steps: int
+    first_support_leg: str
+    speed_m_s: float
+    step_length_m: float
+
+    def support_leg(self, step: int) -> str:
+        """SSP support leg of step `step` (legs alternate)."""
+        return self.first_support_leg if step % 2 == 0 else other_leg(self.first_support_leg)
+
+    def heel_strike_s(self, step: int) -> float:
+        """Planned heel strike of step `step` (s)."""
+        return step * self.period_s + self.ssp_duration_s
+
+    def interpolate(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q_ref, qd_ref (cubic Hermite on position/velocity and velocity/acceleration) and linear effort."""
+        times = np.clip(times, self.t[0], self.t[-1])
+        dt = self.t[1] - self.t[0]
+        k = np.clip(((times - self.t[0]) / dt).astype(int), 0, self.t.size - 2)
+        s = (times - self.t[k]) / dt
+
+        def hermite(p: np.ndarray, v: np.ndarray) -> np.ndarray:
+            h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+            return h00 * p[:, k] + h10 * dt * v[:, k] + h01 * p[:, k + 1] + h11 * dt * v[:, k + 1]
+
+        effort = (1 - s) * self.efforts[:, k] + s * self.efforts[:, k + 1]
+        return (hermite(self.positions, self.velocities), hermite(self.velocities, self.accelerations), effort)
+
+
+def other_leg(leg: str) -> str:
+    """The other leg's name."""
+    return LEGS[1 - LEGS.index(leg)]
+
+
+def from_plan(plan: GaitPlan, num_steps: int, rate_hz: float, first_support_leg: str = "left") -> Reference:
+    """The node's multi-step trajectory of a plan (multistep.sample_steps)."""
+    s = sample_steps(plan, num_steps, rate_hz, list(DEFAULT_JOINT_NAMES), first_support_leg)
+    heel_strike = next(p.t_start for p in plan.phases if p.phase.starts_with_reset)
+    r = plan.request
+    return Reference(
+        label=plan.gait.name, t=s.t, positions=s.positions, velocities=s.velocities,
+        accelerations=s.accelerations, efforts=s.efforts, hip=s.hip_position, torso_pitch=s.torso_pitch,
+        zmp_x=s.zmp_x, support_min_x=s.support_min_x, support_max_x=s.support_max_x, foot_forces=s.foot_forces,
+        period_s=plan.period_s, ssp_duration_s=heel_strike, num_steps=num_steps,
+        first_support_leg=first_support_leg, speed_m_s=r.speed_m_s, step_length_m=r.step_length_m)
+
+
+def from_bag(path: Path) -> Reference:
+    """The trajectory recorded in a plan bag (needs rclpy). Raises BagError."""
+    from ..analysis.report import load_bag
+
+    d = load_bag(Path(path))
+    z, m = d.zmp, d.metrics
+    phases = np.frombuffer(bytes(z.phase), dtype=np.uint8)
+    labels = [z.phase_names[i] for i in phases]
+    ssp_end = next(i for i, label in enumerate(labels) if label != "SSP")
+    forces = np.array([z.left_foot_force_x, z.left_foot_force_z, z.right_foot_force_x, z.right_foot_force_z])
+    mid_ssp = ssp_end // 2  # mid single support: only the support foot carries load
+    first = "left" if forces[1, mid_ssp] > forces[3, mid_ssp] else "right"
+    return Reference(
+        label=m.gait_type, t=d.t, positions=d.positions.T, velocities=d.velocities.T,
+        accelerations=np.array([p.accelerations for p in d.trajectory.points]).T, efforts=d.efforts.T,
+        hip=d.hip.T, torso_pitch=d.torso_pitch, zmp_x=np.asarray(z.zmp_x), support_min_x=np.asarray(z.support_min_x),
+        support_max_x=np.asarray(z.support_max_x), foot_forces=forces, period_s=float(m.period),
+        ssp_duration_s=float(0.5 * (d.t[ssp_end - 1] + d.t[ssp_end])), num_steps=int(round(d.t[-1] / m.period)),
+        first_support_leg=first, speed_m_s=float(m.speed), step_length_m=float(m.step_length))
