@@ -7,8 +7,8 @@ for a floating-point parameter is accepted and converted (rclpy would refuse it 
 
 from __future__ import annotations
 
-import os
 import re
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -102,8 +102,11 @@ def writable_dir_problem(path: str) -> str:
         probe = probe.parent
     if not probe.is_dir():
         return f"{p}: {probe} is not a folder"
-    if not os.access(probe, os.W_OK | os.X_OK):
-        return f"{p}: {probe} is not writable"
+    try:  # really try: os.access says yes to root on read-only mounts and /proc
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as exc:
+        return f"{p}: cannot write in {probe} ({exc.strerror or exc})"
     return ""
 
 
