@@ -19,7 +19,7 @@ from biped_planner_interfaces.srv import PlanGait  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from biped_planner.ros.conversions import trajectory_problems  # noqa: E402
+from biped_planner.ros.jtc import JtcConfig, trajectory_problems  # noqa: E402
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 PAPER = {"speed": 0.5119, "step_length": 0.4095}
@@ -62,10 +62,20 @@ def test_good_request_answers_with_a_controller_ready_trajectory(ros_session):
     assert r.success, r.message
     assert r.error_code.val == PlanningErrorCode.SUCCESS
     traj = r.trajectory
-    assert trajectory_problems(traj) == []
+    joints = tuple(traj.joint_names)
+    # Accepted by the controller configuration the node claims (docs/controllers/jtc_position_effort.yaml) ...
+    assert trajectory_problems(traj, JtcConfig(joints, ("position", "effort"), True)) == []
+    # ... and rejected by a stock JTC: a walking step ends moving, and efforts need an effort interface.
+    stock = trajectory_problems(traj, JtcConfig(joints))
+    assert any("Velocity of last trajectory point" in p for p in stock)
+    assert any("effort fields are only supported" in p for p in stock)
+    assert list(r.metrics.intervals_per_phase) and all(n >= 20 for n in r.metrics.intervals_per_phase)
+    assert len(r.metrics.verification_names) == len(r.metrics.verification_values) > 3
     assert list(traj.joint_names) == ["left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle"]
     times = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in traj.points])
-    assert np.allclose(np.diff(times), 0.01, atol=1e-9)  # uniform 100 Hz
+    dt = np.diff(times)
+    # Uniform, about 100 Hz: the spacing is period / round(period x rate), so that step boundaries are samples.
+    assert np.allclose(dt, dt[0], atol=2e-9) and dt[0] == pytest.approx(0.01, rel=0.01)
     # Two steps: the second repeats the first with the legs swapped.
     period = r.metrics.period
     assert times[-1] == pytest.approx(2 * period, abs=0.011)
@@ -90,6 +100,12 @@ def test_late_subscribers_get_the_latched_plan(ros_session):
     assert zmp == r.zmp
     assert metrics == r.metrics
     assert len(zmp.zmp_x) == len(traj.points)
+    # Per contact point forces (issue 9) sum to the per-foot forces, in every phase.
+    for foot in ("left", "right"):
+        for c in ("x", "z"):
+            parts = np.add(getattr(zmp, f"{foot}_heel_force_{c}"), getattr(zmp, f"{foot}_toe_force_{c}"))
+            assert np.allclose(parts, getattr(zmp, f"{foot}_foot_force_{c}"), atol=1e-9)
+    assert max(zmp.left_toe_force_z) > 10 and max(zmp.right_heel_force_z) > 10
     assert all(lo - 1e-3 <= z <= hi + 1e-3 for z, lo, hi in zip(zmp.zmp_x, zmp.support_min_x, zmp.support_max_x))
 
 
@@ -129,7 +145,7 @@ def test_bag_reads_back_with_rosbags_and_mcap_with_crcs(ros_session):
     assert len(states) == len(r.trajectory.points)
     t = np.array([s[0] for s in states]) * 1e-9
     assert t[-1] - t[0] == pytest.approx(2 * r.metrics.period, abs=0.011)
-    assert np.allclose(np.diff(t), 0.01, atol=1e-6)
+    assert np.allclose(np.diff(t), np.diff(t)[0], atol=1e-6) and np.diff(t)[0] == pytest.approx(0.01, rel=0.01)
     stamps = np.array([s[1].header.stamp.sec + 1e-9 * s[1].header.stamp.nanosec for s in states])
     assert np.allclose(stamps, t, atol=1e-6)
     assert np.allclose([s[1].position for s in states], [p.positions for p in r.trajectory.points])
@@ -175,6 +191,37 @@ def test_replay_republishes_recorded_topics(ros_session):
     assert len(states) == len(r.trajectory.points)
     assert np.allclose([s.position for s in states], [p.positions for p in r.trajectory.points])
     assert any(t == r.trajectory for t in trajs)
+
+
+def test_twenty_replays_lose_nothing_and_take_a_namespace(ros_session):
+    node, r = ros_session["node"], ros_session["good"]
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    n = len(r.trajectory.points)
+    lost = []
+    for k in range(20):
+        states, clock = [], []
+        subs = [node.create_subscription(JointState, "/replay/joint_states", states.append, 100),
+                node.create_subscription(Clock, "/clock", clock.append, 100)]
+        extra = ["--clock"] if k == 0 else []
+        proc = subprocess.Popen([CLI_EXE, "replay", r.bag_path, "--rate", "20", "--namespace", "/replay", *extra],
+                                env=isolated_ros_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            spin_until(node, lambda p=proc, got=states: p.poll() is not None and len(got) >= n, 30)
+            spin_until(node, lambda got=states: len(got) >= n, 0.2)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            out = proc.communicate()[0]
+            for s in subs:
+                node.destroy_subscription(s)
+        assert proc.returncode == 0, out
+        lost.append(n - len(states))
+        if k == 0:
+            assert clock and clock[-1].clock.sec > 0
+    print(f"\nreplay: 20 runs of {n} JointState messages, lost per run: {lost}")
+    assert lost == [0] * 20
 
 
 def test_replay_of_a_damaged_bag_fails_with_a_clear_message(ros_session, tmp_path):

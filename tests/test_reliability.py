@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.ros_helpers import call, isolated_ros_env, spin_until, start_node, stop_node
+from tests.ros_helpers import call, fast_planner_yaml, isolated_ros_env, spin_until, start_node, stop_node
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 rclpy = pytest.importorskip("rclpy")
@@ -296,7 +296,7 @@ def _bag_is_intact(bag: Path) -> None:
 
 
 def test_sigkill_while_writing_a_bag_loses_nothing_completed(ros, tmp_path):
-    rig = Rig(tmp_path, "kill", "intervals_per_phase:=4",
+    rig = Rig(tmp_path, "kill", f"planner_yaml:={fast_planner_yaml(tmp_path)}",
               env={"BIPED_PLANNER_TEST_BAG_WRITE_DELAY_S": "0.02"})
     try:
         first = rig.plan(gait_type="two_phase", **PAPER)
@@ -320,7 +320,7 @@ def test_sigkill_while_writing_a_bag_loses_nothing_completed(ros, tmp_path):
 
 
 def test_unwritable_and_full_bag_folders_answer_recording_failed(ros, tmp_path):
-    rig = Rig(tmp_path, "rec", "intervals_per_phase:=4")
+    rig = Rig(tmp_path, "rec", f"planner_yaml:={fast_planner_yaml(tmp_path)}")
     small = tmp_path / "small"
     small.mkdir()
     mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=48k", "tmpfs", str(small)],
@@ -335,15 +335,23 @@ def test_unwritable_and_full_bag_folders_answer_recording_failed(ros, tmp_path):
         assert setter.wait_for_services(timeout_sec=5)
         blocker = tmp_path / "a_file"
         blocker.write_text("not a folder")
-        targets = [("not writable", blocker / "bags")]
+        # A folder that cannot be written is refused when the parameter is set, not at the next plan.
+        refused = setter.set_parameters([Parameter("bag_dir", value=str(blocker / "bags"))])
+        assert spin_until(rig.node, refused.done, 5) and not refused.result().results[0].successful
+        assert "not a folder" in refused.result().results[0].reason
+        # A folder that breaks after it was accepted (replaced by a file), or a full disk, fails the plan.
+        broken = tmp_path / "broken_later"
+        broken.mkdir()
+        targets = [("folder replaced by a file", broken)]
         if mounted:
             (small / "earlier.txt").write_text("kept")
             targets.append(("full disk", small))
-        else:  # no tmpfs here: a folder that cannot be created stands in for the write error
-            targets.append(("simulated write error", blocker / "deeper" / "bags"))
         for label, target in targets:
             fut = setter.set_parameters([Parameter("bag_dir", value=str(target))])
             assert spin_until(rig.node, fut.done, 5) and fut.result().results[0].successful
+            if target == broken:
+                broken.rmdir()
+                broken.write_text("now a file")
             r = rig.plan(gait_type="two_phase", **PAPER)
             assert not r.success and r.error_code.val == PlanningErrorCode.RECORDING_FAILED, (label, r.message)
             assert "not recorded, not published" in r.message
@@ -373,7 +381,7 @@ def _rss_mb(pid: int) -> float:
 
 
 def test_soak_200_sequential_plans(ros, tmp_path):
-    rig = Rig(tmp_path, "soak", "intervals_per_phase:=4")
+    rig = Rig(tmp_path, "soak", f"planner_yaml:={fast_planner_yaml(tmp_path)}")
     try:
         times, rss = [], []
         for i in range(200):
