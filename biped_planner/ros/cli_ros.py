@@ -119,15 +119,19 @@ def _parse_remaps(items: list[str]) -> dict[str, str]:
     return out
 
 
-def _wait_for_subscribers(node: Node, publishers: dict, deadline_s: float) -> bool:
-    """Until every stream topic (volatile: late subscribers would miss it) has a matched subscriber."""
+def _wait_for_subscribers(publishers: dict, deadline_s: float, settle_s: float = 0.5) -> bool:
+    """Until every stream topic (volatile: a late subscriber misses it) has a matched subscriber; once one
+    has, the others get settle_s more (topics nobody listens to do not hold the replay up)."""
     streams = [p for (p, latched) in publishers.values() if p is not None and not latched]
     t_end = time.monotonic() + deadline_s
     while time.monotonic() < t_end:
-        if all(p.get_subscription_count() > 0 for p in streams):
+        counts = [p.get_subscription_count() for p in streams]
+        if all(counts):
             return True
+        if any(counts):
+            t_end = min(t_end, time.monotonic() + settle_s)
         time.sleep(0.02)
-    return False
+    return any(p.get_subscription_count() for p in streams)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -160,8 +164,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 pub = node.create_publisher(cls, replay_topic(m.topic, args.namespace, remaps), qos)
                 publishers[m.topic] = (pub, qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
         clock = node.create_publisher(Clock, "/clock", 10) if args.clock else None
-        if args.wait_for_subscribers > 0 and not _wait_for_subscribers(node, publishers, args.wait_for_subscribers):
-            print(f"warning: not every stream topic had a subscriber after {args.wait_for_subscribers:.0f} s; "
+        if args.wait_for_subscribers > 0 and not _wait_for_subscribers(publishers, args.wait_for_subscribers):
+            print(f"warning: no subscriber on any stream topic after {args.wait_for_subscribers:.0f} s; "
                   "playing anyway", file=sys.stderr)
         t_first = messages[0].log_time_ns
         t0 = time.monotonic()
@@ -209,7 +213,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("bag", help="bag folder (or its .mcap file)")
     r.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
     r.add_argument("--wait-for-subscribers", type=float, default=10.0, metavar="S",
-                   help="wait up to S s until every stream topic has a subscriber (0: start at once)")
+                   help="wait up to S s for subscribers on the stream topics (0: start at once)")
     r.add_argument("--namespace", default="", help="replay every topic under this namespace, e.g. /replay")
     r.add_argument("--remap", action="append", default=[], metavar="/FROM:=/TO", help="rename one topic")
     r.add_argument("--clock", action="store_true", help="publish /clock with the recorded times (use_sim_time)")
