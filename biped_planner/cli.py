@@ -8,7 +8,7 @@ import math
 import sys
 from collections.abc import Sequence
 
-from .errors import PlannerError
+from .errors import PlannerError, VerificationError
 
 SUMMARY_ROWS = (
     ("status", "solver status", "{}"), ("iterations", "iterations", "{}"),
@@ -18,9 +18,12 @@ SUMMARY_ROWS = (
     ("torque_squared", "torque-squared integral (N^2 m^2 s)", "{:.2f}"),
     ("cost_of_transport", "cost of transport (-)", "{:.4f}"), ("peak_torque_n_m", "peak torque (N m)", "{:.2f}"),
     ("hip_height_min_m", "hip height min (m)", "{:.4f}"), ("hip_height_max_m", "hip height max (m)", "{:.4f}"),
+    ("intervals_per_phase", "mesh: intervals per phase", "{}"), ("mesh_rounds", "mesh: solves", "{}"),
     ("max_dynamics_residual", "dynamics residual, dense (rel.)", "{:.2e}"),
     ("max_constraint_violation", "constraint violation at colloc. pts", "{:.2e}"),
-    ("max_path_violation_between_points", "path violation between points", "{:.2e}"),
+    ("max_path_violation_ratio", "worst dense figure / its threshold", "{:.2f}"),
+    ("max_friction_violation_body_weights", "friction cone excess, dense (BW)", "{:.2e}"),
+    ("max_zmp_outside_support_m", "ZMP outside support, dense (m)", "{:.2e}"),
     ("max_contact_drift_m", "contact drift, dense (m)", "{:.2e}"),
     ("periodicity_error", "periodicity error", "{:.2e}"),
 )
@@ -54,7 +57,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     request = PlanRequest(gait_type=args.gait, speed_m_s=args.speed, step_length_m=args.step_length,
                           weight=args.weight, clearance_height_m=args.clearance, guess=args.guess,
-                          seed=args.seed)
+                          seed=args.seed, profile=args.profile)
     planner = Planner()
     try:
         # Validate before building anything, so a bad request answers at once.
@@ -66,8 +69,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
         result = planner.plan(request)
     except PlannerError as exc:
         if args.json:
-            print(json.dumps({"gait": args.gait, "success": False, "error": exc.code, "message": str(exc),
-                              "status": getattr(exc, "status", None)}))
+            out = {"gait": args.gait, "success": False, "error": exc.code, "message": str(exc),
+                   "status": getattr(exc, "status", None)}
+            if isinstance(exc, VerificationError):
+                out.update(exc.figures, failures=list(exc.failures),
+                           intervals_per_phase=list(exc.intervals_per_phase))
+            print(json.dumps(out, default=_json_default))
         else:
             print(f"error ({exc.code}): {exc}", file=sys.stderr)
         return 2
@@ -103,6 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clearance", type=float, default=None, help="swing clearance h of eq. 26 (m)")
     p.add_argument("--guess", choices=("default", "random"), default="default")
     p.add_argument("--seed", type=int, default=0, help="seed of the random initial guess")
+    p.add_argument("--profile", choices=("paper", "robust"), default=None,
+                   help="constraint profile (default: planner.yaml profiles.default)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_plan)
     u = sub.add_parser("urdf", help="print (or write) the robot's URDF generated from robot.yaml")

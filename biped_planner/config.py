@@ -122,6 +122,7 @@ class MeshRefinement:
     error_order: float = 3.0
     target_fraction: float = 0.3
     max_interval_growth: float = 2.0
+    min_improvement: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -168,6 +169,7 @@ class PlannerParams:
     paper_step_length_m: float
     paper_speed_m_s: float
     solver: SolverOptions = field(default_factory=SolverOptions)
+    default_profile: str = "paper"
     mesh: MeshRefinement = field(default_factory=MeshRefinement)
     verification: VerificationThresholds = field(default_factory=VerificationThresholds)
 

@@ -6,10 +6,32 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InvalidRequestError
 from .model import POINT_NAMES
 from .solution import GaitPlan
 
 LEGS = ("left", "right")
+MIN_SAMPLES_PER_STEP = 10
+# Per-contact-point ground reactions, left/right naming (N, x forward, z up).
+CONTACT_POINT_FORCE_NAMES = ("left_heel_fx", "left_heel_fz", "left_toe_fx", "left_toe_fz",
+                             "right_heel_fx", "right_heel_fz", "right_toe_fx", "right_toe_fz")
+
+
+def validate_sample_rate(rate_hz: float, period_s: float) -> None:
+    """A trajectory needs at least MIN_SAMPLES_PER_STEP samples per step. Raises InvalidRequestError."""
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise InvalidRequestError("sample_rate", f"must be a positive number of Hz, got {rate_hz!r}")
+    if rate_hz * period_s < MIN_SAMPLES_PER_STEP:
+        raise InvalidRequestError(
+            "sample_rate", f"{rate_hz:g} Hz gives {rate_hz * period_s:.1f} samples per {period_s:.3f} s step; "
+            f"at least {MIN_SAMPLES_PER_STEP} are needed ({MIN_SAMPLES_PER_STEP / period_s:.1f} Hz)")
+
+
+def step_sample_times(period_s: float, num_steps: int, rate_hz: float) -> np.ndarray:
+    """Uniform times over num_steps steps, every step boundary on the grid: each step is cut into
+    ceil(T * rate) equal intervals (spacing <= 1 / rate), from 0 to num_steps * T inclusive."""
+    per_step = int(np.ceil(period_s * rate_hz - 1e-9))
+    return np.arange(num_steps * per_step + 1) * (period_s / per_step)
 
 
 @dataclass
@@ -31,31 +53,33 @@ class SteppedSamples:
     step_index: np.ndarray
     support_leg: list[str]  # per sample: which leg is the SSP support leg of that step
     foot_forces: np.ndarray  # (4, n) N: left fx, left fz, right fx, right fz (ground on foot)
+    contact_point_forces: np.ndarray  # (8, n) N, CONTACT_POINT_FORCE_NAMES; zero where not in contact
     hip_position: np.ndarray  # (2, n) m: x forward, z up, same frame as the ZMP
     torso_pitch: np.ndarray  # rad, about +y (URDF): positive leans the torso forward
 
 
 def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: list[str],
                  first_support_leg: str = "left") -> SteppedSamples:
-    """Repeat the periodic step num_steps times, legs swapped every step, sampled at rate_hz from t = 0.
+    """Repeat the periodic step num_steps times, legs swapped every step, sampled from t = 0 to the end.
 
-    joint_names lists six names: the left leg's hip, knee, ankle, then the right leg's (any naming; the
-    order is what matters). Step k's SSP support leg is first_support_leg for even k, the other leg for
-    odd k; each step moves the frame forward by one step length.
+    The grid is uniform with every step boundary on it (step_sample_times: spacing T / ceil(T rate_hz)),
+    so the last sample of each step is the state the next one starts from. joint_names lists six names:
+    the left leg's hip, knee, ankle, then the right leg's (any naming; the order is what matters). Step k's
+    SSP support leg is first_support_leg for even k, the other leg for odd k; each step moves the frame
+    forward by one step length. A sample on a step boundary belongs to the step it starts (the last one
+    to the last step).
     """
     if num_steps < 1:
         raise ValueError("num_steps must be at least 1")
-    if not np.isfinite(rate_hz) or rate_hz <= 0:
-        raise ValueError("rate_hz must be a positive number")
+    validate_sample_rate(rate_hz, plan.period_s)
     if len(joint_names) != 6:
         raise ValueError("joint_names must name six joints: left hip, knee, ankle, right hip, knee, ankle")
     if first_support_leg not in LEGS:
         raise ValueError(f"first_support_leg must be one of {LEGS}")
     period = plan.period_s
-    total = num_steps * period
-    n = int(np.floor(total * rate_hz + 1e-9)) + 1
-    t = np.arange(n) / rate_hz
-    step = np.minimum((t // period).astype(int), num_steps - 1)
+    t = step_sample_times(period, num_steps, rate_hz)
+    per_step = (t.size - 1) // num_steps
+    step = np.minimum(np.arange(t.size) // per_step, num_steps - 1)
     local = np.clip(t - step * period, 0.0, period)
     smp = plan.sample(local)
     # LEG_JOINT_NAMES order: a_hip, a_knee, a_ankle, b_hip, b_knee, b_ankle (a = SSP support leg).
@@ -75,6 +99,7 @@ def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: li
     f = smp.contact_forces
     per_leg = np.stack([f[0] + f[2], f[1] + f[3], f[4] + f[6], f[5] + f[7]])  # a fx, a fz, b fx, b fz
     foot_forces = np.where(a_is_left, per_leg, per_leg[[2, 3, 0, 1]])
+    point_forces = np.where(a_is_left, f, f[[4, 5, 6, 7, 0, 1, 2, 3]])
     hip = smp.points[:, POINT_NAMES.index("hip")].copy()
     hip[0] += shift
     return SteppedSamples(
@@ -85,5 +110,6 @@ def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: li
         support_min_x=smp.support_min_x + shift, support_max_x=smp.support_max_x + shift,
         phase_index=smp.phase_index, phase_names=[p.phase.label for p in plan.phases], step_index=step,
         support_leg=[first_support_leg if k % 2 == 0 else other[first_support_leg] for k in step],
-        foot_forces=foot_forces, hip_position=hip, torso_pitch=-(smp.link_angles[3] - np.pi / 2),
+        foot_forces=foot_forces, contact_point_forces=point_forces, hip_position=hip,
+        torso_pitch=-(smp.link_angles[3] - np.pi / 2),
     )

@@ -120,6 +120,8 @@ class _Run:
                  deadline_s: float) -> None:
         self.progress, self.cancel, self.deadline_s = progress, cancel, deadline_s
         self.t0 = time.perf_counter()
+        self.solved_s = 0.0  # IPOPT time of the finished rounds (NLP builds do not count)
+        self.solve_start = self.t0
         self.round, self.counts, self.iteration = 0, (), 0
         self.last_report = -np.inf
         self.cancelled = self.timed_out = False
@@ -135,7 +137,7 @@ class _Run:
         if self.cancel is not None and self.cancel.is_set():
             self.cancelled = True
             return True
-        if self.elapsed() > self.deadline_s:
+        if self.solved_s + time.perf_counter() - self.solve_start > self.deadline_s:
             self.timed_out = True
             return True
         now = self.elapsed()
@@ -172,7 +174,7 @@ class Planner:
 
     @property
     def max_wall_time_s(self) -> float:
-        """Wall-time limit of one plan() call, all refinement rounds together (s)."""
+        """Wall-time limit of the IPOPT solves of one plan() call, all refinement rounds together (s)."""
         return float(self._ipopt_options.get("ipopt.max_wall_time", self.params.solver.max_wall_time_s))
 
     def solver_for(self, gait_type: str, counts: tuple[int, ...] | None = None) -> _GaitSolver:
@@ -209,7 +211,8 @@ class Planner:
 
     def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None,
              solver_options: dict | None = None, progress: Callable[[SolveProgress], None] | None = None,
-             cancel: threading.Event | None = None, refine_mesh: bool = True) -> GaitPlan:
+             cancel: threading.Event | None = None, refine_mesh: bool = True,
+             check_reachable: bool = True) -> GaitPlan:
         """Validate, solve, verify (refining the mesh as needed) one periodic step.
 
         Raises a PlannerError subclass: InvalidRequestError / UnreachableRequestError before any solve,
@@ -217,14 +220,16 @@ class Planner:
         VerificationError (the gate still fails after refinement; nothing is returned).
         warm_start: a converged plan of the same gait (a neighbouring request) to start from, on its mesh,
         with its multipliers. solver_options: extra IPOPT options (builds a one-off solver; no refinement
-        solver variants). progress: called from the solving thread at most every 0.1 s.
+        solver variants). progress: called from the solving thread at most every 0.1 s. check_reachable:
+        False lets studies (the feasibility map) solve outside the reachable region.
         """
-        request = validate_request(request, self.params)
+        request = validate_request(request, self.params, check_reachable)
         run = _Run(progress, cancel, self.max_wall_time_s)
         if warm_start is not None and (warm_start.gait.name != request.gait_type or warm_start.raw_solution is None):
             raise ValueError("warm_start must be a plan of the same gait")
         mesh = warm_start.mesh if warm_start is not None else Mesh.uniform(self.base_counts(request.gait_type))
         previous: GaitPlan | None = None
+        previous_worst: float | None = None
         stats: list[SolverStats] = []
         max_rounds = self.params.mesh.max_rounds if refine_mesh else 0
         for round_index in range(max_rounds + 1):
@@ -255,10 +260,13 @@ class Planner:
             if check.passed:
                 plan.metrics = compute_metrics(plan, self.params.verification)
                 return plan
+            worst = float(max(e.max() for e in check.interval_errors))
+            if previous_worst is not None and worst > previous_worst / self.params.mesh.min_improvement:
+                break  # refinement stalls: the error is not one of the mesh
             next_mesh = refine(mesh, check.interval_errors, self.params.interval_counts(), self.params.mesh)
             if next_mesh is None or round_index == max_rounds:
                 break
-            previous, mesh = plan, next_mesh
+            previous, mesh, previous_worst = plan, next_mesh, worst
         raise VerificationError(
             f"{request.gait_type}: the plan fails the verification gate after {len(stats)} mesh(es) "
             f"(intervals per phase {mesh.counts}): " + "; ".join(check.failures),
@@ -273,20 +281,21 @@ class Planner:
             run.grad = gs.solver.get_function("nlp_grad")  # for the dual infeasibility
         with gs.lock:
             gs.hook.handler = run.on_iteration
-            t0 = time.perf_counter()
+            t0 = run.solve_start = time.perf_counter()
             try:
                 sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg, p=p, **extra)
             finally:
                 gs.hook.handler = None
             solve_time = time.perf_counter() - t0
+            run.solved_s += solve_time
             stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))
         iterations = int(stats.get("iter_count", -1))
         if run.cancelled:
             raise PlanCancelledError(iterations, run.elapsed())
         if run.timed_out:
-            raise SolverTimeoutError("Maximum_WallTime_Exceeded", iterations, run.elapsed(),
-                                     f"all refinement rounds together exceed {run.deadline_s:g} s")
+            raise SolverTimeoutError("Maximum_WallTime_Exceeded", iterations, run.solved_s,
+                                     f"the solves of all refinement rounds together exceed {run.deadline_s:g} s")
         if status not in SUCCESS_STATUSES:
             err = SolverTimeoutError if status in TIMEOUT_STATUSES else SolverFailedError
             raise err(status, iterations, solve_time)

@@ -10,6 +10,9 @@ from .errors import InvalidRequestError, UnreachableRequestError
 from .gaits import GAIT_TYPES
 
 GUESS_TYPES = ("default", "random")
+# Constraint profiles: "paper" = the paper's constraints only; "robust" adds the margins that make a
+# tracked plan walk (planner.yaml, profiles).
+PROFILES = ("paper", "robust")
 
 
 @dataclass(frozen=True)
@@ -23,6 +26,7 @@ class PlanRequest:
     clearance_height_m: float | None = None
     guess: str = "default"
     seed: int = 0
+    profile: str | None = None  # None = the configured default profile
 
     @property
     def step_period_s(self) -> float:
@@ -51,8 +55,9 @@ def _within(field: str, value: float, bounds: tuple[float, float], unit: str) ->
             field, f"{value:g} {unit} is outside what this robot can reach [{lo:g}, {hi:g}] {unit}")
 
 
-def validate_request(request: PlanRequest, params: PlannerParams) -> PlanRequest:
-    """Check every field; return the request with defaults filled in. Raises InvalidRequestError."""
+def validate_request(request: PlanRequest, params: PlannerParams, check_reachable: bool = True) -> PlanRequest:
+    """Check every field; return the request with defaults filled in. Raises InvalidRequestError, and
+    UnreachableRequestError outside the reachable region (unless check_reachable is False: studies)."""
     if not isinstance(request.gait_type, str) or request.gait_type not in GAIT_TYPES:
         shown = repr(request.gait_type)
         shown = shown if len(shown) <= 40 else shown[:37] + "..."
@@ -72,11 +77,16 @@ def validate_request(request: PlanRequest, params: PlannerParams) -> PlanRequest
         raise InvalidRequestError("clearance_height_m", f"must not be negative, got {clearance:g} m")
     if request.guess not in GUESS_TYPES:
         raise InvalidRequestError("guess", f"unknown initial guess {request.guess!r}; expected {GUESS_TYPES}")
+    profile = params.default_profile if request.profile in (None, "") else request.profile
+    if profile not in PROFILES:
+        shown = repr(profile) if len(repr(profile)) <= 40 else repr(profile)[:37] + "..."
+        raise InvalidRequestError("profile", f"unknown profile {shown}; expected one of {PROFILES}")
     if isinstance(request.seed, bool) or not isinstance(request.seed, int) or request.seed < 0:
         raise InvalidRequestError("seed", f"must be a non-negative integer, got {request.seed!r}")
-    _within("step_length_m", step, params.reachable_step_length_m, "m")
-    _within("speed_m_s", speed, params.reachable_speed_m_s, "m/s")
-    _within("step_period_s (step_length / speed)", step / speed, params.reachable_step_period_s, "s")
-    _within("clearance_height_m", clearance, params.reachable_clearance_height_m, "m")
+    if check_reachable:
+        _within("step_length_m", step, params.reachable_step_length_m, "m")
+        _within("speed_m_s", speed, params.reachable_speed_m_s, "m/s")
+        _within("step_period_s (step_length / speed)", step / speed, params.reachable_step_period_s, "s")
+        _within("clearance_height_m", clearance, params.reachable_clearance_height_m, "m")
     return replace(request, speed_m_s=speed, step_length_m=step, weight=weight,
-                   clearance_height_m=clearance)
+                   clearance_height_m=clearance, profile=profile)

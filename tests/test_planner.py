@@ -13,20 +13,22 @@ GAITS = ("two_phase", "three_phase")
 
 
 @pytest.mark.parametrize("gait", GAITS)
-def test_converged_and_constraints_hold(paper_plans, gait):
+def test_paper_case_passes_the_verification_gate(paper_plans, gait, params):
+    """The paper case, refined as needed, meets every threshold of planner.yaml's verification block."""
     plan = paper_plans[gait]
-    v = plan.verification
-    assert plan.solver.status == "Solve_Succeeded"
-    # Every NLP constraint and bound at the collocation points.
-    assert v["max_constraint_violation"] < 1e-6
-    # Path inequalities between the collocation points (reported; the interpolants are cubic/quadratic).
-    assert v["max_path_violation_between_points"] < 1e-2
-    # Pinned contacts stay put on the dense grid (acceleration-level constraints + HS integration).
-    assert v["max_contact_drift_m"] < 1e-5
-    assert v["periodicity_error"] < 1e-6
-    # Equations of motion of the interpolated motion vs torques and forces, relative to the largest
-    # generalized-force term: 1e-9 at collocation points, a few per cent between them (N = 20).
-    assert v["max_dynamics_residual"] < 0.05
+    v, th = plan.verification, params.verification
+    assert plan.solver.status == "Solve_Succeeded" and plan.verification_failures == ()
+    assert v["max_constraint_violation"] <= th.collocation_violation
+    assert v["max_dynamics_residual"] <= th.dynamics_residual_rel
+    assert v["max_friction_violation_body_weights"] <= th.force_tolerance_body_weights
+    assert v["max_zmp_outside_support_m"] <= th.zmp_outside_support_m
+    assert v["max_contact_drift_m"] <= th.contact_drift_m
+    assert v["periodicity_error"] <= th.periodicity
+    # The mesh used is part of the plan: the first mesh is the paper's 20 intervals per phase, refined only
+    # where needed (never coarser).
+    assert len(plan.intervals_per_phase) == len(plan.phases) and min(plan.intervals_per_phase) >= 20
+    for ph in plan.phases:
+        assert ph.fractions.sum() == pytest.approx(1.0, abs=1e-12) and np.all(ph.fractions > 0)
 
 
 @pytest.mark.parametrize("gait", GAITS)

@@ -69,3 +69,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--node-latency", type=int, default=0, metavar="N",
                    help="only measure what the node adds to a solve, over N calls (needs rclpy)")
     b.set_defaults(func=lambda a: __import__("biped_planner.analysis.bench", fromlist=["main_bench"]).main_bench(a))
+    fe = sub.add_parser("feasibility", help="map a speed x step-length grid: converged, verified, mesh, time")
+    fe.add_argument("--out", default="docs", help="writes feasibility.md, feasibility.json, figures/feasibility.png")
+    fe.add_argument("--gait", action="append", choices=("two_phase", "three_phase"))
+    fe.add_argument("--step-lengths", type=float, nargs="+", default=None, help="m (default: 8 from 0.15 to 0.65)")
+    fe.add_argument("--speeds", type=float, nargs="+", default=None, help="m/s (default: 8 from 0.1 to 1.3)")
+    fe.add_argument("--workers", type=int, default=2, help="planning processes")
+    fe.add_argument("--max-time", type=float, default=40.0, help="wall-time limit per grid point (s)")
+    fe.set_defaults(func=lambda a: __import__("biped_planner.analysis.feasibility",
+                                              fromlist=["main_feasibility"]).main_feasibility(a))

@@ -12,6 +12,7 @@ mesh_refinement:
   error_order: 3.0               # local error assumed ~ h^order when predicting a new mesh's error
   target_fraction: 0.3           # aim each interval's predicted error at this fraction of its threshold
   max_interval_growth: 2.0       # an interval may grow at most by this factor in one round
+  min_improvement: 2.0           # stop when a round does not divide the worst error by this (not the mesh)
 # The verification gate: every answered plan meets these on the dense resampling of what is published
 # (the Hermite-Simpson interpolants); a plan that fails them after refinement is VERIFICATION_FAILED.
 verification:
