@@ -393,7 +393,8 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
     bw = m.body_weight_n
     effort = m.robot.joint_limits.effort_n_m
     figures = {name: 0.0 for name in set(INEQUALITY_FIGURES.values())}
-    figures.update(max_unilateral_violation_body_weights=0.0, max_effort_violation_n_m=0.0, max_contact_drift_m=0.0)
+    figures.update(max_unilateral_violation_body_weights=0.0, max_effort_violation_n_m=0.0, max_contact_drift_m=0.0,
+                   max_path_violation_between_points=0.0)
     residuals, worst_scale, local = [], 0.0, []
     for ph in plan.phases:
         fn = path_functions[ph.phase.name]
@@ -409,6 +410,8 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
             violation = np.maximum(-ineq[row], 0.0)
             key = INEQUALITY_FIGURES[name]
             figures[key] = max(figures[key], float(violation.max()))
+            figures["max_path_violation_between_points"] = max(figures["max_path_violation_between_points"],
+                                                               figures[key])
             ratio = np.maximum(ratio, violation / getattr(th, INEQUALITY_TOLERANCES[name]))
         normal_rows = [i for i, n in enumerate(ph.phase.force_names) if n.endswith("_fy")]
         unilateral = np.max(np.maximum(-v["forces"][normal_rows] / bw, 0.0), axis=0)
