@@ -35,10 +35,11 @@ def plot_run(run: SimRun, path: Path, title: str) -> Path:
     ref = run.reference
     fig, axes = plt.subplots(2, 2, figsize=(12, 7.5))
     ax = axes[0, 0]
-    ax.fill_between(ref.t, ref.support_min_x, ref.support_max_x, color="0.88", step="mid", label="planned support")
-    ax.plot(ref.t, ref.zmp_x, color="k", lw=1.2, label="planned ZMP")
-    ax.plot(run.t, run.cop_x, color="tab:orange", lw=0.8, label="simulated CoP")
-    ax.set(xlabel="t (s)", ylabel="x (m)", title="centre of pressure vs planned ZMP")
+    rear = ref.support_min_x  # plotted relative to the planned support polygon's rear end
+    ax.fill_between(ref.t, 0.0, ref.support_max_x - rear, color="0.88", step="mid", label="planned support")
+    ax.plot(ref.t, ref.zmp_x - rear, color="k", lw=1.2, label="planned ZMP")
+    ax.plot(run.t, run.cop_x - np.interp(run.t, ref.t, rear), color="tab:orange", lw=0.8, label="simulated CoP")
+    ax.set(xlabel="t (s)", ylabel="x - planned support rear end (m)", title="centre of pressure vs planned ZMP")
     ax.legend(fontsize=8, loc="upper left")
     ax = axes[0, 1]
     ax.plot(ref.t, ref.hip[1], color="k", lw=1.2, label="plan")
@@ -54,6 +55,7 @@ def plot_run(run: SimRun, path: Path, title: str) -> Path:
         _step_lines(a, run)
         if run.fell:
             a.axvline(run.t_stop_s, color="tab:red", lw=1.0)
+        a.set_xlim(0.0, min(ref.t[-1], run.t_stop_s + ref.period_s))
     ax = axes[1, 1]
     every = max(1, int(round(STICK_EVERY_S / max(np.diff(run.snapshot_t).min(initial=1.0), 1e-9))))
     frames = list(range(0, len(run.snapshot_t), every)) + [len(run.snapshot_t) - 1]

@@ -1,0 +1,173 @@
+"""`simulate-study`: requests x gaits x profiles x gains x torso-mass error -> simulation.md with figures."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import PlannerError
+from ..gaits import GAIT_TYPES
+from .figures import plot_run
+from .metrics import run_metrics
+from .reference import from_plan
+from .runner import SimConfig, simulate_reference
+
+# The paper case and four requests spread over planner.yaml's reachable range (speed m/s, step m).
+DEFAULT_REQUESTS = ((0.5119, 0.4095), (0.3, 0.3), (0.4, 0.35), (0.6, 0.5), (0.7, 0.45))
+FIGURE_DIR = Path("figures") / "simulation"
+REASON_MARKS = {"completed": "", "hip_low": " h", "torso_pitch": " p", "body_contact": " c", "off_track": " x"}
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """What to simulate: every request x gait x profile, at every gain and torso-mass scale."""
+
+    gains: tuple[float, ...] = (200.0, 400.0, 800.0, 1600.0)
+    num_steps: int = 20
+    profiles: tuple[str | None, ...] = (None,)  # None: the planner's default
+    requests: tuple[tuple[float, float], ...] | None = None  # None: DEFAULT_REQUESTS
+    mass_scales: tuple[float, ...] = (1.0, 1.05)
+    gaits: tuple[str, ...] = GAIT_TYPES
+
+    @staticmethod
+    def parse_request(text: str) -> tuple[float, float]:
+        """'speed:step_length' (m/s:m) -> (speed, step_length)."""
+        speed, step = text.split(":")
+        return float(speed), float(step)
+
+
+@dataclass
+class StudyRow:
+    """One plan and its simulations."""
+
+    profile: str | None
+    gait: str
+    speed_m_s: float
+    step_length_m: float
+    error: str | None = None
+    plan_summary: dict = field(default_factory=dict)
+    runs: dict[tuple[float, float], dict] = field(default_factory=dict)  # (mass scale, kp) -> metrics
+    figure: str | None = None
+
+    def walks_everywhere(self, num_steps: int) -> bool:
+        return self.error is None and all(m["steps_walked"] >= num_steps for m in self.runs.values())
+
+
+def run_study(spec: StudySpec, base: SimConfig, out: Path) -> list[StudyRow]:
+    """Plan, simulate, write out/simulation.md, out/figures/simulation/*.png and simulation.json."""
+    from ..planner import Planner
+    from .cli import make_request
+
+    planner = Planner()
+    (out / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
+    rows, t0 = [], time.perf_counter()
+    for profile in spec.profiles:
+        for speed, step in spec.requests or DEFAULT_REQUESTS:
+            for gait in spec.gaits:
+                row = StudyRow(profile, gait, speed, step)
+                rows.append(row)
+                print(f"{profile or 'default'} {gait} {speed:g} m/s {step:g} m ...", file=sys.stderr, flush=True)
+                try:
+                    plan = planner.plan(make_request(gait, speed, step, profile))
+                except PlannerError as exc:
+                    row.error = f"{exc.code}: {exc}"
+                    continue
+                row.plan_summary = {k: plan.metrics.get(k) for k in ("min_margin_m", "transition_margin_m")}
+                reference = from_plan(plan, spec.num_steps, base.rate_hz, base.first_support_leg)
+                for mass in spec.mass_scales:
+                    for kp in spec.gains:
+                        config = dataclasses.replace(base, kp_n_m_rad=kp, num_steps=spec.num_steps,
+                                                     torso_mass_scale=mass)
+                        run = simulate_reference(reference, config)
+                        row.runs[(mass, kp)] = run_metrics(run)
+                        if row.figure is None and mass == 1.0 and kp == spec.gains[len(spec.gains) // 2 - 1]:
+                            name = f"{profile or 'default'}_{gait}_{speed:g}_{step:g}_kp{kp:g}.png"
+                            plot_run(run, out / FIGURE_DIR / name,
+                                     f"{profile or 'default'} {gait}, {speed:g} m/s, {step:g} m, kp {kp:g}: "
+                                     f"{run.steps_walked} steps ({run.stop_reason})")
+                            row.figure = str(FIGURE_DIR / name)
+    (out / "simulation.md").write_text(markdown(rows, spec, base, time.perf_counter() - t0))
+    (out / FIGURE_DIR / "simulation.json").write_text(json.dumps(
+        [{**{k: v for k, v in dataclasses.asdict(r).items() if k != "runs"},
+          "runs": [{"torso_mass_scale": m, "kp": kp, **met} for (m, kp), met in r.runs.items()]} for r in rows],
+        indent=1, default=str))
+    return rows
+
+
+def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: float) -> str:
+    """simulation.md: setting, one table of steps walked per profile, figures."""
+    header = ["profile", "gait", "speed (m/s)", "step (m)", "min ZMP margin (m)"] + [
+        f"kp {kp:g}{' m' + format(mass, 'g') if mass != 1.0 else ''}" for mass in spec.mass_scales for kp in spec.gains]
+    lines = [
+        "# Closed-loop re-simulation (MuJoCo)",
+        "",
+        "Generated by `biped-planner simulate-study` "
+        f"({' '.join(sys.argv[1:]) or 'defaults'}); {elapsed_s / 60:.1f} min on {platform.machine()} "
+        f"with {sys.version.split()[0]}. Do not edit by hand.",
+        "",
+        "Each plan's multi-step trajectory (the node's, legs alternating, sampled at "
+        f"{base.rate_hz:g} Hz) is tracked in MuJoCo by a joint PD + feed-forward servo, "
+        "tau = effort + kp (q_ref - q) + kd (qd_ref - qd), kd = 2 sqrt(0.1 kp) unless given, reference interpolated "
+        f"(cubic Hermite) at every {base.timestep_s * 1e3:g} ms physics step, from the plan's first sample "
+        "(base pose and velocity included). Model from robot.yaml (Table 1), planar root, contact spheres "
+        f"(r = {base.sphere_radius_m * 1e3:g} mm) at the heel and toe sole corners, contact time constant "
+        f"{base.contact_time_constant_s * 1e3:g} ms, friction from planner.yaml. Definitions: *How it works* below.",
+        "",
+        f"Cells: steps walked of {spec.num_steps} (bold: all of them); a letter says why it stopped: "
+        f"h hip below {base.fall_hip_fraction:.0%} of the planned minimum, p torso pitch off the plan by more "
+        f"than {base.fall_torso_pitch_rad:g} rad, c a link touched the ground, x hip more than "
+        f"{base.fall_path_error_m:g} m off the planned path. "
+        "`m1.05`: the simulated torso's mass and inertia 5 % above Table 1 (model error).",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
+    for r in rows:
+        cells = [r.profile or "default", r.gait, f"{r.speed_m_s:g}", f"{r.step_length_m:g}"]
+        if r.error:
+            lines.append("| " + " | ".join(cells + [f"plan failed: {r.error}"] + [""] * (len(header) - 5)) + " |")
+            continue
+        cells.append(f"{r.plan_summary['min_margin_m']:.4f}")
+        for mass in spec.mass_scales:
+            for kp in spec.gains:
+                m = r.runs[(mass, kp)]
+                n = m["steps_walked"]
+                cells.append((f"**{n}**" if n >= spec.num_steps else str(n)) + REASON_MARKS[m["stop_reason"]])
+        lines.append("| " + " | ".join(cells) + " |")
+    walking = sum(r.walks_everywhere(spec.num_steps) for r in rows)
+    lines += ["", f"Plans that walk every run: {walking} of {len(rows)}.", "", "## Figures", "",
+              "Per plan, the run at the gain shown: simulated centre of pressure against the planned ZMP and "
+              "support polygon, hip height, torso pitch (plan black), stick diagram of the simulation "
+              "(dotted lines: planned heel strikes; red line: the stop).", ""]
+    for r in rows:
+        if r.figure:
+            lines += [f"![{r.gait} {r.speed_m_s:g} m/s {r.step_length_m:g} m]({r.figure})", ""]
+    lines += [HOW_IT_WORKS]
+    return "\n".join(lines)
+
+
+HOW_IT_WORKS = """## How it works
+
+- Model (`biped_planner/sim/mjcf.py`): generated from `robot.yaml` with the URDF's kinematics; root body the
+  torso at the hips with slide x, slide z and a hinge about +y (MuJoCo's sagittal plane is x-z; a positive
+  rotation about +y turns +x towards -z, so the hinge is minus the model's counter-clockwise angle:
+  pitch = pi/2 - torso angle, and the joints are the URDF's: hip extension, knee flexion, ankle
+  plantarflexion positive). Legs 0.1 m apart in y and never colliding with each other; link capsules
+  collide with the floor only (a fall). Joint limits from robot.yaml, efforts limited to the effort limit.
+- Servo: one MuJoCo `general` actuator per joint with gain 1 and bias (0, -kp, -kd), so the feedback is
+  integrated implicitly (`implicitfast`); ctrl = effort + kp q_ref + kd qd_ref.
+- Metrics (`biped_planner/sim/metrics.py`): steps walked = whole planned steps before the stop; RMS joint
+  error; PD / FF = RMS of the feedback torque over RMS of the feed-forward; peak heel-strike force = the
+  landing foot's largest normal force within 50 ms of each planned heel strike (the plan's value in the
+  same windows beside it); support-foot tipping = largest |foot pitch| and slip = heel x range of the
+  SSP support foot during its SSP; speed achieved = hip x travelled / time.
+- Tests (`tests/test_simulate.py`): MuJoCo puts every joint and foot point where `BipedModel.points` has it
+  for planned poses of both gaits, hinge signs, the base velocity that holds the support foot equals the
+  plan's, `mj_inverse` of the planned motion minus the planned contact forces equals the planned efforts
+  (1e-4 N m at the collocation points), and a 2-step walk through the `simulate` command.
+"""
