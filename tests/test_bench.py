@@ -17,7 +17,8 @@ def test_bench_tiny_configuration_reports_every_figure():
     r = report["results"][0]
     for key in ("gait", "nlp_variables", "build_s", "speedup_vs_baseline"):
         assert key in r
-    for block, keys in (("default_guess", ("median_s", "iterations")), ("random_guess", ("converged", "median_s")),
+    for block, keys in (("default_guess", ("median_s", "iterations", "mesh")),
+                        ("first_mesh", ("median_s",)), ("random_guess", ("converged", "median_s")),
                         ("warm_start", ("median_s",)), ("baseline", ("median_s",))):
         for k in keys:
             assert k in r[block]

@@ -9,6 +9,7 @@ import platform
 import statistics
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -18,6 +19,9 @@ from ..errors import PlannerError
 from ..gaits import GAIT_TYPES
 from ..planner import Planner
 from ..request import PlanRequest, validate_request
+from ..transcription import Mesh
+
+GENERATED_END = "## Targets and the gap"  # docs/benchmark.md: the generated table stops above this heading
 
 
 @dataclass
@@ -69,9 +73,10 @@ def _fd_baseline(planner: Planner, gait: str, request: PlanRequest, limit_s: flo
         **gs.options, "ipopt.hessian_approximation": "limited-memory", "ipopt.max_wall_time": limit_s})
     build = time.perf_counter() - t0
     lbx, ubx = tr.bounds(request)
-    x0 = gs.guesses.default(request, lbx, ubx)
+    mesh = Mesh.uniform(tr.counts)
+    x0 = gs.guesses.default(request, lbx, ubx, mesh)
     t0 = time.perf_counter()
-    solver(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg, p=tr.param_vector(request))
+    solver(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg, p=tr.nlp_parameters(request, mesh))
     wall = time.perf_counter() - t0
     st = solver.stats()
     return {"status": st["return_status"], "converged": st["return_status"] == "Solve_Succeeded",
@@ -97,16 +102,29 @@ def bench_gait(gait: str, cfg: BenchConfig, progress=print) -> dict:
                  "jacobian_nonzeros": int(jac_nnz), "hessian_nonzeros": int(hess_nnz),
                  "intervals_per_phase": params.intervals_per_phase,
                  "model_build_s": model_s, "build_s": build_s}
-    # Default guess, repeated.
-    times, iters, base_plan = [], [], None
+    # The first mesh alone (intervals_per_phase, no refinement: not verified), repeated.
+    first = [_solve(planner, request, refine_mesh=False) for _ in range(cfg.repeats)]
+    first_ok = [r for r in first if r[0]]
+    out["first_mesh"] = {"converged": len(first_ok), "runs": cfg.repeats,
+                         "iterations": first_ok[0][1] if first_ok else None,
+                         "passes_gate": bool(first_ok) and not first_ok[0][4].verification_failures,
+                         **{f"{k}_s": v for k, v in _stats([r[2] for r in first_ok]).items()}}
+    # Default guess through the gate (refined mesh, every round's solve time), repeated; the first call
+    # also builds the refined meshes' NLPs (cached after it, as in a running node).
+    times, walls, iters, base_plan = [], [], [], None
     for _ in range(cfg.repeats):
+        t0 = time.perf_counter()
         ok, it, wall, _, plan = _solve(planner, request)
         if ok:
             times.append(wall)
+            walls.append(time.perf_counter() - t0)
             iters.append(it)
             base_plan = plan
     out["default_guess"] = {"converged": len(times), "runs": cfg.repeats, "iterations": iters[0] if iters else None,
                             **{f"{k}_s": v for k, v in _stats(times).items()},
+                            "plan_call_median_s": statistics.median(walls[1:] or walls) if walls else None,
+                            "mesh": list(base_plan.intervals_per_phase) if base_plan else None,
+                            "round_iterations": list(base_plan.solver.round_iterations) if base_plan else None,
                             "per_iteration_s": (statistics.median(times) / iters[0]) if iters else None}
     if base_plan is not None:
         out["verification"] = {k: base_plan.verification[k] for k in (
@@ -182,9 +200,16 @@ def markdown(report: dict) -> str:
     row("NLP variables / constraints", lambda r: f"{r['nlp_variables']} / {r['nlp_constraints']}")
     row("Jacobian / Hessian non-zeros", lambda r: f"{r['jacobian_nonzeros']} / {r['hessian_nonzeros']}")
     row("build NLP + solver, once per process (s)", lambda r: _f(r["build_s"], "{:.2f}"))
-    row("default guess: iterations", lambda r: _f(r["default_guess"]["iterations"], "{}"))
-    row("default guess: wall min / median / max (s)", lambda r: " / ".join(
+    row("first mesh only (20 intervals, unverified): iterations", lambda r: _f(r["first_mesh"]["iterations"], "{}"))
+    row("first mesh only: solve min / median / max (s)", lambda r: " / ".join(
+        _f(r["first_mesh"][k], "{:.2f}") for k in ("min_s", "median_s", "max_s")))
+    row("first mesh only: passes the verification gate", lambda r: "yes" if r["first_mesh"]["passes_gate"] else "no")
+    row("through the gate: mesh used (intervals per phase)", lambda r: str(r["default_guess"]["mesh"]))
+    row("through the gate: iterations per round", lambda r: str(r["default_guess"]["round_iterations"]))
+    row("through the gate: IPOPT time, all rounds, min / median / max (s)", lambda r: " / ".join(
         _f(r["default_guess"][k], "{:.2f}") for k in ("min_s", "median_s", "max_s")))
+    row("through the gate: plan() call, NLPs built (s)", lambda r: _f(r["default_guess"]["plan_call_median_s"],
+                                                                      "{:.2f}"))
     row("default guess: time per iteration (ms)", lambda r: _f(
         r["default_guess"]["per_iteration_s"] and 1e3 * r["default_guess"]["per_iteration_s"], "{:.0f}"))
     def pair(label: str, block: str, keys: tuple[str, str], fmts: tuple[str, str]) -> None:
@@ -227,6 +252,12 @@ def main_bench(args) -> int:
         with open(args.json, "w") as f:
             f.write(text)
     if args.markdown:
-        with open(args.markdown, "w") as f:
-            f.write(markdown(report))
+        write_markdown(Path(args.markdown), markdown(report))
     return 0
+
+
+def write_markdown(path: Path, generated: str) -> None:
+    """Replace the generated part of the page, keep the hand-written analysis from GENERATED_END on."""
+    old = path.read_text() if path.exists() else ""
+    kept = old[old.index(GENERATED_END):] if GENERATED_END in old else ""
+    path.write_text(generated + ("\n" + kept if kept else ""))
