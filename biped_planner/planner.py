@@ -209,7 +209,7 @@ class Planner:
         for g in gait_types:
             self.solver_for(g)
 
-    def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None,
+    def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None, start_from: GaitPlan | None = None,
              solver_options: dict | None = None, progress: Callable[[SolveProgress], None] | None = None,
              cancel: threading.Event | None = None, refine_mesh: bool = True,
              check_reachable: bool = True) -> GaitPlan:
@@ -219,16 +219,19 @@ class Planner:
         SolverFailedError / SolverTimeoutError, PlanCancelledError (cancel set: within one iteration),
         VerificationError (the gate still fails after refinement; nothing is returned).
         warm_start: a converged plan of the same gait (a neighbouring request) to start from, on its mesh,
-        with its multipliers. solver_options: extra IPOPT options (builds a one-off solver; no refinement
+        with its multipliers. start_from: the same, primal point only (time-scaled; small barrier: the
+        gait library's start). solver_options: extra IPOPT options (builds a one-off solver; no refinement
         solver variants). progress: called from the solving thread at most every 0.1 s. check_reachable:
         False lets studies (the feasibility map) solve outside the reachable region.
         """
         request = validate_request(request, self.params, check_reachable)
         run = _Run(progress, cancel, self.max_wall_time_s)
-        if warm_start is not None and (warm_start.gait.name != request.gait_type or warm_start.raw_solution is None):
-            raise ValueError("warm_start must be a plan of the same gait")
-        mesh = warm_start.mesh if warm_start is not None else Mesh.uniform(self.base_counts(request.gait_type))
-        previous: GaitPlan | None = None
+        for start in (warm_start, start_from):
+            if start is not None and (start.gait.name != request.gait_type or start.raw_solution is None):
+                raise ValueError("warm_start / start_from must be a plan of the same gait")
+        seed_plan = warm_start or start_from
+        mesh = seed_plan.mesh if seed_plan is not None else Mesh.uniform(self.base_counts(request.gait_type))
+        previous: GaitPlan | None = start_from
         previous_worst: float | None = None
         stats: list[SolverStats] = []
         max_rounds = self.params.mesh.max_rounds if refine_mesh else 0
@@ -254,11 +257,8 @@ class Planner:
             plan = self._solve(gs, solver, run, request, mesh, x0, lbx, ubx, p, extra)
             stats.append(plan.solver)
             plan.solver = _combined(stats)
-            check = verify(plan, tr.path_functions, p[: len(tr.param_vector(request))],
-                           plan.verification["max_constraint_violation"], self.params.verification)
-            plan.verification, plan.verification_failures = check.figures, check.failures
+            check = self._gate(plan, tr, p)
             if check.passed:
-                plan.metrics = compute_metrics(plan, self.params.verification)
                 return plan
             worst = float(max(e.max() for e in check.interval_errors))
             if previous_worst is not None and worst > previous_worst / self.params.mesh.min_improvement:
@@ -271,6 +271,49 @@ class Planner:
             f"{request.gait_type}: the plan fails the verification gate after {len(stats)} mesh(es) "
             f"(intervals per phase {mesh.counts}): " + "; ".join(check.failures),
             check.failures, check.figures, mesh.counts)
+
+    def restore(self, request: PlanRequest, mesh: Mesh, raw_solution: np.ndarray, objective: float = float("nan"),
+                raw_multipliers: dict[str, np.ndarray] | None = None) -> GaitPlan:
+        """A stored solution (e.g. a gait library entry) as a plan, judged by the gate without solving.
+
+        Raises VerificationError when it fails the gate (e.g. a library built with other thresholds)."""
+        request = validate_request(request, self.params, check_reachable=False)
+        gs = self.solver_for(request.gait_type, mesh.counts)
+        tr = gs.transcription
+        x = np.asarray(raw_solution, float).ravel()
+        if x.size != tr.layout.size:
+            raise ValueError(f"stored solution has {x.size} values, the NLP of mesh {mesh.counts} {tr.layout.size}")
+        p = tr.nlp_parameters(request, mesh)
+        lbx, ubx = tr.bounds(request)
+        plan = GaitPlan(
+            gait=tr.gait, request=request, phases=self._phases(tr, x, request, mesh), model=self.model,
+            solver=SolverStats(status="Restored", success=True, iterations=0, solve_time_s=0.0, build_time_s=0.0,
+                               n_variables=tr.layout.size, n_constraints=int(tr.g.numel()), objective=objective,
+                               rounds=0),
+            verification={"max_constraint_violation": self._violation(gs, x, p, lbx, ubx)},
+            raw_solution=x, raw_multipliers=dict(raw_multipliers or {}))
+        check = self._gate(plan, tr, p)
+        if not check.passed:
+            raise VerificationError(f"{request.gait_type}: stored plan fails the verification gate: "
+                                    + "; ".join(check.failures), check.failures, check.figures, mesh.counts)
+        return plan
+
+    def _gate(self, plan: GaitPlan, tr: GaitTranscription, p: np.ndarray):
+        """Verify a plan in place (figures, failures; metrics when it passes); returns the Verification."""
+        check = verify(plan, tr.path_functions, p[: len(tr.param_vector(plan.request))],
+                       plan.verification["max_constraint_violation"], self.params.verification)
+        plan.verification, plan.verification_failures = check.figures, check.failures
+        if check.passed:
+            plan.metrics = compute_metrics(plan, self.params.verification)
+        return check
+
+    @staticmethod
+    def _violation(gs: _GaitSolver, x: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> float:
+        """Largest violation of an NLP constraint or bound at the collocation points."""
+        tr = gs.transcription
+        g = np.asarray(gs.constraint_fn(x, p)).ravel()
+        violation = float(np.max(np.maximum(tr.lbg - g, 0) + np.maximum(g - tr.ubg, 0), initial=0.0))
+        return max(violation, float(np.max(np.maximum(lbx - x, 0) + np.maximum(x - ubx, 0))))
 
     def _solve(self, gs: _GaitSolver, solver: ca.Function, run: _Run, request: PlanRequest, mesh: Mesh,
                x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, p: np.ndarray, extra: dict) -> GaitPlan:
@@ -300,9 +343,7 @@ class Planner:
             err = SolverTimeoutError if status in TIMEOUT_STATUSES else SolverFailedError
             raise err(status, iterations, solve_time)
         x = np.asarray(sol["x"]).ravel()
-        g = np.asarray(gs.constraint_fn(x, p)).ravel()
-        violation = float(np.max(np.maximum(tr.lbg - g, 0) + np.maximum(g - tr.ubg, 0), initial=0.0))
-        violation = max(violation, float(np.max(np.maximum(lbx - x, 0) + np.maximum(x - ubx, 0))))
+        violation = self._violation(gs, x, p, lbx, ubx)
         return GaitPlan(
             gait=tr.gait, request=request, phases=self._phases(tr, x, request, mesh), model=self.model,
             solver=SolverStats(status=status, success=True, iterations=iterations, solve_time_s=solve_time,
