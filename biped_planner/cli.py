@@ -9,6 +9,7 @@ import sys
 from collections.abc import Sequence
 
 from .errors import PlannerError, VerificationError
+from .request import PROFILES
 
 SUMMARY_ROWS = (
     ("status", "solver status", "{}"), ("iterations", "iterations", "{}"),
@@ -110,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clearance", type=float, default=None, help="swing clearance h of eq. 26 (m)")
     p.add_argument("--guess", choices=("default", "random"), default="default")
     p.add_argument("--seed", type=int, default=0, help="seed of the random initial guess")
-    p.add_argument("--profile", choices=("paper", "robust"), default=None,
+    p.add_argument("--profile", choices=PROFILES, default=None,
                    help="constraint profile (default: planner.yaml profiles.default)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_plan)

@@ -10,9 +10,10 @@ from .errors import InvalidRequestError, UnreachableRequestError
 from .gaits import GAIT_TYPES
 
 GUESS_TYPES = ("default", "random")
-# Constraint profiles: "paper" = the paper's constraints only; "robust" adds the margins that make a
-# tracked plan walk (planner.yaml, profiles).
-PROFILES = ("paper", "robust")
+# Constraint profiles: "paper" = the paper's constraints. A "robust" profile (margins that make a tracked
+# plan walk in closed loop) is not available yet: no setting measured in simulation walks reliably
+# (docs/simulation.md), so it is refused rather than silently planned as "paper".
+PROFILES = ("paper",)
 
 
 @dataclass(frozen=True)

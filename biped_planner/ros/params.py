@@ -18,13 +18,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ..config import PlannerParams
+from ..request import PROFILES
 from ..urdf import DEFAULT_JOINT_NAMES
 from .jtc import command_interface_problem
 
 MAX_SAMPLE_RATE_HZ = 1000.0
 MAX_STEPS = 50
 LEGS = ("left", "right")
-PROFILES = ("paper", "robust")
 FRAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_/.-]*$")
 
 
@@ -64,7 +64,7 @@ def specs(defaults: PlannerParams) -> list[Spec]:
         Spec("weight", float(defaults.weight), "default w of eq. 32", 0.0, 1.0),
         Spec("clearance_height_m", float(defaults.clearance_height_m), "default swing clearance h of eq. 26 (m)",
              *defaults.reachable_clearance_height_m),
-        Spec("profile", "robust", "default verification profile of a request", choices=PROFILES),
+        Spec("profile", defaults.default_profile, "default constraint profile of a request", choices=PROFILES),
         Spec("max_solve_time_s", float(defaults.solver.max_wall_time_s),
              "IPOPT wall-time limit per solve (s), read at start-up", 0.001, 3600.0, read_only=True),
         Spec("max_iterations", int(defaults.solver.max_iter), "IPOPT iteration limit per solve, read at start-up",
