@@ -170,6 +170,8 @@ class PlannerParams:
     paper_speed_m_s: float
     solver: SolverOptions = field(default_factory=SolverOptions)
     default_profile: str = "paper"
+    # Measured reachable region per gait: rows [step length (m), slowest, fastest speed (m/s)] (feasibility map).
+    reachable_region: dict[str, tuple[tuple[float, float, float], ...]] = field(default_factory=dict)
     mesh: MeshRefinement = field(default_factory=MeshRefinement)
     verification: VerificationThresholds = field(default_factory=VerificationThresholds)
 
@@ -289,6 +291,8 @@ def load_planner(path: str | Path | None = None) -> PlannerParams:
             reachable_clearance_height_m=_interval("reachable.clearance_height_m", r["clearance_height_m"]),
             paper_step_length_m=float(d["paper_case"]["step_length_m"]),
             paper_speed_m_s=float(d["paper_case"]["speed_m_s"]),
+            reachable_region={g: tuple(tuple(float(v) for v in row) for row in rows)
+                              for g, rows in (r.get("region") or {}).items()},
             solver=SolverOptions(**s),
             mesh=_mesh_refinement(d.get("mesh_refinement", {})),
             verification=VerificationThresholds(**d.get("verification", {})),

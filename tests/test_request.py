@@ -63,3 +63,19 @@ def test_planner_rejects_bad_request_without_building(params):
         planner.plan(PlanRequest(**{**GOOD, "speed_m_s": math.nan}))
     assert time.perf_counter() - t0 < 0.5
     assert planner._solvers == {}  # nothing was built for it
+
+
+def test_the_measured_region_need_not_be_a_box(params):
+    """reachable.region: per step length a span of speeds, linear in between; outside it is UNREACHABLE."""
+    from dataclasses import replace
+
+    p = replace(params, reachable_region={"two_phase": ((0.3, 0.3, 0.6), (0.5, 0.4, 0.9))})
+    assert validate_request(PlanRequest("two_phase", 0.5, 0.4), p).speed_m_s == 0.5
+    with pytest.raises(UnreachableRequestError, match="0.350-0.750 m/s") as exc:
+        validate_request(PlanRequest("two_phase", 0.2, 0.4), p)
+    assert exc.value.field == "speed_m_s"
+    with pytest.raises(UnreachableRequestError, match="step lengths are 0.3-0.5 m") as exc:
+        validate_request(PlanRequest("two_phase", 0.5, 0.25), p)
+    assert exc.value.field == "step_length_m"
+    # A gait without a measured region keeps the box.
+    assert validate_request(PlanRequest("three_phase", 0.2, 0.4), p).gait_type == "three_phase"

@@ -85,22 +85,32 @@ def feasibility_map(step_lengths: tuple[float, ...] = DEFAULT_STEP_LENGTHS_M,
     return [done[j] for j in jobs]
 
 
-def region_polygon(points: list[MapPoint], gait: str) -> list[list[float]]:
-    """The verified region of a gait as a polygon in (step length, speed): per step length, the span of
-    verified speeds (contiguous from the slowest verified one), lower ends then upper ends reversed."""
-    lower, upper = [], []
+def region_columns(points: list[MapPoint], gait: str) -> list[list[float]]:
+    """The verified region of a gait as columns [step length, slowest, fastest verified speed]: per step
+    length, the contiguous run of verified speeds that holds the most points (planner.yaml's format)."""
+    columns = []
     for step in sorted({p.step_length_m for p in points if p.gait == gait}):
         column = sorted((p for p in points if p.gait == gait and p.step_length_m == step), key=lambda p: p.speed_m_s)
-        ok = [p.verified for p in column]
-        if not any(ok):
-            continue
-        first = ok.index(True)
-        last = first
-        while last + 1 < len(ok) and ok[last + 1]:
-            last += 1
-        lower.append([step, column[first].speed_m_s])
-        upper.append([step, column[last].speed_m_s])
-    return lower + upper[::-1]
+        runs, current = [], []
+        for p in column:
+            if p.verified:
+                current.append(p)
+            elif current:
+                runs.append(current)
+                current = []
+        if current:
+            runs.append(current)
+        if runs:
+            best = max(runs, key=len)
+            columns.append([step, best[0].speed_m_s, best[-1].speed_m_s])
+    return columns
+
+
+def _polygon(columns: list[list[float]]) -> np.ndarray:
+    """Columns as a closed outline for drawing (lower ends, then upper ends reversed)."""
+    if not columns:
+        return np.full((1, 2), np.nan)
+    return np.array([[s, lo] for s, lo, _ in columns] + [[s, hi] for s, _, hi in columns[::-1]])
 
 
 def draw_map(points: list[MapPoint], path: Path) -> Path:
@@ -126,7 +136,7 @@ def draw_map(points: list[MapPoint], path: Path) -> Path:
             if p.verified:
                 ax.annotate(str(max(p.intervals_per_phase)), (p.step_length_m, p.speed_m_s), fontsize=7,
                             xytext=(4, 4), textcoords="offset points")
-        poly = np.array(region_polygon(points, gait) or [[np.nan, np.nan]])
+        poly = _polygon(region_columns(points, gait))
         ax.fill(poly[:, 0], poly[:, 1], color="tab:green", alpha=0.12, label="reachable region (planner.yaml)")
         steps = np.linspace(min(p.step_length_m for p in mine), max(p.step_length_m for p in mine), 50)
         for period in (0.4, 2.0):
@@ -152,8 +162,9 @@ def markdown(points: list[MapPoint], figure: str, command: str, wall_s: float) -
              "default guess with mesh refinement and judged by the verification gate (`planner.yaml`, "
              "`verification`). Cells: `V n` verified with at most n intervals in a phase, then solve time (s) and "
              "the smallest ZMP margin over the step (mm); `G` converged but refused by the gate; `F` not converged "
-             "(or time limit). The `reachable:` region in `planner.yaml` is the polygon of verified points "
-             "derived from this map.", "", f"![feasibility map]({figure})", ""]
+             "(or time limit). The `reachable: region:` of `planner.yaml` is derived from this map: per step "
+             "length, the longest run of verified speeds (linear between the measured step lengths).", "",
+             f"![feasibility map]({figure})", ""]
     for gait in sorted({p.gait for p in points}, key=GAIT_TYPES.index):
         mine = [p for p in points if p.gait == gait]
         steps = sorted({p.step_length_m for p in mine})
@@ -185,7 +196,7 @@ def main_feasibility(args) -> int:
                              progress=lambda s: print(s, file=sys.stderr, flush=True))
     wall = time.perf_counter() - t0
     figure = draw_map(points, out / "figures" / "feasibility.png")
-    regions = {g: region_polygon(points, g) for g in sorted({p.gait for p in points})}
+    regions = {g: region_columns(points, g) for g in sorted({p.gait for p in points})}
     (out / "feasibility.json").write_text(json.dumps({"points": [asdict(p) for p in points], "regions": regions,
                                                       "wall_s": wall, "cpus": os.cpu_count()}, indent=1))
     command = "biped-planner feasibility --out " + str(args.out)
