@@ -388,9 +388,10 @@ class PlannerNode(Node):
         self.zmp_pub.publish(zmp)
         self.metrics_pub.publish(metrics)
         self.markers_pub.publish(plan_markers(samples, frame))
-        self._last_samples, self._last_trajectory = samples, trajectory
+        self._last_samples = samples  # numpy arrays, for the preview
         self._preview_t0 = time.monotonic()
-        if self.controller_pub is not None:
+        if self.controller_pub is not None:  # keep the (large) message only when it may have to be re-sent
+            self._last_trajectory = trajectory
             self.controller_pub.publish(trajectory)
         message = (f"{plan.gait.name}: {plan.solver.iterations} iterations, {plan.solver.solve_time_s:.2f} s, "
                    f"mesh {list(metrics.intervals_per_phase)}, energy {plan.metrics['energy_j']:.2f} J, "
