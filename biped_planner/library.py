@@ -1,0 +1,461 @@
+"""The gait library: verified plans stored on a speed x step-length grid, the start of every request.
+
+A request on a grid point is answered from its entry, judged again by the verification gate (no solve);
+any other request starts from the nearest entry (time-scaled primal point, small barrier: Planner.plan's
+start_from) and falls back to the cold path if that fails. The build solves every grid point cold, then
+re-solves each point from its verified neighbours and keeps the lowest verified objective (local optima
+lie within 2e-4 of each other). Format and sizes: docs/library.md.
+
+Layout of a library folder (format version 1):
+    manifest.json         format_version, config_hash, grid, defaults, one index row per point, summary
+    points/<key>.npz      one file per grid point, written atomically: meta (JSON), raw_solution,
+                          mesh_<phase index> (interval fractions), lam_x / lam_g (optional)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import os
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import PlannerParams, RobotParams, load_planner, load_robot
+from .errors import PlannerError, SolverFailedError, SolverTimeoutError, VerificationError
+from .gaits import GAIT_TYPES
+from .pool import PlannerSpec, ProgressFn, imap_unordered
+from .request import PlanRequest, validate_request
+from .transcription import Mesh
+
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+POINTS_DIR = "points"
+DEFAULT_SPACING = 0.04  # relative grid spacing: every request within ~2 % of an entry (issue 12)
+# Parameters that do not change a stored solution or its verdict: the library survives their edits.
+UNHASHED_PARAMS = ("reachable_step_length_m", "reachable_speed_m_s", "reachable_step_period_s",
+                   "reachable_clearance_height_m", "reachable_region", "paper_step_length_m", "paper_speed_m_s")
+SAME_VALUE_REL = 1e-9  # a request is "on" a grid point when speed and step length agree to this
+RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
+
+
+class LibraryError(Exception):
+    """A library folder that cannot be used: missing, another format version, other parameters."""
+
+
+def config_hash(robot: RobotParams, params: PlannerParams) -> str:
+    """SHA-256 (first 16 hex digits) of every robot.yaml / planner.yaml value that shapes a solution."""
+    planner_values = {k: v for k, v in asdict(params).items() if k not in UNHASHED_PARAMS}
+    text = json.dumps({"robot": asdict(robot), "planner": planner_values}, sort_keys=True, default=list)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def geometric_values(lo: float, hi: float, spacing: float) -> tuple[float, ...]:
+    """Values from lo to hi, evenly spaced in log, consecutive ratios at most 1 + spacing."""
+    n = max(1, math.ceil(math.log(hi / lo) / math.log1p(spacing) - 1e-9)) if hi > lo else 0
+    return tuple(float(v) for v in np.round(np.geomspace(lo, hi, n + 1), 6))
+
+
+@dataclass(frozen=True)
+class GridPoint:
+    """One grid point of one gait and profile."""
+
+    gait: str
+    profile: str
+    speed_m_s: float
+    step_length_m: float
+
+    @property
+    def key(self) -> str:
+        """File name stem: values, not indices, so a refined grid reuses the points it shares."""
+        return f"{self.gait}-{self.profile}-v{self.speed_m_s:.6f}-L{self.step_length_m:.6f}"
+
+    def request(self) -> PlanRequest:
+        return PlanRequest(self.gait, self.speed_m_s, self.step_length_m, profile=self.profile)
+
+
+@dataclass(frozen=True)
+class LibraryGrid:
+    """Speeds x step lengths per gait and profile; points outside the reachable region are left out."""
+
+    speeds_m_s: tuple[float, ...]
+    step_lengths_m: tuple[float, ...]
+    gaits: tuple[str, ...] = GAIT_TYPES
+    profiles: tuple[str, ...] = ("paper",)
+
+    @staticmethod
+    def spaced(params: PlannerParams, spacing: float = DEFAULT_SPACING, gaits: tuple[str, ...] = GAIT_TYPES,
+               profiles: tuple[str, ...] = ("paper",)) -> LibraryGrid:
+        """A geometric grid over the configured reachable box, `spacing` apart (relative) on both axes."""
+        return LibraryGrid(geometric_values(*params.reachable_speed_m_s, spacing),
+                           geometric_values(*params.reachable_step_length_m, spacing), tuple(gaits), tuple(profiles))
+
+    def points(self, params: PlannerParams) -> list[GridPoint]:
+        """The grid points inside the reachable box, step-period range and measured region of each gait."""
+        out = []
+        for gait in self.gaits:
+            for profile in self.profiles:
+                for step in self.step_lengths_m:
+                    for speed in self.speeds_m_s:
+                        point = GridPoint(gait, profile, speed, step)
+                        try:
+                            validate_request(point.request(), params)
+                        except PlannerError:
+                            continue
+                        out.append(point)
+        return out
+
+    def neighbours(self, point: GridPoint) -> list[GridPoint]:
+        """The grid points one step away in speed or step length (same gait and profile)."""
+        i, j = self.speeds_m_s.index(point.speed_m_s), self.step_lengths_m.index(point.step_length_m)
+        out = []
+        for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            if 0 <= i + di < len(self.speeds_m_s) and 0 <= j + dj < len(self.step_lengths_m):
+                out.append(replace(point, speed_m_s=self.speeds_m_s[i + di], step_length_m=self.step_lengths_m[j + dj]))
+        return out
+
+    def log_steps(self) -> tuple[float, float]:
+        """Mean log-ratio between neighbouring speeds and step lengths (the distance unit of nearest())."""
+        def step(values: tuple[float, ...]) -> float:
+            if len(values) < 2:
+                return math.log1p(DEFAULT_SPACING)
+            return math.log(values[-1] / values[0]) / (len(values) - 1)
+
+        return step(self.speeds_m_s), step(self.step_lengths_m)
+
+    def to_json(self) -> dict:
+        return {k: list(v) for k, v in asdict(self).items()}
+
+    @staticmethod
+    def from_json(d: dict) -> LibraryGrid:
+        return LibraryGrid(**{k: tuple(v) for k, v in d.items()})
+
+
+@dataclass
+class LibraryEntry:
+    """One grid point's outcome: a verified plan's data, or why there is none."""
+
+    key: str
+    request: PlanRequest  # validated: weight, clearance and profile filled in
+    status: str  # "verified" or a PlannerError code
+    objective: float | None = None
+    source: str = "cold"  # how the stored optimum was found: "cold" or "from <neighbour key>"
+    neighbour_pass: bool = False  # re-solved from its neighbours (done once)
+    solve_time_s: float = 0.0  # wall time of every solve of this point, all stages
+    iterations: int = 0  # of the stored plan's solve
+    counts: tuple[int, ...] = ()
+    message: str = ""
+    mesh: Mesh | None = field(default=None, repr=False)
+    raw_solution: np.ndarray | None = field(default=None, repr=False)
+    raw_multipliers: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    path: Path | None = field(default=None, repr=False)  # its point file (arrays loaded on first use)
+
+    @property
+    def verified(self) -> bool:
+        return self.status == "verified"
+
+    def meta(self) -> dict:
+        """The JSON-able part (manifest row and the point file's meta)."""
+        return {"key": self.key, "request": asdict(self.request), "status": self.status, "objective": self.objective,
+                "source": self.source, "neighbour_pass": self.neighbour_pass, "solve_time_s": self.solve_time_s,
+                "iterations": self.iterations, "counts": list(self.counts), "message": self.message}
+
+    @staticmethod
+    def from_meta(meta: dict, path: Path | None = None) -> LibraryEntry:
+        return LibraryEntry(**{**meta, "request": PlanRequest(**meta["request"]), "counts": tuple(meta["counts"]),
+                               "path": path})
+
+    def load_arrays(self) -> LibraryEntry:
+        """Read the solution, mesh and multipliers from the point file (once)."""
+        if self.raw_solution is None and self.verified and self.path is not None:
+            with np.load(self.path) as z:
+                self.raw_solution = z["raw_solution"]
+                self.mesh = Mesh(tuple(z[f"mesh_{i}"] for i in range(len(self.counts))))
+                self.raw_multipliers = {k: z[k] for k in ("lam_x", "lam_g") if k in z} or None
+        return self
+
+    def write(self, folder: Path) -> Path:
+        """Write the point file atomically (temporary file, fsync, rename)."""
+        arrays: dict[str, Any] = {"meta": np.array(json.dumps(self.meta()))}
+        if self.verified:
+            arrays["raw_solution"] = self.raw_solution
+            arrays.update({f"mesh_{i}": f for i, f in enumerate(self.mesh.fractions)})
+            arrays.update(self.raw_multipliers or {})
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, **arrays)
+        path = folder / f"{self.key}.npz"
+        tmp = folder / f".{self.key}.{os.getpid()}.tmp"
+        with open(tmp, "wb") as f:
+            f.write(buffer.getvalue())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        self.path = path
+        return path
+
+    @staticmethod
+    def read(path: Path) -> LibraryEntry:
+        with np.load(path) as z:
+            meta = json.loads(str(z["meta"]))
+        return LibraryEntry.from_meta(meta, path)
+
+
+def _entry_from_plan(point: GridPoint, plan: Any, source: str, solve_time_s: float, multipliers: bool) -> LibraryEntry:
+    return LibraryEntry(key=point.key, request=plan.request, status="verified", objective=float(plan.solver.objective),
+                        source=source, solve_time_s=solve_time_s, iterations=plan.solver.iterations,
+                        counts=tuple(plan.intervals_per_phase), mesh=plan.mesh, raw_solution=plan.raw_solution,
+                        raw_multipliers=dict(plan.raw_multipliers) if multipliers else None)
+
+
+def _restore(planner: Any, entry: LibraryEntry) -> Any:
+    """An entry as a GaitPlan (one gate check, no solve)."""
+    entry.load_arrays()
+    return planner.restore(entry.request, entry.mesh, entry.raw_solution, entry.objective, entry.raw_multipliers)
+
+
+# --- build (worker side) ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _PointJob:
+    point: GridPoint
+    current: LibraryEntry | None  # None: solve cold
+    neighbours: tuple[LibraryEntry, ...] = ()  # verified, arrays loaded
+    multipliers: bool = False
+
+
+def solve_point(planner: Any, job: _PointJob) -> LibraryEntry:
+    """A pool job: the cold solve of a grid point, or its re-solve from each neighbour (lowest objective kept)."""
+    t0 = time.perf_counter()
+    if job.current is None:
+        try:
+            plan = planner.plan(job.point.request(), check_reachable=False)
+            return _entry_from_plan(job.point, plan, "cold", time.perf_counter() - t0, job.multipliers)
+        except PlannerError as exc:
+            request = validate_request(job.point.request(), planner.params, check_reachable=False)
+            return LibraryEntry(job.point.key, request, exc.code, solve_time_s=time.perf_counter() - t0,
+                                message=str(exc)[:300])
+    best = job.current
+    for neighbour in job.neighbours:
+        try:
+            plan = planner.plan(job.point.request(), start_from=_restore(planner, neighbour), check_reachable=False)
+        except PlannerError:
+            continue
+        if best.objective is None or plan.solver.objective < best.objective - SAME_VALUE_REL * abs(best.objective):
+            best = _entry_from_plan(job.point, plan, f"from {neighbour.key}", 0.0, job.multipliers)
+    return replace(best, neighbour_pass=True, solve_time_s=job.current.solve_time_s + time.perf_counter() - t0)
+
+
+# --- build (driver side) ----------------------------------------------------------------------------
+@dataclass
+class BuildSummary:
+    """What a build did: points verified / total, solves run, wall time, per-stage cost."""
+
+    total: int
+    verified: int
+    cold_solved: int  # cold solves run by this build (0 when everything was already there)
+    neighbour_solved: int  # points re-solved from their neighbours by this build
+    improved: int  # of which a neighbour's start gave a lower objective (or rescued a failed point)
+    wall_s: float
+    cold_wall_s: float
+    neighbour_wall_s: float
+    per_gait: dict[str, str]
+
+    def line(self) -> str:
+        gaits = ", ".join(f"{g} {v}" for g, v in self.per_gait.items())
+        return (f"{self.verified} / {self.total} points verified ({gaits}); this build: {self.cold_solved} cold "
+                f"solves ({self.cold_wall_s:.1f} s), {self.neighbour_solved} neighbour re-solves "
+                f"({self.neighbour_wall_s:.1f} s, {self.improved} improved); {self.wall_s:.1f} s")
+
+
+def _check_folder(path: Path, digest: str) -> None:
+    manifest = path / MANIFEST
+    if manifest.is_file():
+        m = json.loads(manifest.read_text())
+        if m.get("format_version") != FORMAT_VERSION or m.get("config_hash") != digest:
+            raise LibraryError(f"{path} holds a library of format {m.get('format_version')} for config "
+                               f"{m.get('config_hash')}; this build is format {FORMAT_VERSION}, config {digest}: "
+                               f"use another folder or delete it")
+
+
+def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | None = None, workers: int | None = 1,
+                  address: str | None = None, neighbour_pass: bool = True, multipliers: bool = False,
+                  progress: Callable[[str], ProgressFn] | None = None) -> BuildSummary:
+    """Solve, verify and store every grid point not stored yet (resumable: finished points are kept).
+
+    progress(stage label) -> a pool progress callback (pool.progress_bar fits)."""
+    spec = spec or PlannerSpec()
+    robot, params = spec.robot or load_robot(), spec.params or load_planner()
+    spec = replace(spec, robot=robot, params=params)
+    digest = config_hash(robot, params)
+    path = Path(path)
+    points_dir = path / POINTS_DIR
+    points_dir.mkdir(parents=True, exist_ok=True)
+    _check_folder(path, digest)
+    _write_manifest(path, grid, digest, params, {})  # claims the folder for this configuration
+    t0 = time.perf_counter()
+    points = grid.points(params)
+    entries = {p.key: LibraryEntry.read(points_dir / f"{p.key}.npz") for p in points
+               if (points_dir / f"{p.key}.npz").is_file()}
+    pool = {"workers": workers, "address": address, "spec": spec}
+
+    def run(label: str, jobs: list[_PointJob]) -> float:
+        t = time.perf_counter()
+        bar = progress(label) if progress and jobs else None
+        for _, entry in imap_unordered(solve_point, jobs, progress=bar, **pool):
+            entry.write(points_dir)
+            entries[entry.key] = entry
+        return time.perf_counter() - t
+
+    cold_jobs = [_PointJob(p, None, multipliers=multipliers) for p in points if p.key not in entries]
+    cold_wall = run("cold      ", cold_jobs)
+    neighbour_jobs = []
+    if neighbour_pass:
+        for p in points:
+            if not entries[p.key].neighbour_pass:
+                near = tuple(entries[n.key].load_arrays() for n in grid.neighbours(p)
+                             if n.key in entries and entries[n.key].verified)
+                neighbour_jobs.append(_PointJob(p, entries[p.key], near, multipliers))
+    before = {j.point.key: entries[j.point.key].objective for j in neighbour_jobs}
+    neighbour_wall = run("neighbours", neighbour_jobs)
+    improved = sum(entries[k].objective is not None and entries[k].objective != v for k, v in before.items())
+    mine = [entries[p.key] for p in points]
+    per_gait = {g: f"{sum(e.verified for e in mine if e.request.gait_type == g)}/"
+                   f"{sum(e.request.gait_type == g for e in mine)}" for g in grid.gaits}
+    summary = BuildSummary(len(points), sum(e.verified for e in mine), len(cold_jobs), len(neighbour_jobs), improved,
+                           time.perf_counter() - t0, cold_wall, neighbour_wall, per_gait)
+    _write_manifest(path, grid, digest, params, {e.key: e for e in mine}, asdict(summary))
+    return summary
+
+
+def _write_manifest(path: Path, grid: LibraryGrid, digest: str, params: PlannerParams,
+                    entries: dict[str, LibraryEntry], summary: dict | None = None) -> None:
+    old = json.loads((path / MANIFEST).read_text()) if (path / MANIFEST).is_file() else {}
+    manifest = {"format_version": FORMAT_VERSION, "config_hash": digest, "grid": grid.to_json(),
+                "defaults": {"weight": params.weight, "clearance_height_m": params.clearance_height_m,
+                             "intervals_per_phase": params.intervals_per_phase},
+                "entries": [{**e.meta(), "file": f"{POINTS_DIR}/{e.key}.npz"} for e in entries.values()]
+                or old.get("entries", []),
+                "summary": summary or old.get("summary")}
+    tmp = path / f".{MANIFEST}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, path / MANIFEST)
+
+
+# --- use ---------------------------------------------------------------------------------------------
+class GaitLibrary:
+    """A loaded library: its verified entries, nearest-entry look-up, restored start plans (cached)."""
+
+    def __init__(self, path: Path, manifest: dict, entries: list[LibraryEntry]) -> None:
+        self.path, self.manifest = path, manifest
+        self.grid = LibraryGrid.from_json(manifest["grid"])
+        self.entries = [e for e in entries if e.verified]
+        self._index: dict[tuple[str, str], tuple[list[LibraryEntry], np.ndarray]] = {}
+        for gait, profile in {(e.request.gait_type, e.request.profile) for e in self.entries}:
+            mine = [e for e in self.entries if (e.request.gait_type, e.request.profile) == (gait, profile)]
+            logs = np.log([[e.request.speed_m_s, e.request.step_length_m] for e in mine])
+            self._index[(gait, profile)] = (mine, logs)
+        self._unit = np.array(self.grid.log_steps())
+        self._restored: OrderedDict[tuple[int, str], Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    @staticmethod
+    def load(path: str | Path, robot: RobotParams | None = None, params: PlannerParams | None = None) -> GaitLibrary:
+        """Read a library folder; refuses another format version or a library built for other parameters."""
+        path = Path(path)
+        try:
+            manifest = json.loads((path / MANIFEST).read_text())
+        except (OSError, ValueError) as exc:
+            raise LibraryError(f"{path}: no readable gait library ({exc})") from exc
+        if manifest.get("format_version") != FORMAT_VERSION:
+            raise LibraryError(f"{path}: library format {manifest.get('format_version')}, this code reads "
+                               f"{FORMAT_VERSION}: rebuild it (biped-planner library build)")
+        digest = config_hash(robot or load_robot(), params or load_planner())
+        if manifest.get("config_hash") != digest:
+            raise LibraryError(f"{path}: built for config {manifest.get('config_hash')}, robot.yaml + planner.yaml "
+                               f"now hash to {digest}: rebuild it (biped-planner library build --out {path})")
+        entries = [LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
+                   for row in manifest["entries"]]
+        return GaitLibrary(path, manifest, entries)
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def nearest(self, request: PlanRequest) -> tuple[LibraryEntry, float] | None:
+        """The entry of the same gait and profile nearest in (log speed, log step length), and the distance in
+        grid steps; None when the library holds none. The request must be validated (profile filled in)."""
+        found = self._index.get((request.gait_type, request.profile))
+        if found is None:
+            return None
+        mine, logs = found
+        d = np.hypot(*((logs - np.log([request.speed_m_s, request.step_length_m])) / self._unit).T)
+        i = int(np.argmin(d))
+        return mine[i], float(d[i])
+
+    def exact(self, request: PlanRequest) -> LibraryEntry | None:
+        """The entry whose request equals this validated one (same point, weight and clearance), if any."""
+        found = self.nearest(request)
+        if found is None:
+            return None
+        r = found[0].request
+
+        def same(a: float, b: float) -> bool:
+            return abs(a - b) <= SAME_VALUE_REL * max(abs(a), abs(b), 1.0)
+
+        fields = ("speed_m_s", "step_length_m", "weight", "clearance_height_m")
+        return found[0] if all(same(getattr(r, f), getattr(request, f)) for f in fields) else None
+
+    def start_plan(self, planner: Any, entry: LibraryEntry, fresh: bool = False) -> Any:
+        """The entry restored as a GaitPlan for this planner, kept for the next use (fresh: gate it again)."""
+        key = (id(planner), entry.key)
+        with self._lock:
+            if key in self._restored and not fresh:
+                self._restored.move_to_end(key)
+                return self._restored[key]
+        plan = _restore(planner, entry)
+        with self._lock:
+            self._restored[key] = plan
+            while len(self._restored) > RESTORED_CACHE_SIZE:
+                self._restored.popitem(last=False)
+        return plan
+
+    def size_bytes(self) -> int:
+        """Bytes on disk: manifest and point files."""
+        return sum(f.stat().st_size for f in self.path.rglob("*") if f.is_file())
+
+
+@dataclass
+class LibraryPlan:
+    """plan_with_library's answer: the plan and how it was found."""
+
+    plan: Any  # GaitPlan
+    source: str  # "restored" (grid point, no solve) | "library_start" (from the nearest entry) | "cold"
+    entry_key: str | None = None
+    distance: float | None = None  # grid steps from the entry used
+    fallback_reason: str = ""  # why the library start was not used, when source == "cold"
+
+
+def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRequest,
+                      **plan_kwargs: Any) -> LibraryPlan:
+    """Answer from the library: a grid point restored (no solve), else a start from the nearest entry, else
+    the cold path. plan_kwargs go to Planner.plan (progress, cancel, check_reachable, ...); a request the
+    planner refuses (invalid, unreachable) or a cancel raises as from plan()."""
+    validated = validate_request(request, planner.params, plan_kwargs.get("check_reachable", True))
+    found = library.nearest(validated) if library is not None else None
+    reason = "no library entry of this gait and profile" if found is None else ""
+    if found is not None:
+        entry, distance = found
+        try:
+            if library.exact(validated) is entry:  # judged by the gate again, no solve
+                return LibraryPlan(library.start_plan(planner, entry, fresh=True), "restored", entry.key, distance)
+            plan = planner.plan(request, start_from=library.start_plan(planner, entry), **plan_kwargs)
+            return LibraryPlan(plan, "library_start", entry.key, distance)
+        except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
+            reason = f"{type(exc).__name__}: {exc}"[:300]
+    return LibraryPlan(planner.plan(request, **plan_kwargs), "cold", fallback_reason=reason)

@@ -1,0 +1,151 @@
+"""A pool of planning workers: Ray actors that each keep one Planner (NLP builds paid once per worker), or
+the calling process alone (workers=1, no Ray). Used by the gait library build; studies may use it too.
+
+    results = run_all(solve_one, jobs, workers=2)            # local Ray instance, 2 actors
+    results = run_all(solve_one, jobs, address="auto")       # an existing Ray cluster
+    results = run_all(solve_one, jobs, workers=1)            # sequential, in this process
+
+`fn(planner, job)` must be a module-level function (pickled to the workers) and should catch its own
+PlannerErrors: an exception raised by it stops the pool and is re-raised here.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from typing import Any, TextIO, TypeVar
+
+from .config import PlannerParams, RobotParams
+
+Job = TypeVar("Job")
+Result = TypeVar("Result")
+ProgressFn = Callable[[int, int, float], None]  # (done, total, elapsed_s)
+# One BLAS thread per worker: a second one only spins on sched_yield (performance-notes.md) and steals
+# the core another worker needs.
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """What a worker needs to build its own Planner (a Planner holds CasADi objects: not sent over)."""
+
+    robot: RobotParams | None = None
+    params: PlannerParams | None = None
+    ipopt_options: dict = field(default_factory=dict)
+
+    def build(self) -> Any:
+        """A new Planner with these parameters."""
+        from .planner import Planner
+
+        return Planner(robot=self.robot, params=self.params, ipopt_options=dict(self.ipopt_options) or None)
+
+
+def progress_bar(label: str = "", stream: TextIO = sys.stderr, width: int = 30) -> ProgressFn:
+    """A one-line progress bar (carriage return; a newline when done): done / total, rate, time left."""
+
+    def show(done: int, total: int, elapsed_s: float) -> None:
+        filled = int(width * done / total) if total else width
+        eta = elapsed_s / done * (total - done) if done else float("nan")
+        stream.write(f"\r{label}[{'#' * filled}{'.' * (width - filled)}] {done}/{total} "
+                     f"{elapsed_s:7.1f} s, {elapsed_s / max(done, 1):5.1f} s/job, {eta:6.0f} s left ")
+        if done == total:
+            stream.write("\n")
+        stream.flush()
+
+    return show
+
+
+class _PlannerActor:
+    """A Ray actor: one Planner, kept across jobs."""
+
+    def __init__(self, spec: PlannerSpec) -> None:
+        self.planner = spec.build()
+
+    def run(self, fn: Callable[[Any, Any], Any], job: Any) -> Any:
+        return fn(self.planner, job)
+
+
+def _connect(workers: int | None, address: str | None) -> int:
+    """Start (or join) Ray; the number of actors to create."""
+    import ray
+
+    if not ray.is_initialized():
+        runtime_env = {"env_vars": WORKER_ENV}
+        if address:
+            ray.init(address=address, runtime_env=runtime_env, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers or os.cpu_count(), include_dashboard=False, log_to_driver=False,
+                     runtime_env=runtime_env)
+    cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    return min(workers or cpus, cpus)
+
+
+def imap_unordered(fn: Callable[[Any, Job], Result], jobs: Iterable[Job], *, workers: int | None = None,
+                   address: str | None = None, spec: PlannerSpec | None = None,
+                   progress: ProgressFn | None = None) -> Iterator[tuple[int, Result]]:
+    """(index, fn(planner, job)) as each job finishes. workers=1 without address: this process, no Ray;
+    otherwise Ray actors (a local instance of `workers` CPUs, default all, or the cluster at address)."""
+    jobs = list(jobs)
+    spec = spec or PlannerSpec()
+    t0 = time.perf_counter()
+    if progress:
+        progress(0, len(jobs), 0.0)
+    if not jobs:
+        return
+    if workers == 1 and address is None:
+        planner = spec.build()
+        for i, job in enumerate(jobs):
+            yield i, fn(planner, job)
+            if progress:
+                progress(i + 1, len(jobs), time.perf_counter() - t0)
+        return
+    import ray
+
+    n_actors = min(_connect(workers, address), len(jobs))
+    actor_cls = ray.remote(num_cpus=1)(_PlannerActor)
+    actors = [actor_cls.remote(spec) for _ in range(n_actors)]
+    pending: dict[Any, tuple[int, Any]] = {}  # object ref -> (job index, actor)
+    queue = iter(enumerate(jobs))
+    try:
+        for actor in actors:  # one job in flight per actor: the next goes to whichever frees first
+            for i, job in queue:
+                pending[actor.run.remote(fn, job)] = (i, actor)
+                break
+        done = 0
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            i, actor = pending.pop(ready[0])
+            result = ray.get(ready[0])
+            for j, job in queue:
+                pending[actor.run.remote(fn, job)] = (j, actor)
+                break
+            done += 1
+            if progress:
+                progress(done, len(jobs), time.perf_counter() - t0)
+            yield i, result
+    finally:
+        for actor in actors:
+            ray.kill(actor)
+
+
+def run_all(fn: Callable[[Any, Job], Result], jobs: Iterable[Job], *, workers: int | None = None,
+            address: str | None = None, spec: PlannerSpec | None = None,
+            progress: ProgressFn | None = None) -> list[Result]:
+    """fn(planner, job) for every job, results in job order (see imap_unordered)."""
+    jobs = list(jobs)
+    out: list[Any] = [None] * len(jobs)
+    for i, result in imap_unordered(fn, jobs, workers=workers, address=address, spec=spec, progress=progress):
+        out[i] = result
+    return out
+
+
+def shutdown() -> None:
+    """Stop the Ray instance this process started or joined (no-op without Ray)."""
+    if "ray" in sys.modules:
+        import ray
+
+        if ray.is_initialized():
+            ray.shutdown()
