@@ -16,6 +16,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
+from ..request import PROFILES
 from . import conversions
 from .bag import BagError, read_bag
 from .msgdefs import message_class
@@ -203,7 +204,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--sample-rate", type=float, default=None, help="Hz")
     c.add_argument("--guess", default="", choices=("", "default", "random"))
     c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--profile", default="", choices=("", "paper", "robust"))
+    c.add_argument("--profile", default="", choices=("", *PROFILES))
     c.add_argument("--action", default="/biped_planner/plan_gait")
     c.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the action server")
     c.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for the answer")

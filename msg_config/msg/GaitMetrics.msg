@@ -29,7 +29,7 @@ float64 max_path_violation_between_points
 float64 max_contact_drift       # (m)
 float64 periodicity_error
 uint32[] intervals_per_phase    # Hermite-Simpson intervals of each phase, in phase order (the mesh used)
-string profile                  # verification profile the plan passed
+string profile                  # constraint profile the plan was solved with
 # Every verification figure of the dense resampling (names as in the core's GaitPlan.verification).
 string[] verification_names
 float64[] verification_values

@@ -9,4 +9,4 @@ uint32 num_steps
 float64 sample_rate             # (Hz)
 string initial_guess            # "default" | "random"
 uint32 seed
-string profile                  # "paper" | "robust"
+string profile                  # constraint profile, e.g. "paper"
