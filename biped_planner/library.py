@@ -40,9 +40,11 @@ FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 POINTS_DIR = "points"
 DEFAULT_SPACING = 0.04  # relative grid spacing: every request within ~2 % of an entry (issue 12)
-# Parameters that do not change a stored solution or its verdict: the library survives their edits.
+# Parameters that change neither the NLP of a stored mesh nor the gate's verdict on it (how a plan is found,
+# which requests are accepted): a library survives their edits. Everything else is in the config hash.
 UNHASHED_PARAMS = ("reachable_step_length_m", "reachable_speed_m_s", "reachable_step_period_s",
-                   "reachable_clearance_height_m", "reachable_region", "paper_step_length_m", "paper_speed_m_s")
+                   "reachable_clearance_height_m", "reachable_region", "paper_step_length_m", "paper_speed_m_s",
+                   "intervals_per_phase", "mesh", "solver")
 SAME_VALUE_REL = 1e-9  # a request is "on" a grid point when speed and step length agree to this
 RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
 

@@ -1,0 +1,104 @@
+"""`biped-planner library build | info`: build a gait library on the pool, or describe one."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..config import load_planner, load_robot
+from ..gaits import GAIT_TYPES
+from ..library import (
+    DEFAULT_SPACING,
+    MANIFEST,
+    GaitLibrary,
+    LibraryError,
+    LibraryGrid,
+    build_library,
+    config_hash,
+    geometric_values,
+)
+from ..pool import PlannerSpec, progress_bar, shutdown
+
+
+def grid_from_args(args: argparse.Namespace) -> LibraryGrid:
+    """The grid of the command line: explicit values, else geometric over the reachable box."""
+    params = load_planner()
+    gaits, profiles = tuple(args.gait or GAIT_TYPES), tuple(args.profile or ("paper",))
+    speeds = tuple(args.speeds) if args.speeds else geometric_values(*params.reachable_speed_m_s, args.spacing)
+    steps = (tuple(args.step_lengths) if args.step_lengths
+             else geometric_values(*params.reachable_step_length_m, args.spacing))
+    return LibraryGrid(speeds, steps, gaits, profiles)
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    grid = grid_from_args(args)
+    spec = PlannerSpec(ipopt_options={"ipopt.max_wall_time": args.max_time})
+    print(f"{len(grid.points(load_planner()))} grid points ({len(grid.speeds_m_s)} speeds x "
+          f"{len(grid.step_lengths_m)} step lengths x {len(grid.gaits)} gaits x {len(grid.profiles)} profiles, "
+          "reachable ones) -> " + args.out, file=sys.stderr)
+    try:
+        summary = build_library(args.out, grid, spec=spec, workers=args.workers, address=args.address,
+                                neighbour_pass=not args.no_neighbour_pass, multipliers=args.multipliers,
+                                progress=lambda label: progress_bar(label + " "))
+    except LibraryError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        shutdown()
+    print(summary.line())
+    return 0 if summary.verified else 1
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    path = Path(args.path)
+    try:
+        manifest = json.loads((path / MANIFEST).read_text())
+    except (OSError, ValueError) as exc:
+        print(f"error: {path}: no readable gait library ({exc})", file=sys.stderr)
+        return 2
+    current = config_hash(load_robot(), load_planner())
+    grid = LibraryGrid.from_json(manifest["grid"])
+    rows = manifest["entries"]
+
+    def count(gait: str, profile: str, verified_only: bool) -> int:
+        return sum(r["request"]["gait_type"] == gait and r["request"]["profile"] == profile
+                   and (r["status"] == "verified" or not verified_only) for r in rows)
+
+    info = {"path": str(path), "format_version": manifest["format_version"], "config_hash": manifest["config_hash"],
+            "matches_this_config": manifest["config_hash"] == current,
+            "grid": {"speeds_m_s": [grid.speeds_m_s[0], grid.speeds_m_s[-1], len(grid.speeds_m_s)],
+                     "step_lengths_m": [grid.step_lengths_m[0], grid.step_lengths_m[-1], len(grid.step_lengths_m)],
+                     "gaits": grid.gaits, "profiles": grid.profiles},
+            "verified": {f"{g}/{p}": f"{count(g, p, True)}/{count(g, p, False)}" for g in grid.gaits
+                         for p in grid.profiles},
+            "size_bytes": sum(f.stat().st_size for f in path.rglob("*") if f.is_file()),
+            "summary": manifest.get("summary")}
+    if info["matches_this_config"]:
+        info["loadable_entries"] = len(GaitLibrary.load(path))
+    print(json.dumps(info, indent=1))
+    return 0
+
+
+def add_library_commands(sub: argparse._SubParsersAction) -> None:
+    """`library build` and `library info`."""
+    lib = sub.add_parser("library", help="gait library: build (solve, verify, store a grid) or info")
+    lsub = lib.add_subparsers(dest="library_command", required=True)
+    b = lsub.add_parser("build", help="solve and store every reachable grid point not stored yet (resumable)")
+    b.add_argument("--out", default="library", help="library folder (created; resumed when it exists)")
+    b.add_argument("--gait", action="append", choices=GAIT_TYPES)
+    b.add_argument("--profile", action="append", choices=("paper", "robust"))
+    b.add_argument("--spacing", type=float, default=DEFAULT_SPACING,
+                   help="relative grid spacing over the reachable box (0.04: every request within ~2 %%)")
+    b.add_argument("--speeds", type=float, nargs="+", default=None, help="explicit speeds (m/s)")
+    b.add_argument("--step-lengths", type=float, nargs="+", default=None, help="explicit step lengths (m)")
+    b.add_argument("--workers", type=int, default=None, help="Ray actors (default: all CPUs; 1: this process, no Ray)")
+    b.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
+    b.add_argument("--no-neighbour-pass", action="store_true", help="skip re-solving points from their neighbours")
+    b.add_argument("--multipliers", action="store_true", help="also store the multipliers (x2.5 the size)")
+    b.add_argument("--max-time", type=float, default=60.0, help="IPOPT wall-time limit per plan (s)")
+    b.set_defaults(func=cmd_build)
+    i = lsub.add_parser("info", help="describe a library folder: grid, points verified, size, config match")
+    i.add_argument("path", nargs="?", default="library")
+    i.set_defaults(func=cmd_info)

@@ -1,0 +1,132 @@
+"""The gait library: a tiny one built on a local Ray pool, planned from, resumed, and refused when stale."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from biped_planner.library import (
+    MANIFEST,
+    GaitLibrary,
+    LibraryError,
+    LibraryGrid,
+    build_library,
+    config_hash,
+    geometric_values,
+    plan_with_library,
+)
+from biped_planner.pool import PlannerSpec, run_all, shutdown
+from biped_planner.request import PlanRequest
+
+pytestmark = pytest.mark.slow
+
+# Two two-phase points around the paper case, 8 % apart in speed (the gate fails at 8 intervals per phase:
+# the configured first mesh is used).
+GRID = LibraryGrid(speeds_m_s=(0.48, 0.52), step_lengths_m=(0.40,), gaits=("two_phase",))
+NEARBY = PlanRequest("two_phase", 0.505, 0.404)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """The tiny library, built with 2 Ray workers; the summary of the build."""
+    path = tmp_path_factory.mktemp("library")
+    try:
+        summary = build_library(path, GRID, workers=2)
+    finally:
+        shutdown()
+    return path, summary
+
+
+def test_geometric_grid_is_within_spacing_and_reachable(params):
+    values = geometric_values(0.2, 0.6, 0.04)
+    ratios = [b / a for a, b in zip(values, values[1:])]
+    assert values[0] == 0.2 and values[-1] == 0.6 and max(ratios) <= 1.04 + 1e-6
+    grid = LibraryGrid.spaced(params, 0.3)
+    for point in grid.points(params):
+        lo, hi = params.reachable_step_period_s
+        assert lo <= point.step_length_m / point.speed_m_s <= hi
+
+
+def test_pool_sequential_and_ray_agree():
+    jobs = [1, 2, 3]
+    sequential = run_all(_objective_count, jobs, workers=1)
+    try:
+        parallel = run_all(_objective_count, jobs, workers=2, spec=PlannerSpec())
+    finally:
+        shutdown()
+    assert sequential == parallel == [(n, "paper") for n in jobs]
+
+
+def _objective_count(planner, n: int) -> tuple[int, str]:
+    """A pool job that needs the worker's planner but no solve."""
+    return n, planner.params.default_profile
+
+
+def test_build_stores_every_point_verified(built, params):
+    path, summary = built
+    assert summary.total == summary.verified == 2 and summary.cold_solved == 2 and summary.neighbour_solved == 2
+    manifest = json.loads((path / MANIFEST).read_text())
+    assert manifest["format_version"] == 1 and manifest["config_hash"] == config_hash(*_config())
+    assert {e["status"] for e in manifest["entries"]} == {"verified"}
+    assert all((path / e["file"]).is_file() for e in manifest["entries"])
+
+
+def test_grid_point_is_restored_without_a_solve(built, planner):
+    library = GaitLibrary.load(built[0])
+    answer = plan_with_library(planner, library, PlanRequest("two_phase", 0.52, 0.40))
+    assert answer.source == "restored" and answer.distance == pytest.approx(0.0, abs=1e-9)
+    assert answer.plan.solver.iterations == 0 and not answer.plan.verification_failures
+    stored = next(e for e in library.entries if e.key == answer.entry_key)
+    assert answer.plan.solver.objective == stored.objective
+
+
+def test_nearby_request_starts_from_the_nearest_entry(built, planner):
+    library = GaitLibrary.load(built[0])
+    entry, distance = library.nearest(_validated(planner, NEARBY))
+    assert entry.request.speed_m_s == 0.52 and 0 < distance < 1
+    answer = plan_with_library(planner, library, NEARBY)
+    cold = planner.plan(NEARBY)
+    assert answer.source == "library_start" and not answer.plan.verification_failures
+    assert answer.plan.solver.iterations < cold.solver.iterations
+    # Local optima lie within a few 1e-4 of each other: measured here, the start from the 0.52 m/s entry ends
+    # 3.9e-4 above the cold solve (1.6e-4 when both are re-solved on the same mesh: another local optimum,
+    # not the mesh). The benchmark counts the cases; here the answer must be one of those optima.
+    relative = (answer.plan.solver.objective - cold.solver.objective) / cold.solver.objective
+    print(f"library start vs cold: {relative:+.2e} relative ({answer.plan.solver.iterations} vs "
+          f"{cold.solver.iterations} iterations)")
+    assert relative <= 1e-3
+
+
+def test_nearest_is_per_gait(built, planner):
+    library = GaitLibrary.load(built[0])
+    assert library.nearest(_validated(planner, PlanRequest("three_phase", 0.5, 0.4))) is None
+
+
+def test_second_build_solves_nothing(built):
+    path, _ = built
+    before = {f.name: f.stat().st_mtime_ns for f in (path / "points").iterdir()}
+    summary = build_library(path, GRID, workers=1)
+    assert summary.cold_solved == summary.neighbour_solved == 0 and summary.verified == 2
+    assert {f.name: f.stat().st_mtime_ns for f in (path / "points").iterdir()} == before
+
+
+def test_library_of_other_parameters_is_refused(built, params):
+    robot, _ = _config()
+    other = params.with_overrides(weight=0.25)
+    with pytest.raises(LibraryError, match="rebuild"):
+        GaitLibrary.load(built[0], robot, other)
+    with pytest.raises(LibraryError, match="another folder"):
+        build_library(built[0], GRID, spec=PlannerSpec(params=other), workers=1)
+
+
+def _config():
+    from biped_planner.config import load_planner, load_robot
+
+    return load_robot(), load_planner()
+
+
+def _validated(planner, request: PlanRequest) -> PlanRequest:
+    from biped_planner.request import validate_request
+
+    return validate_request(request, planner.params)
