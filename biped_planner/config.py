@@ -122,7 +122,8 @@ class MeshRefinement:
     error_order: float = 3.0
     target_fraction: float = 0.3
     max_interval_growth: float = 2.0
-    min_improvement: float = 2.0
+    min_improvement: float = 1.25
+    max_cached_nlps: int = 6
 
 
 @dataclass(frozen=True)
@@ -155,6 +156,8 @@ class PlannerParams:
     tanh_alpha_m: float
     zmp_transition_fraction: float
     friction_coefficient: float
+    friction_backoff_fraction: float
+    min_normal_force_body_weights: float
     clearance_height_m: float
     foot_angle_bounds_rad: tuple[float, float]
     leg_angle_offset_bounds_rad: tuple[float, float]
@@ -238,6 +241,10 @@ def _validate_planner(p: PlannerParams) -> None:
         raise ConfigError("timing.dsp1_fraction_bounds must satisfy 0 < lo <= hi < 1")
     if not 0.0 <= p.weight <= 1.0:
         raise ConfigError("objective.weight must lie in [0, 1]")
+    if not 0.0 <= p.min_normal_force_body_weights < 0.1:
+        raise ConfigError("contact.min_normal_force_body_weights must lie in [0, 0.1)")
+    if not 0.0 <= p.friction_backoff_fraction < 1.0:
+        raise ConfigError("contact.friction_backoff_fraction must lie in [0, 1)")
     if not 0.0 <= p.zmp_transition_fraction <= 1.0:
         raise ConfigError("zmp_reference.transition_fraction must lie in [0, 1]")
     m = p.mesh
@@ -277,6 +284,8 @@ def load_planner(path: str | Path | None = None) -> PlannerParams:
             tanh_alpha_m=float(d["objective"]["tanh_alpha_m"]),
             zmp_transition_fraction=float(d["zmp_reference"]["transition_fraction"]),
             friction_coefficient=float(d["contact"]["friction_coefficient"]),
+            friction_backoff_fraction=float(d["contact"].get("friction_backoff_fraction", 0.0)),
+            min_normal_force_body_weights=float(d["contact"].get("min_normal_force_body_weights", 0.0)),
             clearance_height_m=float(d["swing"]["clearance_height_m"]),
             foot_angle_bounds_rad=_interval("bounds.foot_angle_rad", b["foot_angle_rad"]),
             leg_angle_offset_bounds_rad=_interval("bounds.leg_angle_offset_rad", b["leg_angle_offset_rad"]),

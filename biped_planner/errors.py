@@ -54,14 +54,16 @@ class SolverTimeoutError(SolverFailedError):
 class VerificationError(PlannerError):
     """The solver converged but the plan fails the verification gate on the dense resampling.
 
-    `failures` names each failing check with its figure and threshold; `figures` holds every figure.
+    `failures` names each failing check with its figure and threshold; `figures` holds every figure;
+    `plan` is the rejected plan, for diagnosis only (never published).
     """
 
     code = "verification_failed"
 
     def __init__(self, message: str, failures: tuple[str, ...] = (), figures: dict[str, float] | None = None,
-                 intervals_per_phase: tuple[int, ...] = ()) -> None:
+                 intervals_per_phase: tuple[int, ...] = (), plan: object = None) -> None:
         super().__init__(message)
+        self.plan = plan
         self.failures = failures
         self.figures = dict(figures or {})
         self.intervals_per_phase = intervals_per_phase

@@ -4,8 +4,10 @@ A phase whose intervals all pass keeps its mesh. In a failing phase, interval k 
 normalized error e_k (figure / threshold, <= 1 passes) is assumed to have a local error ~ h^r, so reaching
 the target error tau there takes n_k = (e_k / tau)^(1/r) intervals of the new mesh (at least
 1 / max_growth, so no interval grows too fast where the error is small). The phase gets the smallest
-count of the ladder >= sum n_k (never fewer than it has), and the new knots split the cumulated need
-sum n_k into equal parts: every new interval is predicted to meet the target.
+count of the ladder >= sum n_k; a phase that still fails after a redistribution moves at least to the next
+count of the ladder (where active inequalities make the error fall slower than h^r, redistributing alone
+stalls). The new knots split the cumulated need sum n_k into equal parts: every new interval is predicted
+to meet the target.
 """
 
 from __future__ import annotations
@@ -24,8 +26,9 @@ def refine_phase(fractions: np.ndarray, errors: np.ndarray, ladder: tuple[int, .
     need = np.maximum((np.maximum(errors, ERROR_FLOOR) / settings.target_fraction) ** (1.0 / settings.error_order),
                       1.0 / settings.max_interval_growth)
     total = float(need.sum())
-    count = next((n for n in ladder if n >= total), ladder[-1])
-    count = max(count, len(fractions))
+    count = max(next((n for n in ladder if n >= total), ladder[-1]), len(fractions))
+    if not np.allclose(fractions, 1.0 / len(fractions)):  # redistributed before and still failing
+        count = max(count, next((n for n in ladder if n > len(fractions)), count))
     # Cumulated need is piecewise linear in phase time; place knots at equal steps of it.
     knots = np.concatenate([[0.0], np.cumsum(fractions)])
     cumulated = np.concatenate([[0.0], np.cumsum(need)])

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -163,7 +164,7 @@ class Planner:
         self.params = params or load_planner()
         self.model = BipedModel(self.robot)
         self._ipopt_options = ipopt_options or {}
-        self._solvers: dict[tuple[str, tuple[int, ...]], _GaitSolver] = {}
+        self._solvers: OrderedDict[tuple[str, tuple[int, ...]], _GaitSolver] = OrderedDict()  # least recent first
         self._locks_guard = threading.Lock()
         self._build_locks: dict[tuple[str, tuple[int, ...]], threading.Lock] = {}
 
@@ -202,7 +203,17 @@ class Planner:
                 constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
                 self._solvers[key] = _GaitSolver(tr, solver, GuessBuilder(tr), constraint_fn,
                                                  time.perf_counter() - t0, opts, hook)
+                self._evict()
+            with self._locks_guard:
+                self._solvers.move_to_end(key)
             return self._solvers[key]
+
+    def _evict(self) -> None:
+        """Keep at most mesh_refinement.max_cached_nlps NLPs (least recently used go; first meshes stay)."""
+        with self._locks_guard:
+            refined = [k for k in self._solvers if k[1] != self.base_counts(k[0])]
+            for key in refined[: max(0, len(self._solvers) - self.params.mesh.max_cached_nlps)]:
+                del self._solvers[key]
 
     def warm_up(self, gait_types: tuple[str, ...] = ("two_phase", "three_phase")) -> None:
         """Build the first-mesh NLPs ahead of the first request."""
@@ -232,7 +243,7 @@ class Planner:
         seed_plan = warm_start or start_from
         mesh = seed_plan.mesh if seed_plan is not None else Mesh.uniform(self.base_counts(request.gait_type))
         previous: GaitPlan | None = start_from
-        previous_worst: float | None = None
+        best_worst, stalled = np.inf, 0
         stats: list[SolverStats] = []
         max_rounds = self.params.mesh.max_rounds if refine_mesh else 0
         for round_index in range(max_rounds + 1):
@@ -261,16 +272,18 @@ class Planner:
             if check.passed:
                 return plan
             worst = float(max(e.max() for e in check.interval_errors))
-            if previous_worst is not None and worst > previous_worst / self.params.mesh.min_improvement:
-                break  # refinement stalls: the error is not one of the mesh
+            stalled = stalled + 1 if worst > best_worst / self.params.mesh.min_improvement else 0
+            best_worst = min(best_worst, worst)
+            if stalled >= 2:
+                break  # two rounds without progress: the error is not one of the mesh
             next_mesh = refine(mesh, check.interval_errors, self.params.interval_counts(), self.params.mesh)
             if next_mesh is None or round_index == max_rounds:
                 break
-            previous, mesh, previous_worst = plan, next_mesh, worst
+            previous, mesh = plan, next_mesh
         raise VerificationError(
             f"{request.gait_type}: the plan fails the verification gate after {len(stats)} mesh(es) "
             f"(intervals per phase {mesh.counts}): " + "; ".join(check.failures),
-            check.failures, check.figures, mesh.counts)
+            check.failures, check.figures, mesh.counts, plan)
 
     def restore(self, request: PlanRequest, mesh: Mesh, raw_solution: np.ndarray, objective: float = float("nan"),
                 raw_multipliers: dict[str, np.ndarray] | None = None) -> GaitPlan:
@@ -300,7 +313,7 @@ class Planner:
 
     def _gate(self, plan: GaitPlan, tr: GaitTranscription, p: np.ndarray):
         """Verify a plan in place (figures, failures; metrics when it passes); returns the Verification."""
-        check = verify(plan, tr.path_functions, p[: len(tr.param_vector(plan.request))],
+        check = verify(plan, tr.path_functions, tr.path_parameters(plan.request, self.params.friction_coefficient),
                        plan.verification["max_constraint_violation"], self.params.verification)
         plan.verification, plan.verification_failures = check.figures, check.failures
         if check.passed:

@@ -20,7 +20,9 @@ from .gaits import Gait, Phase, touchdown_contacts
 from .model import JOINT_KINDS, JOINT_MATRIX, JOINT_OFFSET, N_Q, RELABEL, BipedModel
 from .request import PlanRequest
 
-PARAM_NAMES = ("speed_m_s", "step_length_m", "weight", "clearance_height_m")
+# Per-point parameters of the path functions: the request's values and the friction coefficient of the
+# cones (the NLP's is backed off from mu, the verification's is mu).
+PARAM_NAMES = ("speed_m_s", "step_length_m", "weight", "clearance_height_m", "friction_coefficient")
 POINT_BLOCKS = ("q", "qd", "qdd", "u", "lam")
 # Typical magnitudes (rad, rad/s, rad/s^2, N m, body weights): the NLP sees value / scale. Measured on the
 # paper case: three-phase 105 -> 85 iterations, two-phase unchanged (docs/benchmark.md).
@@ -145,11 +147,17 @@ class GaitTranscription:
         return [request.speed_m_s, request.step_length_m, float(request.weight),
                 float(request.clearance_height_m)]
 
+    def path_parameters(self, request: PlanRequest, friction_coefficient: float) -> np.ndarray:
+        """The path functions' parameters (PARAM_NAMES) for a request and a friction coefficient."""
+        return np.array(self.param_vector(request) + [friction_coefficient])
+
     def nlp_parameters(self, request: PlanRequest, mesh: Mesh) -> np.ndarray:
-        """The whole NLP parameter vector: request values, then the mesh's interval fractions."""
+        """The whole NLP parameter vector: request values, the backed-off friction coefficient (cones hold
+        between collocation points too), then the mesh's interval fractions."""
         if mesh.counts != self.counts:
             raise ValueError(f"mesh counts {mesh.counts} do not match this NLP's {self.counts}")
-        return np.array(self.param_vector(request) + mesh.vector())
+        mu = self.params.friction_coefficient * (1.0 - self.params.friction_backoff_fraction)
+        return np.concatenate([self.path_parameters(request, mu), mesh.vector()])
 
     def nominal_contact_x(self, point: str, step_length: ca.SX | float) -> ca.SX | float:
         """Where a contact point sits (m, phase frame): support heel 0, support toe l_f, rear toe l_f - L."""
@@ -187,7 +195,7 @@ class GaitTranscription:
         t_group = ca.SX.sym("t_group")  # time since the start of the phase's group (s)
         dur_group = ca.SX.sym("dur_group")
         p = ca.SX.sym("p", len(PARAM_NAMES))
-        weight, clearance = p[2], p[3]
+        weight, clearance, mu = p[2], p[3], p[4]
         bw = m.body_weight_n
         forces = bw * lam
 
@@ -213,7 +221,7 @@ class GaitTranscription:
             fy = [lam[i] for i, n in enumerate(names) if n.startswith(side) and n.endswith("_fy")]
             if fx:
                 normal = sum(fy)
-                ineqs += [prm.friction_coefficient * normal - fx[0], prm.friction_coefficient * normal + fx[0]]
+                ineqs += [mu * normal - fx[0], mu * normal + fx[0]]
                 ineq_names += ["friction_cone"] * 2
         # ZMP (eq. 21) inside the support polygon.
         rear = m.point_expr(phase.support_polygon[0])[0]
@@ -360,8 +368,10 @@ class GaitTranscription:
             put(ubx, f"{ph.name}.qdd", prm.angular_acceleration_bound_rad_s2)
             put(lbx, f"{ph.name}.u", -effort)
             put(ubx, f"{ph.name}.u", effort)
-            # Unilateral contact (eq. 25): normal forces >= 0.
-            lam_lo = np.array([0.0 if nm.endswith("_fy") else -fmax for nm in ph.force_names])
+            # Unilateral contact (eq. 25): normal forces >= a small minimum load, so that the quadratic force
+            # interpolants stay >= 0 between collocation points too (the gate checks >= 0).
+            fmin = prm.min_normal_force_body_weights
+            lam_lo = np.array([fmin if nm.endswith("_fy") else -fmax for nm in ph.force_names])
             put(lbx, f"{ph.name}.lam", lam_lo[:, None])
             put(ubx, f"{ph.name}.lam", fmax)
             lo, hi = durations[ph.name]

@@ -12,7 +12,8 @@ mesh_refinement:
   error_order: 3.0               # local error assumed ~ h^order when predicting a new mesh's error
   target_fraction: 0.3           # aim each interval's predicted error at this fraction of its threshold
   max_interval_growth: 2.0       # an interval may grow at most by this factor in one round
-  min_improvement: 2.0           # stop when a round does not divide the worst error by this (not the mesh)
+  min_improvement: 1.25          # stop after two rounds that do not divide the worst error by this (not the mesh)
+  max_cached_nlps: 6             # NLPs kept per process (each ~50-150 MB; the first meshes are never dropped)
 # The verification gate: every answered plan meets these on the dense resampling of what is published
 # (the Hermite-Simpson interpolants); a plan that fails them after refinement is VERIFICATION_FAILED.
 verification:
@@ -41,7 +42,13 @@ zmp_reference:
   # intersection of the two support polygons (for the two-phase gait that intersection is the heel point).
   transition_fraction: 0.333
 contact:
-  friction_coefficient: 0.7      # mu of eq. 25 (not given by the paper)
+  friction_coefficient: 0.7      # mu of eq. 25 (not given by the paper); the verification gate checks this
+  # The NLP's cones use mu x (1 - this) at the collocation points, so the quadratic force interpolants stay
+  # inside the true cone between them (constraint back-off; the gate's friction check uses mu itself).
+  friction_backoff_fraction: 0.02
+  # Every contact carries at least this normal load at the collocation points (0.58 N here), so the normal
+  # force stays >= 0 between them (the gate checks >= 0 within its tolerance).
+  min_normal_force_body_weights: 0.002
 swing:
   clearance_height_m: 0.055      # h of eq. 26
 # Box bounds on the decision variables (also the region of the paper's random initial guesses).
