@@ -28,3 +28,21 @@ def test_bench_tiny_configuration_reports_every_figure():
     assert r["baseline"]["iterations"] > 0 and r["speedup_vs_baseline"] > 0
     text = markdown(report)
     assert "| NLP variables / constraints |" in text and "speed-up vs baseline" in text
+
+
+def test_bench_library_rows_tiny_configuration():
+    cfg = BenchConfig(classic=False, library_requests=2, library_spacing=0.09, library_speeds_m_s=(0.48, 0.52),
+                      library_step_lengths_m=(0.40, 0.40), pool_points=1, library_workers=2)
+    report = run_bench(cfg, gaits=("two_phase",), progress=lambda s: None)
+    assert report["results"] == []
+    lib = report["library"]
+    build = lib["build"]
+    assert lib["grid"]["points"] == 2 and build["verified"] == build["total"] == 2
+    assert build["pool_points"] == 1 and build["ratio"] > 0 and build["projected_s"] > 0
+    r = lib["gaits"]["two_phase"]
+    assert r["requests"] == 2 and r["library"]["ok"] == r["cold"]["ok"] == 2
+    assert sum(r["sources"].values()) == 2 and r["cost"]["compared"] == 2
+    assert r["restored"]["ok"] == r["restored"]["runs"] == 2
+    assert r["library"]["iterations_median"] < r["cold"]["iterations_median"]
+    text = markdown(report)
+    assert "## Gait library" in text and "grid point restored" in text and "Projected 10,000 points" in text

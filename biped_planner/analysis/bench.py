@@ -1,5 +1,6 @@
-"""`biped-planner bench`: NLP size, build cost, solve times (default / random / warm start) and a
-paper-like baseline (finite-difference derivatives, quasi-Newton Hessian), measured side by side."""
+"""`biped-planner bench`: NLP size, build cost, solve times (default / random / warm start), a paper-like
+baseline (finite-difference derivatives, quasi-Newton Hessian), and the gait library's rows (random
+reachable requests from a library vs cold, grid points restored, build sequential vs Ray), side by side."""
 
 from __future__ import annotations
 
@@ -14,10 +15,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..config import load_planner
+from ..config import PlannerParams, load_planner
 from ..errors import PlannerError
 from ..gaits import GAIT_TYPES
+from ..library import GaitLibrary, LibraryGrid, build_library, geometric_values, plan_with_library
 from ..planner import Planner
+from ..pool import PlannerSpec, shutdown
 from ..request import PlanRequest, validate_request
 from ..transcription import Mesh
 
@@ -31,6 +34,18 @@ class BenchConfig:
     neighbours: tuple[float, ...] = (-0.10, -0.05, 0.05, 0.10)
     baseline_time_limit_s: float = 300.0
     intervals_per_phase: int | None = None  # None: the configured value
+    classic: bool = True  # the rows above (NLP size ... baseline); False: the library rows only
+    library: bool = True  # the gait library's rows
+    library_requests: int = 20  # random reachable requests (seeded), per gait
+    library_spacing: float = 0.04  # relative grid spacing of the benchmark's library
+    library_speeds_m_s: tuple[float, float] = (0.48, 0.55)  # the box it covers (around the paper case)
+    library_step_lengths_m: tuple[float, float] = (0.38, 0.43)
+    library_dir: str | None = None  # kept there (resumable); None: a temporary folder
+    library_workers: int = 2
+    pool_points: int = 8  # points built twice, sequentially and on Ray, for the ratio
+    projected_points: int = 10_000
+    projected_cores: int = 64
+    seed: int = 0
 
 
 def _stats(values: list[float]) -> dict[str, float | None]:
@@ -85,9 +100,7 @@ def _fd_baseline(planner: Planner, gait: str, request: PlanRequest, limit_s: flo
 
 def bench_gait(gait: str, cfg: BenchConfig, progress=print) -> dict:
     """All figures for one gait, each measured in this process."""
-    params = load_planner()
-    if cfg.intervals_per_phase:
-        params = params.with_overrides(intervals_per_phase=cfg.intervals_per_phase)
+    params = _bench_params(cfg)
     t0 = time.perf_counter()
     planner = Planner(params=params)
     model_s = time.perf_counter() - t0
@@ -177,8 +190,148 @@ def bench_gait(gait: str, cfg: BenchConfig, progress=print) -> dict:
 
 
 def run_bench(cfg: BenchConfig, gaits=GAIT_TYPES, progress=print) -> dict:
-    return {"machine": machine_info(), "config": vars(cfg) | {"neighbours": list(cfg.neighbours)},
-            "results": [bench_gait(g, cfg, progress) for g in gaits]}
+    report = {"machine": machine_info(), "config": vars(cfg) | {"neighbours": list(cfg.neighbours)},
+              "results": [bench_gait(g, cfg, progress) for g in gaits] if cfg.classic else []}
+    if cfg.library:
+        report["library"] = bench_library(cfg, tuple(gaits), progress)
+    return report
+
+
+def _bench_params(cfg: BenchConfig) -> PlannerParams:
+    params = load_planner()
+    return params.with_overrides(intervals_per_phase=cfg.intervals_per_phase) if cfg.intervals_per_phase else params
+
+
+def random_requests(params: PlannerParams, gait: str, n: int, speeds: tuple[float, float],
+                    steps: tuple[float, float], seed: int) -> list[PlanRequest]:
+    """n requests log-uniform in the box, inside the reachable region (seeded; rejection sampling)."""
+    rng = np.random.default_rng(seed)
+    low, high = np.log([speeds[0], steps[0]]), np.log([speeds[1], steps[1]])
+    out: list[PlanRequest] = []
+    while len(out) < n:
+        v, s = np.exp(rng.uniform(low, high))
+        request = PlanRequest(gait, round(float(v), 4), round(float(s), 4))
+        try:
+            validate_request(request, params)
+        except PlannerError:
+            continue
+        out.append(request)
+    return out
+
+
+def _timed(fn, *args, **kw) -> tuple[object | None, float]:
+    """(result or None on a PlannerError, wall s)."""
+    t0 = time.perf_counter()
+    try:
+        return fn(*args, **kw), time.perf_counter() - t0
+    except PlannerError:
+        return None, time.perf_counter() - t0
+
+
+def _median(values: list[float]) -> float | None:
+    return statistics.median(values) if values else None
+
+
+def bench_library(cfg: BenchConfig, gaits: tuple[str, ...], progress=print) -> dict:
+    """The library's rows: build (sequential vs Ray), then per gait, random requests from the library
+    against the cold path, cost case by case, and grid points restored. One process, same run."""
+    import tempfile
+
+    params = _bench_params(cfg)
+    spec = PlannerSpec(params=params)
+    grid = LibraryGrid(geometric_values(*cfg.library_speeds_m_s, cfg.library_spacing),
+                       geometric_values(*cfg.library_step_lengths_m, cfg.library_spacing), gaits)
+    points = grid.points(params)
+    with tempfile.TemporaryDirectory() as tmp:
+        # The same points built cold twice: this process alone, then Ray with library_workers actors.
+        pool_grid = _pool_grid(grid, params, cfg.pool_points)
+        n_pool = len(pool_grid.points(params))
+        walls = {}
+        for label, workers in (("sequential", 1), ("ray", cfg.library_workers)):
+            t0 = time.perf_counter()
+            build_library(Path(tmp) / label, pool_grid, spec=spec, workers=workers, neighbour_pass=False)
+            walls[label] = time.perf_counter() - t0
+            progress(f"library: {n_pool} points cold, {label}: {walls[label]:.1f} s")
+        shutdown()
+        folder = Path(cfg.library_dir) if cfg.library_dir else Path(tmp) / "library"
+        summary = build_library(folder, grid, spec=spec, workers=cfg.library_workers)
+        shutdown()
+        progress(f"library: {summary.line()}")
+        library = GaitLibrary.load(folder, params=params)
+        planner = Planner(params=params)
+        out = {"grid": {"speeds_m_s": list(cfg.library_speeds_m_s), "step_lengths_m": list(cfg.library_step_lengths_m),
+                        "spacing": cfg.library_spacing, "points": len(points)},
+               "build": _build_figures(cfg, walls, n_pool, summary), "size_bytes": library.size_bytes(),
+               "gaits": {g: _bench_library_gait(cfg, planner, library, g, params, progress) for g in gaits}}
+    return out
+
+
+def _pool_grid(grid: LibraryGrid, params: PlannerParams, n_points: int) -> LibraryGrid:
+    """About n_points of the grid for the sequential / Ray comparison: spread speeds at the middle step length."""
+    per_gait = max(1, n_points // len(grid.gaits))
+    speeds = grid.speeds_m_s[:: max(1, len(grid.speeds_m_s) // per_gait)][:per_gait]
+    return LibraryGrid(speeds, (grid.step_lengths_m[len(grid.step_lengths_m) // 2],), grid.gaits, grid.profiles)
+
+
+def _build_figures(cfg: BenchConfig, walls: dict[str, float], pool_points: int, summary) -> dict:
+    """Sequential vs Ray, per-point cost, and the projection to a large library on a cluster."""
+    ratio = walls["sequential"] / walls["ray"]
+    efficiency = ratio / cfg.library_workers
+    cold_point_s = walls["sequential"] / pool_points  # one core, NLP builds included
+    neighbour_point_s = (summary.neighbour_wall_s * cfg.library_workers / summary.neighbour_solved
+                         if summary.neighbour_solved else 0.0)
+    point_s = cold_point_s + neighbour_point_s
+    return {"pool_points": pool_points, "sequential_s": walls["sequential"], "ray_s": walls["ray"],
+            "workers": cfg.library_workers, "ratio": ratio, "cold_core_s_per_point": cold_point_s,
+            "neighbour_core_s_per_point": neighbour_point_s, "summary": summary.line(),
+            "verified": summary.verified, "total": summary.total,
+            "projected_points": cfg.projected_points, "projected_cores": cfg.projected_cores,
+            "projected_s": cfg.projected_points * point_s / (cfg.projected_cores * efficiency)}
+
+
+def _bench_library_gait(cfg: BenchConfig, planner: Planner, library: GaitLibrary, gait: str,
+                        params: PlannerParams, progress) -> dict:
+    """Random requests: cold (through the gate) and from the library, case by case; grid points restored."""
+    requests = random_requests(params, gait, cfg.library_requests, cfg.library_speeds_m_s,
+                               cfg.library_step_lengths_m, cfg.seed)
+    planner.solver_for(gait)  # NLP builds are not part of a request's time
+    cold, lib, restore_start, relative, sources = [], [], [], [], []
+    for i, request in enumerate(requests):
+        found = library.nearest(validate_request(request, params))
+        if found is not None:  # the start entry restored once (a node keeps it): timed apart
+            restore_start.append(_timed(library.start_plan, planner, found[0])[1])
+        answer, t_lib = _timed(plan_with_library, planner, library, request)
+        plan, t_cold = _timed(planner.plan, request)
+        if answer is not None:
+            lib.append((t_lib, answer.plan.solver.iterations, answer.plan.solver.solve_time_s))
+            sources.append(answer.source)
+        if plan is not None:
+            cold.append((t_cold, plan.solver.iterations, plan.solver.solve_time_s))
+        if answer is not None and plan is not None:
+            relative.append((answer.plan.solver.objective - plan.solver.objective) / plan.solver.objective)
+        progress(f"{gait} [{i + 1}/{len(requests)}] v {request.speed_m_s} L {request.step_length_m}: "
+                 f"library {answer.source if answer else 'failed'} {t_lib:.2f} s, cold {t_cold:.2f} s, "
+                 f"cost {relative[-1] if relative and answer and plan else float('nan'):+.1e}")
+    restored = []
+    entries = [e for e in library.entries if e.request.gait_type == gait]
+    for entry in (entries * cfg.library_requests)[: cfg.library_requests]:
+        answer, wall = _timed(plan_with_library, planner, library, entry.request)
+        if answer is not None and answer.source == "restored":
+            restored.append(wall)
+
+    def block(rows: list[tuple[float, int, float]]) -> dict:
+        return {"ok": len(rows), "median_s": _median([r[0] for r in rows]), "max_s": max((r[0] for r in rows),
+                                                                                         default=None),
+                "ipopt_median_s": _median([r[2] for r in rows]), "iterations_median": _median([r[1] for r in rows])}
+
+    return {"requests": len(requests), "cold": block(cold), "library": block(lib),
+            "start_restore_median_s": _median(restore_start),
+            "sources": {k: sources.count(k) for k in sorted(set(sources))},
+            "cost": {"compared": len(relative), "not_higher": sum(r <= 1e-6 for r in relative),
+                     "lower": sum(r < -1e-6 for r in relative), "median_relative": _median(relative),
+                     "max_relative": max(relative, default=None), "min_relative": min(relative, default=None)},
+            "restored": {"ok": len(restored), "runs": cfg.library_requests, "median_s": _median(restored),
+                         "max_s": max(restored, default=None)}}
 
 
 def _f(v, fmt="{:.3f}") -> str:
@@ -190,8 +343,61 @@ def markdown(report: dict) -> str:
     m = report["machine"]
     lines = ["# Benchmark", "", f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, CasADi {m['casadi']} "
              f"(IPOPT + MUMPS), NumPy {m['numpy']}. Command: `biped-planner bench --markdown docs/benchmark.md`.",
-             "Paper case: step length 0.4095 m, speed 0.5119 m/s, w = 0.5.", "",
-             "| figure | " + " | ".join(r["gait"] for r in report["results"]) + " |",
+             "Paper case: step length 0.4095 m, speed 0.5119 m/s, w = 0.5.", ""]
+    if report["results"]:
+        lines += _classic_markdown(report)
+    if "library" in report:
+        lines += _library_markdown(report["library"])
+    return "\n".join(lines) + "\n"
+
+
+def _library_markdown(lib: dict) -> list[str]:
+    """The gait library's table: per gait, the same random requests from the library and cold."""
+    g, b = lib["grid"], lib["build"]
+    gaits = list(lib["gaits"])
+    lines = ["## Gait library", "",
+             f"Library: speeds {g['speeds_m_s'][0]}-{g['speeds_m_s'][1]} m/s x step lengths {g['step_lengths_m'][0]}-"
+             f"{g['step_lengths_m'][1]} m, {100 * g['spacing']:.0f} % apart, {g['points']} points "
+             f"({lib['size_bytes'] / 1e6:.1f} MB); build: {b['summary']}. Requests: log-uniform in that box, inside "
+             "the reachable region, seeded; each answered from the library, then cold, in the same run. Times are "
+             "wall times of the core call (NLPs built beforehand).", "",
+             "| figure | " + " | ".join(gaits) + " | target |", "|---|" + "---|" * len(gaits) + "---|"]
+
+    def row(label: str, fn, target: str = "") -> None:
+        lines.append(f"| {label} | " + " | ".join(fn(lib["gaits"][k]) for k in gaits) + f" | {target} |")
+
+    def values(block: str, keys: tuple[str, ...], fmt: str, scale: float = 1.0):
+        return lambda r: " / ".join(_f(None if r[block][k] is None else scale * r[block][k], fmt) for k in keys)
+
+    row("from the library: answered / requests", lambda r: f"{r['library']['ok']} / {r['requests']}")
+    row("from the library: wall median / max (s)", values("library", ("median_s", "max_s"), "{:.2f}"),
+        "three-phase <= 0.5, two-phase <= 0.25")
+    row("from the library: iterations median", values("library", ("iterations_median",), "{:.0f}"))
+    row("from the library: IPOPT time median (s)", values("library", ("ipopt_median_s",), "{:.2f}"))
+    row("restore of the start entry, once per entry (s)", lambda r: _f(r["start_restore_median_s"], "{:.3f}"))
+    row("paths taken", lambda r: ", ".join(f"{k} {v}" for k, v in r["sources"].items()))
+    row("cold (default guess, through the gate): answered", lambda r: f"{r['cold']['ok']} / {r['requests']}")
+    row("cold: wall median / max (s)", values("cold", ("median_s", "max_s"), "{:.2f}"),
+        "three-phase <= 2, two-phase <= 1")
+    row("cold: iterations median", values("cold", ("iterations_median",), "{:.0f}"))
+    row("cost vs cold: not higher (+1e-6 rel.) / lower / compared", values(
+        "cost", ("not_higher", "lower", "compared"), "{}"), "all")
+    row("cost vs cold: relative min / median / max", values(
+        "cost", ("min_relative", "median_relative", "max_relative"), "{:+.1e}"))
+    row("grid point restored (gate, no solve): median / max (ms)", values("restored", ("median_s", "max_s"),
+                                                                          "{:.0f}", 1e3), "<= 50")
+    lines += ["", f"Build, the same {b['pool_points']} points cold: sequential (this process) "
+              f"{b['sequential_s']:.1f} s, Ray with {b['workers']} workers {b['ray_s']:.1f} s: **{b['ratio']:.2f}x**. "
+              f"Cost per point on one core: {b['cold_core_s_per_point']:.1f} s cold (NLP builds included) + "
+              f"{b['neighbour_core_s_per_point']:.1f} s neighbour re-solves. Projected {b['projected_points']:,} "
+              f"points on {b['projected_cores']} cores at the measured parallel efficiency "
+              f"({b['ratio'] / b['workers']:.2f}): **{b['projected_s'] / 60:.0f} min**.", ""]
+    return lines
+
+
+def _classic_markdown(report: dict) -> list[str]:
+    """The table of today's path: NLP size, first mesh, through the gate, random, warm start, baseline."""
+    lines = ["| figure | " + " | ".join(r["gait"] for r in report["results"]) + " |",
              "|---|" + "---|" * len(report["results"])]
 
     def row(label, fn):
@@ -232,12 +438,29 @@ def markdown(report: dict) -> str:
     lines += ["", "Where the time of one default-guess solve goes (s, CasADi's timers):", ""]
     for r in report["results"]:
         lines.append(f"- {r['gait']}: {r['default_guess'].get('profile_s')}")
-    return "\n".join(lines) + "\n"
+    return lines + [""]
+
+
+def add_library_arguments(parser) -> None:
+    """The bench command's flags for the library rows (registered with the library commands)."""
+    parser.add_argument("--library-only", action="store_true", help="only the gait library's rows")
+    parser.add_argument("--no-library", action="store_true", help="skip the gait library's rows")
+    parser.add_argument("--library-requests", type=int, default=20, help="random requests per gait")
+    parser.add_argument("--library-dir", default=None, help="keep the benchmark's library here (resumable)")
+    parser.add_argument("--library-workers", type=int, default=2, help="Ray workers of the library build")
+    parser.add_argument("--pool-points", type=int, default=8, help="points built sequentially and on Ray")
+    parser.add_argument("--seed", type=int, default=0, help="of the random requests")
 
 
 def main_bench(args) -> int:
     cfg = BenchConfig(repeats=args.repeats, random_guesses=args.random_guesses,
-                      baseline_time_limit_s=args.baseline_time_limit, intervals_per_phase=args.intervals)
+                      baseline_time_limit_s=args.baseline_time_limit, intervals_per_phase=args.intervals,
+                      classic=not getattr(args, "library_only", False),
+                      library=not getattr(args, "no_library", False),
+                      library_requests=getattr(args, "library_requests", 20),
+                      library_dir=getattr(args, "library_dir", None),
+                      library_workers=getattr(args, "library_workers", 2),
+                      pool_points=getattr(args, "pool_points", 8), seed=getattr(args, "seed", 0))
     gaits = tuple(args.gait) if args.gait else GAIT_TYPES
     if args.node_latency:
         from .latency import measure_node_overhead

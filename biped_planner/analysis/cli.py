@@ -78,6 +78,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     fe.add_argument("--max-time", type=float, default=40.0, help="wall-time limit per grid point (s)")
     fe.set_defaults(func=lambda a: __import__("biped_planner.analysis.feasibility",
                                               fromlist=["main_feasibility"]).main_feasibility(a))
+    from .bench import add_library_arguments
     from .library_cli import add_library_commands
 
     add_library_commands(sub)
+    add_library_arguments(sub.choices["bench"])
