@@ -56,6 +56,9 @@ class SteppedSamples:
     contact_point_forces: np.ndarray  # (8, n) N, CONTACT_POINT_FORCE_NAMES; zero where not in contact
     hip_position: np.ndarray  # (2, n) m: x forward, z up, same frame as the ZMP
     torso_pitch: np.ndarray  # rad, about +y (URDF): positive leans the torso forward
+    com_position: np.ndarray  # (2, n) m: centre of mass, x forward, z up, same frame as the ZMP
+    swing_toe_position: np.ndarray  # (2, n) m: the swing foot's toe in single support (NaN elsewhere)
+    clearance_floor: np.ndarray  # (n,) m: eq. 26's clearance curve under the swing foot in SSP (NaN elsewhere)
 
 
 def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: list[str],
@@ -102,6 +105,10 @@ def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: li
     point_forces = np.where(a_is_left, f, f[[4, 5, 6, 7, 0, 1, 2, 3]])
     hip = smp.points[:, POINT_NAMES.index("hip")].copy()
     hip[0] += shift
+    com = smp.com + np.array([[1.0], [0.0]]) * shift
+    in_ssp = np.isfinite(smp.clearance_floor)
+    swing_toe = np.where(in_ssp, smp.points[:, POINT_NAMES.index("swing_toe")] + np.array([[1.0], [0.0]]) * shift,
+                         np.nan)
     return SteppedSamples(
         t=t, joint_names=list(joint_names),
         positions=to_left_right(smp.joint_positions), velocities=to_left_right(smp.joint_velocities),
@@ -111,5 +118,6 @@ def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: li
         phase_index=smp.phase_index, phase_names=[p.phase.label for p in plan.phases], step_index=step,
         support_leg=[first_support_leg if k % 2 == 0 else other[first_support_leg] for k in step],
         foot_forces=foot_forces, contact_point_forces=point_forces, hip_position=hip,
-        torso_pitch=-(smp.link_angles[3] - np.pi / 2),
+        torso_pitch=-(smp.link_angles[3] - np.pi / 2), com_position=com, swing_toe_position=swing_toe,
+        clearance_floor=smp.clearance_floor,
     )

@@ -112,6 +112,8 @@ class PlanSample:
     support_max_x: np.ndarray
     points: np.ndarray  # (2, 10, n) m, step frame, POINT_NAMES in SSP labelling
     mechanical_energy_j: np.ndarray  # kinetic + potential (ground at y = 0) (J)
+    com: np.ndarray  # (2, n) m, step frame: centre of mass of the whole robot
+    clearance_floor: np.ndarray  # (n,) m: the clearance curve f(t) of eq. 26 in SSP phases, NaN elsewhere
 
 
 @dataclass
@@ -178,7 +180,7 @@ class GaitPlan:
         out = {k: np.zeros(s) for k, s in (
             ("q", (7, n)), ("qd", (7, n)), ("qdd", (7, n)), ("u", (6, n)), ("forces", (8, n)),
             ("zmp", n), ("zmp_des", n), ("sp_lo", n), ("sp_hi", n), ("points", (2, 10, n)),
-            ("energy", n))}
+            ("energy", n), ("com", (2, n)), ("floor", n))}
         m = self.model
         for i, ph in enumerate(self.phases):
             sel = np.nonzero(idx == i)[0]
@@ -201,6 +203,10 @@ class GaitPlan:
             out["forces"][:, sel] = self._foot_forces(ph, v["forces"])
             out["zmp"][sel] = zmp + ph.frame_offset_x
             out["energy"][sel] = np.asarray(m.energy.map(k)(v["q"], v["qd"])).ravel()
+            coms = np.asarray(m.link_coms.map(k)(v["q"])).reshape(2, k, 7)
+            masses = self._link_masses()
+            out["com"][:, sel] = coms @ masses / masses.sum() + np.array([[ph.frame_offset_x], [0.0]])
+            out["floor"][sel] = (self._clearance_floor(t_local, ph) if ph.phase.swing_clearance else np.nan)
             out["sp_lo"][sel], out["sp_hi"][sel] = lo + ph.frame_offset_x, hi + ph.frame_offset_x
             pts_a = pts[:, [names.index(relabel_point(nm)) for nm in names]] if ph.swapped else pts
             pts_a = pts_a.copy()
@@ -214,7 +220,18 @@ class GaitPlan:
             joint_torques=out["u"][_MODEL_TO_LEG], link_angles=out["q"], link_rates=out["qd"],
             contact_forces=out["forces"], zmp_x=out["zmp"], zmp_desired_x=out["zmp_des"],
             support_min_x=out["sp_lo"], support_max_x=out["sp_hi"], points=out["points"],
-            mechanical_energy_j=out["energy"])
+            mechanical_energy_j=out["energy"], com=out["com"], clearance_floor=out["floor"])
+
+    def _link_masses(self) -> np.ndarray:
+        """Masses of the seven links in model order (kg)."""
+        r = self.model.robot
+        leg = [r.foot.mass_kg, r.tibia.mass_kg, r.femur.mass_kg]
+        return np.array(leg + [r.torso.mass_kg] + leg[::-1])
+
+    def _clearance_floor(self, t_local: np.ndarray, ph: PhaseTrajectory) -> np.ndarray:
+        """Eq. 26's f(t) over the SSP (m): h (t (t - T_SSP) / ((T_SSP / 2)(T_SSP / 2 - T_SSP)))^2."""
+        t_ssp, h = ph.group_duration, float(self.request.clearance_height_m)
+        return h * (t_local * (t_local - t_ssp) / ((t_ssp / 2) * (t_ssp / 2 - t_ssp))) ** 2
 
     def _foot_forces(self, ph: PhaseTrajectory, forces: np.ndarray) -> np.ndarray:
         out = np.zeros((8, forces.shape[1]))

@@ -4,6 +4,7 @@ the controller topic, a second node of the same name, and the `call` CLI."""
 
 from __future__ import annotations
 
+import math
 import subprocess
 import time
 
@@ -184,9 +185,19 @@ def test_markers_diagnostics_and_the_controller_topic(rig):
             node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)]
     assert spin_until(node, lambda: bool(markers), 10)
     namespaces = {m.ns for m in markers[-1].markers}
-    assert {"footprints", "support_polygon", "zmp", "zmp_desired", "base_path"} <= namespaces
+    assert {"footprints", "support_polygon", "zmp", "zmp_desired", "base_path", "com_path", "swing_toe",
+            "clearance_curve"} <= namespaces
     zmp = next(m for m in markers[-1].markers if m.ns == "zmp")
     assert len(zmp.points) > 50 and all(abs(p.y) < 1e-12 for p in zmp.points)
+    com = next(m for m in markers[-1].markers if m.ns == "com_path")
+    base = next(m for m in markers[-1].markers if m.ns == "base_path")
+    assert all(b.z < c.z < b.z + 0.3 for c, b in zip(com.points, base.points))  # the heavy torso sits above the hips
+    toes = [m for m in markers[-1].markers if m.ns == "swing_toe"]
+    floors = [m for m in markers[-1].markers if m.ns == "clearance_curve"]
+    assert toes and len(toes) == len(floors)
+    for toe, floor in zip(toes, floors):  # eq. 26: the swing toe never below its clearance curve
+        assert all(math.isfinite(f.z) and t.z >= f.z - 1e-3 for t, f in zip(toe.points, floor.points))
+        assert max(f.z for f in floor.points) > 0.01
     assert spin_until(node, lambda: any("plans_served" in {kv.key for s in d.status for kv in s.values}
                                         for d in diags), 5)
     # A controller that subscribes late (volatile, as JTC does) gets the last plan when it matches.

@@ -2,7 +2,9 @@
 
 Namespaces: `footprints` (each stance foot, heel to toe), `support_polygon` (per phase of every step, at the
 phase's middle sample, coloured by phase), `zmp` and `zmp_desired` (paths on the ground), `base_path` (the
-pelvis, base_link). x forward, z up, in the node's frame_id (y = 0 is the sagittal plane).
+pelvis, base_link), `com_path` (the centre of mass), `swing_toe` and `clearance_curve` (per single support:
+the swing toe's path and eq. 26's floor under it). x forward, z up, in the node's frame_id (y = 0 is the
+sagittal plane).
 """
 
 from __future__ import annotations
@@ -82,4 +84,11 @@ def plan_markers(samples: SteppedSamples, frame_id: str) -> MarkerArray:
     out.markers.append(_line(frame_id, "zmp_desired", 0, (0.1, 0.9, 0.1), samples.zmp_desired_x, ground + 0.001))
     out.markers.append(_line(frame_id, "base_path", 0, (1.0, 1.0, 0.2), samples.hip_position[0],
                              samples.hip_position[1]))
+    out.markers.append(_line(frame_id, "com_path", 0, (0.2, 1.0, 1.0), samples.com_position[0],
+                             samples.com_position[1]))
+    for k, (a, b) in enumerate(feet):
+        toe = samples.swing_toe_position[:, a:b + 1]
+        out.markers.append(_line(frame_id, "swing_toe", k, (1.0, 0.4, 0.8), toe[0], toe[1], 0.003))
+        out.markers.append(_line(frame_id, "clearance_curve", k, (0.6, 0.6, 0.6), toe[0],
+                                 samples.clearance_floor[a:b + 1], 0.003))
     return out
