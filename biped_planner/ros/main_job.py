@@ -33,10 +33,25 @@ def summary_from_metrics(msg) -> dict:
     return {key: getattr(msg, field) for field, key in METRIC_KEYS.items()}
 
 
+def simulation_line(gait: str, bag: Path, kp: float) -> str:
+    """The node's recorded trajectory re-simulated in MuJoCo (joint PD + feed-forward): one line."""
+    try:
+        from ..sim.reference import from_bag
+        from ..sim.runner import SimConfig, simulate_reference
+    except ImportError as exc:  # mujoco missing
+        return f"{gait}: not simulated ({exc})"
+    ref = from_bag(bag)
+    run = simulate_reference(ref, SimConfig(kp_n_m_rad=kp, num_steps=ref.num_steps))
+    return (f"{gait}: walked {run.steps_walked} of {ref.num_steps} steps in simulation (MuJoCo, kp {kp:g} N m/rad; "
+            f"{'completed' if not run.fell else 'stopped: ' + run.stop_reason + f' at {run.t_stop_s:.2f} s'})")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--bag-dir", default="bags")
     parser.add_argument("--timeout", type=float, default=900.0, help="s per plan")
+    parser.add_argument("--sim-steps", type=int, default=10, help="steps per plan, re-simulated in MuJoCo (0: no)")
+    parser.add_argument("--sim-kp", type=float, default=400.0, help="joint PD gain of the simulation (N m/rad)")
     args = parser.parse_args(argv)
     params = load_planner()
     exe = shutil.which("biped_planner_node", path=str(Path(sys.executable).parent)) or "biped_planner_node"
@@ -53,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         summaries, bags = [], []
         for gait in ("two_phase", "three_phase"):
             request = PlanGait.Request(gait_type=gait, speed=params.paper_speed_m_s,
-                                       step_length=params.paper_step_length_m)
+                                       step_length=params.paper_step_length_m, num_steps=max(args.sim_steps, 1))
             future = client.call_async(request)
             t0, shown = time.monotonic(), 0.0
             tty = sys.stdout.isatty()
@@ -81,6 +96,10 @@ def main(argv: list[str] | None = None) -> int:
         print()
         for b in bags:
             print(f"bag: {b}")
+        if args.sim_steps > 0:
+            print()
+            for gait, b in zip(("two_phase", "three_phase"), bags):
+                print(simulation_line(gait, Path(b), args.sim_kp), flush=True)
         return 0
     finally:
         node.destroy_node()
