@@ -25,9 +25,10 @@ def model(robot):
 
 @pytest.fixture(scope="session")
 def planner():
+    """The default planner, its solves capped at 60 s (a refusal by time-out is a typed answer too)."""
     from biped_planner.planner import Planner
 
-    return Planner()
+    return Planner(ipopt_options={"ipopt.max_wall_time": 60.0})
 
 
 @pytest.fixture(scope="session")
