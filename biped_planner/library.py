@@ -150,7 +150,8 @@ class LibraryEntry:
     status: str  # "verified" or a PlannerError code
     objective: float | None = None
     source: str = "cold"  # how the stored optimum was found: "cold" or "from <neighbour key>"
-    neighbour_pass: bool = False  # re-solved from its neighbours (done once)
+    neighbour_pass: int = 0  # neighbour passes done for this point
+    found_in_pass: int = 0  # the pass that found the stored optimum (0: the cold solve)
     solve_time_s: float = 0.0  # wall time of every solve of this point, all stages
     iterations: int = 0  # of the stored plan's solve
     counts: tuple[int, ...] = ()
@@ -167,7 +168,8 @@ class LibraryEntry:
     def meta(self) -> dict:
         """The JSON-able part (manifest row and the point file's meta)."""
         return {"key": self.key, "request": asdict(self.request), "status": self.status, "objective": self.objective,
-                "source": self.source, "neighbour_pass": self.neighbour_pass, "solve_time_s": self.solve_time_s,
+                "source": self.source, "neighbour_pass": self.neighbour_pass, "found_in_pass": self.found_in_pass,
+                "solve_time_s": self.solve_time_s,
                 "iterations": self.iterations, "counts": list(self.counts), "message": self.message}
 
     @staticmethod
@@ -230,6 +232,7 @@ class _PointJob:
     current: LibraryEntry | None  # None: solve cold
     neighbours: tuple[LibraryEntry, ...] = ()  # verified, arrays loaded
     multipliers: bool = False
+    pass_index: int = 0  # 0: cold; k: the k-th neighbour pass
 
 
 def solve_point(planner: Any, job: _PointJob) -> LibraryEntry:
@@ -250,8 +253,10 @@ def solve_point(planner: Any, job: _PointJob) -> LibraryEntry:
         except PlannerError:
             continue
         if best.objective is None or plan.solver.objective < best.objective - SAME_VALUE_REL * abs(best.objective):
-            best = _entry_from_plan(job.point, plan, f"from {neighbour.key}", 0.0, job.multipliers)
-    return replace(best, neighbour_pass=True, solve_time_s=job.current.solve_time_s + time.perf_counter() - t0)
+            best = replace(_entry_from_plan(job.point, plan, f"from {neighbour.key}", 0.0, job.multipliers),
+                           found_in_pass=job.pass_index)
+    return replace(best, neighbour_pass=job.pass_index,
+                   solve_time_s=job.current.solve_time_s + time.perf_counter() - t0)
 
 
 # --- build (driver side) ----------------------------------------------------------------------------
@@ -262,8 +267,8 @@ class BuildSummary:
     total: int
     verified: int
     cold_solved: int  # cold solves run by this build (0 when everything was already there)
-    neighbour_solved: int  # points re-solved from their neighbours by this build
-    improved: int  # of which a neighbour's start gave a lower objective (or rescued a failed point)
+    neighbour_solved: int  # point re-solves from neighbours run by this build (all passes)
+    improved: int  # points whose stored optimum came from a neighbour's start (lower, or rescued)
     wall_s: float
     cold_wall_s: float
     neighbour_wall_s: float
@@ -273,7 +278,8 @@ class BuildSummary:
         gaits = ", ".join(f"{g} {v}" for g, v in self.per_gait.items())
         return (f"{self.verified} / {self.total} points verified ({gaits}); this build: {self.cold_solved} cold "
                 f"solves ({self.cold_wall_s:.1f} s), {self.neighbour_solved} neighbour re-solves "
-                f"({self.neighbour_wall_s:.1f} s, {self.improved} improved); {self.wall_s:.1f} s")
+                f"({self.neighbour_wall_s:.1f} s); {self.improved} points hold a neighbour's lower optimum; "
+                f"{self.wall_s:.1f} s")
 
 
 def _check_folder(path: Path, digest: str) -> None:
@@ -287,10 +293,12 @@ def _check_folder(path: Path, digest: str) -> None:
 
 
 def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | None = None, workers: int | None = 1,
-                  address: str | None = None, neighbour_pass: bool = True, multipliers: bool = False,
+                  address: str | None = None, neighbour_passes: int = 1, multipliers: bool = False,
                   progress: Callable[[str], ProgressFn] | None = None) -> BuildSummary:
     """Solve, verify and store every grid point not stored yet (resumable: finished points are kept).
 
+    Then up to neighbour_passes passes: pass 1 re-solves every point from each verified neighbour, pass k
+    only the points next to one improved in pass k - 1, from those (a lower optimum spreads over the grid).
     progress(stage label) -> a pool progress callback (pool.progress_bar fits)."""
     spec = spec or PlannerSpec()
     robot, params = spec.robot or load_robot(), spec.params or load_planner()
@@ -317,20 +325,23 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
 
     cold_jobs = [_PointJob(p, None, multipliers=multipliers) for p in points if p.key not in entries]
     cold_wall = run("cold      ", cold_jobs)
-    neighbour_jobs = []
-    if neighbour_pass:
+    neighbour_wall, neighbour_solved = 0.0, 0
+    for k in range(1, neighbour_passes + 1):
+        jobs = []
         for p in points:
-            if not entries[p.key].neighbour_pass:
-                near = tuple(entries[n.key].load_arrays() for n in grid.neighbours(p)
-                             if n.key in entries and entries[n.key].verified)
-                neighbour_jobs.append(_PointJob(p, entries[p.key], near, multipliers))
-    before = {j.point.key: entries[j.point.key].objective for j in neighbour_jobs}
-    neighbour_wall = run("neighbours", neighbour_jobs)
-    improved = sum(entries[k].objective is not None and entries[k].objective != v for k, v in before.items())
+            near = tuple(entries[n.key] for n in grid.neighbours(p) if n.key in entries and entries[n.key].verified
+                         and (k == 1 or entries[n.key].found_in_pass == k - 1))
+            if entries[p.key].neighbour_pass < k and near:
+                jobs.append(_PointJob(p, entries[p.key], tuple(e.load_arrays() for e in near), multipliers, k))
+        if not jobs:
+            break
+        neighbour_wall += run(f"pass {k}    ", jobs)
+        neighbour_solved += len(jobs)
+    improved = sum(e.found_in_pass > 0 for e in entries.values())
     mine = [entries[p.key] for p in points]
     per_gait = {g: f"{sum(e.verified for e in mine if e.request.gait_type == g)}/"
                    f"{sum(e.request.gait_type == g for e in mine)}" for g in grid.gaits}
-    summary = BuildSummary(len(points), sum(e.verified for e in mine), len(cold_jobs), len(neighbour_jobs), improved,
+    summary = BuildSummary(len(points), sum(e.verified for e in mine), len(cold_jobs), neighbour_solved, improved,
                            time.perf_counter() - t0, cold_wall, neighbour_wall, per_gait)
     _write_manifest(path, grid, digest, params, {e.key: e for e in mine}, asdict(summary))
     return summary
@@ -426,6 +437,20 @@ class GaitLibrary:
             while len(self._restored) > RESTORED_CACHE_SIZE:
                 self._restored.popitem(last=False)
         return plan
+
+    def warm_up(self, planner: Any, gait_types: tuple[str, ...] = GAIT_TYPES) -> int:
+        """Build the NLPs and start solvers of every mesh the entries use (one start per mesh: a few
+        iterations), so no request pays a build; the number of meshes warmed."""
+        meshes: dict[tuple[str, tuple[int, ...]], LibraryEntry] = {}
+        for entry in self.entries:
+            if entry.request.gait_type in gait_types:
+                meshes.setdefault((entry.request.gait_type, entry.counts), entry)
+        for entry in meshes.values():
+            try:
+                planner.plan(entry.request, start_from=self.start_plan(planner, entry), check_reachable=False)
+            except PlannerError:
+                pass  # the NLP is built all the same; the request will fall back if it fails again
+        return len(meshes)
 
     def size_bytes(self) -> int:
         """Bytes on disk: manifest and point files."""

@@ -249,7 +249,7 @@ def bench_library(cfg: BenchConfig, gaits: tuple[str, ...], progress=print) -> d
         walls = {}
         for label, workers in (("sequential", 1), ("ray", cfg.library_workers)):
             t0 = time.perf_counter()
-            build_library(Path(tmp) / label, pool_grid, spec=spec, workers=workers, neighbour_pass=False)
+            build_library(Path(tmp) / label, pool_grid, spec=spec, workers=workers, neighbour_passes=0)
             walls[label] = time.perf_counter() - t0
             progress(f"library: {n_pool} points cold, {label}: {walls[label]:.1f} s")
         shutdown()
@@ -261,7 +261,7 @@ def bench_library(cfg: BenchConfig, gaits: tuple[str, ...], progress=print) -> d
         planner = Planner(params=params)
         out = {"grid": {"speeds_m_s": list(cfg.library_speeds_m_s), "step_lengths_m": list(cfg.library_step_lengths_m),
                         "spacing": cfg.library_spacing, "points": len(points)},
-               "build": _build_figures(cfg, walls, n_pool, summary), "size_bytes": library.size_bytes(),
+               "build": _build_figures(cfg, walls, n_pool, summary, library), "size_bytes": library.size_bytes(),
                "gaits": {g: _bench_library_gait(cfg, planner, library, g, params, progress) for g in gaits}}
     return out
 
@@ -273,20 +273,19 @@ def _pool_grid(grid: LibraryGrid, params: PlannerParams, n_points: int) -> Libra
     return LibraryGrid(speeds, (grid.step_lengths_m[len(grid.step_lengths_m) // 2],), grid.gaits, grid.profiles)
 
 
-def _build_figures(cfg: BenchConfig, walls: dict[str, float], pool_points: int, summary) -> dict:
+def _build_figures(cfg: BenchConfig, walls: dict[str, float], pool_points: int, summary,
+                   library: GaitLibrary) -> dict:
     """Sequential vs Ray, per-point cost, and the projection to a large library on a cluster."""
     ratio = walls["sequential"] / walls["ray"]
-    efficiency = ratio / cfg.library_workers
-    cold_point_s = walls["sequential"] / pool_points  # one core, NLP builds included
-    neighbour_point_s = (summary.neighbour_wall_s * cfg.library_workers / summary.neighbour_solved
-                         if summary.neighbour_solved else 0.0)
-    point_s = cold_point_s + neighbour_point_s
+    efficiency = min(1.0, ratio / cfg.library_workers)
+    # In-worker wall time of every solve of a point (cold and neighbour passes; on-demand NLP builds included).
+    point_s = statistics.fmean(e.solve_time_s for e in library.entries) if library.entries else float("nan")
+    ideal_s = cfg.projected_points * point_s / cfg.projected_cores
     return {"pool_points": pool_points, "sequential_s": walls["sequential"], "ray_s": walls["ray"],
-            "workers": cfg.library_workers, "ratio": ratio, "cold_core_s_per_point": cold_point_s,
-            "neighbour_core_s_per_point": neighbour_point_s, "summary": summary.line(),
-            "verified": summary.verified, "total": summary.total,
+            "workers": cfg.library_workers, "ratio": ratio, "efficiency": efficiency, "core_s_per_point": point_s,
+            "summary": summary.line(), "verified": summary.verified, "total": summary.total,
             "projected_points": cfg.projected_points, "projected_cores": cfg.projected_cores,
-            "projected_s": cfg.projected_points * point_s / (cfg.projected_cores * efficiency)}
+            "projected_ideal_s": ideal_s, "projected_s": ideal_s / efficiency}
 
 
 def _bench_library_gait(cfg: BenchConfig, planner: Planner, library: GaitLibrary, gait: str,
@@ -294,12 +293,15 @@ def _bench_library_gait(cfg: BenchConfig, planner: Planner, library: GaitLibrary
     """Random requests: cold (through the gate) and from the library, case by case; grid points restored."""
     requests = random_requests(params, gait, cfg.library_requests, cfg.library_speeds_m_s,
                                cfg.library_step_lengths_m, cfg.seed)
-    planner.solver_for(gait)  # NLP builds are not part of a request's time
+    # NLP builds are not part of a request's time (a node builds them at start-up): the meshes the cold path
+    # refines the paper case to, and every mesh of the library's entries.
+    _timed(planner.plan, PlanRequest(gait, params.paper_speed_m_s, params.paper_step_length_m))
+    library.warm_up(planner, (gait,))
     cold, lib, restore_start, relative, sources = [], [], [], [], []
     for i, request in enumerate(requests):
         found = library.nearest(validate_request(request, params))
         if found is not None:  # the start entry restored once (a node keeps it): timed apart
-            restore_start.append(_timed(library.start_plan, planner, found[0])[1])
+            restore_start.append(_timed(library.start_plan, planner, found[0], fresh=True)[1])
         answer, t_lib = _timed(plan_with_library, planner, library, request)
         plan, t_cold = _timed(planner.plan, request)
         if answer is not None:
@@ -367,7 +369,8 @@ def _library_markdown(lib: dict) -> list[str]:
         lines.append(f"| {label} | " + " | ".join(fn(lib["gaits"][k]) for k in gaits) + f" | {target} |")
 
     def values(block: str, keys: tuple[str, ...], fmt: str, scale: float = 1.0):
-        return lambda r: " / ".join(_f(None if r[block][k] is None else scale * r[block][k], fmt) for k in keys)
+        return lambda r: " / ".join(_f(r[block][k] * scale if r[block][k] is not None and scale != 1.0
+                                       else r[block][k], fmt) for k in keys)
 
     row("from the library: answered / requests", lambda r: f"{r['library']['ok']} / {r['requests']}")
     row("from the library: wall median / max (s)", values("library", ("median_s", "max_s"), "{:.2f}"),
@@ -387,11 +390,12 @@ def _library_markdown(lib: dict) -> list[str]:
     row("grid point restored (gate, no solve): median / max (ms)", values("restored", ("median_s", "max_s"),
                                                                           "{:.0f}", 1e3), "<= 50")
     lines += ["", f"Build, the same {b['pool_points']} points cold: sequential (this process) "
-              f"{b['sequential_s']:.1f} s, Ray with {b['workers']} workers {b['ray_s']:.1f} s: **{b['ratio']:.2f}x**. "
-              f"Cost per point on one core: {b['cold_core_s_per_point']:.1f} s cold (NLP builds included) + "
-              f"{b['neighbour_core_s_per_point']:.1f} s neighbour re-solves. Projected {b['projected_points']:,} "
-              f"points on {b['projected_cores']} cores at the measured parallel efficiency "
-              f"({b['ratio'] / b['workers']:.2f}): **{b['projected_s'] / 60:.0f} min**.", ""]
+              f"{b['sequential_s']:.1f} s, Ray with {b['workers']} workers {b['ray_s']:.1f} s: **{b['ratio']:.2f}x** "
+              "(each worker builds its own NLPs: few points favour the sequential run). Cost per point on one core "
+              f"(cold + neighbour re-solves, in-worker wall time): {b['core_s_per_point']:.1f} s. Projected "
+              f"{b['projected_points']:,} points on {b['projected_cores']} cores: **{b['projected_s'] / 60:.0f} min** "
+              f"at the measured parallel efficiency ({b['efficiency']:.2f}), {b['projected_ideal_s'] / 60:.0f} min "
+              "at 1.", ""]
     return lines
 
 

@@ -40,7 +40,7 @@ def cmd_build(args: argparse.Namespace) -> int:
           "reachable ones) -> " + args.out, file=sys.stderr)
     try:
         summary = build_library(args.out, grid, spec=spec, workers=args.workers, address=args.address,
-                                neighbour_pass=not args.no_neighbour_pass, multipliers=args.multipliers,
+                                neighbour_passes=args.neighbour_passes, multipliers=args.multipliers,
                                 progress=lambda label: progress_bar(label + " "))
     except LibraryError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -95,7 +95,8 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--step-lengths", type=float, nargs="+", default=None, help="explicit step lengths (m)")
     b.add_argument("--workers", type=int, default=None, help="Ray actors (default: all CPUs; 1: this process, no Ray)")
     b.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
-    b.add_argument("--no-neighbour-pass", action="store_true", help="skip re-solving points from their neighbours")
+    b.add_argument("--neighbour-passes", type=int, default=1,
+                   help="re-solve points from their neighbours' optima, keep the lowest (0: none)")
     b.add_argument("--multipliers", action="store_true", help="also store the multipliers (x2.5 the size)")
     b.add_argument("--max-time", type=float, default=60.0, help="IPOPT wall-time limit per plan (s)")
     b.set_defaults(func=cmd_build)
