@@ -41,6 +41,19 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    """The benchmark, or only the node's memory figures (--node-memory)."""
+    if args.node_memory is not None:
+        from .memory import measure_node_memory
+
+        figures = measure_node_memory(args.node_memory, progress=lambda s: print(s, file=sys.stderr, flush=True))
+        print(json.dumps(figures, indent=1))
+        return 0
+    from .bench import main_bench
+
+    return main_bench(args)
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the offline tools' sub-commands."""
     rep = sub.add_parser("report", help="draw the figures of recorded plan bags (no re-solving)")
@@ -68,7 +81,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--gait", action="append", choices=("two_phase", "three_phase"))
     b.add_argument("--node-latency", type=int, default=0, metavar="N",
                    help="only measure what the node adds to a solve, over N calls (needs rclpy)")
-    b.set_defaults(func=lambda a: __import__("biped_planner.analysis.bench", fromlist=["main_bench"]).main_bench(a))
+    b.add_argument("--node-memory", type=int, default=None, metavar="N",
+                   help="only measure the node's resident memory (gaits built, paper case, largest request, N plans)")
+    b.set_defaults(func=cmd_bench)
     fe = sub.add_parser("feasibility", help="map a speed x step-length grid: converged, verified, mesh, time")
     fe.add_argument("--out", default="docs", help="writes feasibility.md, feasibility.json, figures/feasibility.png")
     fe.add_argument("--gait", action="append", choices=("two_phase", "three_phase"))
