@@ -90,7 +90,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     fe.add_argument("--step-lengths", type=float, nargs="+", default=None, help="m (default: 8 from 0.15 to 0.65)")
     fe.add_argument("--speeds", type=float, nargs="+", default=None, help="m/s (default: 8 from 0.1 to 1.3)")
     fe.add_argument("--workers", type=int, default=2, help="planning processes")
-    fe.add_argument("--max-time", type=float, default=40.0, help="wall-time limit per grid point (s)")
+    fe.add_argument("--max-time", type=float, default=40.0, help="IPOPT time limit per grid point (s)")
+    fe.add_argument("--merge", default=None, help="feasibility.json of an earlier run: keep its other gaits")
     fe.set_defaults(func=lambda a: __import__("biped_planner.analysis.feasibility",
                                               fromlist=["main_feasibility"]).main_feasibility(a))
     from .bench import add_library_arguments
