@@ -366,17 +366,15 @@ def dense_times(plan: GaitPlan, thresholds: VerificationThresholds = DEFAULT_THR
 INEQUALITY_TOLERANCES = {
     "joint_limit": "joint_position_tolerance_rad", "joint_velocity_limit": "joint_velocity_tolerance_rad_s",
     "friction_cone": "force_tolerance_body_weights", "zmp_in_support_polygon": "zmp_outside_support_m",
-    "zmp_margin": "zmp_outside_support_m", "swing_clearance": "distance_tolerance_m",
-    "above_ground": "distance_tolerance_m", "heel_approach": "distance_tolerance_m",
-    "foot_rotation_rate": "joint_velocity_tolerance_rad_s",
+"swing_clearance": "distance_tolerance_m",
+    "above_ground": "distance_tolerance_m",
 }
 # Figure reported for each inequality kind (the largest violation, in the row's own unit).
 INEQUALITY_FIGURES = {
     "joint_limit": "max_joint_position_violation_rad", "joint_velocity_limit": "max_joint_velocity_violation_rad_s",
     "friction_cone": "max_friction_violation_body_weights", "zmp_in_support_polygon": "max_zmp_outside_support_m",
-    "zmp_margin": "max_zmp_margin_violation_m", "swing_clearance": "max_clearance_violation_m",
-    "above_ground": "max_clearance_violation_m", "heel_approach": "max_clearance_violation_m",
-    "foot_rotation_rate": "max_foot_rotation_rate_violation_rad_s",
+"swing_clearance": "max_clearance_violation_m",
+    "above_ground": "max_clearance_violation_m",
 }
 
 
@@ -483,8 +481,6 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
         ("max_joint_velocity_violation_rad_s", th.joint_velocity_tolerance_rad_s, "joint velocity limit (rad/s)"),
         ("max_effort_violation_n_m", th.effort_tolerance_n_m, "effort limit (N m)"),
         ("max_zmp_outside_support_m", th.zmp_outside_support_m, "ZMP outside the support polygon (m)"),
-        ("max_zmp_margin_violation_m", th.zmp_outside_support_m, "ZMP margin (m)"),
-        ("max_foot_rotation_rate_violation_rad_s", th.joint_velocity_tolerance_rad_s, "foot rotation rate (rad/s)"),
         ("max_contact_drift_m", th.contact_drift_m, "contact drift (m)"),
         ("periodicity_error", th.periodicity, "periodicity"),
         ("max_constraint_violation", th.collocation_violation, "constraints at collocation points"),

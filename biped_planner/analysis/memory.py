@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from ..config import load_planner
+from ..ros.main_job import terminate
 
 MAX_STEPS = 50
 MAX_RATE_HZ = 1000.0
@@ -89,8 +90,4 @@ def measure_node_memory(plans: int, progress=print) -> dict[str, float | str]:
     finally:
         node.destroy_node()
         rclpy.shutdown()
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        terminate(proc)
