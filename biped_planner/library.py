@@ -156,6 +156,7 @@ class LibraryEntry:
     iterations: int = 0  # of the stored plan's solve
     counts: tuple[int, ...] = ()
     message: str = ""
+    metrics: dict[str, float] = field(default_factory=dict)  # the plan's metrics (what the gate's pass computes)
     mesh: Mesh | None = field(default=None, repr=False)
     raw_solution: np.ndarray | None = field(default=None, repr=False)
     raw_multipliers: dict[str, np.ndarray] | None = field(default=None, repr=False)
@@ -170,7 +171,8 @@ class LibraryEntry:
         return {"key": self.key, "request": asdict(self.request), "status": self.status, "objective": self.objective,
                 "source": self.source, "neighbour_pass": self.neighbour_pass, "found_in_pass": self.found_in_pass,
                 "solve_time_s": self.solve_time_s,
-                "iterations": self.iterations, "counts": list(self.counts), "message": self.message}
+                "iterations": self.iterations, "counts": list(self.counts), "message": self.message,
+                "metrics": self.metrics}
 
     @staticmethod
     def from_meta(meta: dict, path: Path | None = None) -> LibraryEntry:
@@ -216,6 +218,7 @@ def _entry_from_plan(point: GridPoint, plan: Any, source: str, solve_time_s: flo
     return LibraryEntry(key=point.key, request=plan.request, status="verified", objective=float(plan.solver.objective),
                         source=source, solve_time_s=solve_time_s, iterations=plan.solver.iterations,
                         counts=tuple(plan.intervals_per_phase), mesh=plan.mesh, raw_solution=plan.raw_solution,
+                        metrics={k: float(v) for k, v in plan.metrics.items() if isinstance(v, (int, float))},
                         raw_multipliers=dict(plan.raw_multipliers) if multipliers else None)
 
 

@@ -29,13 +29,14 @@ NEARBY = PlanRequest("two_phase", 0.505, 0.404)
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    """The tiny library, built with 2 Ray workers; the summary of the build."""
+    """The tiny library, built with 2 Ray workers; the summary of the build; a pool run on the same Ray."""
     path = tmp_path_factory.mktemp("library")
     try:
         summary = build_library(path, GRID, workers=2)
+        pool_results = run_all(_default_profile, [1, 2, 3], workers=2, spec=PlannerSpec())
     finally:
         shutdown()
-    return path, summary
+    return path, summary, pool_results
 
 
 def test_geometric_grid_is_within_spacing_and_reachable(params):
@@ -48,23 +49,17 @@ def test_geometric_grid_is_within_spacing_and_reachable(params):
         assert lo <= point.step_length_m / point.speed_m_s <= hi
 
 
-def test_pool_sequential_and_ray_agree():
-    jobs = [1, 2, 3]
-    sequential = run_all(_objective_count, jobs, workers=1)
-    try:
-        parallel = run_all(_objective_count, jobs, workers=2, spec=PlannerSpec())
-    finally:
-        shutdown()
-    assert sequential == parallel == [(n, "paper") for n in jobs]
+def test_pool_sequential_and_ray_agree(built):
+    assert run_all(_default_profile, [1, 2, 3], workers=1) == built[2] == [(n, "paper") for n in (1, 2, 3)]
 
 
-def _objective_count(planner, n: int) -> tuple[int, str]:
-    """A pool job that needs the worker's planner but no solve."""
+def _default_profile(planner, n: int) -> tuple[int, str]:
+    """A pool job that needs the worker's planner but no solve; results come back in job order."""
     return n, planner.params.default_profile
 
 
 def test_build_stores_every_point_verified(built, params):
-    path, summary = built
+    path, summary, _ = built
     assert summary.total == summary.verified == 2 and summary.cold_solved == 2 and summary.neighbour_solved == 2
     manifest = json.loads((path / MANIFEST).read_text())
     assert manifest["format_version"] == 1 and manifest["config_hash"] == config_hash(*_config())
@@ -104,7 +99,7 @@ def test_nearest_is_per_gait(built, planner):
 
 
 def test_second_build_solves_nothing(built):
-    path, _ = built
+    path = built[0]
     before = {f.name: f.stat().st_mtime_ns for f in (path / "points").iterdir()}
     summary = build_library(path, GRID, workers=1)
     assert summary.cold_solved == summary.neighbour_solved == 0 and summary.verified == 2
