@@ -340,7 +340,7 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
             break
         neighbour_wall += run(f"pass {k}    ", jobs)
         neighbour_solved += len(jobs)
-    improved = sum(e.found_in_pass > 0 for e in entries.values())
+    improved = sum(e.verified and e.source != "cold" for e in entries.values())
     mine = [entries[p.key] for p in points]
     per_gait = {g: f"{sum(e.verified for e in mine if e.request.gait_type == g)}/"
                    f"{sum(e.request.gait_type == g for e in mine)}" for g in grid.gaits}

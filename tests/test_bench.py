@@ -10,8 +10,8 @@ pytestmark = pytest.mark.slow
 
 
 def test_bench_tiny_configuration_reports_every_figure():
-    cfg = BenchConfig(repeats=1, random_guesses=1, neighbours=(0.05,), baseline_time_limit_s=2.0,
-                      intervals_per_phase=4)
+    # The configured first mesh: at 4 (or 8) intervals per phase the gate fails even after refinement.
+    cfg = BenchConfig(repeats=1, random_guesses=1, neighbours=(0.05,), baseline_time_limit_s=2.0)
     report = run_bench(cfg, gaits=("two_phase",), progress=lambda s: None)
     assert report["machine"]["cores"] and report["machine"]["casadi"]
     r = report["results"][0]
@@ -31,8 +31,9 @@ def test_bench_tiny_configuration_reports_every_figure():
 
 
 def test_bench_library_rows_tiny_configuration():
-    cfg = BenchConfig(classic=False, library_requests=2, library_spacing=0.09, library_speeds_m_s=(0.48, 0.52),
-                      library_step_lengths_m=(0.40, 0.40), pool_points=1, library_workers=2)
+    cfg = BenchConfig(classic=False, library=True, library_requests=2, library_spacing=0.09,
+                      library_speeds_m_s=(0.48, 0.52), library_step_lengths_m=(0.40, 0.40), pool_points=1,
+                      library_workers=2)
     report = run_bench(cfg, gaits=("two_phase",), progress=lambda s: None)
     assert report["results"] == []
     lib = report["library"]

@@ -35,7 +35,7 @@ class BenchConfig:
     baseline_time_limit_s: float = 300.0
     intervals_per_phase: int | None = None  # None: the configured value
     classic: bool = True  # the rows above (NLP size ... baseline); False: the library rows only
-    library: bool = True  # the gait library's rows
+    library: bool = False  # the gait library's rows (the command line turns them on)
     library_requests: int = 20  # random reachable requests (seeded), per gait
     library_spacing: float = 0.04  # relative grid spacing of the benchmark's library
     library_speeds_m_s: tuple[float, float] = (0.48, 0.55)  # the box it covers (around the paper case)
