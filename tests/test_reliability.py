@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.ros_helpers import call, fast_planner_yaml, isolated_ros_env, spin_until, start_node, stop_node
@@ -114,6 +115,17 @@ def expected_code(r: PlanGait.Request) -> int:
         lo, hi = PARAMS.reachable_step_period_s
         if not lo <= r.step_length / r.speed <= hi:
             unreachable = True
+        # The measured region: per step length a span of speeds, linear between the measured step lengths.
+        rows = PARAMS.reachable_region.get(r.gait_type.split("\x00")[0])
+        if rows:
+            steps = [row[0] for row in rows]
+            if not steps[0] <= r.step_length <= steps[-1]:
+                unreachable = True
+            else:
+                slow = float(np.interp(r.step_length, steps, [row[1] for row in rows]))
+                fast = float(np.interp(r.step_length, steps, [row[2] for row in rows]))
+                if not slow - 1e-9 <= r.speed <= fast + 1e-9:
+                    unreachable = True
     if r.use_weight and not (math.isfinite(r.weight) and 0 <= r.weight <= 1):
         malformed = True
     if r.clearance != 0:

@@ -26,7 +26,7 @@ GOOD = {"gait_type": "three_phase", "speed_m_s": 0.5119, "step_length_m": 0.4095
     ({"step_length_m": 0.0}, "step_length_m", InvalidRequestError),
     ({"step_length_m": 3.0}, "step_length_m", UnreachableRequestError),
     ({"step_length_m": 0.05}, "step_length_m", UnreachableRequestError),
-    ({"speed_m_s": 0.16, "step_length_m": 0.55}, "step_period_s (step_length / speed)", UnreachableRequestError),
+    ({"speed_m_s": 0.3, "step_length_m": 0.65}, "step_period_s (step_length / speed)", UnreachableRequestError),
     ({"gait_type": "running"}, "gait_type", InvalidRequestError),
     ({"gait_type": ""}, "gait_type", InvalidRequestError),
     ({"gait_type": "two_phase\x00"}, "gait_type", InvalidRequestError),
@@ -72,10 +72,10 @@ def test_the_measured_region_need_not_be_a_box(params):
     p = replace(params, reachable_region={"two_phase": ((0.3, 0.3, 0.6), (0.5, 0.4, 0.9))})
     assert validate_request(PlanRequest("two_phase", 0.5, 0.4), p).speed_m_s == 0.5
     with pytest.raises(UnreachableRequestError, match="0.350-0.750 m/s") as exc:
-        validate_request(PlanRequest("two_phase", 0.2, 0.4), p)
+        validate_request(PlanRequest("two_phase", 0.3, 0.4), p)
     assert exc.value.field == "speed_m_s"
     with pytest.raises(UnreachableRequestError, match="step lengths are 0.3-0.5 m") as exc:
         validate_request(PlanRequest("two_phase", 0.5, 0.25), p)
     assert exc.value.field == "step_length_m"
     # A gait without a measured region keeps the box.
-    assert validate_request(PlanRequest("three_phase", 0.2, 0.4), p).gait_type == "three_phase"
+    assert validate_request(PlanRequest("three_phase", 0.3, 0.4), p).gait_type == "three_phase"

@@ -59,12 +59,33 @@ bounds:
   angular_rate_rad_s: 15.0
   angular_acceleration_rad_s2: 400.0
   contact_force_body_weights: 4.0      # |contact force component| / (total mass * g)
-# Requests outside these ranges are refused before any solve (what this robot can reach).
+# Requests outside the reachable region are refused before any solve (UNREACHABLE). The region is measured:
+# `biped-planner feasibility` (docs/feasibility.md) plans an 8 x 8 grid of step length x speed per gait through
+# the verification gate; per gait and measured step length, `region` holds the longest run of verified speeds
+# as [step length (m), slowest, fastest speed (m/s)], linear between the measured step lengths. The box below
+# is the grid's extent (and the step period the grid spans); the region is what decides.
 reachable:
-  step_length_m: [0.2, 0.6]
-  speed_m_s: [0.15, 1.2]
-  step_period_s: [0.4, 2.0]
+  step_length_m: [0.2214, 0.65]
+  speed_m_s: [0.2714, 1.3]
+  step_period_s: [0.17, 2.0]
   clearance_height_m: [0.0, 0.5]    # coarse: the solver is the judge of what the leg can lift
+  region:
+    two_phase:
+      - [0.2214, 0.2714, 1.3]
+      - [0.2929, 0.2714, 0.4429]
+      - [0.3643, 0.4429, 1.3]
+      - [0.4357, 0.4429, 0.9571]
+      - [0.5071, 0.6143, 1.3]
+      - [0.5786, 0.9571, 1.1286]
+      - [0.65, 0.7857, 0.7857]
+    three_phase:
+      - [0.2214, 0.2714, 1.3]
+      - [0.2929, 0.6143, 1.3]
+      - [0.3643, 0.4429, 1.1286]
+      - [0.4357, 0.4429, 0.7857]
+      - [0.5071, 0.4429, 0.7857]
+      - [0.5786, 0.4429, 1.3]
+      - [0.65, 0.4429, 0.4429]
 paper_case:
   step_length_m: 0.4095
   speed_m_s: 0.5119
