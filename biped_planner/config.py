@@ -123,7 +123,7 @@ class MeshRefinement:
     target_fraction: float = 0.3
     max_interval_growth: float = 2.0
     min_improvement: float = 1.25
-    max_cached_nlps: int = 6
+    max_cached_nlps: int = 4
 
 
 @dataclass(frozen=True)

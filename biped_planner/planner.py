@@ -93,25 +93,32 @@ class _GaitSolver:
     """One NLP (gait x interval counts) and its solvers, built once per process."""
 
     transcription: GaitTranscription
-    solver: ca.Function
     guesses: GuessBuilder
     constraint_fn: ca.Function
-    build_time_s: float
+    build_time_s: float  # transcription, then every solver variant built so far
     options: dict
     hook: _IterationHook
-    lock: threading.Lock = field(default_factory=threading.Lock)
-    warm_solver: ca.Function | None = None  # built on first use (warm start with multipliers)
-    resume_solver: ca.Function | None = None  # built on first use (refinement rounds)
+    lock: threading.Lock = field(default_factory=threading.Lock)  # one solve at a time
+    build_lock: threading.Lock = field(default_factory=threading.Lock)
+    # Solvers (each holds its own derivative functions: ~100-400 MB), built on first use only: a refined
+    # mesh is only ever solved from a resampled plan ("resume"), the first mesh from a guess ("cold").
+    variants: dict[str, ca.Function] = field(default_factory=dict)
 
     def variant(self, kind: str) -> ca.Function:
         """The solver for a kind of start: 'cold', 'warm' (point + multipliers) or 'resume' (point only)."""
-        if kind == "cold":
-            return self.solver
-        attr, extra = {"warm": ("warm_solver", WARM_START_OPTIONS), "resume": ("resume_solver", RESUME_OPTIONS)}[kind]
-        if getattr(self, attr) is None:
-            name = f"{kind}_{self.transcription.gait.name}_{'_'.join(map(str, self.transcription.counts))}"
-            setattr(self, attr, ca.nlpsol(name, "ipopt", self.transcription.nlp, {**self.options, **extra}))
-        return getattr(self, attr)
+        extra = {"cold": {}, "warm": WARM_START_OPTIONS, "resume": RESUME_OPTIONS}[kind]
+        with self.build_lock:
+            if kind not in self.variants:
+                t0 = time.perf_counter()
+                name = f"{kind}_{self.transcription.gait.name}_{'_'.join(map(str, self.transcription.counts))}"
+                self.variants[kind] = ca.nlpsol(name, "ipopt", self.transcription.nlp, {**self.options, **extra})
+                self.build_time_s += time.perf_counter() - t0
+            return self.variants[kind]
+
+    @property
+    def solver(self) -> ca.Function:
+        """The cold-start solver (built on first use)."""
+        return self.variant("cold")
 
 
 class _Run:
@@ -199,10 +206,9 @@ class Planner:
                     "ipopt.linear_solver": s.linear_solver, "iteration_callback": hook,
                 }
                 opts.update(self._ipopt_options)
-                solver = ca.nlpsol(f"plan_{gait_type}_{'_'.join(map(str, counts))}", "ipopt", tr.nlp, opts)
                 constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
-                self._solvers[key] = _GaitSolver(tr, solver, GuessBuilder(tr), constraint_fn,
-                                                 time.perf_counter() - t0, opts, hook)
+                self._solvers[key] = _GaitSolver(tr, GuessBuilder(tr), constraint_fn, time.perf_counter() - t0,
+                                                 opts, hook)
                 self._evict()
             with self._locks_guard:
                 self._solvers.move_to_end(key)
@@ -216,9 +222,9 @@ class Planner:
                 del self._solvers[key]
 
     def warm_up(self, gait_types: tuple[str, ...] = ("two_phase", "three_phase")) -> None:
-        """Build the first-mesh NLPs ahead of the first request."""
+        """Build the first-mesh NLPs and their cold-start solvers ahead of the first request."""
         for g in gait_types:
-            self.solver_for(g)
+            self.solver_for(g).variant("cold")
 
     def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None, start_from: GaitPlan | None = None,
              solver_options: dict | None = None, progress: Callable[[SolveProgress], None] | None = None,
@@ -334,7 +340,7 @@ class Planner:
         tr = gs.transcription
         run.lbg, run.ubg, run.lbx, run.ubx, run.p, run.iteration = tr.lbg, tr.ubg, lbx, ubx, p, 0
         if run.progress is not None:
-            run.grad = gs.solver.get_function("nlp_grad")  # for the dual infeasibility
+            run.grad = solver.get_function("nlp_grad")  # for the dual infeasibility
         with gs.lock:
             gs.hook.handler = run.on_iteration
             t0 = run.solve_start = time.perf_counter()

@@ -13,7 +13,7 @@ mesh_refinement:
   target_fraction: 0.3           # aim each interval's predicted error at this fraction of its threshold
   max_interval_growth: 2.0       # an interval may grow at most by this factor in one round
   min_improvement: 1.25          # stop after two rounds that do not divide the worst error by this (not the mesh)
-  max_cached_nlps: 6             # NLPs kept per process (each ~50-150 MB; the first meshes are never dropped)
+  max_cached_nlps: 4             # NLPs kept per process, first meshes included (never dropped); each ~0.2-0.5 GB
 # The verification gate: every answered plan meets these on the dense resampling of what is published
 # (the Hermite-Simpson interpolants); a plan that fails them after refinement is VERIFICATION_FAILED.
 verification:
