@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..config import PlannerParams, load_planner
-from ..errors import PlannerError
+from ..errors import PlannerError, VerificationError
 from ..gaits import GAIT_TYPES
 from ..library import GaitLibrary, LibraryGrid, build_library, geometric_values, plan_with_library
 from ..planner import Planner
@@ -75,6 +75,15 @@ def _solve(planner: Planner, request: PlanRequest, **kw) -> tuple[bool, int, flo
         return False, getattr(exc, "iterations", -1), getattr(exc, "solve_time_s", float("nan")), None, exc
 
 
+def _first_mesh(planner: Planner, request: PlanRequest) -> tuple[bool, int, float, float | None, object]:
+    """One solve on the first mesh only; a plan the gate refuses still counts as a converged solve here."""
+    ok, it, wall, cost, res = _solve(planner, request, refine_mesh=False)
+    if not ok and isinstance(res, VerificationError) and res.plan is not None:
+        plan = res.plan
+        return True, plan.solver.iterations, plan.solver.solve_time_s, plan.solver.objective, plan
+    return ok, it, wall, cost, res
+
+
 def _fd_baseline(planner: Planner, gait: str, request: PlanRequest, limit_s: float) -> dict:
     """Paper-like: derivatives by finite differences, limited-memory (quasi-Newton) Hessian."""
     gs = planner.solver_for(gait)
@@ -106,6 +115,7 @@ def bench_gait(gait: str, cfg: BenchConfig, progress=print) -> dict:
     model_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     gs = planner.solver_for(gait)
+    gs.variant("cold")  # the solver is built on first use
     build_s = time.perf_counter() - t0
     tr = gs.transcription
     jac_nnz = gs.solver.get_function("nlp_jac_g").sparsity_out(1).nnz()
@@ -116,7 +126,7 @@ def bench_gait(gait: str, cfg: BenchConfig, progress=print) -> dict:
                  "intervals_per_phase": params.intervals_per_phase,
                  "model_build_s": model_s, "build_s": build_s}
     # The first mesh alone (intervals_per_phase, no refinement: not verified), repeated.
-    first = [_solve(planner, request, refine_mesh=False) for _ in range(cfg.repeats)]
+    first = [_first_mesh(planner, request) for _ in range(cfg.repeats)]
     first_ok = [r for r in first if r[0]]
     out["first_mesh"] = {"converged": len(first_ok), "runs": cfg.repeats,
                          "iterations": first_ok[0][1] if first_ok else None,
