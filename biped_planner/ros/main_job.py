@@ -30,7 +30,11 @@ METRIC_KEYS = {
 
 
 def summary_from_metrics(msg) -> dict:
-    return {key: getattr(msg, field) for field, key in METRIC_KEYS.items()}
+    """The core summary's keys from a GaitMetrics message (the mesh and every verification figure too)."""
+    out = {key: getattr(msg, field) for field, key in METRIC_KEYS.items()}
+    out.update(zip(msg.verification_names, (float(v) for v in msg.verification_values)))
+    out["intervals_per_phase"] = [int(n) for n in msg.intervals_per_phase]
+    return out
 
 
 def simulation_line(gait: str, bag: Path, kp: float) -> str:
