@@ -108,7 +108,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--steps", type=int, default=20)
     s.add_argument("--torso-mass-scale", type=float, nargs="+", default=[1.0, 1.05])
     s.add_argument("--request", nargs="*", metavar="SPEED:STEP",
-                   help="requests as speed:step_length (m/s:m); default: the paper case and four others")
+                   help="requests as speed:step_length (m/s:m); default: the paper case and five others")
     s.add_argument("--profile", nargs="*", help="planner profiles to compare (when the planner has profiles)")
     add_sim_options(s)
     s.set_defaults(func=cmd_study)

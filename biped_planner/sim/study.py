@@ -18,7 +18,8 @@ from .reference import from_plan
 from .runner import SimConfig, simulate_reference
 
 # The paper case and four requests spread over planner.yaml's reachable range (speed m/s, step m).
-DEFAULT_REQUESTS = ((0.5119, 0.4095), (0.3, 0.3), (0.4, 0.35), (0.6, 0.5), (0.7, 0.45))
+# The paper case and five others inside both gaits' measured reachable region (planner.yaml).
+DEFAULT_REQUESTS = ((0.5119, 0.4095), (0.8, 0.25), (0.5, 0.38), (0.6, 0.5), (0.7, 0.45), (1.0, 0.55))
 FIGURE_DIR = Path("figures") / "simulation"
 REASON_MARKS = {"completed": "", "hip_low": " h", "torso_pitch": " p", "body_contact": " c", "off_track": " x"}
 
