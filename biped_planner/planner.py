@@ -83,9 +83,10 @@ class _IterationHook(ca.Callback):
         return ca.Sparsity.dense(sizes[n]) if n in sizes else ca.Sparsity(0, 0)
 
     def eval(self, arg: list) -> list:
-        stop = self.handler(dict(zip([ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())], arg))) \
-            if self.handler else False
-        return [1 if stop else 0]
+        if self.handler is None:
+            return [0]
+        values = {ca.nlpsol_out(i): a for i, a in enumerate(arg)}
+        return [1 if self.handler(values) else 0]
 
 
 @dataclass
@@ -148,7 +149,7 @@ class _Run:
         if self.solved_s + time.perf_counter() - self.solve_start > self.deadline_s:
             self.timed_out = True
             return True
-        now = self.elapsed()
+        now = self.elapsed()  # since plan() started (builds included), as reported
         if self.progress is not None and now - self.last_report >= PROGRESS_PERIOD_S:
             self.last_report = now
             x = np.asarray(values["x"]).ravel()
