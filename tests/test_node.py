@@ -202,7 +202,8 @@ def test_twenty_replays_lose_nothing_and_take_a_namespace(ros_session):
     lost = []
     for k in range(20):
         states, clock = [], []
-        subs = [node.create_subscription(JointState, "/replay/joint_states", states.append, 100),
+        # History for the whole burst (161 messages in about 80 ms at rate 20): this test spins slower than that.
+        subs = [node.create_subscription(JointState, "/replay/joint_states", states.append, 1000),
                 node.create_subscription(Clock, "/clock", clock.append, 100)]
         extra = ["--clock"] if k == 0 else []
         proc = subprocess.Popen([CLI_EXE, "replay", r.bag_path, "--rate", "20", "--namespace", "/replay", *extra],

@@ -113,12 +113,19 @@ def _reap(pid: int, t0: float) -> tuple[float, int]:
 
 def test_sigterm_while_a_service_call_solves_answers_it(ros, tmp_path):
     node = ros["node"]
-    pid, log, ns = start_background(tmp_path, "service", ros["yaml"])
+    # 16 intervals per phase: the solve lasts seconds, so the signal lands inside it on any machine.
+    pid, log, ns = start_background(tmp_path, "service", fast_planner_yaml(tmp_path, intervals_per_phase=16))
     wait_ready(node, ns, log)
     client = node.create_client(PlanGait, f"{ns}/biped_planner/plan_gait")
     assert client.wait_for_service(timeout_sec=10)
-    future = client.call_async(PlanGait.Request(gait_type="three_phase", num_steps=2, **PAPER))
-    spin_until(node, lambda: False, 1.5)  # inside the NLP build or the solve
+    future = None
+    for _ in range(3):  # a request sent before the server matched this new client is lost by DDS: send again
+        future = client.call_async(PlanGait.Request(gait_type="three_phase", num_steps=2, **PAPER))
+        if spin_until(node, lambda: "planning three_phase" in log.read_text(), 5.0):
+            break
+    assert "planning three_phase" in log.read_text(), log.read_text()
+    spin_until(node, lambda: False, 0.5)  # inside the NLP build or the solve
+    assert "three_phase:" not in log.read_text(), "the plan ended before the signal: " + log.read_text()
     t0 = time.monotonic()
     os.kill(pid, signal.SIGTERM)
     assert spin_until(node, future.done, LIMIT_S), "the caller was not answered"

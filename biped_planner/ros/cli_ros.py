@@ -12,6 +12,7 @@ import rclpy
 from biped_planner_interfaces.action import PlanGait as PlanGaitAction
 from rclpy.action import ActionClient
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -120,19 +121,20 @@ def _parse_remaps(items: list[str]) -> dict[str, str]:
     return out
 
 
-def _wait_for_subscribers(publishers: dict, deadline_s: float, settle_s: float = 0.5) -> bool:
+def _wait_for_subscribers(node: Node, matched: dict[str, int], deadline_s: float, settle_s: float = 0.5) -> bool:
     """Until every stream topic (volatile: a late subscriber misses it) has a matched subscriber; once one
-    has, the others get settle_s more (topics nobody listens to do not hold the replay up)."""
-    streams = [p for (p, latched) in publishers.values() if p is not None and not latched]
+    has, the others get settle_s more (topics nobody listens to do not hold the replay up).
+
+    `matched` is kept by the publishers' matched events: a writer-reader match at the DDS level. The graph's
+    subscription count can say "matched" a few hundred ms earlier, and what is published meanwhile is lost."""
     t_end = time.monotonic() + deadline_s
     while time.monotonic() < t_end:
-        counts = [p.get_subscription_count() for p in streams]
-        if all(counts):
+        rclpy.spin_once(node, timeout_sec=0.02)
+        if matched and all(matched.values()):
             return True
-        if any(counts):
+        if any(matched.values()):
             t_end = min(t_end, time.monotonic() + settle_s)
-        time.sleep(0.02)
-    return any(p.get_subscription_count() for p in streams)
+    return any(matched.values())
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -153,6 +155,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
     node = Node("biped_planner_replay")
     try:
         publishers: dict[str, tuple] = {}
+        matched: dict[str, int] = {}  # stream topic -> subscribers matched at the DDS level
+        # Reliable topics: wait for the acks every half history (a KEEP_LAST writer drops its oldest unacked
+        # message when full: a burst faster than the subscriber would lose messages). Timing may slip then.
+        ack_window: dict[str, int] = {}
+        unacked: dict[str, int] = {}
+        stalled = False
         for m in messages:
             if m.topic not in publishers:
                 try:
@@ -162,10 +170,19 @@ def cmd_replay(args: argparse.Namespace) -> int:
                     publishers[m.topic] = (None, False)
                     continue
                 qos = qos_from_recording(m.qos)
-                pub = node.create_publisher(cls, replay_topic(m.topic, args.namespace, remaps), qos)
-                publishers[m.topic] = (pub, qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+                latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                events = None
+                if not latched:
+                    matched[m.topic] = 0
+                if qos.reliability == ReliabilityPolicy.RELIABLE:
+                    ack_window[m.topic] = max(1, qos.depth // 2)
+                    events = PublisherEventCallbacks(
+                        matched=lambda info, topic=m.topic: matched.__setitem__(topic, info.current_count))
+                pub = node.create_publisher(cls, replay_topic(m.topic, args.namespace, remaps), qos,
+                                            event_callbacks=events)
+                publishers[m.topic] = (pub, latched)
         clock = node.create_publisher(Clock, "/clock", 10) if args.clock else None
-        if args.wait_for_subscribers > 0 and not _wait_for_subscribers(publishers, args.wait_for_subscribers):
+        if args.wait_for_subscribers > 0 and not _wait_for_subscribers(node, matched, args.wait_for_subscribers):
             print(f"warning: no subscriber on any stream topic after {args.wait_for_subscribers:.0f} s; "
                   "playing anyway", file=sys.stderr)
         t_first = messages[0].log_time_ns
@@ -180,8 +197,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 if clock is not None:
                     clock.publish(Clock(clock=conversions.stamp(m.log_time_ns)))
                 pub.publish(m.data)  # serialized CDR, as recorded
+                if m.topic in ack_window:
+                    unacked[m.topic] = unacked.get(m.topic, 0) + 1
+                    if unacked[m.topic] >= ack_window[m.topic]:
+                        stalled |= not pub.wait_for_all_acked(Duration(seconds=args.ack_timeout))
+                        unacked[m.topic] = 0
         played = time.monotonic() - t0
-        acked = all(p.wait_for_all_acked(Duration(seconds=args.ack_timeout))
+        acked = not stalled and all(p.wait_for_all_acked(Duration(seconds=args.ack_timeout))
                     for p, _ in publishers.values() if p is not None)
         print(f"replayed {len(messages)} messages on {sum(p is not None for p, _ in publishers.values())} topics "
               f"in {played:.2f} s" + ("" if acked else "; WARNING: not every message was acknowledged"),

@@ -222,9 +222,11 @@ class PlannerNode(Node):
         """Callbacks that have not answered yet."""
         return self._callers
 
-    def solve_running(self) -> bool:
-        """A worker thread is still inside a solve (e.g. an NLP build, which cannot be interrupted)."""
-        return self._solve_lock.locked()
+    def recording(self) -> bool:
+        """A worker thread is writing a bag (it completes within BAG_GRACE_S or is removed). A worker inside
+        an NLP build, which cannot be interrupted, is not waited for: it publishes and records nothing."""
+        job = self._job
+        return job is not None and job.stage == "recording"
 
     def _recording_aborted(self) -> bool:
         return time.monotonic() - self._stop_time > BAG_GRACE_S
@@ -366,6 +368,8 @@ class PlannerNode(Node):
     def _plan(self, request, job: _Job) -> Outcome:
         received = self.get_clock().now().to_msg()
         plan_request, steps, rate = self._knobs(request)
+        self.get_logger().info(f"planning {plan_request.gait_type} at {plan_request.speed_m_s:g} m/s, step "
+                               f"{plan_request.step_length_m:g} m ({plan_request.profile} profile), {steps} steps")
         plan = self.planner.plan(plan_request, progress=self._progress(job), cancel=job.cancel)
         job.stage = "verifying"
         frame = str(self._param("frame_id"))
@@ -490,7 +494,7 @@ def main(args: list[str] | None = None) -> None:
         t0 = time.monotonic()
         node.get_logger().info("signal received: cancelling, answering callers, shutting down")
         node.request_stop()
-        while (node.pending_callers() or node.solve_running()) and time.monotonic() - t0 < DRAIN_S:
+        while (node.pending_callers() or node.recording()) and time.monotonic() - t0 < DRAIN_S:
             executor.spin_once(timeout_sec=0.01)
         end = time.monotonic() + 0.15  # let the last responses and results leave
         while time.monotonic() < end:
