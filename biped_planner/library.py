@@ -49,6 +49,17 @@ SAME_VALUE_REL = 1e-9  # a request is "on" a grid point when speed and step leng
 RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
 
 
+def default_library_dir() -> Path | None:
+    """The library shipped with the package (source tree `library/`, or share/biped_planner/library), if any."""
+    import sys
+
+    here = Path(__file__).resolve().parent
+    for candidate in (here.parent / "library", Path(sys.prefix) / "share" / "biped_planner" / "library"):
+        if (candidate / MANIFEST).is_file():
+            return candidate
+    return None
+
+
 class LibraryError(Exception):
     """A library folder that cannot be used: missing, another format version, other parameters."""
 

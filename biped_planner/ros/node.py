@@ -54,6 +54,7 @@ from ..errors import (
     UnreachableRequestError,
     VerificationError,
 )
+from ..library import GaitLibrary, LibraryError, LibraryPlan, default_library_dir, plan_with_library
 from ..multistep import SteppedSamples, validate_sample_rate
 from ..planner import Planner, SolveProgress
 from ..request import PlanRequest, validate_request
@@ -149,6 +150,7 @@ class PlannerNode(Node):
                 "ipopt.max_wall_time": float(self._param("max_solve_time_s")),
                 "ipopt.max_iter": int(self._param("max_iterations"))})
         self.planner = planner
+        self.library = self._load_library(str(self._param("library_dir")))
         self._solve_lock = threading.Lock()
         self._job: _Job | None = None
         self._stopping = threading.Event()
@@ -202,6 +204,20 @@ class PlannerNode(Node):
                     "two would both answer every request and both record. Rename this one, e.g. "
                     "`--ros-args -r __node:=biped_planner_2` or `-r __ns:=/robot2`")
             time.sleep(0.05)
+
+    def _load_library(self, setting: str) -> GaitLibrary | None:
+        """The gait library of `library_dir`, or None (none configured; or unusable: a warning, plans go cold)."""
+        path = default_library_dir() if setting == "default" else (Path(setting).expanduser() if setting else None)
+        if path is None:
+            self.get_logger().info("no gait library: every plan starts from the default guess")
+            return None
+        try:
+            library = GaitLibrary.load(path, self.planner.robot, self.planner.params)
+        except LibraryError as exc:
+            self.get_logger().warning(f"gait library not used: {exc}")
+            return None
+        self.get_logger().info(f"gait library {path}: {len(library)} verified plans")
+        return library
 
     def _warm_up(self) -> None:
         t0 = time.perf_counter()
@@ -370,7 +386,9 @@ class PlannerNode(Node):
         plan_request, steps, rate = self._knobs(request)
         self.get_logger().info(f"planning {plan_request.gait_type} at {plan_request.speed_m_s:g} m/s, step "
                                f"{plan_request.step_length_m:g} m ({plan_request.profile} profile), {steps} steps")
-        plan = self.planner.plan(plan_request, progress=self._progress(job), cancel=job.cancel)
+        found = plan_with_library(self.planner, self.library, plan_request, progress=self._progress(job),
+                                  cancel=job.cancel)
+        plan = found.plan
         job.stage = "verifying"
         frame = str(self._param("frame_id"))
         samples, trajectory, zmp, metrics, resolved = conversions.plan_messages(
@@ -397,7 +415,8 @@ class PlannerNode(Node):
         if self.controller_pub is not None:  # keep the (large) message only when it may have to be re-sent
             self._last_trajectory = trajectory
             self.controller_pub.publish(trajectory)
-        message = (f"{plan.gait.name}: {plan.solver.iterations} iterations, {plan.solver.solve_time_s:.2f} s, "
+        message = (f"{plan.gait.name}: {_source_text(found)}, {plan.solver.iterations} iterations, "
+                   f"{plan.solver.solve_time_s:.2f} s, "
                    f"mesh {list(metrics.intervals_per_phase)}, energy {plan.metrics['energy_j']:.2f} J, "
                    f"transition margin {plan.metrics['transition_margin_m']:.4f} m")
         self.get_logger().info(message + (f"; bag {bag_path}" if bag_path else ""))
@@ -443,7 +462,8 @@ class PlannerNode(Node):
                                   hardware_id=self.get_fully_qualified_name())
         last = self._stats["last"]
         values = {"plans_served": self._stats["plans"], "requests_refused": self._stats["refused"],
-                  "state": "solving" if self._solve_lock.locked() else "idle"}
+                  "state": "solving" if self._solve_lock.locked() else "idle",
+                  "library": f"{self.library.path}, {len(self.library)} plans" if self.library else "none"}
         if last is None:
             status.level, status.message = DiagnosticStatus.OK, "no plan yet"
         else:
@@ -460,6 +480,15 @@ class PlannerNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(msg)
+
+
+def _source_text(found: LibraryPlan) -> str:
+    """Where a plan came from, for the answer's message."""
+    if found.source == "restored":
+        return f"answered from library entry {found.entry_key} (gated again, no solve)"
+    if found.source == "library_start":
+        return f"started from library entry {found.entry_key} ({found.distance:.2f} grid steps away)"
+    return "cold start" + (f" (library start failed: {found.fallback_reason[:120]})" if found.fallback_reason else "")
 
 
 def _exit_now(code: int) -> None:

@@ -1,0 +1,85 @@
+"""The node with a gait library: a request on a grid point is answered from its entry (gated again, no
+solve), a nearby one starts from the nearest entry, and a library built for other parameters is refused
+with a warning while the node plans cold. A tiny library for the fast test configuration (coarse mesh,
+open gate) keeps this quick; the library's physics and speed are tests/test_library.py's and the bench's."""
+
+from __future__ import annotations
+
+import pytest
+
+from biped_planner.config import load_planner
+from biped_planner.library import LibraryGrid, build_library
+from biped_planner.pool import PlannerSpec
+from tests.ros_helpers import call, fast_planner_yaml, isolated_ros_env, start_node, stop_node
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+rclpy = pytest.importorskip("rclpy")
+from biped_planner_interfaces.msg import PlanningErrorCode  # noqa: E402
+from biped_planner_interfaces.srv import PlanGait  # noqa: E402
+
+GRID = LibraryGrid(speeds_m_s=(0.48, 0.52), step_lengths_m=(0.40,), gaits=("two_phase",))
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("node_library")
+    yaml = fast_planner_yaml(tmp)
+    library = tmp / "library"
+    summary = build_library(library, GRID, spec=PlannerSpec(params=load_planner(yaml)), workers=1,
+                            neighbour_passes=0)
+    assert summary.verified == 2, summary.line()
+    other = _other_friction_yaml(tmp_path_factory.mktemp("other_cfg"))  # a parameter the library depends on
+    procs = {"with": start_node(tmp / "bags", tmp / "with.log", f"planner_yaml:={yaml}", f"library_dir:={library}",
+                                namespace="/lib"),
+             "stale": start_node(tmp / "bags2", tmp / "stale.log", f"planner_yaml:={other}",
+                                 f"library_dir:={library}", namespace="/stale")}
+    isolated_ros_env()
+    rclpy.init()
+    node = rclpy.create_node("test_node_library")
+    clients = {k: node.create_client(PlanGait, f"/{ns}/biped_planner/plan_gait")
+               for k, ns in (("with", "lib"), ("stale", "stale"))}
+    try:
+        for k, c in clients.items():
+            assert c.wait_for_service(timeout_sec=30), (tmp / f"{k}.log").read_text()
+        yield {"node": node, "clients": clients, "tmp": tmp}
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        for p in procs.values():
+            stop_node(p)
+
+
+def _other_friction_yaml(folder):
+    import yaml
+
+    path = fast_planner_yaml(folder)
+    d = yaml.safe_load(path.read_text())
+    d["contact"]["friction_coefficient"] = 0.69
+    path.write_text(yaml.safe_dump(d, sort_keys=False))
+    return path
+
+
+def plan(rig, which: str, speed: float, step: float) -> PlanGait.Response:
+    req = PlanGait.Request(gait_type="two_phase", speed=speed, step_length=step, num_steps=1)
+    return call(rig["node"], rig["clients"][which], req)
+
+
+def test_a_grid_point_is_answered_from_the_library(rig):
+    r = plan(rig, "with", 0.52, 0.40)
+    assert r.success and r.error_code.val == PlanningErrorCode.SUCCESS, r.message
+    assert "answered from library entry two_phase-paper-v0.520000-L0.400000" in r.message, r.message
+    assert r.trajectory.points and r.metrics.speed == pytest.approx(0.52)
+
+
+def test_a_nearby_request_starts_from_the_nearest_entry(rig):
+    r = plan(rig, "with", 0.505, 0.404)
+    assert r.success, r.message
+    assert "started from library entry two_phase-paper-v0.520000-L0.400000" in r.message, r.message
+    assert r.metrics.speed == pytest.approx(0.505) and r.metrics.step_length == pytest.approx(0.404)
+
+
+def test_a_library_of_other_parameters_is_refused_and_the_node_plans_cold(rig):
+    log = (rig["tmp"] / "stale.log").read_text()
+    assert "gait library not used" in log and "rebuild it" in log, log
+    r = plan(rig, "stale", 0.52, 0.40)
+    assert r.success and "cold start" in r.message, r.message
