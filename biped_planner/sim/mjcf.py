@@ -5,9 +5,12 @@ the hips with a planar root: slide x, slide z, hinge about +y (`base_pitch`, pos
 forward, as the base pose of the bags). A right-handed rotation about +y turns +x towards -z, so a
 hinge angle is the NEGATIVE of the model's counter-clockwise angle: pitch = pi/2 - torso angle.
 Joints as the URDF: zero = standing straight with flat feet, every joint about +y, positive = hip
-extension, knee flexion, ankle plantarflexion. Contact: one small sphere at each heel and toe sole corner
-(the sphere's lowest point on the corner when the foot is flat). Link capsules collide with the floor
-only, so a body touching the ground is detected as a fall; the legs never collide with each other.
+extension, knee flexion, ankle plantarflexion. Contact: one small sphere centred on each heel and toe sole
+corner, the floor plane lowered by the sphere radius: a corner touches the ground at z = 0 and its contact
+point is the corner whatever the foot's angle, as the plan's point contacts (a sphere resting on the corner
+would touch r (1 - cos angle) early and roll off the corner: 0.47 mm and 1.3 mm at a 40 degree heel strike).
+Link capsules collide with the floor only, so a body touching the ground is detected as a fall; the legs
+never collide with each other.
 """
 
 from __future__ import annotations
@@ -70,7 +73,7 @@ def make_mjcf(robot: RobotParams, contact: ContactParams, gains: ServoGains, tim
 
         spheres = "".join(
             f'<site name="{leg}_{p}" pos="{x:.6g} 0 {sole_z:.6g}" size="0.004"/>'
-            f'<geom name="{leg}_{p}_contact" type="sphere" size="{r:.6g}" pos="{x:.6g} 0 {sole_z + r:.6g}" '
+            f'<geom name="{leg}_{p}_contact" type="sphere" size="{r:.6g}" pos="{x:.6g} 0 {sole_z:.6g}" '
             f'contype="{FLOOR_BIT}" conaffinity="{FLOOR_BIT}" friction="{mu:.6g} 0.005 0.0001" '
             f'solref="{tc:.6g} {damp:.6g}" rgba="0.9 0.5 0.1 1"/>'
             for p, x in (("heel", heel_x), ("toe", toe_x)))
@@ -95,7 +98,7 @@ def make_mjcf(robot: RobotParams, contact: ContactParams, gains: ServoGains, tim
         '<compiler angle="radian" autolimits="true"/>'
         f'<option timestep="{timestep_s:.9g}" gravity="0 0 {-robot.gravity_m_s2:.6g}" integrator="implicitfast"/>'
         '<worldbody>'
-        f'<geom name="floor" type="plane" size="0 0 1" contype="{FLOOR_BIT}" '
+        f'<geom name="floor" type="plane" size="0 0 1" pos="0 0 {-r:.6g}" contype="{FLOOR_BIT}" '
         f'conaffinity="{FLOOR_BIT | BODY_BIT}" friction="{mu:.6g} 0.005 0.0001" solref="{tc:.6g} {damp:.6g}"/>'
         '<body name="torso" pos="0 0 0">'
         '<joint name="base_x" type="slide" axis="1 0 0"/><joint name="base_z" type="slide" axis="0 0 1"/>'

@@ -116,7 +116,8 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
         "tau = effort + kp (q_ref - q) + kd (qd_ref - qd), kd = 2 sqrt(0.1 kp) unless given, reference interpolated "
         f"(cubic Hermite) at every {base.timestep_s * 1e3:g} ms physics step, from the plan's first sample "
         "(base pose and velocity included). Model from robot.yaml (Table 1), planar root, contact spheres "
-        f"(r = {base.sphere_radius_m * 1e3:g} mm) at the heel and toe sole corners, contact time constant "
+        f"(r = {base.sphere_radius_m * 1e3:g} mm) centred on the heel and toe sole corners (floor lowered by r), "
+        "contact time constant "
         f"{base.contact_time_constant_s * 1e3:g} ms, friction from planner.yaml. Definitions: *How it works* below.",
         "",
         f"Cells: steps walked of {spec.num_steps} (bold: all of them); a letter says why it stopped: "
