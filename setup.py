@@ -15,6 +15,8 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("msg_config/config/*.yaml")),
         (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
+        (f"share/{PACKAGE}/library", glob("library/manifest.json")),
+        (f"share/{PACKAGE}/library/points", glob("library/points/*.npz")),
     ],
     install_requires=["setuptools", "numpy", "casadi>=3.6", "PyYAML"],
     zip_safe=True,

@@ -167,6 +167,7 @@ class LibraryEntry:
     iterations: int = 0  # of the stored plan's solve
     counts: tuple[int, ...] = ()
     message: str = ""
+    own_mesh_reason: str = ""  # why it is not on its gait's common mesh (that re-solve failed); "" otherwise
     metrics: dict[str, float] = field(default_factory=dict)  # the plan's metrics (what the gate's pass computes)
     mesh: Mesh | None = field(default=None, repr=False)
     raw_solution: np.ndarray | None = field(default=None, repr=False)
@@ -183,7 +184,7 @@ class LibraryEntry:
                 "source": self.source, "neighbour_pass": self.neighbour_pass, "found_in_pass": self.found_in_pass,
                 "solve_time_s": self.solve_time_s,
                 "iterations": self.iterations, "counts": list(self.counts), "message": self.message,
-                "metrics": self.metrics}
+                "own_mesh_reason": self.own_mesh_reason, "metrics": self.metrics}
 
     @staticmethod
     def from_meta(meta: dict, path: Path | None = None) -> LibraryEntry:
@@ -236,7 +237,8 @@ def _entry_from_plan(point: GridPoint, plan: Any, source: str, solve_time_s: flo
 def _restore(planner: Any, entry: LibraryEntry) -> Any:
     """An entry as a GaitPlan (one gate check, no solve)."""
     entry.load_arrays()
-    return planner.restore(entry.request, entry.mesh, entry.raw_solution, entry.objective, entry.raw_multipliers)
+    return planner.restore(entry.request, entry.mesh, entry.raw_solution, entry.objective, entry.raw_multipliers,
+                           metrics=entry.metrics)
 
 
 # --- build (worker side) ----------------------------------------------------------------------------
@@ -247,6 +249,7 @@ class _PointJob:
     neighbours: tuple[LibraryEntry, ...] = ()  # verified, arrays loaded
     multipliers: bool = False
     pass_index: int = 0  # 0: cold; k: the k-th neighbour pass
+    counts: tuple[int, ...] | None = None  # re-solve `current` on these interval counts (the gait's common mesh)
 
 
 def solve_point(planner: Any, job: _PointJob) -> LibraryEntry:
@@ -260,6 +263,17 @@ def solve_point(planner: Any, job: _PointJob) -> LibraryEntry:
             request = validate_request(job.point.request(), planner.params, check_reachable=False)
             return LibraryEntry(job.point.key, request, exc.code, solve_time_s=time.perf_counter() - t0,
                                 message=str(exc)[:300])
+    if job.counts is not None:  # the entry's plan resampled onto the common counts, no refinement
+        current = job.current.load_arrays()
+        try:
+            plan = planner.plan(job.point.request(), start_from=_restore(planner, current),
+                                mesh=current.mesh.resampled(job.counts), refine_mesh=False, check_reachable=False)
+        except PlannerError as exc:
+            return replace(current, solve_time_s=current.solve_time_s + time.perf_counter() - t0,
+                           own_mesh_reason=f"on {job.counts}: {exc}"[:300])
+        moved = _entry_from_plan(job.point, plan, current.source, 0.0, job.multipliers)
+        return replace(moved, neighbour_pass=current.neighbour_pass, found_in_pass=current.found_in_pass,
+                       solve_time_s=current.solve_time_s + time.perf_counter() - t0)
     best = job.current
     for neighbour in job.neighbours:
         try:
@@ -287,11 +301,14 @@ class BuildSummary:
     cold_wall_s: float
     neighbour_wall_s: float
     per_gait: dict[str, str]
+    mesh_wall_s: float = 0.0  # moving points onto their gait's common mesh
+    mesh_solved: int = 0
 
     def line(self) -> str:
         gaits = ", ".join(f"{g} {v}" for g, v in self.per_gait.items())
         return (f"{self.verified} / {self.total} points verified ({gaits}); this build: {self.cold_solved} cold "
-                f"solves ({self.cold_wall_s:.1f} s), {self.neighbour_solved} neighbour re-solves "
+                f"solves ({self.cold_wall_s:.1f} s), {self.mesh_solved} moved onto their gait's common mesh "
+                f"({self.mesh_wall_s:.1f} s), {self.neighbour_solved} neighbour re-solves "
                 f"({self.neighbour_wall_s:.1f} s); {self.improved} points hold a neighbour's lower optimum; "
                 f"{self.wall_s:.1f} s")
 
@@ -339,6 +356,12 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
 
     cold_jobs = [_PointJob(p, None, multipliers=multipliers) for p in points if p.key not in entries]
     cold_wall = run("cold      ", cold_jobs)
+    # One mesh per gait (the largest counts any point needed): a library start never builds another NLP.
+    common = common_counts(entries[p.key] for p in points)
+    mesh_jobs = [_PointJob(p, entries[p.key], multipliers=multipliers, counts=common[p.gait])
+                 for p in points if entries[p.key].verified and entries[p.key].counts != common[p.gait]
+                 and not entries[p.key].own_mesh_reason]
+    mesh_wall = run("one mesh  ", mesh_jobs)
     neighbour_wall, neighbour_solved = 0.0, 0
     for k in range(1, neighbour_passes + 1):
         jobs = []
@@ -356,9 +379,19 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
     per_gait = {g: f"{sum(e.verified for e in mine if e.request.gait_type == g)}/"
                    f"{sum(e.request.gait_type == g for e in mine)}" for g in grid.gaits}
     summary = BuildSummary(len(points), sum(e.verified for e in mine), len(cold_jobs), neighbour_solved, improved,
-                           time.perf_counter() - t0, cold_wall, neighbour_wall, per_gait)
+                           time.perf_counter() - t0, cold_wall, neighbour_wall, per_gait, mesh_wall, len(mesh_jobs))
     _write_manifest(path, grid, digest, params, {e.key: e for e in mine}, asdict(summary))
     return summary
+
+
+def common_counts(entries) -> dict[str, tuple[int, ...]]:
+    """Per gait, the elementwise largest interval counts of its verified entries."""
+    out: dict[str, tuple[int, ...]] = {}
+    for e in entries:
+        if e.verified:
+            g = e.request.gait_type
+            out[g] = tuple(max(a, b) for a, b in zip(out.get(g, e.counts), e.counts))
+    return out
 
 
 def _write_manifest(path: Path, grid: LibraryGrid, digest: str, params: PlannerParams,

@@ -24,7 +24,7 @@ from .guess import GuessBuilder
 from .mesh import refine
 from .model import BipedModel
 from .request import PlanRequest, validate_request
-from .solution import GaitPlan, PhaseTrajectory, SolverStats, compute_metrics, verify
+from .solution import METRIC_NAMES, GaitPlan, PhaseTrajectory, SolverStats, compute_metrics, verify
 from .transcription import GaitTranscription, Mesh
 
 SUCCESS_STATUSES = ("Solve_Succeeded",)
@@ -230,7 +230,7 @@ class Planner:
     def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None, start_from: GaitPlan | None = None,
              solver_options: dict | None = None, progress: Callable[[SolveProgress], None] | None = None,
              cancel: threading.Event | None = None, refine_mesh: bool = True,
-             check_reachable: bool = True) -> GaitPlan:
+             check_reachable: bool = True, mesh: Mesh | None = None) -> GaitPlan:
         """Validate, solve, verify (refining the mesh as needed) one periodic step.
 
         Raises a PlannerError subclass: InvalidRequestError / UnreachableRequestError before any solve,
@@ -240,7 +240,8 @@ class Planner:
         with its multipliers. start_from: the same, primal point only (time-scaled; small barrier: the
         gait library's start). solver_options: extra IPOPT options (builds a one-off solver; no refinement
         solver variants). progress: called from the solving thread at most every 0.1 s. check_reachable:
-        False lets studies (the feasibility map) solve outside the reachable region.
+        False lets studies (the feasibility map) solve outside the reachable region. mesh: the first mesh
+        (default: the start's, else uniform on the configured counts); a start plan is resampled onto it.
         """
         request = validate_request(request, self.params, check_reachable)
         run = _Run(progress, cancel, self.max_wall_time_s)
@@ -248,7 +249,10 @@ class Planner:
             if start is not None and (start.gait.name != request.gait_type or start.raw_solution is None):
                 raise ValueError("warm_start / start_from must be a plan of the same gait")
         seed_plan = warm_start or start_from
-        mesh = seed_plan.mesh if seed_plan is not None else Mesh.uniform(self.base_counts(request.gait_type))
+        if mesh is None:
+            mesh = seed_plan.mesh if seed_plan is not None else Mesh.uniform(self.base_counts(request.gait_type))
+        elif warm_start is not None and mesh.counts != warm_start.mesh.counts:
+            raise ValueError("warm_start needs its own interval counts (its multipliers); use start_from")
         previous: GaitPlan | None = start_from
         best_worst, stalled = np.inf, 0
         stats: list[SolverStats] = []
@@ -293,10 +297,13 @@ class Planner:
             check.failures, check.figures, mesh.counts, plan)
 
     def restore(self, request: PlanRequest, mesh: Mesh, raw_solution: np.ndarray, objective: float = float("nan"),
-                raw_multipliers: dict[str, np.ndarray] | None = None) -> GaitPlan:
+                raw_multipliers: dict[str, np.ndarray] | None = None,
+                metrics: dict[str, float] | None = None) -> GaitPlan:
         """A stored solution (e.g. a gait library entry) as a plan, judged by the gate without solving.
 
-        Raises VerificationError when it fails the gate (e.g. a library built with other thresholds)."""
+        metrics: the figures stored with it (compute_metrics of this solution), reused when they have exactly
+        today's keys (a changed metric set recomputes them). Raises VerificationError when it fails the gate
+        (e.g. a library built with other thresholds)."""
         request = validate_request(request, self.params, check_reachable=False)
         gs = self.solver_for(request.gait_type, mesh.counts)
         tr = gs.transcription
@@ -312,19 +319,22 @@ class Planner:
                                rounds=0),
             verification={"max_constraint_violation": self._violation(gs, x, p, lbx, ubx)},
             raw_solution=x, raw_multipliers=dict(raw_multipliers or {}))
-        check = self._gate(plan, tr, p)
+        check = self._gate(plan, tr, p, metrics)
         if not check.passed:
             raise VerificationError(f"{request.gait_type}: stored plan fails the verification gate: "
                                     + "; ".join(check.failures), check.failures, check.figures, mesh.counts)
         return plan
 
-    def _gate(self, plan: GaitPlan, tr: GaitTranscription, p: np.ndarray):
+    def _gate(self, plan: GaitPlan, tr: GaitTranscription, p: np.ndarray, stored_metrics: dict | None = None):
         """Verify a plan in place (figures, failures; metrics when it passes); returns the Verification."""
         check = verify(plan, tr.path_functions, tr.path_parameters(plan.request, self.params.friction_coefficient),
                        plan.verification["max_constraint_violation"], self.params.verification)
         plan.verification, plan.verification_failures = check.figures, check.failures
         if check.passed:
-            plan.metrics = compute_metrics(plan, self.params.verification)
+            if stored_metrics is not None and set(stored_metrics) == METRIC_NAMES:
+                plan.metrics = {k: float(v) for k, v in stored_metrics.items()}
+            else:
+                plan.metrics = compute_metrics(plan, self.params.verification)
         return check
 
     @staticmethod

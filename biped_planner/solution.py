@@ -8,6 +8,7 @@ Legs are named by their role in the SSP: leg "a" supports, leg "b" swings and la
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -189,8 +190,8 @@ class GaitPlan:
             t_local = np.clip(t[sel] - ph.t_start, 0.0, ph.duration)
             v = ph.interpolate(t_local)
             k = sel.size
-            zmp = np.asarray(m.zmp.map(k)(v["q"], v["qd"], v["qdd"])[0]).ravel()
-            pts = np.asarray(m.points.map(k)(v["q"])).reshape(2, k, 10).transpose(0, 2, 1)
+            zmp = np.asarray(mapped(m.zmp, k)(v["q"], v["qd"], v["qdd"])[0]).ravel()
+            pts = np.asarray(mapped(m.points, k)(v["q"])).reshape(2, k, 10).transpose(0, 2, 1)
             names = list(POINT_NAMES)
             lo = pts[0, names.index(ph.phase.support_polygon[0])]
             hi = pts[0, names.index(ph.phase.support_polygon[1])]
@@ -202,8 +203,8 @@ class GaitPlan:
             out["u"][:, sel] = v["u"][::-1] if ph.swapped else v["u"]
             out["forces"][:, sel] = self._foot_forces(ph, v["forces"])
             out["zmp"][sel] = zmp + ph.frame_offset_x
-            out["energy"][sel] = np.asarray(m.energy.map(k)(v["q"], v["qd"])).ravel()
-            coms = np.asarray(m.link_coms.map(k)(v["q"])).reshape(2, k, 7)
+            out["energy"][sel] = np.asarray(mapped(m.energy, k)(v["q"], v["qd"])).ravel()
+            coms = np.asarray(mapped(m.link_coms, k)(v["q"])).reshape(2, k, 7)
             masses = self._link_masses()
             out["com"][:, sel] = coms @ masses / masses.sum() + np.array([[ph.frame_offset_x], [0.0]])
             out["floor"][sel] = (self._clearance_floor(t_local, ph) if ph.phase.swing_clearance else np.nan)
@@ -258,6 +259,22 @@ class GaitPlan:
         return out
 
 
+_MAPPED: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+_MAPPED_LOCK = threading.Lock()
+
+
+def mapped(fn: ca.Function, k: int) -> ca.Function:
+    """fn.map(k), built once per (function, k) (a map costs ~0.2 ms to build; dense grids repeat their k)."""
+    key = (id(fn), k)
+    hit = _MAPPED.get(key)
+    if hit is None or hit[0] is not fn:
+        with _MAPPED_LOCK:
+            if len(_MAPPED) > 512:
+                _MAPPED.clear()
+            hit = _MAPPED[key] = (fn, fn.map(k))  # the function itself is kept: its id is not reused
+    return hit[1]
+
+
 def _quadratic_coefficients(a: np.ndarray) -> np.ndarray:
     """Per interval, f0 + b s + c s^2 through the knot, midpoint and knot values: (rows, N, 3)."""
     f0, fm, f1 = a[:, 0:-1:2], a[:, 1::2], a[:, 2::2]
@@ -288,8 +305,11 @@ def mechanical_work(plan: GaitPlan) -> float:
     anti = np.concatenate([np.zeros((len(c), 1)), c / np.arange(1, 7)], axis=1)  # P(s), P(0) = 0
     grid = np.linspace(0.0, 1.0, 65)
 
-    def val(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
-        return np.sum(coeffs[:, None, :] * x[..., None] ** np.arange(coeffs.shape[1]), axis=-1)
+    def val(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:  # Horner, per row
+        out = np.broadcast_to(coeffs[:, -1:], x.shape).copy()
+        for j in range(coeffs.shape[1] - 2, -1, -1):
+            out = out * x + coeffs[:, j:j + 1]
+        return out
 
     g = np.broadcast_to(grid, (len(c), grid.size))
     pv = val(c, g)
@@ -302,6 +322,12 @@ def mechanical_work(plan: GaitPlan) -> float:
         root = np.where(change, np.clip(root - step, lo, hi), lo)
     a_lo, a_root, a_hi = val(anti, lo), val(anti, root), val(anti, hi)
     return float(np.sum(np.abs(a_root - a_lo) + np.abs(a_hi - a_root)))
+
+
+METRIC_NAMES = frozenset({
+    "t_dsp1_s", "torque_squared", "energy_j", "cost_of_transport", "peak_torque_n_m", "transition_margin_m",
+    "min_margin_m", "hip_height_min_m", "hip_height_max_m", "zmp_tracking_rms_m", "ssp_start_zmp_x_m",
+    "dsp_end_zmp_x_m"})  # the keys of compute_metrics (stored metrics with other keys are recomputed)
 
 
 def compute_metrics(plan: GaitPlan, thresholds: VerificationThresholds = DEFAULT_THRESHOLDS) -> dict[str, float]:
@@ -416,7 +442,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
         t_local = phase_dense_times(ph, th)
         k = t_local.size
         v = ph.interpolate(t_local)
-        _, ineq, _, _, _ = fn.map(k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"] / bw, t_local,
+        _, ineq, _, _, _ = mapped(fn, k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"] / bw, t_local,
                                       ph.group_offset + t_local, np.full(k, ph.group_duration),
                                       np.repeat(np.asarray(p)[:, None], k, axis=1))
         ineq = np.asarray(ineq)
@@ -437,7 +463,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
         ratio = np.maximum(ratio, np.maximum(unilateral / th.force_tolerance_body_weights,
                                              over_effort / th.effort_tolerance_n_m))
         # Contact points held where they are at the phase start (drift between collocation points).
-        pts = np.asarray(m.points.map(k)(v["q"])).reshape(2, k, 10)
+        pts = np.asarray(mapped(m.points, k)(v["q"])).reshape(2, k, 10)
         drift = np.zeros(k)
         for c in ph.phase.contacts:
             j = POINT_NAMES.index(c.point)
@@ -446,9 +472,10 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
                     drift = np.maximum(drift, np.abs(pts[axis, :, j] - pts[axis, 0, j]))
         figures["max_contact_drift_m"] = max(figures["max_contact_drift_m"], float(drift.max()))
         ratio = np.maximum(ratio, drift / th.contact_drift_m)
-        res = np.asarray(m.eom_residual(ph.phase.contacts).map(k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"])[0])
+        eom = mapped(m.eom_residual(ph.phase.contacts), k)
+        res = np.asarray(eom(v["q"], v["qd"], v["qdd"], v["u"], v["forces"])[0])
         residuals.append(np.max(np.abs(res), axis=0))
-        worst_scale = max(worst_scale, float(np.max(np.asarray(m.eom_scale_terms.map(k)(v["q"], v["qd"], v["qdd"],
+        worst_scale = max(worst_scale, float(np.max(np.asarray(mapped(m.eom_scale_terms, k)(v["q"], v["qd"], v["qdd"],
                                                                                          v["u"])))))
         local.append((ph, t_local, ratio))
     interval_errors = []

@@ -91,6 +91,19 @@ class Mesh:
     def vector(self) -> list[float]:
         return [float(v) for f in self.fractions for v in f]
 
+    def resampled(self, counts: tuple[int, ...]) -> Mesh:
+        """The same density of knots with other interval counts (knots placed uniformly in interval index)."""
+        out = []
+        for f, n in zip(self.fractions, counts):
+            if n == len(f):
+                out.append(np.asarray(f, float))
+                continue
+            knots = np.concatenate([[0.0], np.cumsum(f)])
+            new = np.interp(np.linspace(0.0, len(f), n + 1), np.arange(len(f) + 1), knots)
+            new[0], new[-1] = 0.0, 1.0
+            out.append(np.diff(new))
+        return Mesh(tuple(out))
+
 
 def point_fractions(fractions: np.ndarray) -> np.ndarray:
     """Knots and midpoints (2N + 1 values in [0, 1]) of intervals with the given fractions."""

@@ -18,6 +18,7 @@ from biped_planner.library import (
 )
 from biped_planner.pool import PlannerSpec, run_all, shutdown
 from biped_planner.request import PlanRequest
+from biped_planner.solution import METRIC_NAMES, compute_metrics
 
 pytestmark = pytest.mark.slow
 
@@ -65,6 +66,9 @@ def test_build_stores_every_point_verified(built, params):
     assert manifest["format_version"] == 1 and manifest["config_hash"] == config_hash(*_config())
     assert {e["status"] for e in manifest["entries"]} == {"verified"}
     assert all((path / e["file"]).is_file() for e in manifest["entries"])
+    # One mesh per gait (a library start never builds another NLP), unless the re-solve on it failed.
+    own = [e for e in manifest["entries"] if e["own_mesh_reason"]]
+    assert len({tuple(e["counts"]) for e in manifest["entries"] if not e["own_mesh_reason"]}) == 1, own
 
 
 def test_grid_point_is_restored_without_a_solve(built, planner):
@@ -74,6 +78,10 @@ def test_grid_point_is_restored_without_a_solve(built, planner):
     assert answer.plan.solver.iterations == 0 and not answer.plan.verification_failures
     stored = next(e for e in library.entries if e.key == answer.entry_key)
     assert answer.plan.solver.objective == stored.objective
+    # The stored metrics are reused (same solution, same keys): they equal a recomputation.
+    assert set(answer.plan.metrics) == METRIC_NAMES
+    fresh = compute_metrics(answer.plan, planner.params.verification)
+    assert fresh == pytest.approx(answer.plan.metrics, rel=1e-12, abs=1e-15)
 
 
 def test_nearby_request_starts_from_the_nearest_entry(built, planner):

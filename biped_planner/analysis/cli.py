@@ -49,6 +49,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
         figures = measure_node_memory(args.node_memory, progress=lambda s: print(s, file=sys.stderr, flush=True))
         print(json.dumps(figures, indent=1))
         return 0
+    if args.node_library is not None:
+        from .latency import measure_node_library
+
+        figures = measure_node_library(args.node_library, args.node_library_dir,
+                                       tuple(args.gait or ("two_phase", "three_phase")),
+                                       progress=lambda s: print(s, file=sys.stderr, flush=True))
+        summary = {**figures, "gaits": {g: {k: v for k, v in d.items() if k != "rows"}
+                                        for g, d in figures["gaits"].items()}}
+        print(json.dumps(summary, indent=1))
+        if args.json:
+            Path(args.json).write_text(json.dumps(figures, indent=1))
+        return 0
     from .bench import main_bench
 
     return main_bench(args)
@@ -83,6 +95,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="only measure what the node adds to a solve, over N calls (needs rclpy)")
     b.add_argument("--node-memory", type=int, default=None, metavar="N",
                    help="only measure the node's resident memory (gaits built, paper case, largest request, N plans)")
+    b.add_argument("--node-library", type=int, default=None, metavar="N",
+                   help="only measure the node's round trip with its gait library: N random reachable requests "
+                        "per gait and N grid points (needs rclpy)")
+    b.add_argument("--node-library-dir", default="default", help="the library of --node-library (default: shipped)")
     b.set_defaults(func=cmd_bench)
     fe = sub.add_parser("feasibility", help="map a speed x step-length grid: converged, verified, mesh, time")
     fe.add_argument("--out", default="docs", help="writes feasibility.md, feasibility.json, figures/feasibility.png")

@@ -62,3 +62,74 @@ def measure_node_overhead(calls: int = 5, gait: str = "two_phase", record_bags: 
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown()
+
+
+def measure_node_library(requests_per_gait: int = 20, library_dir: str = "default", gaits=("two_phase", "three_phase"),
+                         seed: int = 0, record_bags: bool = False, progress=print) -> dict:
+    """The node's round trip with its gait library: random reachable requests (seeded, the whole region) and
+    requests on grid points, through the service; median, sources (restored / library start / cold), and
+    per request the wall time. Each mesh of the library is used once first (its NLP built: not timed)."""
+    from ..analysis.bench import random_requests
+    from ..request import PlanRequest
+
+    params = load_planner()
+    lo_v, hi_v = params.reachable_speed_m_s
+    lo_s, hi_s = params.reachable_step_length_m
+    rclpy.init()
+    node = PlannerNode(parameter_overrides=[
+        rclpy.parameter.Parameter("warm_up", value=False), rclpy.parameter.Parameter("record_bags", value=record_bags),
+        rclpy.parameter.Parameter("library_dir", value=library_dir),
+        rclpy.parameter.Parameter("bag_dir", value="/tmp/biped_planner_latency_bags")])
+    if node.library is None:
+        raise RuntimeError(f"no usable gait library at {library_dir!r} (see the node's log)")
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    client_node = rclpy.create_node("library_latency_client")
+    client = client_node.create_client(PlanGait, "/biped_planner/plan_gait")
+
+    def call(r: PlanRequest) -> tuple[float, PlanGait.Response]:
+        t0 = time.perf_counter()
+        future = client.call_async(PlanGait.Request(gait_type=r.gait_type, speed=r.speed_m_s,
+                                                    step_length=r.step_length_m, num_steps=1))
+        rclpy.spin_until_future_complete(client_node, future, timeout_sec=600)
+        return time.perf_counter() - t0, future.result()
+
+    try:
+        assert client.wait_for_service(timeout_sec=10)
+        out = {"library": str(node.library.path), "entries": len(node.library), "gaits": {}}
+        for gait in gaits:
+            t0 = time.perf_counter()
+            warmed = node.library.warm_up(node.planner, (gait,))
+            progress(f"{gait}: {warmed} library meshes built in {time.perf_counter() - t0:.1f} s")
+            rows = []
+            for r in random_requests(params, gait, requests_per_gait, (lo_v, hi_v), (lo_s, hi_s), seed):
+                wall, resp = call(r)
+                source = ("restored" if "answered from library" in resp.message else
+                          "library_start" if "started from library" in resp.message else "cold")
+                rows.append({"speed_m_s": r.speed_m_s, "step_length_m": r.step_length_m, "success": resp.success,
+                             "round_trip_s": wall, "source": source, "ipopt_s": resp.metrics.solve_time,
+                             "iterations": resp.metrics.iterations, "objective": resp.metrics.objective})
+                progress(f"{gait} {r.speed_m_s:.4f} m/s {r.step_length_m:.4f} m: {source} {wall:.2f} s "
+                         f"({resp.metrics.iterations} it){'' if resp.success else ' FAILED ' + resp.message[:80]}")
+            grid = []
+            entries = [e for e in node.library.entries if e.request.gait_type == gait][:requests_per_gait]
+            for e in entries:
+                wall, resp = call(e.request)
+                grid.append(wall if resp.success and "answered from library" in resp.message else float("nan"))
+            ok = [row["round_trip_s"] for row in rows if row["success"]]
+            out["gaits"][gait] = {
+                "random_requests": len(rows), "succeeded": len(ok),
+                "round_trip_median_s": statistics.median(ok) if ok else None,
+                "sources": {s: sum(row["source"] == s for row in rows) for s in ("restored", "library_start", "cold")},
+                "library_start_median_s": statistics.median(
+                    [row["round_trip_s"] for row in rows if row["success"] and row["source"] == "library_start"]
+                    or [float("nan")]),
+                "grid_point_median_ms": 1e3 * statistics.median(grid) if grid else None, "grid_points": len(grid),
+                "rows": rows}
+        return out
+    finally:
+        client_node.destroy_node()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()

@@ -54,7 +54,14 @@ from ..errors import (
     UnreachableRequestError,
     VerificationError,
 )
-from ..library import GaitLibrary, LibraryError, LibraryPlan, default_library_dir, plan_with_library
+from ..library import (
+    GaitLibrary,
+    LibraryError,
+    LibraryPlan,
+    common_counts,
+    default_library_dir,
+    plan_with_library,
+)
 from ..multistep import SteppedSamples, validate_sample_rate
 from ..planner import Planner, SolveProgress
 from ..request import PlanRequest, validate_request
@@ -222,7 +229,12 @@ class PlannerNode(Node):
     def _warm_up(self) -> None:
         t0 = time.perf_counter()
         self.planner.warm_up()
-        self.get_logger().info(f"NLPs of both gaits built in {time.perf_counter() - t0:.1f} s")
+        built = "first-mesh NLPs of both gaits"
+        if self.library is not None:  # and the solvers a library start uses, on each gait's common mesh
+            for gait, counts in common_counts(self.library.entries).items():
+                self.planner.solver_for(gait, counts).variant("resume")
+                built += f", {gait} {list(counts)}"
+        self.get_logger().info(f"{built} built in {time.perf_counter() - t0:.1f} s")
 
     # --- shutdown -------------------------------------------------------------------------------
     def request_stop(self) -> None:
