@@ -358,9 +358,17 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
     cold_wall = run("cold      ", cold_jobs)
     # One mesh per gait (the largest counts any point needed): a library start never builds another NLP.
     common = common_counts(entries[p.key] for p in points)
-    mesh_jobs = [_PointJob(p, entries[p.key], multipliers=multipliers, counts=common[p.gait])
-                 for p in points if entries[p.key].verified and entries[p.key].counts != common[p.gait]
-                 and not entries[p.key].own_mesh_reason]
+    mesh_jobs = []
+    for p in points:
+        e = entries[p.key]
+        if not e.verified or e.counts == common[p.gait] or e.own_mesh_reason:
+            continue
+        if any(a > b for a, b in zip(e.counts, common[p.gait])):  # needs a finer mesh than the common one
+            entries[p.key] = replace(e.load_arrays(),
+                                     own_mesh_reason=f"needs more intervals than the common {common[p.gait]}")
+            entries[p.key].write(points_dir)
+        else:
+            mesh_jobs.append(_PointJob(p, e, multipliers=multipliers, counts=common[p.gait]))
     mesh_wall = run("one mesh  ", mesh_jobs)
     neighbour_wall, neighbour_solved = 0.0, 0
     for k in range(1, neighbour_passes + 1):
@@ -384,13 +392,21 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
     return summary
 
 
-def common_counts(entries) -> dict[str, tuple[int, ...]]:
-    """Per gait, the elementwise largest interval counts of its verified entries."""
-    out: dict[str, tuple[int, ...]] = {}
+COMMON_MESH_COVERAGE = 0.9  # the common mesh covers this share of a gait's points (the coarsest-mesh ones)
+
+
+def common_counts(entries, coverage: float = COMMON_MESH_COVERAGE) -> dict[str, tuple[int, ...]]:
+    """Per gait, the elementwise largest interval counts of the `coverage` share of its verified entries with
+    the fewest intervals: a few points needing much finer meshes do not make every library start dearer."""
+    by_gait: dict[str, list[tuple[int, ...]]] = {}
     for e in entries:
         if e.verified:
-            g = e.request.gait_type
-            out[g] = tuple(max(a, b) for a, b in zip(out.get(g, e.counts), e.counts))
+            by_gait.setdefault(e.request.gait_type, []).append(tuple(e.counts))
+    out = {}
+    for g, counts in by_gait.items():
+        counts.sort(key=sum)
+        kept = counts[: max(1, math.ceil(coverage * len(counts)))]
+        out[g] = tuple(max(c[i] for c in kept) for i in range(len(kept[0])))
     return out
 
 
