@@ -29,6 +29,8 @@ def start_node(bag_dir: Path, log_path: Path, *params: str, namespace: str = "")
     args = [NODE_EXE, "--ros-args", "-p", f"bag_dir:={bag_dir}", "-p", "warm_up:=false"]
     if namespace:
         args += ["-r", f"__ns:={namespace}"]
+    if not any(p.startswith("library_dir:=") for p in params):
+        params = (*params, "library_dir:=none")  # plain solves, unless a test asks for a library
     for p in params:
         args += ["-p", p]
     log = open(log_path, "w")  # noqa: SIM115 (closed with the process)

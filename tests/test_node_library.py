@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from biped_planner.config import load_planner
-from biped_planner.library import LibraryGrid, build_library
+from biped_planner.library import GaitLibrary, LibraryGrid, build_library, common_counts, default_library_dir
 from biped_planner.pool import PlannerSpec
 from tests.ros_helpers import call, fast_planner_yaml, isolated_ros_env, start_node, stop_node
 
@@ -62,6 +62,18 @@ def _other_friction_yaml(folder):
 def plan(rig, which: str, speed: float, step: float) -> PlanGait.Response:
     req = PlanGait.Request(gait_type="two_phase", speed=speed, step_length=step, num_steps=1)
     return call(rig["node"], rig["clients"][which], req)
+
+
+def test_the_shipped_library_matches_this_configuration():
+    """A planner.yaml / robot.yaml edit that changes solutions must come with a rebuilt library/ (the node would
+    refuse the stale one and plan cold): `biped-planner library build --out library --spacing 0.15`."""
+    path = default_library_dir()
+    assert path is not None, "no library/ shipped"
+    library = GaitLibrary.load(path)
+    counts = common_counts(library.entries)
+    assert set(counts) == {"two_phase", "three_phase"} and len(library) >= 100
+    on_common = sum(e.counts == counts[e.request.gait_type] for e in library.entries)
+    assert on_common >= 0.8 * len(library), (on_common, len(library))
 
 
 def test_a_grid_point_is_answered_from_the_library(rig):

@@ -214,7 +214,10 @@ class PlannerNode(Node):
 
     def _load_library(self, setting: str) -> GaitLibrary | None:
         """The gait library of `library_dir`, or None (none configured; or unusable: a warning, plans go cold)."""
-        path = default_library_dir() if setting == "default" else (Path(setting).expanduser() if setting else None)
+        if setting.strip().lower() in ("", "none"):
+            path = None
+        else:
+            path = default_library_dir() if setting == "default" else Path(setting).expanduser()
         if path is None:
             self.get_logger().info("no gait library: every plan starts from the default guess")
             return None

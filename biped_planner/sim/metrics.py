@@ -9,6 +9,9 @@ from .reference import other_leg
 from .runner import STOP_REASONS, SimRun
 
 IMPACT_WINDOW_S = 0.05  # heel strike +- this: where the landing foot's peak normal force is taken
+TOUCHDOWN_WINDOW_S = 0.08  # a touchdown is looked for within this of the planned heel strike
+TOUCHDOWN_FORCE_N = 2.0  # normal force that counts as the landing foot touching
+EARLY_DSP_S = 0.03  # the landing foot's load over this long after the planned strike, against the plan's
 
 
 def _rms(a: np.ndarray) -> float:
@@ -22,9 +25,19 @@ def run_metrics(run: SimRun) -> dict[str, object]:
     pd = run.torque - run.feed_forward
     impact_sim, impact_plan = [], []
     tipping, slip = [], []
+    timing, load_ratio = [], []
     for step in range(ref.num_steps):
         strike = ref.heel_strike_s(step)
         leg = LEGS.index(other_leg(ref.support_leg(step)))
+        if run.t[-1] >= strike + TOUCHDOWN_WINDOW_S:
+            near = np.abs(run.t - strike) <= TOUCHDOWN_WINDOW_S
+            touching = run.foot_force[near, leg, 1] > TOUCHDOWN_FORCE_N
+            timing.append(float(run.t[near][np.argmax(touching)] - strike) if touching.any() else float("nan"))
+            early = (run.t >= strike) & (run.t <= strike + EARLY_DSP_S)
+            plan_early = (ref.t >= strike) & (ref.t <= strike + EARLY_DSP_S)
+            planned = float(ref.foot_forces[2 * leg + 1, plan_early].mean())
+            if planned > TOUCHDOWN_FORCE_N:
+                load_ratio.append(float(run.foot_force[early, leg, 1].mean()) / planned)
         window = np.abs(run.t - strike) <= IMPACT_WINDOW_S
         if window.any() and run.t[-1] >= strike + IMPACT_WINDOW_S:
             impact_sim.append(float(run.foot_force[window, leg, 1].max()))
@@ -46,6 +59,10 @@ def run_metrics(run: SimRun) -> dict[str, object]:
         "rms_joint_error_rad": _rms(joint_error), "max_joint_error_rad": float(np.abs(joint_error).max()),
         "rms_torso_pitch_error_rad": _rms(run.qpos[:, 2] - np.interp(run.t, ref.t, ref.torso_pitch)),
         "pd_ff_torque_ratio": _rms(pd) / max(_rms(run.feed_forward), 1e-12),
+        "touchdown_timing_errors_s": timing,  # per heel strike: first contact - planned (nan: none within 80 ms)
+        "max_touchdown_timing_error_s": max((abs(x) for x in timing if x == x), default=float("nan")),
+        "missed_touchdowns": sum(x != x for x in timing),
+        "min_early_dsp_load_ratio": min(load_ratio, default=float("nan")),
         "peak_impact_force_n": max(impact_sim, default=float("nan")),
         "planned_peak_impact_force_n": max(impact_plan, default=float("nan")),
         "max_support_foot_pitch_rad": max(tipping, default=float("nan")),
@@ -62,6 +79,9 @@ METRIC_ROWS = (
     ("max_joint_error_rad", "max joint error (rad)", "{:.4f}"),
     ("rms_torso_pitch_error_rad", "RMS torso pitch error (rad)", "{:.4f}"),
     ("pd_ff_torque_ratio", "PD / FF torque (RMS ratio)", "{:.3f}"),
+    ("max_touchdown_timing_error_s", "worst touchdown timing error (s)", "{:.4f}"),
+    ("missed_touchdowns", "heel strikes without contact within 80 ms", "{}"),
+    ("min_early_dsp_load_ratio", "landing-foot load, first 30 ms / planned (min)", "{:.2f}"),
     ("peak_impact_force_n", "peak heel-strike force (N)", "{:.0f}"),
     ("planned_peak_impact_force_n", "planned force, same window (N)", "{:.0f}"),
     ("max_support_foot_pitch_rad", "support-foot tipping in SSP (rad)", "{:.4f}"),

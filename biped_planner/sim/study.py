@@ -59,6 +59,11 @@ class StudyRow:
         return self.error is None and all(m["steps_walked"] >= num_steps for m in self.runs.values())
 
 
+def figure_gain(spec: StudySpec) -> float:
+    """The gain whose runs get a figure and the contact-transition table (400 of the default gains)."""
+    return spec.gains[max(0, len(spec.gains) // 2 - 1)]
+
+
 def run_study(spec: StudySpec, base: SimConfig, out: Path) -> list[StudyRow]:
     """Plan, simulate, write out/simulation.md, out/figures/simulation/*.png and simulation.json."""
     from ..planner import Planner
@@ -86,7 +91,7 @@ def run_study(spec: StudySpec, base: SimConfig, out: Path) -> list[StudyRow]:
                                                      torso_mass_scale=mass)
                         run = simulate_reference(reference, config)
                         row.runs[(mass, kp)] = run_metrics(run)
-                        if row.figure is None and mass == 1.0 and kp == spec.gains[len(spec.gains) // 2 - 1]:
+                        if row.figure is None and mass == 1.0 and kp == figure_gain(spec):
                             name = f"{profile or 'default'}_{gait}_{speed:g}_{step:g}_kp{kp:g}.png"
                             plot_run(run, out / FIGURE_DIR / name,
                                      f"{profile or 'default'} {gait}, {speed:g} m/s, {step:g} m, kp {kp:g}: "
@@ -142,7 +147,9 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
                 cells.append((f"**{n}**" if n >= spec.num_steps else str(n)) + REASON_MARKS[m["stop_reason"]])
         lines.append("| " + " | ".join(cells) + " |")
     walking = sum(r.walks_everywhere(spec.num_steps) for r in rows)
-    lines += ["", f"Plans that walk every run: {walking} of {len(rows)}.", "", "## Figures", "",
+    lines += ["", f"Plans that walk every run: {walking} of {len(rows)}.", ""]
+    lines += _transition_table(rows, spec)
+    lines += ["## Figures", "",
               "Per plan, the run at the gain shown: simulated centre of pressure against the planned ZMP and "
               "support polygon, hip height, torso pitch (plan black), stick diagram of the simulation "
               "(dotted lines: planned heel strikes; red line: the stop).", ""]
@@ -151,6 +158,27 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
             lines += [f"![{r.gait} {r.speed_m_s:g} m/s {r.step_length_m:g} m]({r.figure})", ""]
     lines += [HOW_IT_WORKS]
     return "\n".join(lines)
+
+
+def _transition_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
+    """Contact transitions of each plan's run at the figure's gain (nominal model): why plans fall."""
+    kp = figure_gain(spec)
+    out = [f"## Contact transitions (kp {kp:g}, nominal model)", "",
+           "Per heel strike before the stop: the landing foot's first contact (normal force > 2 N) minus the "
+           "planned strike (the worst, and strikes without contact within 80 ms), the landing foot's mean load "
+           "over the first 30 ms of double support against the plan's (the lowest), the peak heel-strike force "
+           "against the plan's, and the support foot's tipping in single support.", "",
+           "| gait | speed (m/s) | step (m) | steps | worst touchdown error (ms) | missed | early DSP load / plan "
+           "| peak force / planned (N) | SSP tipping (rad) |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        m = r.runs.get((1.0, kp))
+        if r.error or m is None:
+            continue
+        out.append(f"| {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | {m['steps_walked']} | "
+                   f"{1e3 * m['max_touchdown_timing_error_s']:.0f} | {m['missed_touchdowns']} | "
+                   f"{m['min_early_dsp_load_ratio']:.2f} | {m['peak_impact_force_n']:.0f} / "
+                   f"{m['planned_peak_impact_force_n']:.0f} | {m['max_support_foot_pitch_rad']:.3f} |")
+    return out + [""]
 
 
 HOW_IT_WORKS = """## How it works
