@@ -46,6 +46,7 @@ UNHASHED_PARAMS = ("reachable_step_length_m", "reachable_speed_m_s", "reachable_
                    "reachable_clearance_height_m", "reachable_region", "paper_step_length_m", "paper_speed_m_s",
                    "intervals_per_phase", "mesh", "solver")
 SAME_VALUE_REL = 1e-9  # a request is "on" a grid point when speed and step length agree to this
+PREFER_COMMON_MESH_WITHIN = 1.0  # grid steps: a start from the common mesh rather than build another NLP
 RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
 
 
@@ -357,7 +358,7 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
     cold_jobs = [_PointJob(p, None, multipliers=multipliers) for p in points if p.key not in entries]
     cold_wall = run("cold      ", cold_jobs)
     # One mesh per gait (the largest counts any point needed): a library start never builds another NLP.
-    common = common_counts(entries[p.key] for p in points)
+    common = {**common_counts(entries[p.key] for p in points), **_stored_common_counts(path)}
     mesh_jobs = []
     for p in points:
         e = entries[p.key]
@@ -388,7 +389,7 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
                    f"{sum(e.request.gait_type == g for e in mine)}" for g in grid.gaits}
     summary = BuildSummary(len(points), sum(e.verified for e in mine), len(cold_jobs), neighbour_solved, improved,
                            time.perf_counter() - t0, cold_wall, neighbour_wall, per_gait, mesh_wall, len(mesh_jobs))
-    _write_manifest(path, grid, digest, params, {e.key: e for e in mine}, asdict(summary))
+    _write_manifest(path, grid, digest, params, {e.key: e for e in mine}, asdict(summary), common)
     return summary
 
 
@@ -410,12 +411,23 @@ def common_counts(entries, coverage: float = COMMON_MESH_COVERAGE) -> dict[str, 
     return out
 
 
+def _stored_common_counts(path: Path) -> dict[str, tuple[int, ...]]:
+    """The common meshes an earlier build of this folder chose (kept, so a resumed build does not churn)."""
+    try:
+        stored = json.loads((path / MANIFEST).read_text()).get("common_counts") or {}
+    except (OSError, ValueError):
+        return {}
+    return {g: tuple(c) for g, c in stored.items()}
+
+
 def _write_manifest(path: Path, grid: LibraryGrid, digest: str, params: PlannerParams,
-                    entries: dict[str, LibraryEntry], summary: dict | None = None) -> None:
+                    entries: dict[str, LibraryEntry], summary: dict | None = None,
+                    common: dict[str, tuple[int, ...]] | None = None) -> None:
     old = json.loads((path / MANIFEST).read_text()) if (path / MANIFEST).is_file() else {}
     manifest = {"format_version": FORMAT_VERSION, "config_hash": digest, "grid": grid.to_json(),
                 "defaults": {"weight": params.weight, "clearance_height_m": params.clearance_height_m,
                              "intervals_per_phase": params.intervals_per_phase},
+                "common_counts": {g: list(c) for g, c in (common or {}).items()} or old.get("common_counts", {}),
                 "entries": [{**e.meta(), "file": f"{POINTS_DIR}/{e.key}.npz"} for e in entries.values()]
                 or old.get("entries", []),
                 "summary": summary or old.get("summary")}
@@ -463,15 +475,34 @@ class GaitLibrary:
     def __len__(self) -> int:
         return len(self.entries)
 
-    def nearest(self, request: PlanRequest) -> tuple[LibraryEntry, float] | None:
+    @property
+    def meshes(self) -> dict[str, tuple[int, ...]]:
+        """Per gait, the interval counts most entries use (the build's common mesh; the node builds these)."""
+        out = {g: tuple(c) for g, c in self.manifest.get("common_counts", {}).items()}
+        for gait in {e.request.gait_type for e in self.entries} - set(out):
+            counts = [e.counts for e in self.entries if e.request.gait_type == gait]
+            out[gait] = max(set(counts), key=counts.count)
+        return out
+
+    def nearest(self, request: PlanRequest, on_common_mesh_within: float | None = None
+                ) -> tuple[LibraryEntry, float] | None:
         """The entry of the same gait and profile nearest in (log speed, log step length), and the distance in
-        grid steps; None when the library holds none. The request must be validated (profile filled in)."""
+        grid steps; None when the library holds none. The request must be validated (profile filled in).
+        on_common_mesh_within: prefer the nearest entry on the gait's common mesh (its NLP is built at
+        start-up) when it is at most this many grid steps farther than the nearest of all."""
         found = self._index.get((request.gait_type, request.profile))
         if found is None:
             return None
         mine, logs = found
         d = np.hypot(*((logs - np.log([request.speed_m_s, request.step_length_m])) / self._unit).T)
         i = int(np.argmin(d))
+        if on_common_mesh_within is not None:
+            common = self.meshes.get(request.gait_type)
+            on = np.array([e.counts == common for e in mine])
+            if on.any():
+                j = int(np.argmin(np.where(on, d, np.inf)))
+                if d[j] <= d[i] + on_common_mesh_within:
+                    i = j
         return mine[i], float(d[i])
 
     def exact(self, request: PlanRequest) -> LibraryEntry | None:
@@ -544,6 +575,7 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
         try:
             if library.exact(validated) is entry:  # judged by the gate again, no solve
                 return LibraryPlan(library.start_plan(planner, entry, fresh=True), "restored", entry.key, distance)
+            entry, distance = library.nearest(validated, on_common_mesh_within=PREFER_COMMON_MESH_WITHIN)
             plan = planner.plan(request, start_from=library.start_plan(planner, entry), **plan_kwargs)
             return LibraryPlan(plan, "library_start", entry.key, distance)
         except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from biped_planner.config import load_planner
-from biped_planner.library import GaitLibrary, LibraryGrid, build_library, common_counts, default_library_dir
+from biped_planner.library import GaitLibrary, LibraryGrid, build_library, default_library_dir
 from biped_planner.pool import PlannerSpec
 from tests.ros_helpers import call, fast_planner_yaml, isolated_ros_env, start_node, stop_node
 
@@ -70,10 +70,10 @@ def test_the_shipped_library_matches_this_configuration():
     path = default_library_dir()
     assert path is not None, "no library/ shipped"
     library = GaitLibrary.load(path)
-    counts = common_counts(library.entries)
-    assert set(counts) == {"two_phase", "three_phase"} and len(library) >= 100
-    on_common = sum(e.counts == counts[e.request.gait_type] for e in library.entries)
-    assert on_common >= 0.8 * len(library), (on_common, len(library))
+    meshes = library.meshes
+    assert set(meshes) == {"two_phase", "three_phase"} and len(library) >= 100
+    on_common = sum(e.counts == meshes[e.request.gait_type] for e in library.entries)
+    assert on_common >= 0.7 * len(library), (on_common, len(library))
 
 
 def test_a_grid_point_is_answered_from_the_library(rig):

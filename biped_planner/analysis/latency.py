@@ -68,7 +68,7 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
                          seed: int = 0, record_bags: bool = False, progress=print) -> dict:
     """The node's round trip with its gait library: random reachable requests (seeded, the whole region) and
     requests on grid points, through the service; median, sources (restored / library start / cold), and
-    per request the wall time. Each mesh of the library is used once first (its NLP built: not timed)."""
+    per request the wall time. The NLPs the node builds at start-up are built first (not timed)."""
     from ..analysis.bench import random_requests
     from ..request import PlanRequest
 
@@ -99,9 +99,10 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
         assert client.wait_for_service(timeout_sec=10)
         out = {"library": str(node.library.path), "entries": len(node.library), "gaits": {}}
         for gait in gaits:
-            t0 = time.perf_counter()
-            warmed = node.library.warm_up(node.planner, (gait,))
-            progress(f"{gait}: {warmed} library meshes built in {time.perf_counter() - t0:.1f} s")
+            if gait == gaits[0]:  # what the node does at start-up: first meshes and the library's common meshes
+                t0 = time.perf_counter()
+                node._warm_up()
+                progress(f"NLPs built as at the node's start-up: {time.perf_counter() - t0:.1f} s")
             rows = []
             for r in random_requests(params, gait, requests_per_gait, (lo_v, hi_v), (lo_s, hi_s), seed):
                 wall, resp = call(r)

@@ -58,7 +58,6 @@ from ..library import (
     GaitLibrary,
     LibraryError,
     LibraryPlan,
-    common_counts,
     default_library_dir,
     plan_with_library,
 )
@@ -234,7 +233,7 @@ class PlannerNode(Node):
         self.planner.warm_up()
         built = "first-mesh NLPs of both gaits"
         if self.library is not None:  # and the solvers a library start uses, on each gait's common mesh
-            for gait, counts in common_counts(self.library.entries).items():
+            for gait, counts in self.library.meshes.items():
                 self.planner.solver_for(gait, counts).variant("resume")
                 built += f", {gait} {list(counts)}"
         self.get_logger().info(f"{built} built in {time.perf_counter() - t0:.1f} s")
