@@ -8,6 +8,7 @@ solved again from the previous plan resampled on the new mesh, up to mesh_refine
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections import OrderedDict
@@ -163,6 +164,17 @@ class _Run:
         return False
 
 
+def _serialized(method: Callable) -> Callable:
+    """Run a Planner method under the planner's API lock (one plan / restore / warm-up at a time)."""
+
+    @functools.wraps(method)
+    def locked(self, *args, **kwargs):
+        with self._api_lock:
+            return method(self, *args, **kwargs)
+
+    return locked
+
+
 class Planner:
     """Holds the model and the NLPs (per gait and interval counts), built on first use and kept."""
 
@@ -175,6 +187,10 @@ class Planner:
         self._solvers: OrderedDict[tuple[str, tuple[int, ...]], _GaitSolver] = OrderedDict()  # least recent first
         self._locks_guard = threading.Lock()
         self._build_locks: dict[tuple[str, tuple[int, ...]], threading.Lock] = {}
+        # One plan / restore / warm-up at a time: CasADi releases the GIL, and building one NLP's solver while
+        # another thread builds or evaluates CasADi functions crashes the process (seen: a segfault in
+        # libcasadi when a request met the node's background warm-up).
+        self._api_lock = threading.RLock()
 
     def base_counts(self, gait_type: str) -> tuple[int, ...]:
         """Interval counts of the first mesh: intervals_per_phase in every phase."""
@@ -222,11 +238,17 @@ class Planner:
             for key in refined[: max(0, len(self._solvers) - self.params.mesh.max_cached_nlps)]:
                 del self._solvers[key]
 
-    def warm_up(self, gait_types: tuple[str, ...] = ("two_phase", "three_phase")) -> None:
-        """Build the first-mesh NLPs and their cold-start solvers ahead of the first request."""
+    @_serialized
+    def warm_up(self, gait_types: tuple[str, ...] = ("two_phase", "three_phase"),
+                start_meshes: dict[str, tuple[int, ...]] | None = None) -> None:
+        """Build the first-mesh NLPs and their cold-start solvers ahead of the first request, and the
+        start-from-a-plan solvers of start_meshes (per gait: interval counts, e.g. a gait library's)."""
         for g in gait_types:
             self.solver_for(g).variant("cold")
+        for g, counts in (start_meshes or {}).items():
+            self.solver_for(g, counts).variant("resume")
 
+    @_serialized
     def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None, start_from: GaitPlan | None = None,
              solver_options: dict | None = None, progress: Callable[[SolveProgress], None] | None = None,
              cancel: threading.Event | None = None, refine_mesh: bool = True,
@@ -296,6 +318,7 @@ class Planner:
             f"(intervals per phase {mesh.counts}): " + "; ".join(check.failures),
             check.failures, check.figures, mesh.counts, plan)
 
+    @_serialized
     def restore(self, request: PlanRequest, mesh: Mesh, raw_solution: np.ndarray, objective: float = float("nan"),
                 raw_multipliers: dict[str, np.ndarray] | None = None,
                 metrics: dict[str, float] | None = None) -> GaitPlan:

@@ -88,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"\nerror: {gait} did not answer in {args.timeout:.0f} s", file=sys.stderr)
                     return 1
             response = future.result()
-            print(f"\r{gait}: {response.message}" if tty else f"{gait}: {response.message}")
+            text = response.message if response.message.startswith(f"{gait}:") else f"{gait}: {response.message}"
+            print(f"\r{text}" if tty else text)
             if not response.success:
                 print(f"error: {gait} failed (code {response.error_code.val}): {response.message}", file=sys.stderr)
                 return 1

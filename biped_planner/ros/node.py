@@ -157,6 +157,7 @@ class PlannerNode(Node):
                 "ipopt.max_iter": int(self._param("max_iterations"))})
         self.planner = planner
         self.library = self._load_library(str(self._param("library_dir")))
+        self._core_lock = threading.Lock()  # the core's work (warm-up, plans, sampling) on one thread at a time
         self._solve_lock = threading.Lock()
         self._job: _Job | None = None
         self._stopping = threading.Event()
@@ -230,12 +231,10 @@ class PlannerNode(Node):
 
     def _warm_up(self) -> None:
         t0 = time.perf_counter()
-        self.planner.warm_up()
-        built = "first-mesh NLPs of both gaits"
-        if self.library is not None:  # and the solvers a library start uses, on each gait's common mesh
-            for gait, counts in self.library.meshes.items():
-                self.planner.solver_for(gait, counts).variant("resume")
-                built += f", {gait} {list(counts)}"
+        meshes = self.library.meshes if self.library is not None else {}  # the solvers a library start uses
+        with self._core_lock:
+            self.planner.warm_up(start_meshes=meshes)
+        built = "first-mesh NLPs of both gaits" + "".join(f", {g} {list(c)}" for g, c in meshes.items())
         self.get_logger().info(f"{built} built in {time.perf_counter() - t0:.1f} s")
 
     # --- shutdown -------------------------------------------------------------------------------
@@ -343,7 +342,8 @@ class PlannerNode(Node):
     def _work(self, request, job: _Job) -> None:
         """Worker thread: plan, convert, check, record, publish; always ends with job.outcome and the lock free."""
         try:
-            job.outcome = self._plan(request, job)
+            with self._core_lock:  # after the warm-up: CasADi work on two threads at once can crash
+                job.outcome = self._plan(request, job)
         except PlannerError as exc:
             code = next((c for cls, c in ERROR_CODES.items() if isinstance(exc, cls)), PlanningErrorCode.INTERNAL_ERROR)
             stopping = code == PlanningErrorCode.CANCELLED and self._stopping.is_set()
