@@ -32,16 +32,19 @@ def rig(tmp_path_factory):
     procs = {"with": start_node(tmp / "bags", tmp / "with.log", f"planner_yaml:={yaml}", f"library_dir:={library}",
                                 namespace="/lib"),
              "stale": start_node(tmp / "bags2", tmp / "stale.log", f"planner_yaml:={other}",
-                                 f"library_dir:={library}", namespace="/stale")}
+                                 f"library_dir:={library}", namespace="/stale"),
+             # warm-up in the background while the first request arrives (CasADi on two threads crashed once)
+             "warm": start_node(tmp / "bags3", tmp / "warm.log", f"planner_yaml:={yaml}", f"library_dir:={library}",
+                                "warm_up:=true", namespace="/warm")}
     isolated_ros_env()
     rclpy.init()
     node = rclpy.create_node("test_node_library")
     clients = {k: node.create_client(PlanGait, f"/{ns}/biped_planner/plan_gait")
-               for k, ns in (("with", "lib"), ("stale", "stale"))}
+               for k, ns in (("with", "lib"), ("stale", "stale"), ("warm", "warm"))}
     try:
         for k, c in clients.items():
             assert c.wait_for_service(timeout_sec=30), (tmp / f"{k}.log").read_text()
-        yield {"node": node, "clients": clients, "tmp": tmp}
+        yield {"node": node, "clients": clients, "tmp": tmp, "procs": procs}
     finally:
         node.destroy_node()
         rclpy.shutdown()
@@ -95,3 +98,11 @@ def test_a_library_of_other_parameters_is_refused_and_the_node_plans_cold(rig):
     assert "gait library not used" in log and "rebuild it" in log, log
     r = plan(rig, "stale", 0.52, 0.40)
     assert r.success and "cold start" in r.message, r.message
+
+
+def test_a_request_during_the_background_warm_up_is_served(rig):
+    r = plan(rig, "warm", 0.505, 0.404)
+    log = (rig["tmp"] / "warm.log").read_text()
+    assert r.success and "started from library entry" in r.message, log
+    assert rig["procs"]["warm"].poll() is None, log
+    assert "built in" in log, log  # the warm-up ran (first meshes and the library's common mesh)
