@@ -168,7 +168,7 @@ class LibraryEntry:
     iterations: int = 0  # of the stored plan's solve
     counts: tuple[int, ...] = ()
     message: str = ""
-    own_mesh_reason: str = ""  # why it is not on its gait's common mesh (that re-solve failed); "" otherwise
+    own_mesh_reason: str = ""  # why it is not on its gait's common mesh (needs finer, or that re-solve failed)
     metrics: dict[str, float] = field(default_factory=dict)  # the plan's metrics (what the gate's pass computes)
     mesh: Mesh | None = field(default=None, repr=False)
     raw_solution: np.ndarray | None = field(default=None, repr=False)
@@ -357,7 +357,7 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
 
     cold_jobs = [_PointJob(p, None, multipliers=multipliers) for p in points if p.key not in entries]
     cold_wall = run("cold      ", cold_jobs)
-    # One mesh per gait (the largest counts any point needed): a library start never builds another NLP.
+    # One mesh per gait (common_counts; an earlier build's choice is kept): a library start builds no NLP.
     common = {**common_counts(entries[p.key] for p in points), **_stored_common_counts(path)}
     mesh_jobs = []
     for p in points:
