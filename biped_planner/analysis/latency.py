@@ -69,8 +69,8 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
     """The node's round trip with its gait library: random reachable requests (seeded, the whole region) and
     requests on grid points, through the service; median, sources (restored / library start / cold), and
     per request the wall time. The NLPs the node builds at start-up are built first (not timed)."""
-    from ..analysis.bench import random_requests
     from ..request import PlanRequest
+    from .bench import random_requests
 
     params = load_planner()
     lo_v, hi_v = params.reachable_speed_m_s
@@ -101,7 +101,7 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
         for gait in gaits:
             if gait == gaits[0]:  # what the node does at start-up: first meshes and the library's common meshes
                 t0 = time.perf_counter()
-                node._warm_up()
+                node.warm_up()
                 progress(f"NLPs built as at the node's start-up: {time.perf_counter() - t0:.1f} s")
             rows = []
             for r in random_requests(params, gait, requests_per_gait, (lo_v, hi_v), (lo_s, hi_s), seed):

@@ -174,10 +174,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 events = None
                 if not latched:
                     matched[m.topic] = 0
-                if qos.reliability == ReliabilityPolicy.RELIABLE:
-                    ack_window[m.topic] = max(1, qos.depth // 2)
                     events = PublisherEventCallbacks(
                         matched=lambda info, topic=m.topic: matched.__setitem__(topic, info.current_count))
+                if qos.reliability == ReliabilityPolicy.RELIABLE:
+                    ack_window[m.topic] = max(1, qos.depth // 2)
                 pub = node.create_publisher(cls, replay_topic(m.topic, args.namespace, remaps), qos,
                                             event_callbacks=events)
                 publishers[m.topic] = (pub, latched)

@@ -192,7 +192,7 @@ class PlannerNode(Node):
         self.add_post_set_parameters_callback(lambda _: self._update_preview())  # preview on/off at run time
         self._update_preview()
         if self._param("warm_up"):
-            threading.Thread(target=self._warm_up, name="nlp_warm_up", daemon=True).start()
+            threading.Thread(target=self.warm_up, name="nlp_warm_up", daemon=True).start()
         self.get_logger().info(f"ready: action and service {self.resolve_service_name('~/plan_gait')} "
                                "(one solve at a time: service BUSY, action goal rejected)")
 
@@ -229,7 +229,8 @@ class PlannerNode(Node):
         self.get_logger().info(f"gait library {path}: {len(library)} verified plans")
         return library
 
-    def _warm_up(self) -> None:
+    def warm_up(self) -> None:
+        """Build the NLPs and solvers a request needs (first meshes, the library's common meshes)."""
         t0 = time.perf_counter()
         meshes = self.library.meshes if self.library is not None else {}  # the solvers a library start uses
         with self._core_lock:
