@@ -450,6 +450,7 @@ class GaitLibrary:
             logs = np.log([[e.request.speed_m_s, e.request.step_length_m] for e in mine])
             self._index[(gait, profile)] = (mine, logs)
         self._unit = np.array(self.grid.log_steps())
+        self.meshes: dict[str, tuple[int, ...]] = self._common_meshes()
         self._restored: OrderedDict[tuple[int, str], Any] = OrderedDict()
         self._lock = threading.Lock()
 
@@ -475,9 +476,8 @@ class GaitLibrary:
     def __len__(self) -> int:
         return len(self.entries)
 
-    @property
-    def meshes(self) -> dict[str, tuple[int, ...]]:
-        """Per gait, the interval counts most entries use (the build's common mesh; the node builds these)."""
+    def _common_meshes(self) -> dict[str, tuple[int, ...]]:
+        """Per gait, the build's common mesh (else the counts most entries use): the node builds these."""
         out = {g: tuple(c) for g, c in self.manifest.get("common_counts", {}).items()}
         for gait in {e.request.gait_type for e in self.entries} - set(out):
             counts = [e.counts for e in self.entries if e.request.gait_type == gait]

@@ -4,6 +4,7 @@ the controller topic, a second node of the same name, and the `call` CLI."""
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import time
@@ -251,3 +252,9 @@ def test_call_cli_uses_the_action_and_shows_progress(rig):
     assert res.returncode == 0, res.stderr
     assert "solving" in res.stderr and "iter" in res.stderr and "inf_pr" in res.stderr
     assert "success" in res.stdout and "True" in res.stdout
+    res = subprocess.run([CLI_EXE, "call", "--gait", "three_phase", "--speed", "0.8", "--step-length", "0.3", "--json",
+                          "--action", f"{NS}/biped_planner/plan_gait"], capture_output=True, text=True, timeout=180,
+                         env=isolated_ros_env())
+    assert res.returncode == 0, res.stderr
+    answer = json.loads(res.stdout)
+    assert answer["success"] and answer["gait_type"] == "three_phase" and len(answer["intervals_per_phase"]) == 3

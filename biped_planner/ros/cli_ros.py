@@ -33,8 +33,13 @@ def qos_from_recording(qos: dict) -> QoSProfile:
 
 
 def metrics_summary(metrics) -> dict:
-    fields = metrics.get_fields_and_field_types()
-    return {k: getattr(metrics, k) for k in fields if k != "header"}
+    """GaitMetrics as plain JSON-able values (sequence fields arrive as array.array or numpy arrays)."""
+    out = {}
+    for k in metrics.get_fields_and_field_types():
+        if k != "header":
+            v = getattr(metrics, k)
+            out[k] = v.tolist() if hasattr(v, "tolist") else list(v) if isinstance(v, (list, tuple)) else v
+    return out
 
 
 def _print_progress(gait: str, fb, stream=sys.stderr) -> None:
