@@ -546,6 +546,19 @@ class GaitLibrary:
                 pass  # the NLP is built all the same; the request will fall back if it fails again
         return len(meshes)
 
+    def restore_all(self, planner: Any, gait_types: tuple[str, ...] = GAIT_TYPES) -> int:
+        """Restore and gate every entry once and keep it, so that a request on a grid point costs no gate
+        check; the number that pass. An entry that fails is judged again when requested (then refused)."""
+        passed = 0
+        for entry in self.entries:
+            if entry.request.gait_type in gait_types:
+                try:
+                    self.start_plan(planner, entry)
+                    passed += 1
+                except PlannerError:
+                    pass
+        return passed
+
     def size_bytes(self) -> int:
         """Bytes on disk: manifest and point files."""
         return sum(f.stat().st_size for f in self.path.rglob("*") if f.is_file())
@@ -573,8 +586,8 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
     if found is not None:
         entry, distance = found
         try:
-            if library.exact(validated) is entry:  # judged by the gate again, no solve
-                return LibraryPlan(library.start_plan(planner, entry, fresh=True), "restored", entry.key, distance)
+            if library.exact(validated) is entry:  # judged by this process's gate (once: the plan is kept), no solve
+                return LibraryPlan(library.start_plan(planner, entry), "restored", entry.key, distance)
             entry, distance = library.nearest(validated, on_common_mesh_within=PREFER_COMMON_MESH_WITHIN)
             plan = planner.plan(request, start_from=library.start_plan(planner, entry), **plan_kwargs)
             return LibraryPlan(plan, "library_start", entry.key, distance)

@@ -42,6 +42,7 @@ WARM_START_OPTIONS = {
 # barrier and bound push keep IPOPT near that point instead of re-centering it.
 RESUME_OPTIONS = {"ipopt.mu_init": 1e-6, "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6}
 PROGRESS_PERIOD_S = 0.1  # progress callbacks at most 10 Hz
+RESTORE_NLPS = 2  # NLPs kept apart for judging stored solutions on meshes no request solves on
 
 
 @dataclass(frozen=True)
@@ -185,6 +186,7 @@ class Planner:
         self.model = BipedModel(self.robot)
         self._ipopt_options = ipopt_options or {}
         self._solvers: OrderedDict[tuple[str, tuple[int, ...]], _GaitSolver] = OrderedDict()  # least recent first
+        self._checkers: OrderedDict[tuple[str, tuple[int, ...]], _GaitSolver] = OrderedDict()  # restores only
         self._locks_guard = threading.Lock()
         self._build_locks: dict[tuple[str, tuple[int, ...]], threading.Lock] = {}
         # One plan / restore / warm-up at a time: CasADi releases the GIL, and building one NLP's solver while
@@ -210,26 +212,47 @@ class Planner:
             lock = self._build_locks.setdefault(key, threading.Lock())
         with lock:  # one per NLP: builds of different NLPs don't queue
             if key not in self._solvers:
-                t0 = time.perf_counter()
-                tr = GaitTranscription(self.model, make_gait(gait_type, self.params.dsp1_fraction_bounds),
-                                       self.params, counts)
-                s = self.params.solver
-                hook = _IterationHook(f"progress_{gait_type}_{'_'.join(map(str, counts))}", tr.layout.size,
-                                      int(tr.g.numel()), int(tr.p.numel()))
-                opts = {
-                    "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
-                    "ipopt.max_iter": s.max_iter, "ipopt.tol": s.tol, "ipopt.constr_viol_tol": s.constr_viol_tol,
-                    "ipopt.acceptable_tol": s.acceptable_tol, "ipopt.max_wall_time": s.max_wall_time_s,
-                    "ipopt.linear_solver": s.linear_solver, "iteration_callback": hook,
-                }
-                opts.update(self._ipopt_options)
-                constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
-                self._solvers[key] = _GaitSolver(tr, GuessBuilder(tr), constraint_fn, time.perf_counter() - t0,
-                                                 opts, hook)
+                checker = self._checkers.pop(key, None)  # built for a restore: becomes a solving NLP
+                self._solvers[key] = checker or self._build(gait_type, counts)
                 self._evict()
             with self._locks_guard:
                 self._solvers.move_to_end(key)
             return self._solvers[key]
+
+    def _checker_for(self, gait_type: str, counts: tuple[int, ...]) -> _GaitSolver:
+        """An NLP to judge a stored solution with (restore): the solving NLP when it is cached, else one kept
+        apart (RESTORE_NLPS of them), so restores never evict the NLPs that requests solve on."""
+        key = (gait_type, tuple(counts))
+        with self._locks_guard:
+            if key in self._solvers:
+                return self._solvers[key]
+            if key in self._checkers:
+                self._checkers.move_to_end(key)
+                return self._checkers[key]
+        checker = self._build(gait_type, key[1])
+        with self._locks_guard:
+            self._checkers[key] = checker
+            while len(self._checkers) > RESTORE_NLPS:
+                self._checkers.popitem(last=False)
+        return checker
+
+    def _build(self, gait_type: str, counts: tuple[int, ...]) -> _GaitSolver:
+        """A gait's NLP on a mesh of these interval counts (its solvers are built on first use)."""
+        t0 = time.perf_counter()
+        tr = GaitTranscription(self.model, make_gait(gait_type, self.params.dsp1_fraction_bounds),
+                               self.params, counts)
+        s = self.params.solver
+        hook = _IterationHook(f"progress_{gait_type}_{'_'.join(map(str, counts))}", tr.layout.size,
+                              int(tr.g.numel()), int(tr.p.numel()))
+        opts = {
+            "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+            "ipopt.max_iter": s.max_iter, "ipopt.tol": s.tol, "ipopt.constr_viol_tol": s.constr_viol_tol,
+            "ipopt.acceptable_tol": s.acceptable_tol, "ipopt.max_wall_time": s.max_wall_time_s,
+            "ipopt.linear_solver": s.linear_solver, "iteration_callback": hook,
+        }
+        opts.update(self._ipopt_options)
+        constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
+        return _GaitSolver(tr, GuessBuilder(tr), constraint_fn, time.perf_counter() - t0, opts, hook)
 
     def _evict(self) -> None:
         """Keep at most mesh_refinement.max_cached_nlps NLPs (least recently used go; first meshes stay)."""
@@ -328,7 +351,7 @@ class Planner:
         today's keys (a changed metric set recomputes them). Raises VerificationError when it fails the gate
         (e.g. a library built with other thresholds)."""
         request = validate_request(request, self.params, check_reachable=False)
-        gs = self.solver_for(request.gait_type, mesh.counts)
+        gs = self._checker_for(request.gait_type, mesh.counts)
         tr = gs.transcription
         x = np.asarray(raw_solution, float).ravel()
         if x.size != tr.layout.size:

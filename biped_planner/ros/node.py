@@ -237,6 +237,12 @@ class PlannerNode(Node):
             self.planner.warm_up(start_meshes=meshes)
         built = "first-mesh NLPs of both gaits" + "".join(f", {g} {list(c)}" for g, c in meshes.items())
         self.get_logger().info(f"{built} built in {time.perf_counter() - t0:.1f} s")
+        if self.library is not None:  # grid points then answer without a gate check (each was checked here)
+            t0 = time.perf_counter()
+            with self._core_lock:
+                passed = self.library.restore_all(self.planner)
+            self.get_logger().info(f"gait library: {passed} of {len(self.library)} entries restored and verified "
+                                   f"in {time.perf_counter() - t0:.1f} s")
 
     # --- shutdown -------------------------------------------------------------------------------
     def request_stop(self) -> None:
