@@ -1,4 +1,4 @@
-"""The node with a gait library: a request on a grid point is answered from its entry (gated again, no
+"""The node with a gait library: a request on a grid point is answered from its entry (verified by the node's gate, no
 solve), a nearby one starts from the nearest entry, and a library built for other parameters is refused
 with a warning while the node plans cold. A tiny library for the fast test configuration (coarse mesh,
 open gate) keeps this quick; the library's physics and speed are tests/test_library.py's and the bench's."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 import statistics
 import threading
 import time
+from pathlib import Path
 
 import rclpy
 from biped_planner_interfaces.srv import PlanGait
@@ -64,6 +65,14 @@ def measure_node_overhead(calls: int = 5, gait: str = "two_phase", record_bags: 
         rclpy.shutdown()
 
 
+def _shown_path(path: Path) -> str:
+    """A path relative to the working directory when it lies below it (reports carry no machine's paths)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def measure_node_library(requests_per_gait: int = 20, library_dir: str = "default", gaits=("two_phase", "three_phase"),
                          seed: int = 0, record_bags: bool = False, progress=print) -> dict:
     """The node's round trip with its gait library: random reachable requests (seeded, the whole region) and
@@ -97,7 +106,7 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
 
     try:
         assert client.wait_for_service(timeout_sec=10)
-        out = {"library": str(node.library.path), "entries": len(node.library), "gaits": {}}
+        out = {"library": _shown_path(node.library.path), "entries": len(node.library), "gaits": {}}
         for gait in gaits:
             if gait == gaits[0]:  # what the node does at start-up: first meshes and the library's common meshes
                 t0 = time.perf_counter()
@@ -113,11 +122,14 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
                              "iterations": resp.metrics.iterations, "objective": resp.metrics.objective})
                 progress(f"{gait} {r.speed_m_s:.4f} m/s {r.step_length_m:.4f} m: {source} {wall:.2f} s "
                          f"({resp.metrics.iterations} it){'' if resp.success else ' FAILED ' + resp.message[:80]}")
-            grid = []
+            grid, grid_bag = [], []
             entries = [e for e in node.library.entries if e.request.gait_type == gait][:requests_per_gait]
-            for e in entries:
-                wall, resp = call(e.request)
-                grid.append(wall if resp.success and "answered from library" in resp.message else float("nan"))
+            for bag, times in ((record_bags, grid), (True, grid_bag)):
+                node.set_parameters([rclpy.parameter.Parameter("record_bags", value=bag)])
+                for e in entries:
+                    wall, resp = call(e.request)
+                    times.append(wall if resp.success and "answered from library" in resp.message else float("nan"))
+            node.set_parameters([rclpy.parameter.Parameter("record_bags", value=record_bags)])
             ok = [row["round_trip_s"] for row in rows if row["success"]]
             out["gaits"][gait] = {
                 "random_requests": len(rows), "succeeded": len(ok),
@@ -127,6 +139,7 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
                     [row["round_trip_s"] for row in rows if row["success"] and row["source"] == "library_start"]
                     or [float("nan")]),
                 "grid_point_median_ms": 1e3 * statistics.median(grid) if grid else None, "grid_points": len(grid),
+                "grid_point_with_bag_median_ms": 1e3 * statistics.median(grid_bag) if grid_bag else None,
                 "rows": rows}
         return out
     finally:
