@@ -84,6 +84,21 @@ def test_grid_point_is_restored_without_a_solve(built, planner):
     assert fresh == pytest.approx(answer.plan.metrics, rel=1e-12, abs=1e-15)
 
 
+def test_restored_entries_are_kept_and_never_evict_solving_nlps(built, planner):
+    library = GaitLibrary.load(built[0])
+    assert library.restore_all(planner) == len(library)
+    solving = list(planner._solvers)
+    odd = library.entries[0]
+    odd_counts = tuple(n + 2 for n in odd.counts)  # a mesh no request has solved on
+    with pytest.raises(ValueError):  # the stored vector is not of that NLP's size: refused after the build
+        planner.restore(odd.request, odd.mesh.resampled(odd_counts), odd.raw_solution)
+    assert (odd.request.gait_type, odd_counts) in planner._checkers
+    assert list(planner._solvers) == solving  # that NLP, built to judge, did not join (or evict) the solving ones
+    first = plan_with_library(planner, library, library.entries[0].request)
+    again = plan_with_library(planner, library, library.entries[0].request)
+    assert first.source == again.source == "restored" and again.plan is first.plan  # gated once, kept
+
+
 def test_nearby_request_starts_from_the_nearest_entry(built, planner):
     library = GaitLibrary.load(built[0])
     entry, distance = library.nearest(_validated(planner, NEARBY))

@@ -77,8 +77,8 @@ def specs(defaults: PlannerParams) -> list[Spec]:
         Spec("bag_dir", "bags", "folder the bags land in (must be writable)"),
         Spec("warm_up", True, "build both gaits' NLPs at start-up, in the background", read_only=True),
         Spec("library_dir", "default", "gait library loaded at start-up: a request on its grid is answered from it "
-             "(verified by the node's gate once, no solve), any other starts from the nearest entry; 'default': the shipped one, "
-             "'none': none",
+             "(verified by the node's gate once, no solve), any other starts from the nearest entry; "
+             "'default': the shipped one, 'none': none",
              read_only=True),
         Spec("trajectory_velocities", True, "put joint velocities into the trajectory points"),
         Spec("trajectory_accelerations", True, "put joint accelerations into the trajectory points"),
