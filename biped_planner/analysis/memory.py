@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ..config import load_planner
 from ..ros.main_job import terminate
+from ..ros.node import WARM_UP_DONE
 
 MAX_STEPS = 50
 MAX_RATE_HZ = 1000.0
@@ -55,7 +56,7 @@ def measure_node_memory(plans: int, progress=print) -> dict[str, float | str]:
             raise RuntimeError("the node's service did not come up")
         out["started_mb"] = _status_mb(proc.pid, "VmRSS")
         t0 = time.monotonic()
-        while "NLPs of both gaits built" not in (tmp / "node.log").read_text() and time.monotonic() - t0 < 300:
+        while WARM_UP_DONE not in (tmp / "node.log").read_text() and time.monotonic() - t0 < 300:
             time.sleep(0.5)
         out["both_gaits_built_mb"] = _status_mb(proc.pid, "VmRSS")
         progress(f"both gaits built: {out['both_gaits_built_mb']:.0f} MB")

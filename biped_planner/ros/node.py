@@ -85,6 +85,7 @@ ERROR_CODES = {
     PlanCancelledError: PlanningErrorCode.CANCELLED,
 }
 FEEDBACK_PERIOD_S = 0.1  # feedback at most 10 Hz
+WARM_UP_DONE = "warm-up done"  # logged when the background warm-up ends (the memory benchmark waits for it)
 POLL_S = 0.01  # how often a waiting callback looks at its job
 ABANDON_AFTER_CANCEL_S = 0.15  # a job that does not stop by then (NLP build) is answered CANCELLED anyway
 BAG_GRACE_S = 1.0  # after SIGINT / SIGTERM a bag being written may complete for this long, then it is removed
@@ -231,7 +232,7 @@ class PlannerNode(Node):
 
     def warm_up(self) -> None:
         """Build the NLPs and solvers a request needs (first meshes, the library's common meshes)."""
-        t0 = time.perf_counter()
+        t0 = start = time.perf_counter()
         meshes = self.library.meshes if self.library is not None else {}  # the solvers a library start uses
         with self._core_lock:
             self.planner.warm_up(start_meshes=meshes)
@@ -243,6 +244,7 @@ class PlannerNode(Node):
                 passed = self.library.restore_all(self.planner)
             self.get_logger().info(f"gait library: {passed} of {len(self.library)} entries restored and verified "
                                    f"in {time.perf_counter() - t0:.1f} s")
+        self.get_logger().info(f"{WARM_UP_DONE} in {time.perf_counter() - start:.1f} s")
 
     # --- shutdown -------------------------------------------------------------------------------
     def request_stop(self) -> None:
