@@ -23,6 +23,7 @@ import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -546,17 +547,20 @@ class GaitLibrary:
                 pass  # the NLP is built all the same; the request will fall back if it fails again
         return len(meshes)
 
-    def restore_all(self, planner: Any, gait_types: tuple[str, ...] = GAIT_TYPES) -> int:
+    def restore_all(self, planner: Any, gait_types: tuple[str, ...] = GAIT_TYPES,
+                    lock: AbstractContextManager | None = None) -> int:
         """Restore and gate every entry once and keep it, so that a request on a grid point costs no gate
-        check; the number that pass. An entry that fails is judged again when requested (then refused)."""
+        check; the number that pass. An entry that fails is judged again when requested (then refused).
+        lock: held for each entry, not for the whole pass (a request waits for one restore at most)."""
         passed = 0
         for entry in self.entries:
             if entry.request.gait_type in gait_types:
-                try:
-                    self.start_plan(planner, entry)
-                    passed += 1
-                except PlannerError:
-                    pass
+                with lock or nullcontext():
+                    try:
+                        self.start_plan(planner, entry)
+                        passed += 1
+                    except PlannerError:
+                        pass
         return passed
 
     def size_bytes(self) -> int:

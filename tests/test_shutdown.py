@@ -119,9 +119,10 @@ def test_sigterm_while_a_service_call_solves_answers_it(ros, tmp_path):
     client = node.create_client(PlanGait, f"{ns}/biped_planner/plan_gait")
     assert client.wait_for_service(timeout_sec=10)
     future = None
-    for _ in range(3):  # a request sent before the server matched this new client is lost by DDS: send again
+    for _ in range(6):  # a request sent before the server matched this new client is lost by DDS: send again
+        # (once, late in a full suite run, three sends 5 s apart were all lost)
         future = client.call_async(PlanGait.Request(gait_type="three_phase", num_steps=2, **PAPER))
-        if spin_until(node, lambda: "planning three_phase" in log.read_text(), 5.0):
+        if spin_until(node, lambda: "planning three_phase" in log.read_text(), 8.0):
             break
     assert "planning three_phase" in log.read_text(), log.read_text()
     spin_until(node, lambda: False, 0.5)  # inside the NLP build or the solve

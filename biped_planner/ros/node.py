@@ -240,8 +240,7 @@ class PlannerNode(Node):
         self.get_logger().info(f"{built} built in {time.perf_counter() - t0:.1f} s")
         if self.library is not None:  # grid points then answer without a gate check (each was checked here)
             t0 = time.perf_counter()
-            with self._core_lock:
-                passed = self.library.restore_all(self.planner)
+            passed = self.library.restore_all(self.planner, lock=self._core_lock)
             self.get_logger().info(f"gait library: {passed} of {len(self.library)} entries restored and verified "
                                    f"in {time.perf_counter() - t0:.1f} s")
         self.get_logger().info(f"{WARM_UP_DONE} in {time.perf_counter() - start:.1f} s")
