@@ -125,6 +125,8 @@ class BipedModel:
         coms = [self._rest(com) for _, _, com, _ in self._links]
         self.link_coms = ca.Function("link_coms", [q], [ca.horzcat(*coms)], ["q"], ["coms"])
         self.mass_matrix = ca.Function("mass_matrix", [q], [self._mass_matrix9[2:, 2:]], ["q"], ["M"])
+        # Floating chain (base x, y, then the 7 angles; base at the support heel): impacts need all 9 rows.
+        self.mass_matrix_floating = ca.Function("mass_matrix_floating", [q], [self._mass_matrix9], ["q"], ["M9"])
         self.bias_pinned = ca.Function("bias_pinned", [q, qd], [self._bias9[2:]], ["q", "qd"], ["h"])
         self.energy = ca.Function("energy", [q, qd], [self._rest(kinetic + potential)],
                                   ["q", "qd"], ["E"])

@@ -212,7 +212,8 @@ class Planner:
             lock = self._build_locks.setdefault(key, threading.Lock())
         with lock:  # one per NLP: builds of different NLPs don't queue
             if key not in self._solvers:
-                checker = self._checkers.pop(key, None)  # built for a restore: becomes a solving NLP
+                with self._locks_guard:
+                    checker = self._checkers.pop(key, None)  # built for a restore: becomes a solving NLP
                 self._solvers[key] = checker or self._build(gait_type, counts)
                 self._evict()
             with self._locks_guard:

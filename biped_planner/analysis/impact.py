@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from ..model import Contact
@@ -43,9 +42,9 @@ def heel_strike_impact(plan: GaitPlan, heel_down_m_s: float) -> HeelStrikeImpact
     """The rigid impact of the plan's heel strike with heel_down_m_s of extra downward heel velocity."""
     m = plan.model
     q, qd = plan.phases[0].q[:, -1], plan.phases[0].qd[:, -1]  # the SSP end (heel strike), old labels
-    mass = np.asarray(ca.Function("M9", [m.q], [m._mass_matrix9])(q))
-    jac = np.asarray(ca.Function("J", [m.q], [ca.vertcat(*[m._contact_rows9(c) for c in HELD])])(q))
-    heel_jac = np.asarray(ca.Function("Jh", [m.q], [ca.jacobian(m.point_expr("swing_heel"), m.q)])(q))
+    mass = np.asarray(m.mass_matrix_floating(q))
+    jac = np.asarray(m.contact_jacobian(HELD)(q))
+    heel_jac = np.asarray(m.contact_jacobian((Contact("swing_heel", "xy"),))(q))[:, 2:]  # angle columns
     extra = np.zeros(7)
     cols = list(SWING_LEG_ANGLES)
     extra[cols] = np.linalg.pinv(heel_jac[:, cols]) @ np.array([0.0, -heel_down_m_s])
