@@ -506,9 +506,10 @@ class GaitLibrary:
                     i = j
         return mine[i], float(d[i])
 
-    def exact(self, request: PlanRequest) -> LibraryEntry | None:
-        """The entry whose request equals this validated one (same point, weight and clearance), if any."""
-        found = self.nearest(request)
+    def exact(self, request: PlanRequest, found: tuple[LibraryEntry, float] | None = None) -> LibraryEntry | None:
+        """The entry whose request equals this validated one (same point, weight and clearance), if any.
+        found: nearest(request), when the caller has it already."""
+        found = found or self.nearest(request)
         if found is None:
             return None
         r = found[0].request
@@ -590,7 +591,7 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
     if found is not None:
         entry, distance = found
         try:
-            if library.exact(validated) is entry:  # judged by this process's gate (once: the plan is kept), no solve
+            if library.exact(validated, found) is entry:  # judged by this process's gate once (kept), no solve
                 return LibraryPlan(library.start_plan(planner, entry), "restored", entry.key, distance)
             entry, distance = library.nearest(validated, on_common_mesh_within=PREFER_COMMON_MESH_WITHIN)
             plan = planner.plan(request, start_from=library.start_plan(planner, entry), **plan_kwargs)
