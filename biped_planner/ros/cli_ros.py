@@ -49,6 +49,16 @@ def _print_progress(gait: str, fb, stream=sys.stderr) -> None:
     print("\r" + text, end="", file=stream, flush=True)
 
 
+DISCOVERY_SETTLE_S = 1.0  # after the action server is visible, before sending the goal
+FEEDBACK_DRAIN_S = 0.2  # after the result, for feedback still on its way
+
+
+def _spin_for(node: Node, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while (left := end - time.monotonic()) > 0:
+        rclpy.spin_once(node, timeout_sec=min(left, 0.05))
+
+
 def cmd_call(args: argparse.Namespace) -> int:
     """Send one PlanGait goal, show its feedback, print the result; Ctrl-C cancels the goal."""
     rclpy.init()
@@ -58,6 +68,9 @@ def cmd_call(args: argparse.Namespace) -> int:
         if not client.wait_for_server(timeout_sec=args.wait):
             print(f"error: action {args.action} not available after {args.wait:.0f} s", file=sys.stderr)
             return 3
+        # The server's feedback writer has to discover this new process's reader too, or a short solve's feedback
+        # is lost; DDS gives a client no way to ask, so allow discovery a moment.
+        _spin_for(node, DISCOVERY_SETTLE_S)
         goal = PlanGaitAction.Goal(
             speed=args.speed, step_length=args.step_length, gait_type=args.gait,
             use_weight=args.weight is not None, weight=args.weight or 0.0, clearance=args.clearance or 0.0,
@@ -86,13 +99,15 @@ def cmd_call(args: argparse.Namespace) -> int:
             rclpy.spin_until_future_complete(node, result, timeout_sec=2.0)
             if not result.done():
                 return 130
+        round_trip_s = time.monotonic() - t0
+        _spin_for(node, FEEDBACK_DRAIN_S)  # feedback and result travel apart: take the feedback still queued
         if not args.json:
             print(file=sys.stderr)
         response = result.result().result
         summary = {"success": response.success, "error_code": response.error_code.val,
                    "error_name": conversions.CODE_NAMES.get(response.error_code.val, "?"), "message": response.message,
                    "bag_path": response.bag_path, "points": len(response.trajectory.points),
-                   "round_trip_s": time.monotonic() - t0}
+                   "round_trip_s": round_trip_s}
         if response.success:
             summary.update(metrics_summary(response.metrics))
         if args.json:
