@@ -87,7 +87,7 @@ def write_bag(root: Path, name: str, topics: list[TopicSpec], messages: Iterable
                                                    data=schema_text(t.type_name).encode())
                 channel_ids[t.name] = writer.register_channel(
                     topic=t.name, message_encoding="cdr", schema_id=schema_id,
-                    metadata={"offered_qos_profiles": yaml.safe_dump([t.qos.as_dict()], sort_keys=False),
+                    metadata={"offered_qos_profiles": _yaml_text([t.qos.as_dict()]),
                               "topic_type_hash": type_hash(t.type_name)})
             delay = float(os.environ.get(WRITE_DELAY_ENV, "0") or 0)
             for seq, msg in enumerate(messages):
@@ -102,12 +102,11 @@ def write_bag(root: Path, name: str, topics: list[TopicSpec], messages: Iterable
                 t_min = msg.log_time_ns if t_min is None else min(t_min, msg.log_time_ns)
                 t_max = msg.log_time_ns if t_max is None else max(t_max, msg.log_time_ns)
             info = _bag_info(mcap_name, topics, counts, t_min or 0, t_max or 0)
-            writer.add_metadata("rosbag2", {"serialized_metadata": yaml.safe_dump(info, sort_keys=False)})
+            writer.add_metadata("rosbag2", {"serialized_metadata": _yaml_text(info)})
             writer.finish()
             stream.flush()
             os.fsync(stream.fileno())
-        (partial / "metadata.yaml").write_text(
-            yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))
+        (partial / "metadata.yaml").write_text(_yaml_text({"rosbag2_bagfile_information": info}))
         if final.exists():
             raise BagError(f"bag {final} appeared while writing; not overwritten")
         os.rename(partial, final)
@@ -118,6 +117,14 @@ def write_bag(root: Path, name: str, topics: list[TopicSpec], messages: Iterable
     except OSError as exc:
         _remove(partial)
         raise BagError(f"cannot write bag under {root}: {exc.strerror or exc}") from exc
+
+
+# libyaml's emitter when PyYAML has it (its wheels do): the pure-Python one took ~12 ms of every bag.
+_YAML_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+def _yaml_text(data: object) -> str:
+    return yaml.dump(data, Dumper=_YAML_DUMPER, sort_keys=False)
 
 
 def _remove(folder: Path) -> None:

@@ -127,6 +127,9 @@ class _Job:
     progress: SolveProgress | None = None
     outcome: Outcome | None = None
     done: threading.Event = field(default_factory=threading.Event)
+    # A solve leaves large free arenas behind; an answer from a kept library plan does not, and a full
+    # gc.collect() holds the GIL for 20-45 ms, which would delay that answer's response.
+    trim_memory: bool = True
 
 
 def _trim_memory() -> None:
@@ -366,7 +369,8 @@ class PlannerNode(Node):
             self._job = None
             job.done.set()
             self._solve_lock.release()
-            _trim_memory()
+            if job.trim_memory:
+                _trim_memory()
 
     def _knobs(self, request) -> tuple[PlanRequest, int, float]:
         """The core request with the node's defaults filled in, checked before any solve."""
@@ -411,6 +415,7 @@ class PlannerNode(Node):
         found = plan_with_library(self.planner, self.library, plan_request, progress=self._progress(job),
                                   cancel=job.cancel)
         plan = found.plan
+        job.trim_memory = found.source != "restored"
         job.stage = "verifying"
         frame = str(self._param("frame_id"))
         samples, trajectory, zmp, metrics, resolved = conversions.plan_messages(
