@@ -126,6 +126,8 @@ def test_two_step_walk_tracks_the_plan(two_phase, tmp_path):
     assert abs(metrics["speed_achieved_m_s"] - two_phase.request.speed_m_s) < 0.15 * two_phase.request.speed_m_s
     assert 0.0 < metrics["pd_ff_torque_ratio"] < 1.0  # the feed-forward carries the motion
     assert metrics["max_support_foot_slip_m"] < 0.01
+    # One slide figure per double support walked; the landing heel creeps (~5 mm measured), it does not skid.
+    assert len(metrics["landing_heel_slide_m"]) == 2 and max(metrics["landing_heel_slide_m"]) < 0.01
     # Simulated CoP stays within the planned support polygon (2 cm tolerance) while the robot is loaded.
     ref = run.reference
     lo, hi = (np.interp(run.t, ref.t, a) for a in (ref.support_min_x, ref.support_max_x))

@@ -25,7 +25,7 @@ def run_metrics(run: SimRun) -> dict[str, object]:
     pd = run.torque - run.feed_forward
     impact_sim, impact_plan = [], []
     tipping, slip = [], []
-    timing, load_ratio = [], []
+    timing, load_ratio, landing_slide = [], [], []
     for step in range(ref.num_steps):
         strike = ref.heel_strike_s(step)
         leg = LEGS.index(other_leg(ref.support_leg(step)))
@@ -38,6 +38,11 @@ def run_metrics(run: SimRun) -> dict[str, object]:
             planned = float(ref.foot_forces[2 * leg + 1, plan_early].mean())
             if planned > TOUCHDOWN_FORCE_N:
                 load_ratio.append(float(run.foot_force[early, leg, 1].mean()) / planned)
+        # Double support after this strike: the plan holds the landing heel where it struck.
+        dsp = (run.t >= strike) & (run.t < (step + 1) * ref.period_s)
+        if dsp.any() and run.t[-1] >= (step + 1) * ref.period_s:
+            heel_x = run.foot_points[dsp, leg, 0, 0]
+            landing_slide.append(float(heel_x.max() - heel_x.min()))
         window = np.abs(run.t - strike) <= IMPACT_WINDOW_S
         if window.any() and run.t[-1] >= strike + IMPACT_WINDOW_S:
             impact_sim.append(float(run.foot_force[window, leg, 1].max()))
@@ -67,6 +72,8 @@ def run_metrics(run: SimRun) -> dict[str, object]:
         "planned_peak_impact_force_n": max(impact_plan, default=float("nan")),
         "max_support_foot_pitch_rad": max(tipping, default=float("nan")),
         "max_support_foot_slip_m": max(slip, default=float("nan")),
+        "landing_heel_slide_m": landing_slide,  # per double support: the landing heel's x range
+        "max_landing_heel_slide_m": max(landing_slide, default=float("nan")),
         "speed_achieved_m_s": float((run.qpos[-1, 0] - run.qpos[0, 0]) / walked_time),
         "speed_planned_m_s": ref.speed_m_s,
         "min_hip_height_m": float(run.qpos[:, 1].min()), "planned_min_hip_height_m": float(ref.hip[1].min()),
@@ -86,6 +93,7 @@ METRIC_ROWS = (
     ("planned_peak_impact_force_n", "planned force, same window (N)", "{:.0f}"),
     ("max_support_foot_pitch_rad", "support-foot tipping in SSP (rad)", "{:.4f}"),
     ("max_support_foot_slip_m", "support-foot slip in SSP (m)", "{:.4f}"),
+    ("max_landing_heel_slide_m", "landing-heel slide in DSP (m)", "{:.4f}"),
     ("speed_achieved_m_s", "speed achieved (m/s)", "{:.4f}"),
     ("speed_planned_m_s", "speed planned (m/s)", "{:.4f}"),
     ("min_hip_height_m", "min hip height (m)", "{:.4f}"),

@@ -167,9 +167,11 @@ def _transition_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
            "Per heel strike before the stop: the landing foot's first contact (normal force > 2 N) minus the "
            "planned strike (the worst, and strikes without contact within 80 ms), the landing foot's mean load "
            "over the first 30 ms of double support against the plan's (the lowest), the peak heel-strike force "
-           "against the plan's, and the support foot's tipping in single support.", "",
+           "against the plan's, the support foot's tipping in single support, and how far the landing heel slides "
+           "over the double support that follows (the plan holds it still).", "",
            "| gait | speed (m/s) | step (m) | steps | worst touchdown error (ms) | missed | early DSP load / plan "
-           "| peak force / planned (N) | SSP tipping (rad) |", "|---|---|---|---|---|---|---|---|---|"]
+           "| peak force / planned (N) | SSP tipping (rad) | DSP heel slide (mm) |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         m = r.runs.get((1.0, kp))
         if r.error or m is None:
@@ -177,7 +179,8 @@ def _transition_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
         out.append(f"| {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | {m['steps_walked']} | "
                    f"{1e3 * m['max_touchdown_timing_error_s']:.0f} | {m['missed_touchdowns']} | "
                    f"{m['min_early_dsp_load_ratio']:.2f} | {m['peak_impact_force_n']:.0f} / "
-                   f"{m['planned_peak_impact_force_n']:.0f} | {m['max_support_foot_pitch_rad']:.3f} |")
+                   f"{m['planned_peak_impact_force_n']:.0f} | {m['max_support_foot_pitch_rad']:.3f} | "
+                   f"{1e3 * m['max_landing_heel_slide_m']:.1f} |")
     return out + [""]
 
 
@@ -195,7 +198,8 @@ HOW_IT_WORKS = """## How it works
   error; PD / FF = RMS of the feedback torque over RMS of the feed-forward; peak heel-strike force = the
   landing foot's largest normal force within 50 ms of each planned heel strike (the plan's value in the
   same windows beside it); support-foot tipping = largest |foot pitch| and slip = heel x range of the
-  SSP support foot during its SSP; speed achieved = hip x travelled / time.
+  SSP support foot during its SSP; landing-heel slide = heel x range of the landing foot over each double
+  support (the plan holds that heel still); speed achieved = hip x travelled / time.
 - Tests (`tests/test_simulate.py`): MuJoCo puts every joint and foot point where `BipedModel.points` has it
   for planned poses of both gaits, hinge signs, the base velocity that holds the support foot equals the
   plan's, `mj_inverse` of the planned motion minus the planned contact forces equals the planned efforts
