@@ -165,3 +165,21 @@ def test_simulate_command_prints_json(planner, monkeypatch, capsys):
     code = cli.main(["simulate", "--gait", "two_phase", "--steps", "2", "--kp", "800", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and out["steps_walked"] == 2 and out["gait"] == "two_phase"
+
+
+def test_return_map_finds_the_flip_at_kp_400_and_a_contraction_at_kp_1600(two_phase):
+    """The linearised step-to-step map of docs/robustness.md: at Kp 400 errors come back with the opposite sign
+    and larger (the alternating touchdown errors), at Kp 1600 they die out; half the perturbation agrees."""
+    from biped_planner.sim.returnmap import COORDINATES, format_return_map, plan_return_map
+
+    flip = plan_return_map(two_phase, SimConfig(kp_n_m_rad=400.0))
+    assert flip.jacobian.shape == (12, 12) and len(COORDINATES) == 6
+    assert abs(flip.eigenvalues[0].imag) < 1e-9 and flip.eigenvalues[0].real < -1.0
+    half = plan_return_map(two_phase, SimConfig(kp_n_m_rad=400.0), perturbation_scale=0.5)
+    assert abs(half.eigenvalues[0] - flip.eigenvalues[0]) < 0.1 * abs(flip.eigenvalues[0])
+    # The mode is the support leg swaying: its three joints err with one sign, the swing leg's barely.
+    support_rates, swing_rates = flip.dominant_mode[6:9], flip.dominant_mode[9:]
+    assert np.all(support_rates > 0) or np.all(support_rates < 0)
+    assert np.abs(swing_rates).max() < np.abs(support_rates).max()
+    assert plan_return_map(two_phase, SimConfig(kp_n_m_rad=1600.0)).spectral_radius < 1.0
+    assert "errors grow" in format_return_map(flip)

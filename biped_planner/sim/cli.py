@@ -59,10 +59,24 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             if not args.json:
                 print(f"planning {args.gait} ...", file=sys.stderr, flush=True)
             plan = Planner().plan(request)
-            reference = from_plan(plan, config.num_steps, config.rate_hz, config.first_support_leg)
+            steps = max(config.num_steps, args.return_map + 2) if args.return_map is not None else config.num_steps
+            reference = from_plan(plan, steps, config.rate_hz, config.first_support_leg)
     except (PlannerError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.return_map is not None:
+        from .returnmap import format_return_map, step_return_map
+
+        try:
+            result = step_return_map(reference, config, args.return_map)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(json.dumps({"step": result.step, "spectral_radius": result.spectral_radius,
+                          "eigenvalues": [[v.real, v.imag] for v in result.eigenvalues],
+                          "dominant_mode": result.dominant_mode.tolist()}) if args.json
+              else format_return_map(result))
+        return 0
     run = simulate_reference(reference, config)
     metrics = run_metrics(run)
     if args.figure:
@@ -97,6 +111,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--kp", type=float, default=DEFAULTS.kp_n_m_rad, help="proportional gain (N m/rad)")
     p.add_argument("--torso-mass-scale", type=float, default=1.0, help="simulated torso mass / Table 1")
     add_sim_options(p)
+    p.add_argument("--return-map", type=int, metavar="STEP", default=None,
+                   help="instead of walking, print the linearised step-to-step map's multipliers, from the middle "
+                        "of single support of step STEP to the next (docs/robustness.md)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--figure", metavar="PNG", help="write CoP/ZMP, hip height, torso pitch, stick diagram")
     p.add_argument("--bag", metavar="DIR", help="record the simulated run as a bag in DIR")

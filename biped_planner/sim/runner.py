@@ -157,20 +157,30 @@ class Plant:
         return np.array([q[2] + q[3:6].sum(), q[2] + q[6:9].sum()])
 
 
+def servo_command(ff: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray, config: SimConfig) -> np.ndarray:
+    """The actuators' ctrl: the feed-forward plus the references scaled by the gains (the bias adds -kp q - kd qd)."""
+    return ff + config.kp_n_m_rad * q_ref + config.kd * qd_ref
+
+
+def start_state(plant: Plant, ref: Reference) -> None:
+    """Put the plant at the reference's first sample, the support foot at rest."""
+    d = plant.data
+    plant.set_state(ref.hip[:, 0], float(ref.torso_pitch[0]), ref.positions[:, 0], None, ref.velocities[:, 0])
+    d.qvel[:3] = plant.base_velocity_holding(ref.support_leg(0))
+    mujoco.mj_forward(plant.model, d)
+
+
 def simulate_reference(ref: Reference, config: SimConfig, robot: RobotParams | None = None) -> SimRun:
     """Track `ref` with PD + feed-forward from its first sample until the end or a fall."""
     plant = Plant(config, robot)
     m, d = plant.model, plant.data
-    plant.set_state(ref.hip[:, 0], float(ref.torso_pitch[0]), ref.positions[:, 0], None, ref.velocities[:, 0])
-    d.qvel[:3] = plant.base_velocity_holding(ref.support_leg(0))
-    mujoco.mj_forward(m, d)
+    start_state(plant, ref)
     n = int(round(ref.t[-1] / config.timestep_s))
     times = np.arange(n + 1) * config.timestep_s
     q_ref, qd_ref, ff = (a.T for a in ref.interpolate(times))
     hip_ref = np.array([np.interp(times, ref.t, ref.hip[i]) for i in range(2)]).T
     pitch_ref = np.interp(times, ref.t, ref.torso_pitch)
     hip_floor = config.fall_hip_fraction * float(ref.hip[1].min())
-    kp, kd = config.kp_n_m_rad, config.kd
     rec = {k: [] for k in ("qpos", "qvel", "torque", "force", "cop", "feet", "pitch")}
     snaps, snap_t = [], []
     snap_every = max(1, int(round((ref.t[1] - ref.t[0]) / config.timestep_s)))
@@ -179,7 +189,7 @@ def simulate_reference(ref: Reference, config: SimConfig, robot: RobotParams | N
         rec["qpos"].append(d.qpos.copy())
         rec["qvel"].append(d.qvel.copy())
         rec["pitch"].append(plant.foot_pitch())
-        d.ctrl[:] = ff[k] + kp * q_ref[k] + kd * qd_ref[k]
+        d.ctrl[:] = servo_command(ff[k], q_ref[k], qd_ref[k], config)
         # mj_step evaluates everything at state k, then integrates: forces and positions below are state k's.
         mujoco.mj_step(m, d)
         force, cop, body_contact = plant.contact_forces()
