@@ -183,3 +183,20 @@ def test_return_map_finds_the_flip_at_kp_400_and_a_contraction_at_kp_1600(two_ph
     assert np.abs(swing_rates).max() < np.abs(support_rates).max()
     assert plan_return_map(two_phase, SimConfig(kp_n_m_rad=1600.0)).spectral_radius < 1.0
     assert "errors grow" in format_return_map(flip)
+
+
+def test_study_writes_walking_transition_and_multiplier_tables(tmp_path):
+    """simulate-study on one plan and one gain: the steps table, the transitions, the multipliers, the JSON."""
+    from biped_planner.sim.study import StudySpec, run_study
+
+    spec = StudySpec(gains=(1600.0,), num_steps=2, requests=((0.5119, 0.4095),), mass_scales=(1.0,),
+                     gaits=("two_phase",))
+    (row,) = run_study(spec, SimConfig(), tmp_path)
+    assert row.error is None and row.runs[(1.0, 1600.0)]["steps_walked"] == 2
+    assert abs(row.multipliers[1600.0]) < 1.0  # Kp 1600 contracts (docs/robustness.md)
+    text = (tmp_path / "simulation.md").read_text()
+    assert "## Contact transitions" in text and "## Step-to-step multipliers" in text
+    line = next(s for s in text.splitlines() if s.startswith("| two_phase | 0.5119 | 0.4095 | **"))
+    assert f"{row.multipliers[1600.0].real:+.2f}" in line
+    saved = json.loads((tmp_path / "figures" / "simulation" / "simulation.json").read_text())
+    assert saved[0]["multipliers"]["1600"][0] == row.multipliers[1600.0].real

@@ -15,6 +15,7 @@ from ..gaits import GAIT_TYPES
 from .figures import plot_run
 from .metrics import run_metrics
 from .reference import from_plan
+from .returnmap import step_return_map
 from .runner import SimConfig, simulate_reference
 
 # The paper case and four requests spread over planner.yaml's reachable range (speed m/s, step m).
@@ -53,6 +54,7 @@ class StudyRow:
     error: str | None = None
     plan_summary: dict = field(default_factory=dict)
     runs: dict[tuple[float, float], dict] = field(default_factory=dict)  # (mass scale, kp) -> metrics
+    multipliers: dict[float, complex] = field(default_factory=dict)  # kp -> largest step-to-step multiplier
     figure: str | None = None
 
     def walks_everywhere(self, num_steps: int) -> bool:
@@ -97,10 +99,16 @@ def run_study(spec: StudySpec, base: SimConfig, out: Path) -> list[StudyRow]:
                                      f"{profile or 'default'} {gait}, {speed:g} m/s, {step:g} m, kp {kp:g}: "
                                      f"{run.steps_walked} steps ({run.stop_reason})")
                             row.figure = str(FIGURE_DIR / name)
+                if spec.num_steps >= 2:  # the linearised step-to-step map at each gain, nominal model
+                    for kp in spec.gains:
+                        config = dataclasses.replace(base, kp_n_m_rad=kp, num_steps=spec.num_steps)
+                        row.multipliers[kp] = complex(
+                            step_return_map(reference, config, min(2, spec.num_steps - 2)).eigenvalues[0])
     (out / "simulation.md").write_text(markdown(rows, spec, base, time.perf_counter() - t0))
     (out / FIGURE_DIR / "simulation.json").write_text(json.dumps(
-        [{**{k: v for k, v in dataclasses.asdict(r).items() if k != "runs"},
-          "runs": [{"torso_mass_scale": m, "kp": kp, **met} for (m, kp), met in r.runs.items()]} for r in rows],
+        [{**{k: v for k, v in dataclasses.asdict(r).items() if k not in ("runs", "multipliers")},
+          "runs": [{"torso_mass_scale": m, "kp": kp, **met} for (m, kp), met in r.runs.items()],
+          "multipliers": {f"{kp:g}": [v.real, v.imag] for kp, v in r.multipliers.items()}} for r in rows],
         indent=1, default=str))
     return rows
 
@@ -149,6 +157,7 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
     walking = sum(r.walks_everywhere(spec.num_steps) for r in rows)
     lines += ["", f"Plans that walk every run: {walking} of {len(rows)}.", ""]
     lines += _transition_table(rows, spec)
+    lines += _multiplier_table(rows, spec)
     lines += ["## Figures", "",
               "Per plan, the run at the gain shown: simulated centre of pressure against the planned ZMP and "
               "support polygon, hip height, torso pitch (plan black), stick diagram of the simulation "
@@ -181,6 +190,26 @@ def _transition_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
                    f"{m['min_early_dsp_load_ratio']:.2f} | {m['peak_impact_force_n']:.0f} / "
                    f"{m['planned_peak_impact_force_n']:.0f} | {m['max_support_foot_pitch_rad']:.3f} | "
                    f"{1e3 * m['max_landing_heel_slide_m']:.1f} |")
+    return out + [""]
+
+
+def _multiplier_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
+    """The largest multiplier of each plan's linearised step-to-step map per gain (`simulate --return-map`)."""
+    out = ["## Step-to-step multipliers (nominal model)", "",
+           "The largest eigenvalue of the linearised map from the middle of one single support to the next "
+           "(`biped-planner simulate --return-map 2`; docs/robustness.md): bold when inside the unit circle "
+           "(errors die out from step to step), negative real = errors alternate in sign.", "",
+           "| gait | speed (m/s) | step (m) | " + " | ".join(f"kp {kp:g}" for kp in spec.gains) + " |",
+           "|---|---|---|" + "---|" * len(spec.gains)]
+    for r in rows:
+        if r.error or not r.multipliers:
+            continue
+        cells = []
+        for kp in spec.gains:
+            v = r.multipliers[kp]
+            text = f"{v.real:+.2f}" + (f" {v.imag:+.2f}j" if abs(v.imag) > 1e-9 else "")
+            cells.append(f"**{text}**" if abs(v) < 1.0 else text)
+        out.append(f"| {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | " + " | ".join(cells) + " |")
     return out + [""]
 
 
