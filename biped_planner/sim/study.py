@@ -66,6 +66,11 @@ def figure_gain(spec: StudySpec) -> float:
     return spec.gains[max(0, len(spec.gains) // 2 - 1)]
 
 
+def map_step(spec: StudySpec) -> int:
+    """The step the return map starts from: 2 (past the start-up transient), or the last one that has a next."""
+    return min(2, spec.num_steps - 2)
+
+
 def run_study(spec: StudySpec, base: SimConfig, out: Path) -> list[StudyRow]:
     """Plan, simulate, write out/simulation.md, out/figures/simulation/*.png and simulation.json."""
     from ..planner import Planner
@@ -102,8 +107,7 @@ def run_study(spec: StudySpec, base: SimConfig, out: Path) -> list[StudyRow]:
                 if spec.num_steps >= 2:  # the linearised step-to-step map at each gain, nominal model
                     for kp in spec.gains:
                         config = dataclasses.replace(base, kp_n_m_rad=kp, num_steps=spec.num_steps)
-                        row.multipliers[kp] = complex(
-                            step_return_map(reference, config, min(2, spec.num_steps - 2)).eigenvalues[0])
+                        row.multipliers[kp] = complex(step_return_map(reference, config, map_step(spec)).eigenvalues[0])
     (out / "simulation.md").write_text(markdown(rows, spec, base, time.perf_counter() - t0))
     (out / FIGURE_DIR / "simulation.json").write_text(json.dumps(
         [{**{k: v for k, v in dataclasses.asdict(r).items() if k not in ("runs", "multipliers")},
@@ -198,7 +202,8 @@ def _multiplier_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
     out = ["## Step-to-step multipliers (nominal model)", "",
            "The largest eigenvalue of the linearised map from the middle of one single support to the next "
            "(`biped-planner simulate --return-map 2`; docs/robustness.md): bold when inside the unit circle "
-           "(errors die out from step to step), negative real = errors alternate in sign.", "",
+           "(errors die out from step to step), negative real = errors alternate in sign; f: the nominal run "
+           "fell before the map's second step ended, so the map is taken around a fall, not a walk.", "",
            "| gait | speed (m/s) | step (m) | " + " | ".join(f"kp {kp:g}" for kp in spec.gains) + " |",
            "|---|---|---|" + "---|" * len(spec.gains)]
     for r in rows:
@@ -208,7 +213,8 @@ def _multiplier_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
         for kp in spec.gains:
             v = r.multipliers[kp]
             text = f"{v.real:+.2f}" + (f" {v.imag:+.2f}j" if abs(v.imag) > 1e-9 else "")
-            cells.append(f"**{text}**" if abs(v) < 1.0 else text)
+            fell = r.runs[(1.0, kp)]["steps_walked"] < map_step(spec) + 2 if (1.0, kp) in r.runs else False
+            cells.append((f"**{text}**" if abs(v) < 1.0 else text) + (" f" if fell else ""))
         out.append(f"| {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | " + " | ".join(cells) + " |")
     return out + [""]
 
