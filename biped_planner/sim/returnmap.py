@@ -19,7 +19,7 @@ import numpy as np
 from ..solution import GaitPlan
 from .mjcf import LEGS
 from .reference import Reference, from_plan
-from .runner import Plant, SimConfig, servo_command, start_state
+from .runner import Plant, SimConfig, servo_command, servo_samples, start_state
 
 COORDINATES = tuple(f"{side}_{j}" for side in ("support", "swing") for j in ("hip", "knee", "ankle"))
 PERTURBATION_RAD = 2e-3  # joint positions; the measured eigenvalues hold for 0.5x and 2x at Kp 200, 400, 1600
@@ -49,12 +49,10 @@ def _support_first(joints: np.ndarray, support_leg: str) -> np.ndarray:
 class _Walker:
     """A plant replaying a reference from a saved state, with the samples the servo needs."""
 
-    def __init__(self, ref: Reference, config: SimConfig) -> None:
+    def __init__(self, ref: Reference, config: SimConfig, until_s: float) -> None:
         self.ref, self.config = ref, config
         self.plant = Plant(config)
-        n = int(round(ref.t[-1] / config.timestep_s))
-        times = np.arange(n + 1) * config.timestep_s
-        self.q_ref, self.qd_ref, self.ff = (a.T for a in ref.interpolate(times))
+        _, self.q_ref, self.qd_ref, self.ff = servo_samples(ref, config, until_s)
         self.spec = mujoco.mjtState.mjSTATE_INTEGRATION
 
     def advance(self, k_from: int, k_to: int) -> None:
@@ -116,11 +114,12 @@ def step_return_map(ref: Reference, config: SimConfig, step: int = 2, perturbati
     perturbations are PERTURBATION_RAD and PERTURBATION_RAD_S times perturbation_scale."""
     if not 0 <= step <= ref.num_steps - 2:
         raise ValueError(f"the map needs steps {step} and {step + 1} in the reference, which has {ref.num_steps}")
-    walker = _Walker(ref, config)
-    start_state(walker.plant, ref)
     mid = 0.5 * ref.ssp_duration_s
+    t1 = (step + 1) * ref.period_s + mid
+    walker = _Walker(ref, config, t1)  # the servo's samples up to the map's end only
+    start_state(walker.plant, ref)
     k0 = int(round((step * ref.period_s + mid) / config.timestep_s))
-    k1 = int(round(((step + 1) * ref.period_s + mid) / config.timestep_s))
+    k1 = int(round(t1 / config.timestep_s))
     walker.advance(0, k0)
     saved = walker.save()
     leg, next_leg = ref.support_leg(step), ref.support_leg(step + 1)

@@ -162,6 +162,16 @@ def servo_command(ff: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray, config:
     return ff + config.kp_n_m_rad * q_ref + config.kd * qd_ref
 
 
+def servo_samples(ref: Reference, config: SimConfig, until_s: float | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Physics-step times from 0 to until_s (default: the reference's end) and q_ref, qd_ref, effort there,
+    each (n, 6)."""
+    n = int(round((ref.t[-1] if until_s is None else until_s) / config.timestep_s))
+    times = np.arange(n + 1) * config.timestep_s
+    q_ref, qd_ref, ff = (a.T for a in ref.interpolate(times))
+    return times, q_ref, qd_ref, ff
+
+
 def start_state(plant: Plant, ref: Reference) -> None:
     """Put the plant at the reference's first sample, the support foot at rest."""
     d = plant.data
@@ -175,9 +185,8 @@ def simulate_reference(ref: Reference, config: SimConfig, robot: RobotParams | N
     plant = Plant(config, robot)
     m, d = plant.model, plant.data
     start_state(plant, ref)
-    n = int(round(ref.t[-1] / config.timestep_s))
-    times = np.arange(n + 1) * config.timestep_s
-    q_ref, qd_ref, ff = (a.T for a in ref.interpolate(times))
+    times, q_ref, qd_ref, ff = servo_samples(ref, config)
+    n = times.size - 1
     hip_ref = np.array([np.interp(times, ref.t, ref.hip[i]) for i in range(2)]).T
     pitch_ref = np.interp(times, ref.t, ref.torso_pitch)
     hip_floor = config.fall_hip_fraction * float(ref.hip[1].min())

@@ -213,7 +213,8 @@ def _multiplier_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
         for kp in spec.gains:
             v = r.multipliers[kp]
             text = f"{v.real:+.2f}" + (f" {v.imag:+.2f}j" if abs(v.imag) > 1e-9 else "")
-            fell = r.runs[(1.0, kp)]["steps_walked"] < map_step(spec) + 2 if (1.0, kp) in r.runs else False
+            nominal = r.runs.get((1.0, kp))
+            fell = nominal is not None and nominal["steps_walked"] < map_step(spec) + 2
             cells.append((f"**{text}**" if abs(v) < 1.0 else text) + (" f" if fell else ""))
         out.append(f"| {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | " + " | ".join(cells) + " |")
     return out + [""]
