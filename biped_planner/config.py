@@ -111,6 +111,12 @@ class SolverOptions:
     acceptable_tol: float = 1e-6
     max_wall_time_s: float = 120.0
     linear_solver: str = "mumps"
+    # MUMPS fill-reducing ordering per gait (IPOPT's mumps_pivot_order: 0 AMD, ..., 7 MUMPS's own choice).
+    mumps_pivot_order: tuple[tuple[str, int], ...] = ()
+
+    def pivot_order(self, gait_type: str) -> int:
+        """The MUMPS ordering for a gait (7, MUMPS's automatic choice, when planner.yaml names none)."""
+        return dict(self.mumps_pivot_order).get(gait_type, 7)
 
 
 @dataclass(frozen=True)
@@ -268,6 +274,16 @@ def _mesh_refinement(d: dict[str, Any]) -> MeshRefinement:
     return MeshRefinement(**d)
 
 
+def _solver_options(d: dict) -> SolverOptions:
+    """planner.yaml's solver section; mumps_pivot_order maps gait -> an ordering in 0..7."""
+    d = dict(d)
+    orders = d.pop("mumps_pivot_order", None) or {}
+    for gait, order in orders.items():
+        if not isinstance(order, int) or not 0 <= order <= 7:
+            raise ConfigError(f"solver.mumps_pivot_order.{gait} must be an integer in 0..7, got {order!r}")
+    return SolverOptions(**d, mumps_pivot_order=tuple(sorted(orders.items())))
+
+
 def load_planner(path: str | Path | None = None) -> PlannerParams:
     """Load and validate planner.yaml (defaults to the packaged one)."""
     path = Path(path) if path else default_config_dir() / "planner.yaml"
@@ -302,7 +318,7 @@ def load_planner(path: str | Path | None = None) -> PlannerParams:
             paper_speed_m_s=float(d["paper_case"]["speed_m_s"]),
             reachable_region={g: tuple(tuple(float(v) for v in row) for row in rows)
                               for g, rows in (r.get("region") or {}).items()},
-            solver=SolverOptions(**s),
+            solver=_solver_options(s),
             mesh=_mesh_refinement(d.get("mesh_refinement", {})),
             verification=VerificationThresholds(**d.get("verification", {})),
         )

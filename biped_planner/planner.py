@@ -251,6 +251,8 @@ class Planner:
             "ipopt.acceptable_tol": s.acceptable_tol, "ipopt.max_wall_time": s.max_wall_time_s,
             "ipopt.linear_solver": s.linear_solver, "iteration_callback": hook,
         }
+        if s.linear_solver == "mumps":
+            opts["ipopt.mumps_pivot_order"] = s.pivot_order(gait_type)
         opts.update(self._ipopt_options)
         constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
         return _GaitSolver(tr, GuessBuilder(tr), constraint_fn, time.perf_counter() - t0, opts, hook)

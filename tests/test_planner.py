@@ -97,3 +97,21 @@ def test_step_geometry_clearance_and_timing(paper_plans, gait, params):
 def test_three_phase_has_positive_transition_margin_two_phase_does_not(paper_plans):
     assert paper_plans["two_phase"].metrics["transition_margin_m"] <= 0.0
     assert paper_plans["three_phase"].metrics["transition_margin_m"] > 0.01
+
+
+def test_mumps_ordering_comes_from_planner_yaml_per_gait(planner, params, tmp_path):
+    """planner.yaml's solver.mumps_pivot_order reaches IPOPT per gait; a value outside 0..7 is refused."""
+    import yaml
+
+    from biped_planner.config import default_config_dir, load_planner
+    from biped_planner.errors import ConfigError
+
+    assert params.solver.pivot_order("three_phase") == 0 and params.solver.pivot_order("two_phase") == 7
+    for gait in ("two_phase", "three_phase"):
+        assert planner.solver_for(gait).options["ipopt.mumps_pivot_order"] == params.solver.pivot_order(gait)
+    d = yaml.safe_load((default_config_dir() / "planner.yaml").read_text())
+    d["solver"]["mumps_pivot_order"]["three_phase"] = 9
+    bad = tmp_path / "planner.yaml"
+    bad.write_text(yaml.safe_dump(d))
+    with pytest.raises(ConfigError, match="mumps_pivot_order.three_phase"):
+        load_planner(bad)

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..config import load_robot
+from ..joint_pd import statics_for
 from .mjcf import LEGS
-from .reference import other_leg
+from .reference import Reference, other_leg
 from .runner import STOP_REASONS, SimRun
 
 IMPACT_WINDOW_S = 0.05  # heel strike +- this: where the landing foot's peak normal force is taken
@@ -16,6 +18,24 @@ EARLY_DSP_S = 0.03  # the landing foot's load over this long after the planned s
 
 def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(a)))) if a.size else float("nan")
+
+
+def ssp_joint_angles(ref: Reference) -> np.ndarray:
+    """(6, n) joint angles of the first step's single support, in the model's order (support ankle, knee,
+    hip, swing hip, knee, ankle); the steps repeat, so one is enough."""
+    rows = [2, 1, 0, 3, 4, 5] if ref.support_leg(0) == LEGS[0] else [5, 4, 3, 0, 1, 2]
+    return ref.positions[rows][:, ref.t < ref.heel_strike_s(0)]
+
+
+def joint_pd_statics(ref: Reference, kp: float, kd: float, torso_mass_scale: float = 1.0) -> dict[str, float]:
+    """The plan's single support under a uniform joint PD (biped_planner.joint_pd), planned robot: the largest
+    stiffness floor (N m/rad), the largest frozen-posture sway rate at these gains (1/s), and the largest
+    static joint error (rad) a torso torso_mass_scale times heavier leaves at this kp."""
+    statics = statics_for(load_robot())
+    joints = ssp_joint_angles(ref)
+    return {"ssp_stiffness_floor_n_m_rad": float(statics.stiffness_floors(joints).max()),
+            "ssp_sway_rate_1_s": float(statics.sway_rates(joints, kp, kd).max()),
+            "ssp_torso_mass_static_error_rad": float(statics.torso_mass_errors(joints, kp, torso_mass_scale).max())}
 
 
 def run_metrics(run: SimRun) -> dict[str, object]:
@@ -77,6 +97,7 @@ def run_metrics(run: SimRun) -> dict[str, object]:
         "speed_achieved_m_s": float((run.qpos[-1, 0] - run.qpos[0, 0]) / walked_time),
         "speed_planned_m_s": ref.speed_m_s,
         "min_hip_height_m": float(run.qpos[:, 1].min()), "planned_min_hip_height_m": float(ref.hip[1].min()),
+        **joint_pd_statics(ref, cfg.kp_n_m_rad, cfg.kd, cfg.torso_mass_scale),
     }
 
 
@@ -97,6 +118,9 @@ METRIC_ROWS = (
     ("speed_achieved_m_s", "speed achieved (m/s)", "{:.4f}"),
     ("speed_planned_m_s", "speed planned (m/s)", "{:.4f}"),
     ("min_hip_height_m", "min hip height (m)", "{:.4f}"),
+    ("ssp_stiffness_floor_n_m_rad", "SSP joint-PD stiffness floor (N m/rad)", "{:.0f}"),
+    ("ssp_sway_rate_1_s", "SSP sway rate at these gains (1/s, > 0 grows)", "{:+.2f}"),
+    ("ssp_torso_mass_static_error_rad", "SSP static joint error from the torso mass error (rad)", "{:.4f}"),
 )
 
 

@@ -90,8 +90,9 @@ def run_study(spec: StudySpec, base: SimConfig, out: Path) -> list[StudyRow]:
                 except PlannerError as exc:
                     row.error = f"{exc.code}: {exc}"
                     continue
-                row.plan_summary = {k: plan.metrics.get(k) for k in ("min_margin_m", "transition_margin_m")}
                 reference = from_plan(plan, spec.num_steps, base.rate_hz, base.first_support_leg)
+                row.plan_summary = {**{k: plan.metrics.get(k) for k in ("min_margin_m", "transition_margin_m")},
+                                    "ssp_duration_s": reference.ssp_duration_s}
                 for mass in spec.mass_scales:
                     for kp in spec.gains:
                         config = dataclasses.replace(base, kp_n_m_rad=kp, num_steps=spec.num_steps,
@@ -162,6 +163,7 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
     lines += ["", f"Plans that walk every run: {walking} of {len(rows)}.", ""]
     lines += _transition_table(rows, spec)
     lines += _multiplier_table(rows, spec)
+    lines += _statics_table(rows, spec)
     lines += ["## Figures", "",
               "Per plan, the run at the gain shown: simulated centre of pressure against the planned ZMP and "
               "support polygon, hip height, torso pitch (plan black), stick diagram of the simulation "
@@ -217,6 +219,36 @@ def _multiplier_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
             fell = nominal is not None and nominal["steps_walked"] < map_step(spec) + 2
             cells.append((f"**{text}**" if abs(v) < 1.0 else text) + (" f" if fell else ""))
         out.append(f"| {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | " + " | ".join(cells) + " |")
+    return out + [""]
+
+
+def _statics_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
+    """Each plan's single support under the uniform joint PD (biped_planner.joint_pd): floor, sway rates and
+    the static error of the model error simulated."""
+    off = [m for m in spec.mass_scales if m != 1.0][:1]
+    out = ["## Single support under joint PD", "",
+           "With the support foot flat, a joint PD with one stiffness kp on every joint holds a posture against "
+           "gravity only when kp exceeds the posture's stiffness floor, -lambda_min of the gravity Hessian in "
+           "joint coordinates (`biped_planner/joint_pd.py`, docs/robustness.md). Floor: the largest over the "
+           "plan's single support. Rate: the largest real part of the frozen-posture closed loop at that kp and "
+           "its kd (1/s); positive: an error grows over the single support by exp(rate x SSP) before the double "
+           "support can correct it."
+           + (f" Static error: the largest joint error (mrad) a torso mass x{off[0]:g} leaves at each kp "
+              "(below the floor that equilibrium is unstable)." if off else ""), "",
+           "| gait | speed (m/s) | step (m) | SSP (s) | floor (N m/rad) | "
+           + " | ".join(f"rate kp {kp:g}" for kp in spec.gains)
+           + (" | static error (mrad) kp " + " / ".join(f"{kp:g}" for kp in spec.gains) if off else "") + " |",
+           "|---|---|---|---|---|" + "---|" * (len(spec.gains) + bool(off))]
+    for r in rows:
+        runs = [r.runs.get((1.0, kp)) for kp in spec.gains]
+        if r.error or None in runs:
+            continue
+        cells = [r.gait, f"{r.speed_m_s:g}", f"{r.step_length_m:g}", f"{r.plan_summary['ssp_duration_s']:.3f}",
+                 f"{runs[0]['ssp_stiffness_floor_n_m_rad']:.0f}"] + [f"{m['ssp_sway_rate_1_s']:+.2f}" for m in runs]
+        if off:
+            cells.append(" / ".join(f"{1e3 * r.runs[(off[0], kp)]['ssp_torso_mass_static_error_rad']:.1f}"
+                                    for kp in spec.gains))
+        out.append("| " + " | ".join(cells) + " |")
     return out + [""]
 
 

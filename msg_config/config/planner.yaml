@@ -96,3 +96,9 @@ solver:
   acceptable_tol: 1.0e-6
   max_wall_time_s: 120.0
   linear_solver: mumps
+  # MUMPS ordering per gait: 0 = AMD, 7 = MUMPS's own choice. Measured on 10 random library starts each
+  # (same seed, same iterations and optima to 1e-12): three-phase IPOPT time 0.72x with AMD (median 1.67 s
+  # against 2.31 s), two-phase unchanged (1.76 s both), and two-phase cold solves 1.08x slower.
+  mumps_pivot_order:
+    two_phase: 7
+    three_phase: 0
