@@ -151,6 +151,22 @@ class VerificationThresholds:
 
 
 @dataclass(frozen=True)
+class ProfileParams:
+    """Constraints a profile adds to the paper's (planner.yaml, profiles.<name>); all off = the paper's NLP."""
+
+    # Landing cone: over the SSP from this fraction of its duration on, the swing heel's horizontal speed is
+    # at most rate x its height (1/s; 0 = off), i.e. the heel is at least |x speed| / rate high: it comes
+    # down steeply instead of skimming the ground (checked by the gate like the clearance, in metres).
+    landing_cone_rate_1_s: float = 0.0
+    landing_cone_from_ssp_fraction: float = 0.5
+
+
+PAPER_PROFILE = "paper"
+# Profile names a request may use, when planner.yaml defines them (docs/robustness.md for "robust").
+PROFILES = (PAPER_PROFILE, "robust")
+
+
+@dataclass(frozen=True)
 class PlannerParams:
     """Table 2 of the paper plus the project's documented readings (paper-notes.md)."""
 
@@ -178,7 +194,9 @@ class PlannerParams:
     paper_step_length_m: float
     paper_speed_m_s: float
     solver: SolverOptions = field(default_factory=SolverOptions)
-    default_profile: str = "paper"
+    default_profile: str = PAPER_PROFILE
+    # Constraint profiles by name (planner.yaml, profiles); "paper" adds nothing to the paper's constraints.
+    profiles: tuple[tuple[str, ProfileParams], ...] = ((PAPER_PROFILE, ProfileParams()),)
     # Measured reachable region per gait: rows [step length (m), slowest, fastest speed (m/s)] (feasibility map).
     reachable_region: dict[str, tuple[tuple[float, float, float], ...]] = field(default_factory=dict)
     mesh: MeshRefinement = field(default_factory=MeshRefinement)
@@ -187,6 +205,14 @@ class PlannerParams:
     def interval_counts(self) -> tuple[int, ...]:
         """The ladder of interval counts a phase may take (count_factors x intervals_per_phase)."""
         return tuple(sorted({max(2, int(round(f * self.intervals_per_phase))) for f in self.mesh.count_factors}))
+
+    def profile(self, name: str | None = None) -> ProfileParams:
+        """The constraints of a profile (default: default_profile). Raises KeyError for an unknown name."""
+        return dict(self.profiles)[name or self.default_profile]
+
+    @property
+    def profile_names(self) -> tuple[str, ...]:
+        return tuple(name for name, _ in self.profiles)
 
     def with_overrides(self, **changes: Any) -> PlannerParams:
         """A copy with some fields replaced (validated again)."""
@@ -262,6 +288,15 @@ def _validate_planner(p: PlannerParams) -> None:
         raise ConfigError("verification.dense_samples_per_interval must be at least 2")
     for name, value in vars(p.verification).items():
         _positive(f"verification.{name}", value)
+    if p.profile(PAPER_PROFILE) != ProfileParams() or p.default_profile not in p.profile_names:
+        raise ConfigError(f"profiles: {PAPER_PROFILE!r} must add nothing, and default {p.default_profile!r} must be "
+                          f"one of {p.profile_names}")
+    for name, prof in p.profiles:
+        if name not in PROFILES:
+            raise ConfigError(f"profiles.{name}: unknown profile; expected one of {PROFILES}")
+        if prof.landing_cone_rate_1_s < 0 or not 0.0 <= prof.landing_cone_from_ssp_fraction < 1.0:
+            raise ConfigError(f"profiles.{name}: landing_cone_rate_1_s >= 0 and landing_cone_from_ssp_fraction "
+                              "in [0, 1) required")
     for name in ("k_zmp", "tanh_alpha_m", "friction_coefficient", "angular_rate_bound_rad_s",
                  "angular_acceleration_bound_rad_s2", "contact_force_bound_body_weights"):
         _positive(name, getattr(p, name))
@@ -272,6 +307,14 @@ def _mesh_refinement(d: dict[str, Any]) -> MeshRefinement:
     if "count_factors" in d:
         d["count_factors"] = tuple(float(f) for f in d["count_factors"])
     return MeshRefinement(**d)
+
+
+def _profiles(d: dict | None) -> tuple[str, tuple[tuple[str, ProfileParams], ...]]:
+    """planner.yaml's profiles section -> (default profile, profiles by name, paper first)."""
+    d = dict(d or {})
+    default = str(d.pop("default", PAPER_PROFILE))
+    named = {PAPER_PROFILE: ProfileParams(), **{str(k): ProfileParams(**(v or {})) for k, v in d.items()}}
+    return default, tuple(sorted(named.items(), key=lambda kv: kv[0] != PAPER_PROFILE))
 
 
 def _solver_options(d: dict) -> SolverOptions:
@@ -290,6 +333,7 @@ def load_planner(path: str | Path | None = None) -> PlannerParams:
     try:
         d = yaml.safe_load(path.read_text())
         b, r, s = d["bounds"], d["reachable"], d.get("solver", {})
+        default_profile, profiles = _profiles(d.get("profiles"))
         params = PlannerParams(
             intervals_per_phase=int(d["transcription"]["intervals_per_phase"]),
             dsp_fraction=float(d["timing"]["dsp_fraction"]),
@@ -319,6 +363,7 @@ def load_planner(path: str | Path | None = None) -> PlannerParams:
             reachable_region={g: tuple(tuple(float(v) for v in row) for row in rows)
                               for g, rows in (r.get("region") or {}).items()},
             solver=_solver_options(s),
+            default_profile=default_profile, profiles=profiles,
             mesh=_mesh_refinement(d.get("mesh_refinement", {})),
             verification=VerificationThresholds(**d.get("verification", {})),
         )

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import PlannerParams, RobotParams, load_planner, load_robot
+from .config import PAPER_PROFILE, PlannerParams, ProfileParams, RobotParams, load_planner, load_robot
 from .errors import PlannerError, SolverFailedError, SolverTimeoutError, VerificationError
 from .gaits import GAIT_TYPES
 from .pool import PlannerSpec, ProgressFn, imap_unordered
@@ -45,7 +45,7 @@ DEFAULT_SPACING = 0.04  # relative grid spacing: every request within ~2 % of an
 # which requests are accepted): a library survives their edits. Everything else is in the config hash.
 UNHASHED_PARAMS = ("reachable_step_length_m", "reachable_speed_m_s", "reachable_step_period_s",
                    "reachable_clearance_height_m", "reachable_region", "paper_step_length_m", "paper_speed_m_s",
-                   "intervals_per_phase", "mesh", "solver")
+                   "intervals_per_phase", "mesh", "solver", "default_profile", "profiles")
 SAME_VALUE_REL = 1e-9  # a request is "on" a grid point when speed and step length agree to this
 PREFER_COMMON_MESH_WITHIN = 1.0  # grid steps: a start from the common mesh rather than build another NLP
 RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
@@ -66,9 +66,15 @@ class LibraryError(Exception):
     """A library folder that cannot be used: missing, another format version, other parameters."""
 
 
-def config_hash(robot: RobotParams, params: PlannerParams) -> str:
-    """SHA-256 (first 16 hex digits) of every robot.yaml / planner.yaml value that shapes a solution."""
+def config_hash(robot: RobotParams, params: PlannerParams, profiles: tuple[str, ...] = (PAPER_PROFILE,)) -> str:
+    """SHA-256 (first 16 hex digits) of every robot.yaml / planner.yaml value that shapes a solution of these
+    profiles. A profile's constraints count only when it adds some (the paper profile adds none), so adding a
+    profile to planner.yaml leaves the libraries of the others valid."""
     planner_values = {k: v for k, v in asdict(params).items() if k not in UNHASHED_PARAMS}
+    added = {name: asdict(params.profile(name)) for name in sorted(profiles)
+             if name in params.profile_names and params.profile(name) != ProfileParams()}
+    if added:
+        planner_values["profile_constraints"] = added
     text = json.dumps({"robot": asdict(robot), "planner": planner_values}, sort_keys=True, default=list)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -336,7 +342,7 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
     spec = spec or PlannerSpec()
     robot, params = spec.robot or load_robot(), spec.params or load_planner()
     spec = replace(spec, robot=robot, params=params)
-    digest = config_hash(robot, params)
+    digest = config_hash(robot, params, grid.profiles)
     path = Path(path)
     points_dir = path / POINTS_DIR
     points_dir.mkdir(parents=True, exist_ok=True)
@@ -466,7 +472,8 @@ class GaitLibrary:
         if manifest.get("format_version") != FORMAT_VERSION:
             raise LibraryError(f"{path}: library format {manifest.get('format_version')}, this code reads "
                                f"{FORMAT_VERSION}: rebuild it (biped-planner library build)")
-        digest = config_hash(robot or load_robot(), params or load_planner())
+        digest = config_hash(robot or load_robot(), params or load_planner(),
+                             tuple(LibraryGrid.from_json(manifest["grid"]).profiles))
         if manifest.get("config_hash") != digest:
             raise LibraryError(f"{path}: built for config {manifest.get('config_hash')}, robot.yaml + planner.yaml "
                                f"now hash to {digest}: rebuild it (biped-planner library build --out {path})")

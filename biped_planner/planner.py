@@ -185,10 +185,11 @@ class Planner:
         self.params = params or load_planner()
         self.model = BipedModel(self.robot)
         self._ipopt_options = ipopt_options or {}
-        self._solvers: OrderedDict[tuple[str, tuple[int, ...]], _GaitSolver] = OrderedDict()  # least recent first
-        self._checkers: OrderedDict[tuple[str, tuple[int, ...]], _GaitSolver] = OrderedDict()  # restores only
+        # NLPs by (gait, interval counts, profile), least recently used first.
+        self._solvers: OrderedDict[tuple[str, tuple[int, ...], str], _GaitSolver] = OrderedDict()
+        self._checkers: OrderedDict[tuple[str, tuple[int, ...], str], _GaitSolver] = OrderedDict()  # restores only
         self._locks_guard = threading.Lock()
-        self._build_locks: dict[tuple[str, tuple[int, ...]], threading.Lock] = {}
+        self._build_locks: dict[tuple[str, tuple[int, ...], str], threading.Lock] = {}
         # One plan / restore / warm-up at a time: CasADi releases the GIL, and building one NLP's solver while
         # another thread builds or evaluates CasADi functions crashes the process (seen: a segfault in
         # libcasadi when a request met the node's background warm-up).
@@ -204,44 +205,47 @@ class Planner:
         """Wall-time limit of the IPOPT solves of one plan() call, all refinement rounds together (s)."""
         return float(self._ipopt_options.get("ipopt.max_wall_time", self.params.solver.max_wall_time_s))
 
-    def solver_for(self, gait_type: str, counts: tuple[int, ...] | None = None) -> _GaitSolver:
-        """The (cached) NLP and solver of a gait on a mesh of the given interval counts (default: first mesh)."""
+    def solver_for(self, gait_type: str, counts: tuple[int, ...] | None = None,
+                   profile: str | None = None) -> _GaitSolver:
+        """The (cached) NLP and solver of a gait on a mesh of the given interval counts (default: first mesh),
+        with a profile's constraints (default: the configured default profile)."""
         counts = tuple(counts or self.base_counts(gait_type))
-        key = (gait_type, counts)
+        key = (gait_type, counts, profile or self.params.default_profile)
         with self._locks_guard:
             lock = self._build_locks.setdefault(key, threading.Lock())
         with lock:  # one per NLP: builds of different NLPs don't queue
             if key not in self._solvers:
                 with self._locks_guard:
                     checker = self._checkers.pop(key, None)  # built for a restore: becomes a solving NLP
-                self._solvers[key] = checker or self._build(gait_type, counts)
+                self._solvers[key] = checker or self._build(*key)
                 self._evict()
             with self._locks_guard:
                 self._solvers.move_to_end(key)
             return self._solvers[key]
 
-    def _checker_for(self, gait_type: str, counts: tuple[int, ...]) -> _GaitSolver:
+    def _checker_for(self, gait_type: str, counts: tuple[int, ...], profile: str) -> _GaitSolver:
         """An NLP to judge a stored solution with (restore): the solving NLP when it is cached, else one kept
         apart (RESTORE_NLPS of them), so restores never evict the NLPs that requests solve on."""
-        key = (gait_type, tuple(counts))
+        key = (gait_type, tuple(counts), profile)
         with self._locks_guard:
             if key in self._solvers:
                 return self._solvers[key]
             if key in self._checkers:
                 self._checkers.move_to_end(key)
                 return self._checkers[key]
-        checker = self._build(gait_type, key[1])
+        checker = self._build(*key)
         with self._locks_guard:
             self._checkers[key] = checker
             while len(self._checkers) > RESTORE_NLPS:
                 self._checkers.popitem(last=False)
         return checker
 
-    def _build(self, gait_type: str, counts: tuple[int, ...]) -> _GaitSolver:
-        """A gait's NLP on a mesh of these interval counts (its solvers are built on first use)."""
+    def _build(self, gait_type: str, counts: tuple[int, ...], profile: str) -> _GaitSolver:
+        """A gait's NLP on a mesh of these interval counts with a profile's constraints (its solvers are built
+        on first use)."""
         t0 = time.perf_counter()
         tr = GaitTranscription(self.model, make_gait(gait_type, self.params.dsp1_fraction_bounds),
-                               self.params, counts)
+                               self.params, counts, self.params.profile(profile))
         s = self.params.solver
         hook = _IterationHook(f"progress_{gait_type}_{'_'.join(map(str, counts))}", tr.layout.size,
                               int(tr.g.numel()), int(tr.p.numel()))
@@ -307,7 +311,7 @@ class Planner:
         max_rounds = self.params.mesh.max_rounds if refine_mesh else 0
         for round_index in range(max_rounds + 1):
             run.round, run.counts = round_index, mesh.counts
-            gs = self.solver_for(request.gait_type, mesh.counts)
+            gs = self.solver_for(request.gait_type, mesh.counts, request.profile)
             tr = gs.transcription
             lbx, ubx = tr.bounds(request)
             p = tr.nlp_parameters(request, mesh)
@@ -354,7 +358,7 @@ class Planner:
         today's keys (a changed metric set recomputes them). Raises VerificationError when it fails the gate
         (e.g. a library built with other thresholds)."""
         request = validate_request(request, self.params, check_reachable=False)
-        gs = self._checker_for(request.gait_type, mesh.counts)
+        gs = self._checker_for(request.gait_type, mesh.counts, request.profile)
         tr = gs.transcription
         x = np.asarray(raw_solution, float).ravel()
         if x.size != tr.layout.size:

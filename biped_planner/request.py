@@ -7,15 +7,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .config import PlannerParams
+from .config import PROFILES, PlannerParams
 from .errors import InvalidRequestError, UnreachableRequestError
 from .gaits import GAIT_TYPES
 
 GUESS_TYPES = ("default", "random")
-# Constraint profiles: "paper" = the paper's constraints. A "robust" profile (margins that make a tracked
-# plan walk in closed loop) is not available yet: no setting measured in simulation walks reliably
-# (docs/simulation.md), so it is refused rather than silently planned as "paper".
-PROFILES = ("paper",)
+# Constraint profiles (config.PROFILES): a request may name those planner.yaml defines.
 
 
 @dataclass(frozen=True)
@@ -94,9 +91,10 @@ def validate_request(request: PlanRequest, params: PlannerParams, check_reachabl
     if request.guess not in GUESS_TYPES:
         raise InvalidRequestError("guess", f"unknown initial guess {request.guess!r}; expected {GUESS_TYPES}")
     profile = params.default_profile if request.profile in (None, "") else request.profile
-    if profile not in PROFILES:
+    known = tuple(p for p in PROFILES if p in params.profile_names)
+    if profile not in known:
         shown = repr(profile) if len(repr(profile)) <= 40 else repr(profile)[:37] + "..."
-        raise InvalidRequestError("profile", f"unknown profile {shown}; expected one of {PROFILES}")
+        raise InvalidRequestError("profile", f"unknown profile {shown}; expected one of {known}")
     if isinstance(request.seed, bool) or not isinstance(request.seed, int) or request.seed < 0:
         raise InvalidRequestError("seed", f"must be a non-negative integer, got {request.seed!r}")
     if check_reachable:

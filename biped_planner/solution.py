@@ -393,14 +393,14 @@ INEQUALITY_TOLERANCES = {
     "joint_limit": "joint_position_tolerance_rad", "joint_velocity_limit": "joint_velocity_tolerance_rad_s",
     "friction_cone": "force_tolerance_body_weights", "zmp_in_support_polygon": "zmp_outside_support_m",
 "swing_clearance": "distance_tolerance_m",
-    "above_ground": "distance_tolerance_m",
+    "above_ground": "distance_tolerance_m", "landing_cone": "distance_tolerance_m",
 }
 # Figure reported for each inequality kind (the largest violation, in the row's own unit).
 INEQUALITY_FIGURES = {
     "joint_limit": "max_joint_position_violation_rad", "joint_velocity_limit": "max_joint_velocity_violation_rad_s",
     "friction_cone": "max_friction_violation_body_weights", "zmp_in_support_polygon": "max_zmp_outside_support_m",
 "swing_clearance": "max_clearance_violation_m",
-    "above_ground": "max_clearance_violation_m",
+    "above_ground": "max_clearance_violation_m", "landing_cone": "max_landing_cone_violation_m",
 }
 
 
@@ -508,6 +508,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
         ("max_joint_velocity_violation_rad_s", th.joint_velocity_tolerance_rad_s, "joint velocity limit (rad/s)"),
         ("max_effort_violation_n_m", th.effort_tolerance_n_m, "effort limit (N m)"),
         ("max_zmp_outside_support_m", th.zmp_outside_support_m, "ZMP outside the support polygon (m)"),
+        ("max_landing_cone_violation_m", th.distance_tolerance_m, "landing cone (m)"),
         ("max_contact_drift_m", th.contact_drift_m, "contact drift (m)"),
         ("periodicity_error", th.periodicity, "periodicity"),
         ("max_constraint_violation", th.collocation_violation, "constraints at collocation points"),

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .config import PlannerParams
+from .config import PlannerParams, ProfileParams
 from .gaits import Gait, Phase, touchdown_contacts
 from .model import JOINT_KINDS, JOINT_MATRIX, JOINT_OFFSET, N_Q, RELABEL, BipedModel
 from .request import PlanRequest
@@ -124,8 +124,9 @@ class GaitTranscription:
     """The NLP of one gait; `solver` is created once."""
 
     def __init__(self, model: BipedModel, gait: Gait, params: PlannerParams,
-                 counts: tuple[int, ...] | None = None) -> None:
+                 counts: tuple[int, ...] | None = None, profile: ProfileParams | None = None) -> None:
         self.model, self.gait, self.params = model, gait, params
+        self.profile = profile or ProfileParams()
         self.counts = counts or (params.intervals_per_phase,) * len(gait.phases)
         if len(self.counts) != len(gait.phases) or min(self.counts) < 2:
             raise ValueError(f"one interval count >= 2 per phase expected, got {self.counts}")
@@ -249,6 +250,14 @@ class GaitTranscription:
             is_swing_foot = point.startswith("swing_")
             ineqs.append(y - (floor if is_swing_foot else 0.0))
             ineq_names.append("swing_clearance" if (is_swing_foot and phase.swing_clearance) else "above_ground")
+        # Profile: the landing cone over the late SSP, heel height >= |swing heel x speed| / rate (m).
+        cone = self.profile.landing_cone_rate_1_s
+        if phase.swing_clearance and cone > 0:
+            heel = m.point_expr("swing_heel")
+            heel_vx = (ca.jacobian(heel, q) @ qd)[0]
+            late = t_phase >= self.profile.landing_cone_from_ssp_fraction * t_ssp
+            ineqs += [ca.if_else(late, heel[1] - sign * heel_vx / cone, 1.0) for sign in (1, -1)]
+            ineq_names += ["landing_cone"] * 2
 
         # Running cost (eq. 32): w * sum u^2 + (1 - w) * k_zmp * e * tanh(e / alpha), e = ZMP - ZMP_des.
         start, end = self.zmp_reference_anchors(p[1])[phase.group]

@@ -92,7 +92,7 @@ def test_restored_entries_are_kept_and_never_evict_solving_nlps(built, planner):
     odd_counts = tuple(n + 2 for n in odd.counts)  # a mesh no request has solved on
     with pytest.raises(ValueError):  # the stored vector is not of that NLP's size: refused after the build
         planner.restore(odd.request, odd.mesh.resampled(odd_counts), odd.raw_solution)
-    assert (odd.request.gait_type, odd_counts) in planner._checkers
+    assert (odd.request.gait_type, odd_counts, odd.request.profile) in planner._checkers
     assert list(planner._solvers) == solving  # that NLP, built to judge, did not join (or evict) the solving ones
     first = plan_with_library(planner, library, library.entries[0].request)
     again = plan_with_library(planner, library, library.entries[0].request)
@@ -148,3 +148,19 @@ def _validated(planner, request: PlanRequest) -> PlanRequest:
     from biped_planner.request import validate_request
 
     return validate_request(request, planner.params)
+
+
+def test_profile_constraints_count_only_for_the_profiles_a_library_holds():
+    """Defining or changing another profile leaves a paper library valid; a library holding a profile is
+    bound to that profile's constraints."""
+    from biped_planner.config import ProfileParams
+
+    robot, params = _config()
+    paper_only = params.with_overrides(profiles=(("paper", ProfileParams()),))
+    assert config_hash(robot, params) == config_hash(robot, paper_only)
+    both = ("paper", "robust")
+    assert config_hash(robot, params, both) != config_hash(robot, params)
+    steeper = params.with_overrides(profiles=(("paper", ProfileParams()),
+                                              ("robust", ProfileParams(landing_cone_rate_1_s=30.0))))
+    assert config_hash(robot, steeper) == config_hash(robot, params)
+    assert config_hash(robot, steeper, both) != config_hash(robot, params, both)

@@ -115,3 +115,53 @@ def test_mumps_ordering_comes_from_planner_yaml_per_gait(planner, params, tmp_pa
     bad.write_text(yaml.safe_dump(d))
     with pytest.raises(ConfigError, match="mumps_pivot_order.three_phase"):
         load_planner(bad)
+
+
+def _late_swing_heel(plan, from_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Swing heel height (m) and horizontal speed (m/s) on a dense grid over the late SSP."""
+    ssp = next(ph for ph in plan.phases if ph.phase.group == "ssp")
+    t = np.linspace(from_fraction * ssp.duration, ssp.duration, 400)
+    v = ssp.interpolate(t)
+    j = POINT_NAMES.index("swing_heel")
+    heights = np.array([np.asarray(plan.model.points(v["q"][:, k]))[1, j] for k in range(t.size)])
+    speeds = np.array([np.asarray(plan.model.point_velocities(v["q"][:, k], v["qd"][:, k]))[0, j]
+                       for k in range(t.size)])
+    return heights, speeds
+
+
+def test_robust_profile_lands_the_heel_inside_its_cone(planner, params, paper_plans):
+    """The robust profile's landing cone holds on a dense resampling of what is published, and it is not
+    a constraint the paper optimum meets anyway."""
+    from biped_planner.request import PlanRequest
+
+    cone = params.profile("robust")
+    robust = planner.plan(PlanRequest("two_phase", params.paper_speed_m_s, params.paper_step_length_m,
+                                      profile="robust"))
+    assert robust.request.profile == "robust" and not robust.verification_failures
+    tol = params.verification.distance_tolerance_m
+    heights, speeds = _late_swing_heel(robust, cone.landing_cone_from_ssp_fraction)
+    assert np.all(heights >= np.abs(speeds) / cone.landing_cone_rate_1_s - tol)
+    heights, speeds = _late_swing_heel(paper_plans["two_phase"], cone.landing_cone_from_ssp_fraction)
+    assert np.min(heights - np.abs(speeds) / cone.landing_cone_rate_1_s) < -10 * tol
+    assert robust.solver.objective > paper_plans["two_phase"].solver.objective
+
+
+def test_profiles_come_from_planner_yaml(tmp_path):
+    """A profile planner.yaml lacks is refused as a request field; an unknown one in planner.yaml is refused."""
+    import yaml
+
+    from biped_planner.config import default_config_dir, load_planner
+    from biped_planner.errors import ConfigError, InvalidRequestError
+    from biped_planner.request import PlanRequest, validate_request
+
+    d = yaml.safe_load((default_config_dir() / "planner.yaml").read_text())
+    del d["profiles"]["robust"]
+    (tmp_path / "paper_only.yaml").write_text(yaml.safe_dump(d))
+    paper_only = load_planner(tmp_path / "paper_only.yaml")
+    assert paper_only.profile_names == ("paper",)
+    with pytest.raises(InvalidRequestError, match="profile"):
+        validate_request(PlanRequest("two_phase", 0.5119, 0.4095, profile="robust"), paper_only)
+    d["profiles"]["sturdy"] = {"landing_cone_rate_1_s": 5.0}
+    (tmp_path / "unknown.yaml").write_text(yaml.safe_dump(d))
+    with pytest.raises(ConfigError, match="sturdy"):
+        load_planner(tmp_path / "unknown.yaml")

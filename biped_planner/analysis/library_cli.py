@@ -58,8 +58,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as exc:
         print(f"error: {path}: no readable gait library ({exc})", file=sys.stderr)
         return 2
-    current = config_hash(load_robot(), load_planner())
     grid = LibraryGrid.from_json(manifest["grid"])
+    current = config_hash(load_robot(), load_planner(), tuple(grid.profiles))
     rows = manifest["entries"]
 
     def count(gait: str, profile: str, verified_only: bool) -> int:

@@ -161,6 +161,7 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
         lines.append("| " + " | ".join(cells) + " |")
     walking = sum(r.walks_everywhere(spec.num_steps) for r in rows)
     lines += ["", f"Plans that walk every run: {walking} of {len(rows)}.", ""]
+    lines += _summary_table(rows, spec)
     lines += _transition_table(rows, spec)
     lines += _multiplier_table(rows, spec)
     lines += _statics_table(rows, spec)
@@ -175,6 +176,19 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
     return "\n".join(lines)
 
 
+def _summary_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
+    """Per profile and gain: the plans that walk every step with every torso mass simulated."""
+    out = ["Per profile and gain, the plans that walk all steps with every torso mass simulated:", "",
+           "| profile | plans | " + " | ".join(f"kp {kp:g}" for kp in spec.gains) + " |",
+           "|---|---|" + "---|" * len(spec.gains)]
+    for profile in spec.profiles:
+        mine = [r for r in rows if r.profile == profile]
+        cells = [str(sum(r.error is None and all(r.runs[(m, kp)]["steps_walked"] >= spec.num_steps
+                                                 for m in spec.mass_scales) for r in mine)) for kp in spec.gains]
+        out.append(f"| {profile or 'default'} | {len(mine)} | " + " | ".join(cells) + " |")
+    return out + [""]
+
+
 def _transition_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
     """Contact transitions of each plan's run at the figure's gain (nominal model): why plans fall."""
     kp = figure_gain(spec)
@@ -184,14 +198,15 @@ def _transition_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
            "over the first 30 ms of double support against the plan's (the lowest), the peak heel-strike force "
            "against the plan's, the support foot's tipping in single support, and how far the landing heel slides "
            "over the double support that follows (the plan holds it still).", "",
-           "| gait | speed (m/s) | step (m) | steps | worst touchdown error (ms) | missed | early DSP load / plan "
-           "| peak force / planned (N) | SSP tipping (rad) | DSP heel slide (mm) |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+           "| profile | gait | speed (m/s) | step (m) | steps | worst touchdown error (ms) | missed | early DSP load "
+           "/ plan | peak force / planned (N) | SSP tipping (rad) | DSP heel slide (mm) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         m = r.runs.get((1.0, kp))
         if r.error or m is None:
             continue
-        out.append(f"| {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | {m['steps_walked']} | "
+        out.append(f"| {r.profile or 'default'} | {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | "
+                   f"{m['steps_walked']} | "
                    f"{1e3 * m['max_touchdown_timing_error_s']:.0f} | {m['missed_touchdowns']} | "
                    f"{m['min_early_dsp_load_ratio']:.2f} | {m['peak_impact_force_n']:.0f} / "
                    f"{m['planned_peak_impact_force_n']:.0f} | {m['max_support_foot_pitch_rad']:.3f} | "
@@ -206,8 +221,8 @@ def _multiplier_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
            "(`biped-planner simulate --return-map 2`; docs/robustness.md): bold when inside the unit circle "
            "(errors die out from step to step), negative real = errors alternate in sign; f: the nominal run "
            "fell before the map's second step ended, so the map is taken around a fall, not a walk.", "",
-           "| gait | speed (m/s) | step (m) | " + " | ".join(f"kp {kp:g}" for kp in spec.gains) + " |",
-           "|---|---|---|" + "---|" * len(spec.gains)]
+           "| profile | gait | speed (m/s) | step (m) | " + " | ".join(f"kp {kp:g}" for kp in spec.gains) + " |",
+           "|---|---|---|---|" + "---|" * len(spec.gains)]
     for r in rows:
         if r.error or not r.multipliers:
             continue
@@ -218,7 +233,8 @@ def _multiplier_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
             nominal = r.runs.get((1.0, kp))
             fell = nominal is not None and nominal["steps_walked"] < map_step(spec) + 2
             cells.append((f"**{text}**" if abs(v) < 1.0 else text) + (" f" if fell else ""))
-        out.append(f"| {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | " + " | ".join(cells) + " |")
+        out.append(f"| {r.profile or 'default'} | {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | "
+                   + " | ".join(cells) + " |")
     return out + [""]
 
 
@@ -235,15 +251,16 @@ def _statics_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
            "support can correct it."
            + (f" Static error: the largest joint error (mrad) a torso mass x{off[0]:g} leaves at each kp "
               "(below the floor that equilibrium is unstable)." if off else ""), "",
-           "| gait | speed (m/s) | step (m) | SSP (s) | floor (N m/rad) | "
+           "| profile | gait | speed (m/s) | step (m) | SSP (s) | floor (N m/rad) | "
            + " | ".join(f"rate kp {kp:g}" for kp in spec.gains)
            + (" | static error (mrad) kp " + " / ".join(f"{kp:g}" for kp in spec.gains) if off else "") + " |",
-           "|---|---|---|---|---|" + "---|" * (len(spec.gains) + bool(off))]
+           "|---|---|---|---|---|---|" + "---|" * (len(spec.gains) + bool(off))]
     for r in rows:
         runs = [r.runs.get((1.0, kp)) for kp in spec.gains]
         if r.error or None in runs:
             continue
-        cells = [r.gait, f"{r.speed_m_s:g}", f"{r.step_length_m:g}", f"{r.plan_summary['ssp_duration_s']:.3f}",
+        cells = [r.profile or "default", r.gait, f"{r.speed_m_s:g}", f"{r.step_length_m:g}",
+                 f"{r.plan_summary['ssp_duration_s']:.3f}",
                  f"{runs[0]['ssp_stiffness_floor_n_m_rad']:.0f}"] + [f"{m['ssp_sway_rate_1_s']:+.2f}" for m in runs]
         if off:
             cells.append(" / ".join(f"{1e3 * r.runs[(off[0], kp)]['ssp_torso_mass_static_error_rad']:.1f}"

@@ -21,7 +21,7 @@ verification:
   dense_max_spacing_s: 0.001             # never coarser than this (a 1 kHz controller sees no worse)
   dynamics_residual_rel: 1.0e-3          # |M qdd + h - S^T u - J_c^T lam| / largest generalized-force term
   force_tolerance_body_weights: 1.0e-3   # friction cones and unilateral contact forces (0.29 N here)
-  distance_tolerance_m: 1.0e-4           # swing clearance curve and feet above the ground
+  distance_tolerance_m: 1.0e-4           # swing clearance curve, feet above the ground, landing cone
   joint_position_tolerance_rad: 1.0e-3   # joint position limits (robot.yaml, the URDF's limits)
   joint_velocity_tolerance_rad_s: 1.0e-2 # joint velocity limit (robot.yaml, the URDF's limit)
   effort_tolerance_n_m: 0.1              # joint effort limit (robot.yaml, the URDF's limit)
@@ -51,6 +51,14 @@ contact:
   min_normal_force_body_weights: 0.002
 swing:
   clearance_height_m: 0.055      # h of eq. 26
+# Constraint profiles: "paper" is the paper's NLP (docs/results.md reproduces it); "robust" adds what
+# closed-loop simulation showed to matter (docs/robustness.md). A request names one (field `profile`);
+# `default` is used when it does not.
+profiles:
+  default: paper
+  robust:
+    landing_cone_rate_1_s: 20.0          # swing heel |horizontal speed| <= this x its height (1/s) ...
+    landing_cone_from_ssp_fraction: 0.5  # ... from this fraction of the SSP to heel strike
 # Box bounds on the decision variables (also the region of the paper's random initial guesses).
 bounds:
   foot_angle_rad: [-1.0, 1.0]          # sole orientation, heel -> toe, from the horizontal (CCW)
