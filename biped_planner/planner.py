@@ -218,7 +218,7 @@ class Planner:
                 with self._locks_guard:
                     checker = self._checkers.pop(key, None)  # built for a restore: becomes a solving NLP
                 self._solvers[key] = checker or self._build(*key)
-                self._evict()
+                self._evict(keep=key)
             with self._locks_guard:
                 self._solvers.move_to_end(key)
             return self._solvers[key]
@@ -261,10 +261,11 @@ class Planner:
         constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
         return _GaitSolver(tr, GuessBuilder(tr), constraint_fn, time.perf_counter() - t0, opts, hook)
 
-    def _evict(self) -> None:
-        """Keep at most mesh_refinement.max_cached_nlps NLPs (least recently used go; first meshes stay)."""
+    def _evict(self, keep: tuple) -> None:
+        """Keep at most mesh_refinement.max_cached_nlps NLPs (least recently used go; first meshes and `keep`,
+        the one about to be used, stay)."""
         with self._locks_guard:
-            refined = [k for k in self._solvers if k[1] != self.base_counts(k[0])]
+            refined = [k for k in self._solvers if k[1] != self.base_counts(k[0]) and k != keep]
             for key in refined[: max(0, len(self._solvers) - self.params.mesh.max_cached_nlps)]:
                 del self._solvers[key]
 

@@ -155,6 +155,15 @@ def test_low_sample_rate_and_bad_profile_are_invalid_before_any_solve(rig):
         assert time.monotonic() - t0 < 1.0 and wrapped.status == 6  # GoalStatus.STATUS_ABORTED
 
 
+def test_a_goal_may_name_the_robust_profile(rig):
+    """The robust profile is planned with its own constraints and said so in the result's metrics."""
+    wrapped = result_of(rig, send(rig, profile="robust", num_steps=1)[1])
+    assert wrapped.result.success, wrapped.result.message
+    assert wrapped.result.metrics.profile == "robust"
+    names = list(wrapped.result.metrics.verification_names)
+    assert "max_landing_cone_violation_m" in names
+
+
 @pytest.mark.parametrize(("name", "value", "accepted"), [
     ("first_support_leg", "middle", False),
     ("first_support_leg", "right", True),

@@ -165,3 +165,21 @@ def test_profiles_come_from_planner_yaml(tmp_path):
     (tmp_path / "unknown.yaml").write_text(yaml.safe_dump(d))
     with pytest.raises(ConfigError, match="sturdy"):
         load_planner(tmp_path / "unknown.yaml")
+
+
+def test_the_nlp_cache_never_evicts_the_nlp_it_hands_out(params):
+    """First meshes stay and count against mesh_refinement.max_cached_nlps; with as many of them as the cap
+    (two gaits x two profiles), a refined NLP is still built, handed out and kept until the next one."""
+    from dataclasses import replace
+
+    from biped_planner.planner import Planner
+
+    small = params.with_overrides(intervals_per_phase=3, mesh=replace(params.mesh, max_cached_nlps=4))
+    planner = Planner(params=small)
+    for gait in ("two_phase", "three_phase"):
+        for profile in ("paper", "robust"):
+            planner.solver_for(gait, profile=profile)
+    refined = planner.solver_for("two_phase", (4, 3), "robust")
+    assert refined.transcription.counts == (4, 3) and ("two_phase", (4, 3), "robust") in planner._solvers
+    planner.solver_for("two_phase", (3, 4), "robust")
+    assert ("two_phase", (4, 3), "robust") not in planner._solvers and len(planner._solvers) == 5
