@@ -190,6 +190,7 @@ class Planner:
         self._checkers: OrderedDict[tuple[str, tuple[int, ...], str], _GaitSolver] = OrderedDict()  # restores only
         self._locks_guard = threading.Lock()
         self._build_locks: dict[tuple[str, tuple[int, ...], str], threading.Lock] = {}
+        self._pinned: set[tuple[str, tuple[int, ...], str]] = set()  # warm_up's start meshes: never evicted
         # One plan / restore / warm-up at a time: CasADi releases the GIL, and building one NLP's solver while
         # another thread builds or evaluates CasADi functions crashes the process (seen: a segfault in
         # libcasadi when a request met the node's background warm-up).
@@ -265,7 +266,8 @@ class Planner:
         """Keep at most mesh_refinement.max_cached_nlps NLPs (least recently used go; first meshes and `keep`,
         the one about to be used, stay)."""
         with self._locks_guard:
-            refined = [k for k in self._solvers if k[1] != self.base_counts(k[0]) and k != keep]
+            refined = [k for k in self._solvers
+                       if k[1] != self.base_counts(k[0]) and k != keep and k not in self._pinned]
             for key in refined[: max(0, len(self._solvers) - self.params.mesh.max_cached_nlps)]:
                 del self._solvers[key]
 
@@ -273,10 +275,14 @@ class Planner:
     def warm_up(self, gait_types: tuple[str, ...] = ("two_phase", "three_phase"),
                 start_meshes: dict[str, tuple[int, ...]] | None = None) -> None:
         """Build the first-mesh NLPs and their cold-start solvers ahead of the first request, and the
-        start-from-a-plan solvers of start_meshes (per gait: interval counts, e.g. a gait library's)."""
+        start-from-a-plan solvers of start_meshes (per gait: interval counts, e.g. a gait library's), all
+        for the default profile. The start meshes' NLPs are kept from then on like the first meshes, so
+        requests on other meshes or profiles never evict them."""
         for g in gait_types:
             self.solver_for(g).variant("cold")
         for g, counts in (start_meshes or {}).items():
+            with self._locks_guard:
+                self._pinned.add((g, tuple(counts), self.params.default_profile))
             self.solver_for(g, counts).variant("resume")
 
     @_serialized

@@ -183,3 +183,8 @@ def test_the_nlp_cache_never_evicts_the_nlp_it_hands_out(params):
     assert refined.transcription.counts == (4, 3) and ("two_phase", (4, 3), "robust") in planner._solvers
     planner.solver_for("two_phase", (3, 4), "robust")
     assert ("two_phase", (4, 3), "robust") not in planner._solvers and len(planner._solvers) == 5
+    # warm_up's start meshes (a gait library's common meshes) stay too, whatever else is solved after.
+    planner.warm_up(("two_phase",), start_meshes={"two_phase": (4, 4)})
+    for counts in ((5, 3), (3, 5)):
+        planner.solver_for("two_phase", counts, "robust")
+    assert ("two_phase", (4, 4), "paper") in planner._solvers and ("two_phase", (3, 5), "robust") in planner._solvers
