@@ -54,35 +54,46 @@ class JointPDStatics:
         mass = np.asarray(self._mass(q))[1:, 1:]
         return _J6_INV.T @ hessian @ _J6_INV, _J6_INV.T @ mass @ _J6_INV
 
+    def _postures(self, joints: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per posture (columns of `joints`): absolute angles, gravity Hessian and mass matrix (joint coords)."""
+        q = self.absolute_angles(joints)
+        return [(q[:, k], *self.matrices(q[:, k])) for k in range(q.shape[1])]
+
+    @staticmethod
+    def _floor(hessian: np.ndarray) -> float:
+        return float(-np.linalg.eigvalsh(hessian).min())
+
+    @staticmethod
+    def _sway_rate(hessian: np.ndarray, mass: np.ndarray, kp: float, kd: float) -> float:
+        eye, inv_mass = np.eye(6), np.linalg.inv(mass)
+        system = np.block([[np.zeros((6, 6)), eye], [-inv_mass @ (kp * eye + hessian), -kd * inv_mass]])
+        return float(np.linalg.eigvals(system).real.max())
+
+    def _torso_error(self, q: np.ndarray, hessian: np.ndarray, kp: float, torso_mass_scale: float) -> float:
+        torque = (torso_mass_scale - 1.0) * _J6_INV.T @ np.asarray(self._torso_gradient(q)).ravel()[1:]
+        return float(np.abs(np.linalg.solve(kp * np.eye(6) + hessian, -torque)).max())
+
     def stiffness_floors(self, joints: np.ndarray) -> np.ndarray:
         """Per posture (columns of `joints`): the joint stiffness (N m/rad) below which a uniform joint PD
         cannot hold it against gravity."""
-        q = self.absolute_angles(joints)
-        return np.array([-np.linalg.eigvalsh(self.matrices(q[:, k])[0]).min() for k in range(q.shape[1])])
+        return np.array([self._floor(h) for _, h, _ in self._postures(joints)])
 
     def sway_rates(self, joints: np.ndarray, kp: float, kd: float) -> np.ndarray:
         """Per posture: the largest real part (1/s) of the frozen-posture PD closed loop; > 0 grows."""
-        q = self.absolute_angles(joints)
-        out = np.empty(q.shape[1])
-        eye = np.eye(6)
-        for k in range(q.shape[1]):
-            hessian, mass = self.matrices(q[:, k])
-            inv_mass = np.linalg.inv(mass)
-            system = np.block([[np.zeros((6, 6)), eye], [-inv_mass @ (kp * eye + hessian), -kd * inv_mass]])
-            out[k] = np.linalg.eigvals(system).real.max()
-        return out
+        return np.array([self._sway_rate(h, m, kp, kd) for _, h, m in self._postures(joints)])
 
     def torso_mass_errors(self, joints: np.ndarray, kp: float, torso_mass_scale: float) -> np.ndarray:
         """Per posture: the largest static joint error (rad) when the torso's mass is torso_mass_scale times
         the planned one and a uniform PD with stiffness kp makes up the missing gravity torque:
         (kp I + Hess V) dtheta = -dG. Below the floor this equilibrium is unstable (see sway_rates)."""
-        q = self.absolute_angles(joints)
-        out = np.empty(q.shape[1])
-        for k in range(q.shape[1]):
-            hessian, _ = self.matrices(q[:, k])
-            torque = (torso_mass_scale - 1.0) * _J6_INV.T @ np.asarray(self._torso_gradient(q[:, k])).ravel()[1:]
-            out[k] = np.abs(np.linalg.solve(kp * np.eye(6) + hessian, -torque)).max()
-        return out
+        return np.array([self._torso_error(q, h, kp, torso_mass_scale) for q, h, _ in self._postures(joints)])
+
+    def worst(self, joints: np.ndarray, kp: float, kd: float, torso_mass_scale: float) -> tuple[float, float, float]:
+        """The largest floor, sway rate and torso-mass static error over the postures, each matrix built once."""
+        postures = self._postures(joints)
+        return (max(self._floor(h) for _, h, _ in postures),
+                max(self._sway_rate(h, m, kp, kd) for _, h, m in postures),
+                max(self._torso_error(q, h, kp, torso_mass_scale) for q, h, _ in postures))
 
 
 @lru_cache(maxsize=4)

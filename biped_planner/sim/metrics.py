@@ -31,11 +31,8 @@ def joint_pd_statics(ref: Reference, kp: float, kd: float, torso_mass_scale: flo
     """The plan's single support under a uniform joint PD (biped_planner.joint_pd), planned robot: the largest
     stiffness floor (N m/rad), the largest frozen-posture sway rate at these gains (1/s), and the largest
     static joint error (rad) a torso torso_mass_scale times heavier leaves at this kp."""
-    statics = statics_for(load_robot())
-    joints = ssp_joint_angles(ref)
-    return {"ssp_stiffness_floor_n_m_rad": float(statics.stiffness_floors(joints).max()),
-            "ssp_sway_rate_1_s": float(statics.sway_rates(joints, kp, kd).max()),
-            "ssp_torso_mass_static_error_rad": float(statics.torso_mass_errors(joints, kp, torso_mass_scale).max())}
+    floor, rate, error = statics_for(load_robot()).worst(ssp_joint_angles(ref), kp, kd, torso_mass_scale)
+    return {"ssp_stiffness_floor_n_m_rad": floor, "ssp_sway_rate_1_s": rate, "ssp_torso_mass_static_error_rad": error}
 
 
 def run_metrics(run: SimRun) -> dict[str, object]:
