@@ -321,14 +321,23 @@ class BuildSummary:
                 f"{self.wall_s:.1f} s")
 
 
-def _check_folder(path: Path, digest: str) -> None:
+def _check_folder(path: Path, grid: LibraryGrid, robot: RobotParams, params: PlannerParams) -> None:
+    """Refuse a folder holding a library this build cannot extend: another format, or stored points that are
+    not solutions of today's robot.yaml / planner.yaml. A build may add profiles or gaits to a valid library
+    (its points stay valid: a profile's constraints are hashed per profile), never drop the ones it holds."""
     manifest = path / MANIFEST
-    if manifest.is_file():
-        m = json.loads(manifest.read_text())
-        if m.get("format_version") != FORMAT_VERSION or m.get("config_hash") != digest:
-            raise LibraryError(f"{path} holds a library of format {m.get('format_version')} for config "
-                               f"{m.get('config_hash')}; this build is format {FORMAT_VERSION}, config {digest}: "
-                               f"use another folder or delete it")
+    if not manifest.is_file():
+        return
+    m = json.loads(manifest.read_text())
+    stored = LibraryGrid.from_json(m["grid"]) if "grid" in m else grid
+    if m.get("format_version") != FORMAT_VERSION or m.get("config_hash") != config_hash(robot, params, stored.profiles):
+        raise LibraryError(f"{path} holds a library of format {m.get('format_version')} for config "
+                           f"{m.get('config_hash')}; this build is format {FORMAT_VERSION}, config "
+                           f"{config_hash(robot, params, grid.profiles)}: use another folder or delete it")
+    dropped = [name for name in (*stored.gaits, *stored.profiles) if name not in (*grid.gaits, *grid.profiles)]
+    if dropped:
+        raise LibraryError(f"{path} holds {', '.join(dropped)} entries this build would drop from its index: "
+                           f"build with gaits {list(stored.gaits)} and profiles {list(stored.profiles)} (or more)")
 
 
 def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | None = None, workers: int | None = 1,
@@ -346,7 +355,7 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
     path = Path(path)
     points_dir = path / POINTS_DIR
     points_dir.mkdir(parents=True, exist_ok=True)
-    _check_folder(path, digest)
+    _check_folder(path, grid, robot, params)
     _write_manifest(path, grid, digest, params, {})  # claims the folder for this configuration
     t0 = time.perf_counter()
     points = grid.points(params)
@@ -484,6 +493,12 @@ class GaitLibrary:
     def __len__(self) -> int:
         return len(self.entries)
 
+    @property
+    def profiles(self) -> tuple[str, ...]:
+        """The profiles of the verified entries, in the grid's order."""
+        held = {e.request.profile for e in self.entries}
+        return tuple(p for p in self.grid.profiles if p in held)
+
     def _common_meshes(self) -> dict[str, tuple[int, ...]]:
         """Per gait, the build's common mesh (else the counts most entries use): the node builds these."""
         out = {g: tuple(c) for g, c in self.manifest.get("common_counts", {}).items()}
@@ -556,12 +571,13 @@ class GaitLibrary:
         return len(meshes)
 
     def restore_all(self, planner: Any, gait_types: tuple[str, ...] = GAIT_TYPES,
-                    lock: AbstractContextManager | None = None) -> int:
+                    lock: AbstractContextManager | None = None, first_profile: str | None = None) -> int:
         """Restore and gate every entry once and keep it, so that a request on a grid point costs no gate
         check; the number that pass. An entry that fails is judged again when requested (then refused).
-        lock: held for each entry, not for the whole pass (a request waits for one restore at most)."""
+        lock: held for each entry, not for the whole pass (a request waits for one restore at most).
+        first_profile: that profile's entries go first (the node's default)."""
         passed = 0
-        for entry in self.entries:
+        for entry in sorted(self.entries, key=lambda e: e.request.profile != first_profile):
             if entry.request.gait_type in gait_types:
                 with lock or nullcontext():
                     try:

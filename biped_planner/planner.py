@@ -273,17 +273,18 @@ class Planner:
 
     @_serialized
     def warm_up(self, gait_types: tuple[str, ...] = ("two_phase", "three_phase"),
-                start_meshes: dict[str, tuple[int, ...]] | None = None) -> None:
+                start_meshes: dict[str, tuple[int, ...]] | None = None, profiles: tuple[str, ...] = ()) -> None:
         """Build the first-mesh NLPs and their cold-start solvers ahead of the first request, and the
-        start-from-a-plan solvers of start_meshes (per gait: interval counts, e.g. a gait library's), all
-        for the default profile. The start meshes' NLPs are kept from then on like the first meshes, so
-        requests on other meshes or profiles never evict them."""
-        for g in gait_types:
-            self.solver_for(g).variant("cold")
-        for g, counts in (start_meshes or {}).items():
-            with self._locks_guard:
-                self._pinned.add((g, tuple(counts), self.params.default_profile))
-            self.solver_for(g, counts).variant("resume")
+        start-from-a-plan solvers of start_meshes (per gait: interval counts, e.g. a gait library's), for each
+        of `profiles` in turn (default: the default profile only). The start meshes' NLPs are kept from then on
+        like the first meshes, so requests on other meshes never evict them."""
+        for profile in profiles or (self.params.default_profile,):
+            for g in gait_types:
+                self.solver_for(g, profile=profile).variant("cold")
+            for g, counts in (start_meshes or {}).items():
+                with self._locks_guard:
+                    self._pinned.add((g, tuple(counts), profile))
+                self.solver_for(g, counts, profile).variant("resume")
 
     @_serialized
     def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None, start_from: GaitPlan | None = None,

@@ -33,10 +33,11 @@ def planner():
 
 @pytest.fixture(scope="session")
 def paper_plans(planner, params):
-    """Both gaits of the paper case (step 0.4095 m, 0.5119 m/s) from the default guess."""
+    """Both gaits of the paper case (step 0.4095 m, 0.5119 m/s) from the default guess, the paper's NLP (the
+    paper profile; the default profile's plans are tested in test_planner.py and through the node)."""
     from biped_planner.request import PlanRequest
 
     return {
-        gait: planner.plan(PlanRequest(gait, params.paper_speed_m_s, params.paper_step_length_m))
+        gait: planner.plan(PlanRequest(gait, params.paper_speed_m_s, params.paper_step_length_m, profile="paper"))
         for gait in ("two_phase", "three_phase")
     }

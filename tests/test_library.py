@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from biped_planner.config import load_planner
 from biped_planner.library import (
     MANIFEST,
     GaitLibrary,
@@ -22,9 +23,10 @@ from biped_planner.solution import METRIC_NAMES, compute_metrics
 
 pytestmark = pytest.mark.slow
 
-# Two two-phase points around the paper case, 8 % apart in speed (the gate fails at 8 intervals per phase:
-# the configured first mesh is used).
-GRID = LibraryGrid(speeds_m_s=(0.48, 0.52), step_lengths_m=(0.40,), gaits=("two_phase",))
+# Two two-phase points around the paper case, 8 % apart in speed, in the default profile (the gate fails at 8
+# intervals per phase: the configured first mesh is used).
+GRID = LibraryGrid(speeds_m_s=(0.48, 0.52), step_lengths_m=(0.40,), gaits=("two_phase",),
+                   profiles=(load_planner().default_profile,))
 NEARBY = PlanRequest("two_phase", 0.505, 0.404)
 
 
@@ -51,7 +53,8 @@ def test_geometric_grid_is_within_spacing_and_reachable(params):
 
 
 def test_pool_sequential_and_ray_agree(built):
-    assert run_all(_default_profile, [1, 2, 3], workers=1) == built[2] == [(n, "paper") for n in (1, 2, 3)]
+    expected = [(n, load_planner().default_profile) for n in (1, 2, 3)]
+    assert run_all(_default_profile, [1, 2, 3], workers=1) == built[2] == expected
 
 
 def _default_profile(planner, n: int) -> tuple[int, str]:
@@ -63,7 +66,7 @@ def test_build_stores_every_point_verified(built, params):
     path, summary, _ = built
     assert summary.total == summary.verified == 2 and summary.cold_solved == 2 and summary.neighbour_solved == 2
     manifest = json.loads((path / MANIFEST).read_text())
-    assert manifest["format_version"] == 1 and manifest["config_hash"] == config_hash(*_config())
+    assert manifest["format_version"] == 1 and manifest["config_hash"] == config_hash(*_config(), GRID.profiles)
     assert {e["status"] for e in manifest["entries"]} == {"verified"}
     assert all((path / e["file"]).is_file() for e in manifest["entries"])
     # One mesh per gait (a library start never builds another NLP), unless the re-solve on it failed.
@@ -136,6 +139,19 @@ def test_library_of_other_parameters_is_refused(built, params):
         GaitLibrary.load(built[0], robot, other)
     with pytest.raises(LibraryError, match="another folder"):
         build_library(built[0], GRID, spec=PlannerSpec(params=other), workers=1)
+
+
+def test_a_build_may_add_profiles_to_a_library_but_never_drop_one(built):
+    """A valid library is extended in place (its points stay solutions); a build that would drop a profile it
+    holds from the index is refused before any solve."""
+    from dataclasses import replace
+
+    from biped_planner.library import _check_folder
+
+    other = next(p for p in ("paper", "robust") if p not in GRID.profiles)
+    with pytest.raises(LibraryError, match="would drop"):
+        build_library(built[0], replace(GRID, profiles=(other,)), workers=1)
+    _check_folder(built[0], replace(GRID, profiles=(*GRID.profiles, other)), *_config())  # accepted
 
 
 def _config():

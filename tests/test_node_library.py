@@ -17,7 +17,8 @@ rclpy = pytest.importorskip("rclpy")
 from biped_planner_interfaces.msg import PlanningErrorCode  # noqa: E402
 from biped_planner_interfaces.srv import PlanGait  # noqa: E402
 
-GRID = LibraryGrid(speeds_m_s=(0.48, 0.52), step_lengths_m=(0.40,), gaits=("two_phase",))
+DEFAULT_PROFILE = load_planner().default_profile  # what a request without a profile asks for
+GRID = LibraryGrid(speeds_m_s=(0.48, 0.52), step_lengths_m=(0.40,), gaits=("two_phase",), profiles=(DEFAULT_PROFILE,))
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +75,8 @@ def test_the_shipped_library_matches_this_configuration():
     assert path is not None, "no library/ shipped"
     library = GaitLibrary.load(path)
     meshes = library.meshes
-    assert set(meshes) == {"two_phase", "three_phase"} and len(library) >= 100
+    assert set(meshes) == {"two_phase", "three_phase"} and len(library) >= 200
+    assert set(library.profiles) == {"paper", "robust"}  # the default profile's requests start from it too
     on_common = sum(e.counts == meshes[e.request.gait_type] for e in library.entries)
     assert on_common >= 0.7 * len(library), (on_common, len(library))
 
@@ -82,14 +84,14 @@ def test_the_shipped_library_matches_this_configuration():
 def test_a_grid_point_is_answered_from_the_library(rig):
     r = plan(rig, "with", 0.52, 0.40)
     assert r.success and r.error_code.val == PlanningErrorCode.SUCCESS, r.message
-    assert "answered from library entry two_phase-paper-v0.520000-L0.400000" in r.message, r.message
+    assert f"answered from library entry two_phase-{DEFAULT_PROFILE}-v0.520000-L0.400000" in r.message, r.message
     assert r.trajectory.points and r.metrics.speed == pytest.approx(0.52)
 
 
 def test_a_nearby_request_starts_from_the_nearest_entry(rig):
     r = plan(rig, "with", 0.505, 0.404)
     assert r.success, r.message
-    assert "started from library entry two_phase-paper-v0.520000-L0.400000" in r.message, r.message
+    assert f"started from library entry two_phase-{DEFAULT_PROFILE}-v0.520000-L0.400000" in r.message, r.message
     assert r.metrics.speed == pytest.approx(0.505) and r.metrics.step_length == pytest.approx(0.404)
 
 

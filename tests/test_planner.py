@@ -155,7 +155,12 @@ def test_profiles_come_from_planner_yaml(tmp_path):
     from biped_planner.request import PlanRequest, validate_request
 
     d = yaml.safe_load((default_config_dir() / "planner.yaml").read_text())
+    assert d["profiles"]["default"] == "robust"  # requests without a profile get plans that walk
     del d["profiles"]["robust"]
+    (tmp_path / "no_default.yaml").write_text(yaml.safe_dump(d))
+    with pytest.raises(ConfigError, match="default 'robust'"):
+        load_planner(tmp_path / "no_default.yaml")
+    d["profiles"]["default"] = "paper"
     (tmp_path / "paper_only.yaml").write_text(yaml.safe_dump(d))
     paper_only = load_planner(tmp_path / "paper_only.yaml")
     assert paper_only.profile_names == ("paper",)
@@ -183,8 +188,11 @@ def test_the_nlp_cache_never_evicts_the_nlp_it_hands_out(params):
     assert refined.transcription.counts == (4, 3) and ("two_phase", (4, 3), "robust") in planner._solvers
     planner.solver_for("two_phase", (3, 4), "robust")
     assert ("two_phase", (4, 3), "robust") not in planner._solvers and len(planner._solvers) == 5
-    # warm_up's start meshes (a gait library's common meshes) stay too, whatever else is solved after.
-    planner.warm_up(("two_phase",), start_meshes={"two_phase": (4, 4)})
-    for counts in ((5, 3), (3, 5)):
+    # warm_up's start meshes (a gait library's common meshes) stay too, in every profile warmed, whatever else
+    # is solved after.
+    planner.warm_up(("two_phase",), start_meshes={"two_phase": (4, 4)}, profiles=("robust", "paper"))
+    for counts in ((5, 3), (3, 5), (5, 5)):
         planner.solver_for("two_phase", counts, "robust")
-    assert ("two_phase", (4, 4), "paper") in planner._solvers and ("two_phase", (3, 5), "robust") in planner._solvers
+    assert {("two_phase", (4, 4), "paper"), ("two_phase", (4, 4), "robust")} <= set(planner._solvers)
+    assert ("two_phase", (5, 5), "robust") in planner._solvers
+    assert ("two_phase", (3, 5), "robust") not in planner._solvers

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from ..config import PROFILES
+
 
 def cmd_report(args: argparse.Namespace) -> int:
     from ..ros.bag import BagError
@@ -23,10 +25,12 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from ..config import PAPER_PROFILE, load_planner
     from ..planner import Planner
     from .studies import sweep
 
-    results = sweep(Planner(), Path(args.out), Path(args.bag_dir))
+    results = sweep(Planner(params=load_planner().with_overrides(default_profile=PAPER_PROFILE)), Path(args.out),
+                    Path(args.bag_dir))
     print(json.dumps([vars(r) for r in results], indent=1) if args.json else
           f"figures: {Path(args.out) / 'energy_vs_weight.png'}, {Path(args.out) / 'zmp_per_weight.png'}")
     return 0 if any(r.success for r in results) else 1
@@ -53,7 +57,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .latency import measure_node_library
 
         figures = measure_node_library(args.node_library, args.node_library_dir,
-                                       tuple(args.gait or ("two_phase", "three_phase")),
+                                       tuple(args.gait or ("two_phase", "three_phase")), profile=args.profile or "",
                                        progress=lambda s: print(s, file=sys.stderr, flush=True))
         summary = {**figures, "gaits": {g: {k: v for k, v in d.items() if k != "rows"}
                                         for g, d in figures["gaits"].items()}}
@@ -99,6 +103,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="only measure the node's round trip with its gait library: N random reachable requests "
                         "per gait and N grid points (needs rclpy)")
     b.add_argument("--node-library-dir", default="default", help="the library of --node-library (default: shipped)")
+    b.add_argument("--profile", choices=PROFILES, default=None,
+                   help="the --node-library requests' profile (default: planner.yaml's default)")
     b.set_defaults(func=cmd_bench)
     fe = sub.add_parser("feasibility", help="map a speed x step-length grid: converged, verified, mesh, time")
     fe.add_argument("--out", default="docs", help="writes feasibility.md, feasibility.json, figures/feasibility.png")

@@ -74,14 +74,16 @@ def _shown_path(path: Path) -> str:
 
 
 def measure_node_library(requests_per_gait: int = 20, library_dir: str = "default", gaits=("two_phase", "three_phase"),
-                         seed: int = 0, record_bags: bool = False, progress=print) -> dict:
+                         seed: int = 0, record_bags: bool = False, profile: str = "", progress=print) -> dict:
     """The node's round trip with its gait library: random reachable requests (seeded, the whole region) and
     requests on grid points, through the service; median, sources (restored / library start / cold), and
-    per request the wall time. The NLPs the node builds at start-up are built first (not timed)."""
+    per request the wall time. The NLPs the node builds at start-up are built first (not timed).
+    profile: the requests' constraint profile ("": the node's default)."""
     from ..request import PlanRequest
     from .bench import random_requests
 
     params = load_planner()
+    profile = profile or params.default_profile
     lo_v, hi_v = params.reachable_speed_m_s
     lo_s, hi_s = params.reachable_step_length_m
     rclpy.init()
@@ -100,13 +102,14 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
     def call(r: PlanRequest) -> tuple[float, PlanGait.Response]:
         t0 = time.perf_counter()
         future = client.call_async(PlanGait.Request(gait_type=r.gait_type, speed=r.speed_m_s,
-                                                    step_length=r.step_length_m, num_steps=1))
+                                                    step_length=r.step_length_m, num_steps=1, profile=profile))
         rclpy.spin_until_future_complete(client_node, future, timeout_sec=600)
         return time.perf_counter() - t0, future.result()
 
     try:
         assert client.wait_for_service(timeout_sec=10)
-        out = {"library": _shown_path(node.library.path), "entries": len(node.library), "gaits": {}}
+        out = {"library": _shown_path(node.library.path), "entries": len(node.library), "profile": profile,
+               "gaits": {}}
         for gait in gaits:
             if gait == gaits[0]:  # what the node does at start-up: first meshes and the library's common meshes
                 t0 = time.perf_counter()
@@ -123,7 +126,8 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
                 progress(f"{gait} {r.speed_m_s:.4f} m/s {r.step_length_m:.4f} m: {source} {wall:.2f} s "
                          f"({resp.metrics.iterations} it){'' if resp.success else ' FAILED ' + resp.message[:80]}")
             grid, grid_bag = [], []
-            entries = [e for e in node.library.entries if e.request.gait_type == gait][:requests_per_gait]
+            entries = [e for e in node.library.entries
+                       if (e.request.gait_type, e.request.profile) == (gait, profile)][:requests_per_gait]
             for bag, times in ((record_bags, grid), (True, grid_bag)):
                 node.set_parameters([rclpy.parameter.Parameter("record_bags", value=bag)])
                 for e in entries:

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..config import load_planner, load_robot
+from ..config import PROFILES, load_planner, load_robot
 from ..gaits import GAIT_TYPES
 from ..library import (
     DEFAULT_SPACING,
@@ -25,7 +25,7 @@ from ..pool import PlannerSpec, progress_bar, shutdown
 def grid_from_args(args: argparse.Namespace) -> LibraryGrid:
     """The grid of the command line: explicit values, else geometric over the reachable box."""
     params = load_planner()
-    gaits, profiles = tuple(args.gait or GAIT_TYPES), tuple(args.profile or ("paper",))
+    gaits, profiles = tuple(args.gait or GAIT_TYPES), tuple(args.profile or PROFILES)
     speeds = tuple(args.speeds) if args.speeds else geometric_values(*params.reachable_speed_m_s, args.spacing)
     steps = (tuple(args.step_lengths) if args.step_lengths
              else geometric_values(*params.reachable_step_length_m, args.spacing))
@@ -88,7 +88,7 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     b = lsub.add_parser("build", help="solve and store every reachable grid point not stored yet (resumable)")
     b.add_argument("--out", default="library", help="library folder (created; resumed when it exists)")
     b.add_argument("--gait", action="append", choices=GAIT_TYPES)
-    b.add_argument("--profile", action="append", choices=("paper", "robust"))
+    b.add_argument("--profile", action="append", choices=PROFILES, help="default: every profile")
     b.add_argument("--spacing", type=float, default=DEFAULT_SPACING,
                    help="relative grid spacing over the reachable box (0.04: every request within ~2 %%)")
     b.add_argument("--speeds", type=float, nargs="+", default=None, help="explicit speeds (m/s)")

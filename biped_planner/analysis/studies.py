@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import load_robot
+from ..config import PAPER_PROFILE, load_planner, load_robot
 from ..errors import PlannerError
 from ..model import BipedModel
 from ..planner import Planner
@@ -118,6 +118,98 @@ def draw_sweep(results: list[Outcome], out: Path) -> list[Path]:
     return [energy_path, zmp_path]
 
 
+PROFILE_GAINS = (200.0, 400.0, 800.0, 1600.0)  # joint PD gains of the side-by-side simulations (N m/rad)
+PROFILE_MASS_SCALES = (1.0, 1.05)  # simulated torso mass / Table 1's
+PROFILE_SIM_STEPS = 20
+PROFILE_FIGURES = ("objective", "torque_squared", "energy_j", "cost_of_transport", "peak_torque_n_m", "t_dsp1_s",
+                   "min_margin_m", "transition_margin_m", "landing_cone_margin_m")
+
+
+def landing_cone_margin(plan, rate_1_s: float, from_ssp_fraction: float, samples: int = 400) -> float:
+    """min(swing heel height - |its horizontal speed| / rate) over the late SSP (m): >= 0 inside the robust
+    profile's landing cone; for any plan (the paper profile has no such constraint)."""
+    from ..model import POINT_NAMES
+
+    ssp = next(ph for ph in plan.phases if ph.phase.group == "ssp")
+    v = ssp.interpolate(np.linspace(from_ssp_fraction * ssp.duration, ssp.duration, samples))
+    j = POINT_NAMES.index("swing_heel")
+    height = np.array([float(plan.model.points(v["q"][:, k])[1, j]) for k in range(samples)])
+    speed = np.array([float(plan.model.point_velocities(v["q"][:, k], v["qd"][:, k])[0, j]) for k in range(samples)])
+    return float(np.min(height - np.abs(speed) / rate_1_s))
+
+
+def profile_comparison(planner: Planner, profiles: tuple[str, ...] = ("paper", "robust"),
+                       gains: tuple[float, ...] = PROFILE_GAINS, mass_scales: tuple[float, ...] = PROFILE_MASS_SCALES,
+                       num_steps: int = PROFILE_SIM_STEPS) -> dict[str, dict]:
+    """The paper case in each profile, per gait: the plan's figures and the steps it walks in MuJoCo under
+    joint PD + feed-forward (biped_planner.sim) at each gain and torso mass; keyed 'gait/profile'."""
+    from ..sim.reference import from_plan
+    from ..sim.runner import SimConfig, simulate_reference
+
+    p = planner.params
+    cone = p.profile("robust")
+    out = {}
+    for gait in GAITS:
+        for profile in profiles:
+            key = f"{gait}/{profile}"
+            try:
+                plan = planner.plan(PlanRequest(gait, p.paper_speed_m_s, p.paper_step_length_m, profile=profile))
+            except PlannerError as exc:
+                out[key] = {"error": f"{exc.code}: {exc}"}
+                _progress(f"profiles {key}: {exc.code}")
+                continue
+            row = {"objective": plan.solver.objective, **{k: plan.metrics[k] for k in PROFILE_FIGURES[1:-1]},
+                   "landing_cone_margin_m": landing_cone_margin(plan, cone.landing_cone_rate_1_s,
+                                                                cone.landing_cone_from_ssp_fraction),
+                   "intervals_per_phase": list(plan.intervals_per_phase), "walked": {}}
+            reference = from_plan(plan, num_steps, 100.0)
+            for mass in mass_scales:
+                for kp in gains:
+                    run = simulate_reference(reference, SimConfig(kp_n_m_rad=kp, num_steps=num_steps,
+                                                                  torso_mass_scale=mass))
+                    row["walked"][f"{mass:g}/{kp:g}"] = [run.steps_walked, run.stop_reason]
+            out[key] = row
+            _progress(f"profiles {key}: objective {plan.solver.objective:.3f}, walked "
+                      + ", ".join(f"{k} {v[0]}" for k, v in row["walked"].items()))
+    return out
+
+
+def profiles_markdown(comparison: dict[str, dict], num_steps: int = PROFILE_SIM_STEPS) -> list[str]:
+    """The two profiles side by side on the paper case: plan figures, then closed-loop steps walked."""
+    if not comparison:
+        return []
+    keys = [f"{g}/{prof}" for g in GAITS for prof in ("paper", "robust") if f"{g}/{prof}" in comparison]
+    labels = {"objective": "objective (eq. 32)", "torque_squared": "torque-squared integral (N^2 m^2 s)",
+              "energy_j": "mechanical work per step (J)", "cost_of_transport": "cost of transport",
+              "peak_torque_n_m": "peak joint torque (N m)", "t_dsp1_s": "T_DSP1 (s)",
+              "min_margin_m": "min ZMP margin over the step (m)",
+              "transition_margin_m": "ZMP margin at DSP -> SSP (m)",
+              "landing_cone_margin_m": "landing cone margin, late SSP (mm; < 0: outside the robust cone)"}
+    scale = {"landing_cone_margin_m": 1e3}
+    formats = {"torque_squared": "{:.1f}", "landing_cone_margin_m": "{:.1f}"}
+    lines = ["## The two profiles side by side (paper case)", "",
+             "`paper` is the paper's NLP (everything above); `robust`, the default of the node and the CLI, adds "
+             "the landing cone of planner.yaml `profiles.robust` (docs/robustness.md): from half-way through the "
+             "single support to heel strike the swing heel stays at least |its horizontal speed| / 20 s^-1 above "
+             "the ground, so a timing error does not land it sliding. Both plans passed the verification gate. "
+             f"Walked: steps of {num_steps} in MuJoCo under joint PD + feed-forward (`biped-planner simulate`, "
+             "kd = 2 sqrt(0.1 kp)), with Table 1's torso and with a torso 5 % heavier (m1.05); bold: all of them.",
+             "", f"| quantity | {' | '.join(k.replace('/', ', ') for k in keys)} |", f"|---|{'---|' * len(keys)}"]
+    for field in PROFILE_FIGURES:
+        cells = [_fmt(comparison[k][field] * scale.get(field, 1.0), formats.get(field, "{:.4f}"))
+                 if "error" not in comparison[k] else "no plan" for k in keys]
+        lines.append(f"| {labels[field]} | {' | '.join(cells)} |")
+    walked = next((c["walked"] for c in comparison.values() if "walked" in c), {})
+    for run in walked:
+        mass, kp = run.split("/")
+        cells = []
+        for k in keys:
+            n, reason = comparison[k]["walked"][run] if "walked" in comparison[k] else (None, "")
+            cells.append("-" if n is None else f"**{n}**" if n >= num_steps else f"{n} ({reason})")
+        lines.append(f"| walked, kp {kp}{' m' + mass if mass != '1' else ''} | {' | '.join(cells)} |")
+    return lines + ["", "Per gain and request over the reachable range: docs/simulation.md.", ""]
+
+
 def random_guess_study(planner: Planner, n: int = 10) -> list[Outcome]:
     """The paper's protocol: n seeded uniform-random initial guesses per gait (paper case)."""
     p = planner.params
@@ -147,7 +239,7 @@ def reproduce(out: Path, bag_dir: Path, n_random: int = 10) -> Path:
     out = Path(out)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    planner = Planner()
+    planner = Planner(params=load_planner().with_overrides(default_profile=PAPER_PROFILE))  # the paper's NLP
     p = planner.params
     paper_case = {g: solve_and_record(planner, PlanRequest(g, p.paper_speed_m_s, p.paper_step_length_m), bag_dir)
                   for g in GAITS}
@@ -158,15 +250,18 @@ def reproduce(out: Path, bag_dir: Path, n_random: int = 10) -> Path:
         if r.success:
             data[g] = load_bag(Path(r.bag))
             report_bag(data[g], fig_dir / g, model)
+    comparison = profile_comparison(planner)
     randoms = random_guess_study(planner, n_random)
     sweep_results = sweep(planner, fig_dir, bag_dir)
-    text = results_markdown(paper_case, data, randoms, sweep_results, time.perf_counter() - t_start)
+    text = results_markdown(paper_case, data, randoms, sweep_results, time.perf_counter() - t_start,
+                            comparison=comparison)
     path = out / "results.md"
     path.write_text(text)
     (out / "results.json").write_text(json.dumps({
         "elapsed_s": time.perf_counter() - t_start, "machine": machine(),
         "paper_case": {g: vars(r) for g, r in paper_case.items()},
-        "random_guesses": [vars(r) for r in randoms], "sweep": [vars(r) for r in sweep_results]}, indent=1))
+        "random_guesses": [vars(r) for r in randoms], "sweep": [vars(r) for r in sweep_results],
+        "profiles": comparison}, indent=1))
     return path
 
 
@@ -235,14 +330,15 @@ def rewrite_results(out: Path) -> Path:
     paper_case = {g: Outcome(**r) for g, r in saved["paper_case"].items()}
     data = {g: load_bag(Path(r.bag)) for g, r in paper_case.items() if r.success}
     text = results_markdown(paper_case, data, [Outcome(**r) for r in saved["random_guesses"]],
-                            [Outcome(**r) for r in saved["sweep"]], saved["elapsed_s"], saved.get("machine"))
+                            [Outcome(**r) for r in saved["sweep"]], saved["elapsed_s"], saved.get("machine"),
+                            saved.get("profiles"))
     path = out / "results.md"
     path.write_text(text)
     return path
 
 
 def results_markdown(paper_case: dict, data: dict, randoms: list[Outcome], sweep_results: list[Outcome],
-                     elapsed_s: float, machine_text: str | None = None) -> str:
+                     elapsed_s: float, machine_text: str | None = None, comparison: dict | None = None) -> str:
     """The comparison table and its notes; every number comes from the bags' metrics or the outcomes."""
     lines = ["# Reproducing Liu et al. 2021: results", "",
              f"Generated by `biped-planner reproduce` on {machine_text or machine()} in {elapsed_s / 60:.1f} min. "
@@ -321,6 +417,7 @@ def results_markdown(paper_case: dict, data: dict, randoms: list[Outcome], sweep
         lines.append(f"| {' | '.join(cells)} |")
     lines += ["", "![energy vs w](figures/energy_vs_weight.png)", "", "![ZMP per w](figures/zmp_per_weight.png)", ""]
     lines += differences_text(met, randoms, sweep_results)
+    lines += profiles_markdown(comparison or {})
     for g in data:
         lines += [f"## Figures: {g}", ""]
         for name, caption in (("joint_angles", "joint angles (paper figs. 3, 7)"),

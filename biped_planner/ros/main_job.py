@@ -55,7 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bag-dir", default="bags")
     parser.add_argument("--timeout", type=float, default=900.0, help="s per plan")
     parser.add_argument("--sim-steps", type=int, default=10, help="steps per plan, re-simulated in MuJoCo (0: no)")
-    parser.add_argument("--sim-kp", type=float, default=400.0, help="joint PD gain of the simulation (N m/rad)")
+    parser.add_argument("--sim-kp", type=float, default=800.0,
+                        help="joint PD gain of the simulation (N m/rad; docs/robustness.md: below ~800 joint PD "
+                             "alone does not hold every plan)")
     args = parser.parse_args(argv)
     params = load_planner()
     exe = shutil.which("biped_planner_node", path=str(Path(sys.executable).parent)) or "biped_planner_node"

@@ -13,7 +13,8 @@ mesh_refinement:
   target_fraction: 0.3           # aim each interval's predicted error at this fraction of its threshold
   max_interval_growth: 2.0       # an interval may grow at most by this factor in one round
   min_improvement: 1.25          # stop after two rounds that do not divide the worst error by this (not the mesh)
-  max_cached_nlps: 4             # NLPs kept per process, first meshes included (never dropped); each ~0.2-0.5 GB
+  max_cached_nlps: 10            # NLPs kept per process, each ~0.2-0.5 GB; first meshes and the library's common
+                                 # meshes (2 gaits x 2 profiles each) are never dropped, so 2 more are refined ones
 # The verification gate: every answered plan meets these on the dense resampling of what is published
 # (the Hermite-Simpson interpolants); a plan that fails them after refinement is VERIFICATION_FAILED.
 verification:
@@ -53,9 +54,10 @@ swing:
   clearance_height_m: 0.055      # h of eq. 26
 # Constraint profiles: "paper" is the paper's NLP (docs/results.md reproduces it); "robust" adds what
 # closed-loop simulation showed to matter (docs/robustness.md). A request names one (field `profile`);
-# `default` is used when it does not.
+# `default` is used when it does not: robust, the plans that walk. The paper reproduction, the benchmark,
+# the sweep and the feasibility map ask for "paper" themselves.
 profiles:
-  default: paper
+  default: robust
   robust:
     landing_cone_rate_1_s: 20.0          # swing heel |horizontal speed| <= this x its height (1/s) ...
     landing_cone_from_ssp_fraction: 0.5  # ... from this fraction of the SSP to heel strike
