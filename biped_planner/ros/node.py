@@ -240,8 +240,9 @@ class PlannerNode(Node):
         meshes = self.library.meshes if self.library is not None else {}  # the solvers a library start uses
         default = self.planner.params.default_profile
         profiles = (default, *(p for p in (self.library.profiles if self.library else ()) if p != default))
-        with self._core_lock:
-            self.planner.warm_up(start_meshes=meshes, profiles=profiles)
+        for profile in profiles:  # the lock is released in between: a request waits for one profile's builds at most
+            with self._core_lock:
+                self.planner.warm_up(start_meshes=meshes, profiles=(profile,))
         built = "first-mesh NLPs of both gaits" + "".join(f", {g} {list(c)}" for g, c in meshes.items())
         self.get_logger().info(f"{built} built for profiles {', '.join(profiles)} in {time.perf_counter() - t0:.1f} s")
         if self.library is not None:  # grid points then answer without a gate check (each was checked here)
