@@ -199,6 +199,9 @@ class PlannerParams:
     profiles: tuple[tuple[str, ProfileParams], ...] = ((PAPER_PROFILE, ProfileParams()),)
     # Measured reachable region per gait: rows [step length (m), slowest, fastest speed (m/s)] (feasibility map).
     reachable_region: dict[str, tuple[tuple[float, float, float], ...]] = field(default_factory=dict)
+    # A profile's own measured region (same rows), where it reaches less than reachable_region: per profile, per gait.
+    reachable_profile_regions: dict[str, dict[str, tuple[tuple[float, float, float], ...]]] = field(
+        default_factory=dict)
     mesh: MeshRefinement = field(default_factory=MeshRefinement)
     verification: VerificationThresholds = field(default_factory=VerificationThresholds)
 
@@ -214,11 +217,22 @@ class PlannerParams:
     def profile_names(self) -> tuple[str, ...]:
         return tuple(name for name, _ in self.profiles)
 
+    def region(self, gait_type: str, profile: str | None = None) -> tuple[tuple[float, float, float], ...]:
+        """Rows [step length, slowest, fastest speed] of a gait's measured reachable region in a profile (default:
+        default_profile): the profile's own rows, else reachable_region's; () when none is configured."""
+        own = self.reachable_profile_regions.get(profile or self.default_profile, {})
+        return own.get(gait_type) or self.reachable_region.get(gait_type, ())
+
     def with_overrides(self, **changes: Any) -> PlannerParams:
         """A copy with some fields replaced (validated again)."""
         new = replace(self, **changes)
         _validate_planner(new)
         return new
+
+
+def _region_rows(d: dict | None) -> dict[str, tuple[tuple[float, float, float], ...]]:
+    """planner.yaml region rows per gait -> tuples of floats."""
+    return {g: tuple(tuple(float(v) for v in row) for row in rows) for g, rows in (d or {}).items()}
 
 
 def _link(name: str, d: dict[str, Any]) -> LinkParams:
@@ -291,6 +305,9 @@ def _validate_planner(p: PlannerParams) -> None:
     if p.profile(PAPER_PROFILE) != ProfileParams() or p.default_profile not in p.profile_names:
         raise ConfigError(f"profiles: {PAPER_PROFILE!r} must add nothing, and default {p.default_profile!r} must be "
                           f"one of {p.profile_names}")
+    for name in p.reachable_profile_regions:
+        if name not in p.profile_names:
+            raise ConfigError(f"reachable.region_by_profile.{name}: no such profile; expected one of {p.profile_names}")
     for name, prof in p.profiles:
         if name not in PROFILES:
             raise ConfigError(f"profiles.{name}: unknown profile; expected one of {PROFILES}")
@@ -360,8 +377,9 @@ def load_planner(path: str | Path | None = None) -> PlannerParams:
             reachable_clearance_height_m=_interval("reachable.clearance_height_m", r["clearance_height_m"]),
             paper_step_length_m=float(d["paper_case"]["step_length_m"]),
             paper_speed_m_s=float(d["paper_case"]["speed_m_s"]),
-            reachable_region={g: tuple(tuple(float(v) for v in row) for row in rows)
-                              for g, rows in (r.get("region") or {}).items()},
+            reachable_region=_region_rows(r.get("region")),
+            reachable_profile_regions={name: _region_rows(rows) for name, rows in
+                                       (r.get("region_by_profile") or {}).items()},
             solver=_solver_options(s),
             default_profile=default_profile, profiles=profiles,
             mesh=_mesh_refinement(d.get("mesh_refinement", {})),

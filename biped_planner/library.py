@@ -44,8 +44,9 @@ DEFAULT_SPACING = 0.04  # relative grid spacing: every request within ~2 % of an
 # Parameters that change neither the NLP of a stored mesh nor the gate's verdict on it (how a plan is found,
 # which requests are accepted): a library survives their edits. Everything else is in the config hash.
 UNHASHED_PARAMS = ("reachable_step_length_m", "reachable_speed_m_s", "reachable_step_period_s",
-                   "reachable_clearance_height_m", "reachable_region", "paper_step_length_m", "paper_speed_m_s",
-                   "intervals_per_phase", "mesh", "solver", "default_profile", "profiles")
+                   "reachable_clearance_height_m", "reachable_region", "reachable_profile_regions",
+                   "paper_step_length_m", "paper_speed_m_s", "intervals_per_phase", "mesh", "solver",
+                   "default_profile", "profiles")
 SAME_VALUE_REL = 1e-9  # a request is "on" a grid point when speed and step length agree to this
 PREFER_COMMON_MESH_WITHIN = 1.0  # grid steps: a start from the common mesh rather than build another NLP
 RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
@@ -373,19 +374,19 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
 
     cold_jobs = [_PointJob(p, None, multipliers=multipliers) for p in points if p.key not in entries]
     cold_wall = run("cold      ", cold_jobs)
-    # One mesh per gait (common_counts; an earlier build's choice is kept): a library start builds no NLP.
+    # One mesh per gait and profile (common_counts; an earlier build's choice is kept): a library start builds
+    # no NLP. A point that kept its own mesh for another common mesh than today's is considered again.
     common = {**common_counts(entries[p.key] for p in points), **_stored_common_counts(path)}
     mesh_jobs = []
     for p in points:
-        e = entries[p.key]
-        if not e.verified or e.counts == common[p.gait] or e.own_mesh_reason:
+        e, mesh = entries[p.key], mesh_of(common, p.gait, p.profile)
+        if not e.verified or e.counts == mesh or str(mesh) in e.own_mesh_reason:
             continue
-        if any(a > b for a, b in zip(e.counts, common[p.gait])):  # needs a finer mesh than the common one
-            entries[p.key] = replace(e.load_arrays(),
-                                     own_mesh_reason=f"needs more intervals than the common {common[p.gait]}")
+        if any(a > b for a, b in zip(e.counts, mesh)):  # needs a finer mesh than the common one
+            entries[p.key] = replace(e.load_arrays(), own_mesh_reason=f"needs more intervals than the common {mesh}")
             entries[p.key].write(points_dir)
         else:
-            mesh_jobs.append(_PointJob(p, e, multipliers=multipliers, counts=common[p.gait]))
+            mesh_jobs.append(_PointJob(p, e, multipliers=multipliers, counts=mesh))
     mesh_wall = run("one mesh  ", mesh_jobs)
     neighbour_wall, neighbour_solved = 0.0, 0
     for k in range(1, neighbour_passes + 1):
@@ -412,18 +413,31 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
 COMMON_MESH_COVERAGE = 0.9  # the common mesh covers this share of a gait's points (the coarsest-mesh ones)
 
 
+def mesh_key(gait: str, profile: str) -> str:
+    """The key of a gait and profile's common mesh in manifest.json's common_counts."""
+    return f"{gait}/{profile}"
+
+
+def mesh_of(common: dict[str, tuple[int, ...]], gait: str, profile: str) -> tuple[int, ...] | None:
+    """A gait and profile's common mesh; a key of the gait alone (libraries of round 4) serves every profile."""
+    return common.get(mesh_key(gait, profile)) or common.get(gait)
+
+
 def common_counts(entries, coverage: float = COMMON_MESH_COVERAGE) -> dict[str, tuple[int, ...]]:
-    """Per gait, the elementwise largest interval counts of the `coverage` share of its verified entries with
-    the fewest intervals: a few points needing much finer meshes do not make every library start dearer."""
-    by_gait: dict[str, list[tuple[int, ...]]] = {}
+    """Per gait and profile (mesh_key), the interval counts with the fewest intervals in all that at least the
+    `coverage` share of its verified entries fit in (candidates: every entry's counts and the elementwise
+    maximum of every two): a few points needing much finer meshes do not make every library start dearer."""
+    groups: dict[str, list[tuple[int, ...]]] = {}
     for e in entries:
         if e.verified:
-            by_gait.setdefault(e.request.gait_type, []).append(tuple(e.counts))
+            groups.setdefault(mesh_key(e.request.gait_type, e.request.profile), []).append(tuple(e.counts))
     out = {}
-    for g, counts in by_gait.items():
-        counts.sort(key=sum)
-        kept = counts[: max(1, math.ceil(coverage * len(counts)))]
-        out[g] = tuple(max(c[i] for c in kept) for i in range(len(kept[0])))
+    for key, counts in groups.items():
+        distinct = sorted(set(counts))
+        candidates = {tuple(map(max, a, b)) for a in distinct for b in distinct}
+
+        fit = {m: sum(all(a <= b for a, b in zip(c, m)) for c in counts) for m in candidates}
+        out[key] = min((m for m in candidates if fit[m] >= coverage * len(counts)), key=lambda m: (sum(m), -fit[m], m))
     return out
 
 
@@ -466,7 +480,7 @@ class GaitLibrary:
             logs = np.log([[e.request.speed_m_s, e.request.step_length_m] for e in mine])
             self._index[(gait, profile)] = (mine, logs)
         self._unit = np.array(self.grid.log_steps())
-        self.meshes: dict[str, tuple[int, ...]] = self._common_meshes()
+        self.meshes: dict[tuple[str, str], tuple[int, ...]] = self._common_meshes()
         self._restored: OrderedDict[tuple[int, str], Any] = OrderedDict()
         self._lock = threading.Lock()
 
@@ -499,13 +513,19 @@ class GaitLibrary:
         held = {e.request.profile for e in self.entries}
         return tuple(p for p in self.grid.profiles if p in held)
 
-    def _common_meshes(self) -> dict[str, tuple[int, ...]]:
-        """Per gait, the build's common mesh (else the counts most entries use): the node builds these."""
-        out = {g: tuple(c) for g, c in self.manifest.get("common_counts", {}).items()}
-        for gait in {e.request.gait_type for e in self.entries} - set(out):
-            counts = [e.counts for e in self.entries if e.request.gait_type == gait]
-            out[gait] = max(set(counts), key=counts.count)
+    def _common_meshes(self) -> dict[tuple[str, str], tuple[int, ...]]:
+        """Per (gait, profile), the build's common mesh (else the counts most of its entries use): the node
+        builds these."""
+        stored = {k: tuple(c) for k, c in self.manifest.get("common_counts", {}).items()}
+        out = {}
+        for gait, profile in sorted({(e.request.gait_type, e.request.profile) for e in self.entries}):
+            counts = [e.counts for e in self.entries if (e.request.gait_type, e.request.profile) == (gait, profile)]
+            out[(gait, profile)] = mesh_of(stored, gait, profile) or max(set(counts), key=counts.count)
         return out
+
+    def meshes_of(self, profile: str) -> dict[str, tuple[int, ...]]:
+        """Per gait, the common mesh of a profile's entries (Planner.warm_up's start_meshes)."""
+        return {g: c for (g, p), c in self.meshes.items() if p == profile}
 
     def nearest(self, request: PlanRequest, on_common_mesh_within: float | None = None
                 ) -> tuple[LibraryEntry, float] | None:
@@ -520,7 +540,7 @@ class GaitLibrary:
         d = np.hypot(*((logs - np.log([request.speed_m_s, request.step_length_m])) / self._unit).T)
         i = int(np.argmin(d))
         if on_common_mesh_within is not None:
-            common = self.meshes.get(request.gait_type)
+            common = self.meshes.get((request.gait_type, request.profile))
             on = np.array([e.counts == common for e in mine])
             if on.any():
                 j = int(np.argmin(np.where(on, d, np.inf)))
@@ -559,10 +579,10 @@ class GaitLibrary:
     def warm_up(self, planner: Any, gait_types: tuple[str, ...] = GAIT_TYPES) -> int:
         """Build the NLPs and start solvers of every mesh the entries use (one start per mesh: a few
         iterations), so no request pays a build; the number of meshes warmed."""
-        meshes: dict[tuple[str, tuple[int, ...]], LibraryEntry] = {}
+        meshes: dict[tuple[str, tuple[int, ...], str], LibraryEntry] = {}
         for entry in self.entries:
             if entry.request.gait_type in gait_types:
-                meshes.setdefault((entry.request.gait_type, entry.counts), entry)
+                meshes.setdefault((entry.request.gait_type, entry.counts, entry.request.profile), entry)
         for entry in meshes.values():
             try:
                 planner.plan(entry.request, start_from=self.start_plan(planner, entry), check_reachable=False)

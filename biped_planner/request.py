@@ -55,10 +55,11 @@ def _within(field: str, value: float, bounds: tuple[float, float], unit: str) ->
             field, f"{value:g} {unit} is outside what this robot can reach [{lo:g}, {hi:g}] {unit}")
 
 
-def region_speed_span(params: PlannerParams, gait_type: str, step_length_m: float) -> tuple[float, float] | None:
-    """Speeds (m/s) of the measured reachable region at a step length (linear between measured step
+def region_speed_span(params: PlannerParams, gait_type: str, step_length_m: float,
+                      profile: str | None = None) -> tuple[float, float] | None:
+    """Speeds (m/s) of the measured reachable region at a step length in a profile (linear between measured step
     lengths); None outside its step lengths. No region configured: the whole speed range."""
-    rows = params.reachable_region.get(gait_type)
+    rows = params.region(gait_type, profile)
     if not rows:
         return params.reachable_speed_m_s
     steps = [r[0] for r in rows]
@@ -102,14 +103,17 @@ def validate_request(request: PlanRequest, params: PlannerParams, check_reachabl
         _within("speed_m_s", speed, params.reachable_speed_m_s, "m/s")
         _within("step_period_s (step_length / speed)", step / speed, params.reachable_step_period_s, "s")
         _within("clearance_height_m", clearance, params.reachable_clearance_height_m, "m")
-        span = region_speed_span(params, request.gait_type, step)
+        span = region_speed_span(params, request.gait_type, step, profile)
         if span is None or not span[0] - 1e-9 <= speed <= span[1] + 1e-9:
-            rows = params.reachable_region[request.gait_type]
+            rows = params.region(request.gait_type, profile)
             where = (f"at {step:g} m it covers {span[0]:.3f}-{span[1]:.3f} m/s" if span else
                      f"its step lengths are {rows[0][0]:g}-{rows[-1][0]:g} m")
+            source = (f"the {profile} profile's region, planner.yaml reachable.region_by_profile, docs/library.md"
+                      if request.gait_type in params.reachable_profile_regions.get(profile, {}) else
+                      "planner.yaml reachable.region, docs/feasibility.md")
             raise UnreachableRequestError(
                 "speed_m_s" if span else "step_length_m",
                 f"{speed:g} m/s at step length {step:g} m is outside the measured reachable region of "
-                f"{request.gait_type} (planner.yaml reachable.region, docs/feasibility.md): {where}")
+                f"{request.gait_type} ({source}): {where}")
     return replace(request, speed_m_s=speed, step_length_m=step, weight=weight,
                    clearance_height_m=clearance, profile=profile)

@@ -172,7 +172,8 @@ def test_profile_constraints_count_only_for_the_profiles_a_library_holds():
     from biped_planner.config import ProfileParams
 
     robot, params = _config()
-    paper_only = params.with_overrides(profiles=(("paper", ProfileParams()),))
+    paper_only = params.with_overrides(profiles=(("paper", ProfileParams()),), default_profile="paper",
+                                       reachable_profile_regions={})
     assert config_hash(robot, params) == config_hash(robot, paper_only)
     both = ("paper", "robust")
     assert config_hash(robot, params, both) != config_hash(robot, params)

@@ -75,9 +75,10 @@ def test_the_shipped_library_matches_this_configuration():
     assert path is not None, "no library/ shipped"
     library = GaitLibrary.load(path)
     meshes = library.meshes
-    assert set(meshes) == {"two_phase", "three_phase"} and len(library) >= 200
     assert set(library.profiles) == {"paper", "robust"}  # the default profile's requests start from it too
-    on_common = sum(e.counts == meshes[e.request.gait_type] for e in library.entries)
+    assert set(meshes) == {(g, p) for g in ("two_phase", "three_phase") for p in ("paper", "robust")}
+    assert len(library) >= 200
+    on_common = sum(e.counts == meshes[(e.request.gait_type, e.request.profile)] for e in library.entries)
     assert on_common >= 0.7 * len(library), (on_common, len(library))
 
 

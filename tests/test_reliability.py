@@ -116,7 +116,7 @@ def expected_code(r: PlanGait.Request) -> int:
         if not lo <= r.step_length / r.speed <= hi:
             unreachable = True
         # The measured region: per step length a span of speeds, linear between the measured step lengths.
-        rows = PARAMS.reachable_region.get(r.gait_type.split("\x00")[0])
+        rows = PARAMS.region(r.gait_type.split("\x00")[0])  # the default profile's (the fuzz sets none)
         if rows:
             steps = [row[0] for row in rows]
             if not steps[0] <= r.step_length <= steps[-1]:

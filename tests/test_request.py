@@ -69,7 +69,8 @@ def test_the_measured_region_need_not_be_a_box(params):
     """reachable.region: per step length a span of speeds, linear in between; outside it is UNREACHABLE."""
     from dataclasses import replace
 
-    p = replace(params, reachable_region={"two_phase": ((0.3, 0.3, 0.6), (0.5, 0.4, 0.9))})
+    p = replace(params, reachable_region={"two_phase": ((0.3, 0.3, 0.6), (0.5, 0.4, 0.9))},
+                reachable_profile_regions={})
     assert validate_request(PlanRequest("two_phase", 0.5, 0.4), p).speed_m_s == 0.5
     with pytest.raises(UnreachableRequestError, match="0.350-0.750 m/s") as exc:
         validate_request(PlanRequest("two_phase", 0.3, 0.4), p)
@@ -79,3 +80,30 @@ def test_the_measured_region_need_not_be_a_box(params):
     assert exc.value.field == "step_length_m"
     # A gait without a measured region keeps the box.
     assert validate_request(PlanRequest("three_phase", 0.3, 0.4), p).gait_type == "three_phase"
+
+
+def test_a_profile_that_reaches_less_has_its_own_region(params, tmp_path):
+    """reachable.region_by_profile: the robust profile's requests are judged by its own measured rows (the gait
+    library's verified entries), the paper profile's by reachable.region; a region for no profile is refused."""
+    import yaml
+
+    from biped_planner.config import ConfigError, default_config_dir, load_planner
+
+    fast = PlanRequest("two_phase", 1.0, 0.2214)  # inside reachable.region, beyond the robust entries' speeds
+    assert validate_request(replace_profile(fast, "paper"), params).profile == "paper"
+    with pytest.raises(UnreachableRequestError, match="robust profile's region") as exc:
+        validate_request(replace_profile(fast, "robust"), params)
+    assert exc.value.field == "speed_m_s"
+    assert params.region("two_phase", "robust") != params.region("two_phase", "paper") == params.reachable_region[
+        "two_phase"]
+    d = yaml.safe_load((default_config_dir() / "planner.yaml").read_text())
+    d["reachable"]["region_by_profile"]["sturdy"] = d["reachable"]["region_by_profile"]["robust"]
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(d))
+    with pytest.raises(ConfigError, match="region_by_profile.sturdy"):
+        load_planner(tmp_path / "bad.yaml")
+
+
+def replace_profile(request: PlanRequest, profile: str) -> PlanRequest:
+    from dataclasses import replace
+
+    return replace(request, profile=profile)

@@ -116,7 +116,8 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
                 node.warm_up()
                 progress(f"NLPs built as at the node's start-up: {time.perf_counter() - t0:.1f} s")
             rows = []
-            for r in random_requests(params, gait, requests_per_gait, (lo_v, hi_v), (lo_s, hi_s), seed):
+            draw = params.with_overrides(default_profile=profile)  # inside that profile's region
+            for r in random_requests(draw, gait, requests_per_gait, (lo_v, hi_v), (lo_s, hi_s), seed):
                 wall, resp = call(r)
                 source = ("restored" if "answered from library" in resp.message else
                           "library_start" if "started from library" in resp.message else "cold")

@@ -51,6 +51,45 @@ def cmd_build(args: argparse.Namespace) -> int:
     return 0 if summary.verified else 1
 
 
+def verified_regions(manifest: dict) -> dict[str, dict[str, list[list[float]]]]:
+    """Per profile and gait, the region its verified entries span, in planner.yaml's row format [step length,
+    slowest, fastest speed] (per step length of the grid, the longest contiguous run of verified speeds): what
+    reachable.region_by_profile holds for a profile that reaches less than reachable.region."""
+    from types import SimpleNamespace
+
+    from .feasibility import region_columns
+
+    points = [SimpleNamespace(gait=(r["request"]["gait_type"], r["request"]["profile"]),
+                              step_length_m=r["request"]["step_length_m"], speed_m_s=r["request"]["speed_m_s"],
+                              verified=r["status"] == "verified") for r in manifest["entries"]]
+    out: dict[str, dict[str, list[list[float]]]] = {}
+    for gait, profile in sorted({p.gait for p in points}):
+        out.setdefault(profile, {})[gait] = region_columns(points, (gait, profile))
+    return out
+
+
+def profile_region_rows(manifest: dict, params, profile: str) -> dict[str, list[list[float]]]:
+    """planner.yaml reachable.region_by_profile rows for a profile, from a library holding it and the paper
+    profile: per grid step length, the profile's verified run of speeds, widened to reachable.region's span at
+    that step length on each side where it verified every grid point the paper profile did."""
+    from ..request import region_speed_span
+
+    regions = verified_regions(manifest)
+    out = {}
+    for gait, rows in regions.get(profile, {}).items():
+        paper = {row[0]: row for row in regions.get("paper", {}).get(gait, [])}
+        mine = []
+        for step, lo, hi in rows:
+            span = region_speed_span(params, gait, step, "paper")
+            ref = paper.get(step)
+            if span and ref:
+                lo = round(span[0], 4) if lo == ref[1] else lo
+                hi = round(span[1], 4) if hi == ref[2] else hi
+            mine.append([step, lo, hi])
+        out[gait] = mine
+    return out
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     path = Path(args.path)
     try:
@@ -74,7 +113,9 @@ def cmd_info(args: argparse.Namespace) -> int:
             "verified": {f"{g}/{p}": f"{count(g, p, True)}/{count(g, p, False)}" for g in grid.gaits
                          for p in grid.profiles},
             "size_bytes": sum(f.stat().st_size for f in path.rglob("*") if f.is_file()),
-            "summary": manifest.get("summary")}
+            "summary": manifest.get("summary"), "verified_regions": verified_regions(manifest),
+            "region_by_profile": {p: profile_region_rows(manifest, load_planner(), p)
+                                  for p in grid.profiles if p != "paper"}}
     if info["matches_this_config"]:
         info["loadable_entries"] = len(GaitLibrary.load(path))
     print(json.dumps(info, indent=1))

@@ -30,7 +30,7 @@ def _status_mb(pid: int, key: str) -> float:
 def longest_period_request(gait: str) -> tuple[float, float]:
     """(speed, step length) of the longest step period inside the configured reachable region."""
     p = load_planner()
-    rows = p.reachable_region.get(gait) or ((p.reachable_step_length_m[1], p.reachable_speed_m_s[0],
+    rows = p.region(gait) or ((p.reachable_step_length_m[1], p.reachable_speed_m_s[0],
                                              p.reachable_speed_m_s[1]),)
     step, v_min, _ = max(rows, key=lambda r: r[0] / r[1])
     speed = max(v_min, step / p.reachable_step_period_s[1])

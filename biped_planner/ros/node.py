@@ -237,14 +237,15 @@ class PlannerNode(Node):
         """Build the NLPs and solvers a request needs (first meshes, the library's common meshes): the default
         profile's first, then those of the library's other profiles."""
         t0 = start = time.perf_counter()
-        meshes = self.library.meshes if self.library is not None else {}  # the solvers a library start uses
         default = self.planner.params.default_profile
         profiles = (default, *(p for p in (self.library.profiles if self.library else ()) if p != default))
         for profile in profiles:  # the lock is released in between: a request waits for one profile's builds at most
             with self._core_lock:
-                self.planner.warm_up(start_meshes=meshes, profiles=(profile,))
-        built = "first-mesh NLPs of both gaits" + "".join(f", {g} {list(c)}" for g, c in meshes.items())
-        self.get_logger().info(f"{built} built for profiles {', '.join(profiles)} in {time.perf_counter() - t0:.1f} s")
+                self.planner.warm_up(start_meshes=self.library.meshes_of(profile) if self.library else {},
+                                     profiles=(profile,))
+        meshes = self.library.meshes if self.library is not None else {}  # the solvers a library start uses
+        built = "first-mesh NLPs of both gaits" + "".join(f", {g} {p} {list(c)}" for (g, p), c in meshes.items())
+        self.get_logger().info(f"{built} built in {time.perf_counter() - t0:.1f} s (profiles {', '.join(profiles)})")
         if self.library is not None:  # grid points then answer without a gate check (each was checked here)
             t0 = time.perf_counter()
             passed = self.library.restore_all(self.planner, lock=self._core_lock, first_profile=default)

@@ -96,6 +96,30 @@ reachable:
       - [0.5071, 0.4429, 0.7857]
       - [0.5786, 0.4429, 1.3]
       - [0.65, 0.4429, 0.4429]
+  # A profile that reaches less: its own rows, used for its requests instead of `region`. robust: from the
+  # shipped gait library (`biped-planner library info library`, region_by_profile: per grid step length the
+  # robust entries' verified speeds, widened to `region` where they verified every point the paper ones did;
+  # docs/library.md). It loses the fastest speeds: the landing cone cannot be held there.
+  region_by_profile:
+    robust:
+      two_phase:
+        - [0.2214, 0.2714, 0.878739]
+        - [0.253305, 0.2714, 0.9175]
+        - [0.289809, 0.2714, 0.48]
+        - [0.331573, 0.3643, 0.9071]
+        - [0.379355, 0.4429, 0.878739]
+        - [0.434023, 0.4429, 0.9652]
+        - [0.496569, 0.589, 1.2494]
+        - [0.568128, 1.140903, 1.1537]
+      three_phase:
+        - [0.2214, 0.2714, 1.001277]
+        - [0.253305, 0.4244, 1.140903]
+        - [0.289809, 0.5995, 1.140903]
+        - [0.331573, 0.5215, 1.2072]
+        - [0.379355, 0.4429, 1.0563]
+        - [0.434023, 0.4429, 0.7938]
+        - [0.496569, 0.4429, 0.7857]
+        - [0.568128, 0.4429, 1.2247]
 paper_case:
   step_length_m: 0.4095
   speed_m_s: 0.5119
