@@ -355,7 +355,9 @@ def markdown(report: dict) -> str:
     m = report["machine"]
     lines = ["# Benchmark", "", f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, CasADi {m['casadi']} "
              f"(IPOPT + MUMPS), NumPy {m['numpy']}. Command: `biped-planner bench --markdown docs/benchmark.md`.",
-             "Paper case: step length 0.4095 m, speed 0.5119 m/s, w = 0.5.", ""]
+             "Paper case: step length 0.4095 m, speed 0.5119 m/s, w = 0.5. Profile: `paper` (the paper's NLP, as the "
+             "baseline's; the default profile `robust` through the node: \"The shipped library through the node\").",
+             ""]
     if report["results"]:
         lines += _classic_markdown(report)
     if "library" in report:
