@@ -410,7 +410,7 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
     return summary
 
 
-COMMON_MESH_COVERAGE = 0.9  # the common mesh covers this share of a gait's points (the coarsest-mesh ones)
+COMMON_MESH_COVERAGE = 0.9  # a common mesh holds at least this share of its gait and profile's verified points
 
 
 def mesh_key(gait: str, profile: str) -> str:
@@ -435,7 +435,6 @@ def common_counts(entries, coverage: float = COMMON_MESH_COVERAGE) -> dict[str, 
     for key, counts in groups.items():
         distinct = sorted(set(counts))
         candidates = {tuple(map(max, a, b)) for a in distinct for b in distinct}
-
         fit = {m: sum(all(a <= b for a, b in zip(c, m)) for c in counts) for m in candidates}
         out[key] = min((m for m in candidates if fit[m] >= coverage * len(counts)), key=lambda m: (sum(m), -fit[m], m))
     return out

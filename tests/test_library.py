@@ -181,3 +181,20 @@ def test_profile_constraints_count_only_for_the_profiles_a_library_holds():
                                               ("robust", ProfileParams(landing_cone_rate_1_s=30.0))))
     assert config_hash(robot, steeper) == config_hash(robot, params)
     assert config_hash(robot, steeper, both) != config_hash(robot, params, both)
+
+
+def test_the_common_mesh_is_the_smallest_that_holds_most_points():
+    """Per gait and profile: the fewest intervals that 90 % of the verified points fit in. A few points with a
+    fine mesh in one phase (here (20, 60)) do not force the fine count into every phase."""
+    from types import SimpleNamespace
+
+    from biped_planner.library import common_counts
+
+    def entry(counts, profile="robust", verified=True):
+        return SimpleNamespace(verified=verified, counts=counts,
+                               request=SimpleNamespace(gait_type="two_phase", profile=profile))
+
+    entries = ([entry((40, 30))] * 12 + [entry((60, 30))] * 6 + [entry((20, 60))] + [entry((60, 60), verified=False)]
+               + [entry((20, 20), profile="paper")] * 3)
+    assert common_counts(entries) == {"two_phase/robust": (60, 30), "two_phase/paper": (20, 20)}
+    assert common_counts(entries, coverage=1.0)["two_phase/robust"] == (60, 60)
