@@ -157,6 +157,7 @@ def test_profiles_come_from_planner_yaml(tmp_path):
     d = yaml.safe_load((default_config_dir() / "planner.yaml").read_text())
     assert d["profiles"]["default"] == "robust"  # requests without a profile get plans that walk
     del d["profiles"]["robust"]
+    del d["reachable"]["region_by_profile"]["robust"]
     (tmp_path / "no_default.yaml").write_text(yaml.safe_dump(d))
     with pytest.raises(ConfigError, match="default 'robust'"):
         load_planner(tmp_path / "no_default.yaml")
