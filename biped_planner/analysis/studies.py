@@ -21,7 +21,6 @@ from .bench import machine_info
 from .report import fig_zmp, load_bag, plt, report_bag
 
 WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
-REPRODUCE_MAX_TIME_S = 300.0  # IPOPT wall time per plan in reproduce(), all refinement rounds (s)
 GAITS = ("two_phase", "three_phase")
 @dataclass
 class Outcome:
@@ -240,10 +239,7 @@ def reproduce(out: Path, bag_dir: Path, n_random: int = 10) -> Path:
     out = Path(out)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    # The paper's NLP. The sweep's w = 0 end takes 600-1600 iterations, 93-120 s on this machine: planner.yaml's
-    # 120 s limit per plan cut it off in one run, so the study allows REPRODUCE_MAX_TIME_S.
-    planner = Planner(params=load_planner().with_overrides(default_profile=PAPER_PROFILE),
-                      ipopt_options={"ipopt.max_wall_time": REPRODUCE_MAX_TIME_S})
+    planner = Planner(params=load_planner().with_overrides(default_profile=PAPER_PROFILE))  # the paper's NLP
     p = planner.params
     paper_case = {g: solve_and_record(planner, PlanRequest(g, p.paper_speed_m_s, p.paper_step_length_m), bag_dir)
                   for g in GAITS}
