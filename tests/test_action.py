@@ -246,7 +246,10 @@ def test_live_preview_plays_the_last_plan_at_real_time(rig):
 
 def test_a_second_node_of_the_same_name_refuses_to_start(rig):
     log = rig["tmp"] / "twin.log"
-    twin = start_node(rig["tmp"] / "twin_bags", log, f"planner_yaml:={rig['yaml']}", namespace=NS)
+    # Looks 5 s for its twin (default 1 s): on a loaded machine DDS discovery took longer than 1 s (seen: the
+    # twin started and served, in 2 of 4 runs beside a full test suite).
+    twin = start_node(rig["tmp"] / "twin_bags", log, f"planner_yaml:={rig['yaml']}", "unique_name_check_s:=5.0",
+                      namespace=NS)
     try:
         assert twin.wait(timeout=30) == 1
     finally:
