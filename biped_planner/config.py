@@ -389,3 +389,9 @@ def load_planner(path: str | Path | None = None) -> PlannerParams:
         raise ConfigError(f"{path}: invalid planner parameters: {exc!r}") from exc
     _validate_planner(params)
     return params
+
+
+def load_paper_planner() -> PlannerParams:
+    """planner.yaml with the paper profile as the default: for the studies that reproduce or measure the paper's
+    NLP (reproduce, sweep, benchmark, feasibility map), whatever profiles.default says."""
+    return load_planner().with_overrides(default_profile=PAPER_PROFILE)

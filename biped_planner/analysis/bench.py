@@ -15,7 +15,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..config import PAPER_PROFILE, PlannerParams, load_planner
+from ..config import PlannerParams, load_paper_planner
 from ..errors import PlannerError, VerificationError
 from ..gaits import GAIT_TYPES
 from ..library import GaitLibrary, LibraryGrid, build_library, geometric_values, plan_with_library
@@ -208,7 +208,7 @@ def run_bench(cfg: BenchConfig, gaits=GAIT_TYPES, progress=print) -> dict:
 
 
 def _bench_params(cfg: BenchConfig) -> PlannerParams:
-    params = load_planner().with_overrides(default_profile=PAPER_PROFILE)  # the paper's NLP, as the baseline's
+    params = load_paper_planner()  # the paper's NLP, as the baseline's
     return params.with_overrides(intervals_per_phase=cfg.intervals_per_phase) if cfg.intervals_per_phase else params
 
 

@@ -25,12 +25,11 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..config import PAPER_PROFILE, load_planner
+    from ..config import load_paper_planner
     from ..planner import Planner
     from .studies import sweep
 
-    results = sweep(Planner(params=load_planner().with_overrides(default_profile=PAPER_PROFILE)), Path(args.out),
-                    Path(args.bag_dir))
+    results = sweep(Planner(params=load_paper_planner()), Path(args.out), Path(args.bag_dir))
     print(json.dumps([vars(r) for r in results], indent=1) if args.json else
           f"figures: {Path(args.out) / 'energy_vs_weight.png'}, {Path(args.out) / 'zmp_per_weight.png'}")
     return 0 if any(r.success for r in results) else 1

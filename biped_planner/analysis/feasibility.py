@@ -45,13 +45,12 @@ _worker_planner = None
 def _plan_point(gait: str, step: float, speed: float, max_time_s: float) -> MapPoint:
     """Plan one grid point in a worker process (its own Planner, NLPs cached across points)."""
     global _worker_planner
-    from ..config import PAPER_PROFILE, load_planner
+    from ..config import load_paper_planner
     from ..planner import Planner
     from ..request import PlanRequest
 
     if _worker_planner is None:
-        _worker_planner = Planner(params=load_planner().with_overrides(default_profile=PAPER_PROFILE),
-                                  ipopt_options={"ipopt.max_wall_time": max_time_s})
+        _worker_planner = Planner(params=load_paper_planner(), ipopt_options={"ipopt.max_wall_time": max_time_s})
     t0 = time.perf_counter()
     try:
         plan = _worker_planner.plan(PlanRequest(gait, speed, step), check_reachable=False)

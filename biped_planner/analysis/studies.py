@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import PAPER_PROFILE, load_planner, load_robot
+from ..config import load_paper_planner, load_robot
 from ..errors import PlannerError
 from ..model import BipedModel
 from ..planner import Planner
@@ -239,7 +239,7 @@ def reproduce(out: Path, bag_dir: Path, n_random: int = 10) -> Path:
     out = Path(out)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    planner = Planner(params=load_planner().with_overrides(default_profile=PAPER_PROFILE))  # the paper's NLP
+    planner = Planner(params=load_paper_planner())  # the paper's NLP
     p = planner.params
     paper_case = {g: solve_and_record(planner, PlanRequest(g, p.paper_speed_m_s, p.paper_step_length_m), bag_dir)
                   for g in GAITS}
