@@ -67,6 +67,14 @@ class LibraryError(Exception):
     """A library folder that cannot be used: missing, another format version, other parameters."""
 
 
+def library_path(setting: str) -> Path | None:
+    """A library_dir setting (the node's parameter, the CLI's --library): "default" the shipped library, "" or
+    "none" no library, else a folder."""
+    if setting.strip().lower() in ("", "none"):
+        return None
+    return default_library_dir() if setting == "default" else Path(setting).expanduser()
+
+
 def config_hash(robot: RobotParams, params: PlannerParams, profiles: tuple[str, ...] = (PAPER_PROFILE,)) -> str:
     """SHA-256 (first 16 hex digits) of every robot.yaml / planner.yaml value that shapes a solution of these
     profiles. A profile's constraints count only when it adds some (the paper profile adds none), so adding a

@@ -38,9 +38,14 @@ WARM_START_OPTIONS = {
     "ipopt.warm_start_bound_frac": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
     "ipopt.warm_start_slack_bound_frac": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
 }
-# A refinement round starts from the previous plan resampled on the new mesh (primal point only): a small
-# barrier and bound push keep IPOPT near that point instead of re-centering it.
-RESUME_OPTIONS = {"ipopt.mu_init": 1e-6, "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6}
+# A start from a plan (a gait library entry time-scaled to the request, or a refinement round's resampled
+# plan), primal point only. Measured on the shipped library, robust profile, 10 seeded random requests per
+# gait (median iterations through the gate): mu_init 1e-6 with bound_push/frac 1e-6: 59 two-phase / 67
+# three-phase; mu_init 1e-4: 38 / 46.5; mu_init 1e-4 with bound_push/frac 1e-3: 35.5 / 34.5, the same
+# optima to 1e-6 but for three three-phase points that reached lower ones; mu_init 1e-3 fails one. Cold solves
+# (their refinement rounds start so) take as many iterations either way: paper case and 0.7 m/s x 0.45 m,
+# two-phase 139 + 136 before, 144 + 126 after; three-phase 168 + 125, 168 + 122.
+RESUME_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.bound_push": 1e-3, "ipopt.bound_frac": 1e-3}
 PROGRESS_PERIOD_S = 0.1  # progress callbacks at most 10 Hz
 RESTORE_NLPS = 2  # NLPs kept apart for judging stored solutions on meshes no request solves on
 

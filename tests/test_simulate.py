@@ -194,10 +194,12 @@ def test_study_writes_walking_transition_and_multiplier_tables(tmp_path):
                      gaits=("two_phase",), profiles=("robust",))
     (row,) = run_study(spec, SimConfig(), tmp_path)
     assert row.error is None and row.runs[(1.0, 1600.0)]["steps_walked"] == 2
+    assert row.planned_from.startswith("library (")  # as the node plans it: from the shipped library's nearest entry
     assert abs(row.multipliers[1600.0]) < 1.0  # Kp 1600 contracts (docs/robustness.md)
     text = (tmp_path / "simulation.md").read_text()
     assert "## Contact transitions" in text and "## Step-to-step multipliers" in text
     assert "| robust | 1 | 1 |" in text  # the summary: 1 plan, walking at kp 1600
+    assert f"| robust | two_phase | 0.5119 | 0.4095 | {row.planned_from} | " in text
     line = next(s for s in text.splitlines() if s.startswith("| robust | two_phase | 0.5119 | 0.4095 | **"))
     assert f"{row.multipliers[1600.0].real:+.2f}" in line
     statics = next(s for s in text.splitlines() if s.startswith("| robust | two_phase | 0.5119 | 0.4095 | 0.600 |"))

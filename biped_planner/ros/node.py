@@ -58,7 +58,7 @@ from ..library import (
     GaitLibrary,
     LibraryError,
     LibraryPlan,
-    default_library_dir,
+    library_path,
     plan_with_library,
 )
 from ..multistep import SteppedSamples, validate_sample_rate
@@ -218,10 +218,7 @@ class PlannerNode(Node):
 
     def _load_library(self, setting: str) -> GaitLibrary | None:
         """The gait library of `library_dir`, or None (none configured; or unusable: a warning, plans go cold)."""
-        if setting.strip().lower() in ("", "none"):
-            path = None
-        else:
-            path = default_library_dir() if setting == "default" else Path(setting).expanduser()
+        path = library_path(setting)
         if path is None:
             self.get_logger().info("no gait library: every plan starts from the default guess")
             return None

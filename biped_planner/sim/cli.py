@@ -25,6 +25,34 @@ def make_request(gait: str, speed: float, step_length: float, profile: str | Non
     return PlanRequest(gait, speed, step_length, **extra)
 
 
+class NodeLikePlanner:
+    """Plans as the planning node does: from the gait library (`library_dir` setting: "default" the shipped
+    one, "none" none, or a folder) when it holds the request's gait and profile, else cold."""
+
+    def __init__(self, library_setting: str = "default") -> None:
+        from ..library import GaitLibrary, LibraryError, library_path
+        from ..planner import Planner
+
+        self.planner = Planner()
+        self.library = None
+        path = library_path(library_setting)
+        if path is not None:
+            try:
+                self.library = GaitLibrary.load(path, self.planner.robot, self.planner.params)
+            except LibraryError as exc:
+                print(f"gait library not used, plans go cold: {exc}", file=sys.stderr)
+
+    def plan(self, request):
+        """The plan and how it was found: 'grid point' (restored), 'library (d)' (a start from the entry d grid
+        steps away) or 'cold'."""
+        from ..library import plan_with_library
+
+        found = plan_with_library(self.planner, self.library, request)
+        how = {"restored": "grid point", "library_start": f"library ({found.distance or 0.0:.2f})"}.get(found.source,
+                                                                                                       "cold")
+        return found.plan, how
+
+
 def add_sim_options(p: argparse.ArgumentParser) -> None:
     """Gains and simulator settings shared by simulate and simulate-study."""
     p.add_argument("--rate", type=float, default=DEFAULTS.rate_hz, help="trajectory sample rate (Hz)")
@@ -32,6 +60,9 @@ def add_sim_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timestep", type=float, default=DEFAULTS.timestep_s, help="MuJoCo time step (s)")
     p.add_argument("--contact-time-constant", type=float, default=DEFAULTS.contact_time_constant_s,
                    help="MuJoCo contact solref time constant (s), critically damped")
+    p.add_argument("--library", default="default",
+                   help="plan as the node does, from this gait library: 'default' (the shipped one), 'none' (cold "
+                        "from the default guess), or a folder")
 
 
 def config_from(args: argparse.Namespace, **changes: object) -> SimConfig:
@@ -52,13 +83,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
             reference = from_bag(Path(args.from_bag))
         else:
-            from ..planner import Planner
             from .reference import from_plan
 
             request = make_request(args.gait, args.speed, args.step_length, args.profile)
             if not args.json:
                 print(f"planning {args.gait} ...", file=sys.stderr, flush=True)
-            plan = Planner().plan(request)
+            plan, how = NodeLikePlanner(args.library).plan(request)
+            if not args.json:
+                print(f"planned from: {how}", file=sys.stderr, flush=True)
             steps = max(config.num_steps, args.return_map + 2) if args.return_map is not None else config.num_steps
             reference = from_plan(plan, steps, config.rate_hz, config.first_support_leg)
     except (PlannerError, ValueError) as exc:
@@ -95,7 +127,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     spec = StudySpec(gains=tuple(args.kp), num_steps=args.steps, profiles=tuple(args.profile or [None]),
                      requests=tuple(StudySpec.parse_request(r) for r in args.request) if args.request else None,
                      mass_scales=tuple(args.torso_mass_scale))
-    run_study(spec, config_from(args), Path(args.out))
+    run_study(spec, config_from(args), Path(args.out), args.library)
     return 0
 
 

@@ -18,9 +18,10 @@ from .reference import from_plan
 from .returnmap import step_return_map
 from .runner import SimConfig, simulate_reference
 
-# The paper case and four requests spread over planner.yaml's reachable range (speed m/s, step m).
-# The paper case and five others inside both gaits' measured reachable region (planner.yaml).
-DEFAULT_REQUESTS = ((0.5119, 0.4095), (0.8, 0.25), (0.5, 0.38), (0.6, 0.5), (0.7, 0.45), (1.0, 0.55))
+# The paper case and five others over the reachable range (speed m/s, step m), each inside both profiles'
+# regions (the robust two-phase region starts at 1.001 m/s at 0.55 m and 0.615 m/s at 0.5 m: hence 1.02 and
+# 0.65 m/s rather than round 4's 1.0 and 0.6).
+DEFAULT_REQUESTS = ((0.5119, 0.4095), (0.8, 0.25), (0.5, 0.38), (0.65, 0.5), (0.7, 0.45), (1.02, 0.55))
 FIGURE_DIR = Path("figures") / "simulation"
 REASON_MARKS = {"completed": "", "hip_low": " h", "torso_pitch": " p", "body_contact": " c", "off_track": " x"}
 
@@ -52,6 +53,7 @@ class StudyRow:
     speed_m_s: float
     step_length_m: float
     error: str | None = None
+    planned_from: str = ""  # NodeLikePlanner.plan's how: grid point, library (grid steps away), cold
     plan_summary: dict = field(default_factory=dict)
     runs: dict[tuple[float, float], dict] = field(default_factory=dict)  # (mass scale, kp) -> metrics
     multipliers: dict[float, complex] = field(default_factory=dict)  # kp -> largest step-to-step multiplier
@@ -71,12 +73,12 @@ def map_step(spec: StudySpec) -> int:
     return min(2, spec.num_steps - 2)
 
 
-def run_study(spec: StudySpec, base: SimConfig, out: Path) -> list[StudyRow]:
-    """Plan, simulate, write out/simulation.md, out/figures/simulation/*.png and simulation.json."""
-    from ..planner import Planner
-    from .cli import make_request
+def run_study(spec: StudySpec, base: SimConfig, out: Path, library: str = "default") -> list[StudyRow]:
+    """Plan as the node does (from the gait library `library`, see NodeLikePlanner), simulate, write
+    out/simulation.md, out/figures/simulation/*.png and simulation.json."""
+    from .cli import NodeLikePlanner, make_request
 
-    planner = Planner()
+    planner = NodeLikePlanner(library)
     (out / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
     rows, t0 = [], time.perf_counter()
     for profile in spec.profiles:
@@ -86,7 +88,7 @@ def run_study(spec: StudySpec, base: SimConfig, out: Path) -> list[StudyRow]:
                 rows.append(row)
                 print(f"{profile or 'default'} {gait} {speed:g} m/s {step:g} m ...", file=sys.stderr, flush=True)
                 try:
-                    plan = planner.plan(make_request(gait, speed, step, profile))
+                    plan, row.planned_from = planner.plan(make_request(gait, speed, step, profile))
                 except PlannerError as exc:
                     row.error = f"{exc.code}: {exc}"
                     continue
@@ -120,7 +122,7 @@ def run_study(spec: StudySpec, base: SimConfig, out: Path) -> list[StudyRow]:
 
 def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: float) -> str:
     """simulation.md: setting, one table of steps walked per profile, figures."""
-    header = ["profile", "gait", "speed (m/s)", "step (m)", "min ZMP margin (m)"] + [
+    header = ["profile", "gait", "speed (m/s)", "step (m)", "planned from", "min ZMP margin (m)"] + [
         f"kp {kp:g}{' m' + format(mass, 'g') if mass != 1.0 else ''}" for mass in spec.mass_scales for kp in spec.gains]
     lines = [
         "# Closed-loop re-simulation (MuJoCo)",
@@ -138,6 +140,10 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
         "contact time constant "
         f"{base.contact_time_constant_s * 1e3:g} ms, friction from planner.yaml. Definitions: *How it works* below.",
         "",
+        "Plans are made as the planning node makes them (`--library`, default the shipped gait library): "
+        "*planned from* says how: `library (d)` a start from the entry d grid steps away, `grid point` the "
+        "entry itself, `cold` the default guess (no entry of that gait and profile).",
+        "",
         f"Cells: steps walked of {spec.num_steps} (bold: all of them); a letter says why it stopped: "
         f"h hip below {base.fall_hip_fraction:.0%} of the planned minimum, p torso pitch off the plan by more "
         f"than {base.fall_torso_pitch_rad:g} rad, c a link touched the ground, x hip more than "
@@ -148,9 +154,9 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
         "|" + "---|" * len(header),
     ]
     for r in rows:
-        cells = [r.profile or "default", r.gait, f"{r.speed_m_s:g}", f"{r.step_length_m:g}"]
+        cells = [r.profile or "default", r.gait, f"{r.speed_m_s:g}", f"{r.step_length_m:g}", r.planned_from]
         if r.error:
-            lines.append("| " + " | ".join(cells + [f"plan failed: {r.error}"] + [""] * (len(header) - 5)) + " |")
+            lines.append("| " + " | ".join(cells + [f"plan failed: {r.error}"] + [""] * (len(header) - 6)) + " |")
             continue
         cells.append(f"{r.plan_summary['min_margin_m']:.4f}")
         for mass in spec.mass_scales:
