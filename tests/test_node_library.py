@@ -109,3 +109,29 @@ def test_a_request_during_the_background_warm_up_is_served(rig):
     assert r.success and "started from library entry" in r.message, log
     assert rig["procs"]["warm"].poll() is None, log
     assert "built in" in log, log  # the warm-up ran (first meshes and the library's common mesh)
+
+
+def test_the_warm_up_hands_the_core_lock_to_a_waiting_request():
+    """The warm-up releases the core lock between profiles and asks for it again at once: a request queued in
+    the meantime goes first (threading.Lock let the warm-up straight back in: the request waited ~36 s)."""
+    import threading
+    import time
+
+    from biped_planner.ros.node import FifoLock
+
+    lock, order = FifoLock(), []
+
+    def request() -> None:
+        with lock:
+            order.append("request")
+
+    with lock:  # the warm-up's first profile
+        waiter = threading.Thread(target=request)
+        waiter.start()
+        deadline = time.monotonic() + 10.0
+        while lock._tickets < 2 and time.monotonic() < deadline:  # the request is queued
+            time.sleep(0.001)
+    with lock:  # the next profile
+        order.append("warm-up")
+    waiter.join(timeout=10.0)
+    assert order == ["request", "warm-up"]

@@ -132,6 +132,29 @@ class _Job:
     trim_memory: bool = True
 
 
+class FifoLock:
+    """A lock granted in the order it was asked for. threading.Lock lets the thread that releases it take it
+    straight back, so a request waited behind the whole warm-up although the warm-up releases it between
+    profiles; here the request is next."""
+
+    def __init__(self) -> None:
+        self._turn = threading.Condition()
+        self._tickets = 0  # handed out
+        self._serving = 0  # the ticket that holds the lock
+
+    def __enter__(self) -> FifoLock:
+        with self._turn:
+            ticket = self._tickets
+            self._tickets += 1
+            self._turn.wait_for(lambda: self._serving == ticket)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        with self._turn:
+            self._serving += 1
+            self._turn.notify_all()
+
+
 def _trim_memory() -> None:
     """Give freed heap back to the OS after a plan (large trajectories leave big free arenas behind)."""
     gc.collect()
@@ -161,7 +184,7 @@ class PlannerNode(Node):
                 "ipopt.max_iter": int(self._param("max_iterations"))})
         self.planner = planner
         self.library = self._load_library(str(self._param("library_dir")))
-        self._core_lock = threading.Lock()  # the core's work (warm-up, plans, sampling) on one thread at a time
+        self._core_lock = FifoLock()  # the core's work (warm-up, plans, sampling) on one thread at a time
         self._solve_lock = threading.Lock()
         self._job: _Job | None = None
         self._stopping = threading.Event()
