@@ -135,3 +135,31 @@ def test_the_warm_up_hands_the_core_lock_to_a_waiting_request():
         order.append("warm-up")
     waiter.join(timeout=10.0)
     assert order == ["request", "warm-up"]
+
+
+def test_a_waiter_that_gives_up_does_not_block_the_core_lock():
+    """A thread interrupted while it waits for its turn leaves the queue: the next one still gets the lock."""
+    import threading
+
+    from biped_planner.ros.node import FifoLock
+
+    class InterruptedWait(threading.Condition):
+        def wait_for(self, predicate, timeout=None):  # noqa: ANN001, ANN202
+            raise KeyboardInterrupt
+
+    lock = FifoLock()
+    with lock:
+        normal, lock._turn = lock._turn, InterruptedWait()
+        with pytest.raises(KeyboardInterrupt):
+            lock.__enter__()  # the second ticket gives up while it waits
+        lock._turn = normal
+    got = threading.Event()
+
+    def third() -> None:
+        with lock:
+            got.set()
+
+    waiter = threading.Thread(target=third)
+    waiter.start()
+    waiter.join(timeout=10.0)
+    assert got.is_set()

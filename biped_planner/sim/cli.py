@@ -7,6 +7,7 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from ..errors import PlannerError
 from .runner import SimConfig
@@ -42,9 +43,9 @@ class NodeLikePlanner:
             except LibraryError as exc:
                 print(f"gait library not used, plans go cold: {exc}", file=sys.stderr)
 
-    def plan(self, request):
-        """The plan and how it was found: 'grid point' (restored), 'library (d)' (a start from the entry d grid
-        steps away) or 'cold'."""
+    def plan(self, request: Any) -> tuple[Any, str]:
+        """The plan (a GaitPlan) and how it was found: 'grid point' (restored), 'library (d)' (a start from the
+        entry d grid steps away) or 'cold'."""
         from ..library import plan_with_library
 
         found = plan_with_library(self.planner, self.library, request)
