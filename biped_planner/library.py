@@ -598,14 +598,16 @@ class GaitLibrary:
         return len(meshes)
 
     def restore_all(self, planner: Any, gait_types: tuple[str, ...] = GAIT_TYPES,
-                    lock: AbstractContextManager | None = None, first_profile: str | None = None) -> int:
+                    lock: AbstractContextManager | None = None, first_profile: str | None = None,
+                    profiles: tuple[str, ...] | None = None) -> int:
         """Restore and gate every entry once and keep it, so that a request on a grid point costs no gate
         check; the number that pass. An entry that fails is judged again when requested (then refused).
         lock: held for each entry, not for the whole pass (a request waits for one restore at most).
-        first_profile: that profile's entries go first (the node's default)."""
+        first_profile: that profile's entries go first (the node's default). profiles: only these (default
+        all); the others are restored when first requested."""
         passed = 0
         for entry in sorted(self.entries, key=lambda e: e.request.profile != first_profile):
-            if entry.request.gait_type in gait_types:
+            if entry.request.gait_type in gait_types and (profiles is None or entry.request.profile in profiles):
                 with lock or nullcontext():
                     try:
                         self.start_plan(planner, entry)

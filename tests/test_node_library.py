@@ -163,3 +163,11 @@ def test_a_waiter_that_gives_up_does_not_block_the_core_lock():
     waiter.start()
     waiter.join(timeout=10.0)
     assert got.is_set()
+
+
+def test_warm_up_profiles_names_the_profiles_the_warm_up_builds():
+    from biped_planner.ros.params import warm_up_profile_list
+
+    assert warm_up_profile_list("all", ("robust", "paper")) == ("robust", "paper")
+    assert warm_up_profile_list(" robust ", ("robust", "paper")) == ("robust",)
+    assert warm_up_profile_list("paper, robust", ("robust",)) == ("paper", "robust")

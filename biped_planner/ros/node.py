@@ -69,7 +69,7 @@ from . import conversions
 from .bag import BagError
 from .jtc import JtcConfig, trajectory_problems
 from .markers import plan_markers
-from .params import MAX_SAMPLE_RATE_HZ, MAX_STEPS, ParameterTable
+from .params import MAX_SAMPLE_RATE_HZ, MAX_STEPS, ParameterTable, warm_up_profile_list
 from .recording import record_plan
 
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
@@ -271,19 +271,22 @@ class PlannerNode(Node):
         profile's first, then those of the library's other profiles."""
         t0 = start = time.perf_counter()
         default = self.planner.params.default_profile
-        profiles = (default, *(p for p in (self.library.profiles if self.library else ()) if p != default))
+        every = (default, *(p for p in (self.library.profiles if self.library else ()) if p != default))
+        profiles = warm_up_profile_list(str(self._param("warm_up_profiles")), every)
         for profile in profiles:  # the lock is released in between: a request waits for one profile's builds at most
             with self._core_lock:
                 self.planner.warm_up(start_meshes=self.library.meshes_of(profile) if self.library else {},
                                      profiles=(profile,))
-        meshes = self.library.meshes if self.library is not None else {}  # the solvers a library start uses
+        meshes = {k: c for k, c in (self.library.meshes if self.library else {}).items() if k[1] in profiles}
         built = "first-mesh NLPs of both gaits" + "".join(f", {g} {p} {list(c)}" for (g, p), c in meshes.items())
         self.get_logger().info(f"{built} built in {time.perf_counter() - t0:.1f} s (profiles {', '.join(profiles)})")
         if self.library is not None:  # grid points then answer without a gate check (each was checked here)
             t0 = time.perf_counter()
-            passed = self.library.restore_all(self.planner, lock=self._core_lock, first_profile=default)
-            self.get_logger().info(f"gait library: {passed} of {len(self.library)} entries restored and verified "
-                                   f"in {time.perf_counter() - t0:.1f} s")
+            passed = self.library.restore_all(self.planner, lock=self._core_lock, first_profile=default,
+                                              profiles=profiles)
+            held = sum(e.request.profile in profiles for e in self.library.entries)
+            self.get_logger().info(f"gait library: {passed} of {held} entries ({', '.join(profiles)}) restored and "
+                                   f"verified in {time.perf_counter() - t0:.1f} s")
         self.get_logger().info(f"{WARM_UP_DONE} in {time.perf_counter() - start:.1f} s")
 
     # --- shutdown -------------------------------------------------------------------------------

@@ -22,6 +22,7 @@ from ..request import PROFILES
 from ..urdf import DEFAULT_JOINT_NAMES
 from .jtc import command_interface_problem
 
+ALL_PROFILES = "all"  # warm_up_profiles: the default profile, then the library's others
 MAX_SAMPLE_RATE_HZ = 1000.0
 MAX_STEPS = 50
 LEGS = ("left", "right")
@@ -76,6 +77,10 @@ def specs(defaults: PlannerParams) -> list[Spec]:
         Spec("record_bags", True, "record every plan as a bag"),
         Spec("bag_dir", "bags", "folder the bags land in (must be writable)"),
         Spec("warm_up", True, "build both gaits' NLPs at start-up, in the background", read_only=True),
+        Spec("warm_up_profiles", ALL_PROFILES, "profiles the warm-up builds NLPs for and whose library entries it "
+             f"restores: '{ALL_PROFILES}' (the default profile first, then the library's others) or a "
+             "comma-separated list; a request in another profile builds its NLPs when it comes (about 20 s)",
+             read_only=True),
         Spec("library_dir", "default", "gait library loaded at start-up: a request on its grid is answered from it "
              "(verified by the node's gate once, no solve), any other starts from the nearest entry; "
              "'default': the shipped one, 'none': none",
@@ -92,6 +97,13 @@ def specs(defaults: PlannerParams) -> list[Spec]:
         Spec("unique_name_check_s", 1.0, "at start-up, look this long for a node of the same name; refuse to "
              "start if one exists (0: no check)", 0.0, 30.0, read_only=True),
     ]
+
+
+def warm_up_profile_list(setting: str, all_profiles: tuple[str, ...]) -> tuple[str, ...]:
+    """The profiles of a warm_up_profiles setting: all_profiles for 'all', else the comma-separated names."""
+    if setting.strip() == ALL_PROFILES:
+        return all_profiles
+    return tuple(p.strip() for p in setting.split(",") if p.strip())
 
 
 def writable_dir_problem(path: str) -> str:
@@ -174,6 +186,10 @@ class ParameterTable:
             if self._current("trajectory_efforts", new) and "effort" not in interfaces:
                 return ("trajectory_efforts is true but controller_command_interfaces has no 'effort': "
                         "joint_trajectory_controller rejects efforts without an effort command interface")
+        if name == "warm_up_profiles":
+            unknown = [p for p in warm_up_profile_list(str(value), ()) if p not in PROFILES]
+            if unknown or not str(value).strip():
+                return f"must be '{ALL_PROFILES}' or a comma-separated list of {PROFILES}, got {value!r}"
         if name == "controller_topic" and value and not re.match(r"^[~/A-Za-z_][A-Za-z0-9_/~]*$", str(value)):
             return f"not a valid topic name: {value!r}"
         return ""
