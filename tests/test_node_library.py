@@ -165,9 +165,14 @@ def test_a_waiter_that_gives_up_does_not_block_the_core_lock():
     assert got.is_set()
 
 
-def test_warm_up_profiles_names_the_profiles_the_warm_up_builds():
+def test_warm_up_profiles_names_the_profiles_the_warm_up_builds(tmp_path):
     from biped_planner.ros.params import warm_up_profile_list
 
     assert warm_up_profile_list("all", ("robust", "paper")) == ("robust", "paper")
     assert warm_up_profile_list(" robust ", ("robust", "paper")) == ("robust",)
     assert warm_up_profile_list("paper, robust", ("robust",)) == ("paper", "robust")
+    for bad in ("bogus,paper", "all,paper"):  # the node refuses to start, saying why
+        proc = start_node(tmp_path, tmp_path / "bad.log", f"warm_up_profiles:={bad}")
+        proc.wait(timeout=60)
+        log = (tmp_path / "bad.log").read_text()
+        assert proc.returncode != 0 and "warm_up_profiles: must be 'all' or a comma-separated list" in log, log

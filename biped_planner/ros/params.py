@@ -187,8 +187,9 @@ class ParameterTable:
                 return ("trajectory_efforts is true but controller_command_interfaces has no 'effort': "
                         "joint_trajectory_controller rejects efforts without an effort command interface")
         if name == "warm_up_profiles":
-            unknown = [p for p in warm_up_profile_list(str(value), ()) if p not in PROFILES]
-            if unknown or not str(value).strip():
+            named = warm_up_profile_list(str(value), (ALL_PROFILES,))
+            if not named or any(p not in (ALL_PROFILES, *PROFILES) for p in named) or (
+                    ALL_PROFILES in named and len(named) > 1):
                 return f"must be '{ALL_PROFILES}' or a comma-separated list of {PROFILES}, got {value!r}"
         if name == "controller_topic" and value and not re.match(r"^[~/A-Za-z_][A-Za-z0-9_/~]*$", str(value)):
             return f"not a valid topic name: {value!r}"
