@@ -187,7 +187,7 @@ class ParameterTable:
                 return ("trajectory_efforts is true but controller_command_interfaces has no 'effort': "
                         "joint_trajectory_controller rejects efforts without an effort command interface")
         if name == "warm_up_profiles":
-            named = warm_up_profile_list(str(value), (ALL_PROFILES,))
+            named = warm_up_profile_list(str(value), (ALL_PROFILES,))  # 'all' stays a name here, to be checked
             if not named or any(p not in (ALL_PROFILES, *PROFILES) for p in named) or (
                     ALL_PROFILES in named and len(named) > 1):
                 return f"must be '{ALL_PROFILES}' or a comma-separated list of {PROFILES}, got {value!r}"
