@@ -198,3 +198,29 @@ def test_the_common_mesh_is_the_smallest_that_holds_most_points():
                + [entry((20, 20), profile="paper")] * 3)
     assert common_counts(entries) == {"two_phase/robust": (60, 30), "two_phase/paper": (20, 20)}
     assert common_counts(entries, coverage=1.0)["two_phase/robust"] == (60, 60)
+
+
+def test_region_audit_probes_between_rows_and_plans_as_the_node_does(built, planner, params):
+    """`library audit`: probes half-way between the region's rows, inside its interpolated span; a probe is
+    planned from the library as the node plans it, and a request the planner refuses counts as no plan."""
+    from biped_planner.analysis.region_audit import AuditJob, audit_jobs, audit_point, summary_lines
+    from biped_planner.request import region_speed_span
+
+    rows = params.region("two_phase", "robust")
+    jobs = audit_jobs(params, "two_phase", "robust", fractions=(0.0, 0.5, 1.0))
+    assert len(jobs) == 3 * (len(rows) - 1)
+    for job in jobs:
+        below = max(r[0] for r in rows if r[0] < job.step_length_m)
+        above = min(r[0] for r in rows if r[0] > job.step_length_m)
+        assert abs(job.step_length_m - 0.5 * (below + above)) < 1e-4
+        lo, hi = region_speed_span(params, "two_phase", job.step_length_m, "robust")
+        assert lo - 1e-4 <= job.speed_m_s <= hi + 1e-4
+    library = GaitLibrary.load(built[0])
+    profile = GRID.profiles[0]
+    near = audit_point(planner, library, AuditJob("two_phase", profile, NEARBY.step_length_m, NEARBY.speed_m_s, 0.5))
+    assert near.planned and near.source == "library_start" and near.code == "success" and near.iterations > 0
+    far = audit_point(planner, library, AuditJob("two_phase", profile, 0.40, 5.0, 1.5))
+    assert not far.planned and far.code == "unreachable" and far.iterations == -1
+    lines = summary_lines([near, far])
+    assert lines[0].startswith(f"two_phase/{profile}: 1 of 2 points inside the region planned (1 from a library")
+    assert lines[1].startswith("  no plan at 5 m/s x 0.4 m (150% of the span): unreachable")

@@ -186,24 +186,35 @@ def test_return_map_finds_the_flip_at_kp_400_and_a_contraction_at_kp_1600(two_ph
 
 
 def test_study_writes_walking_transition_and_multiplier_tables(tmp_path):
-    """simulate-study on one robust plan and one gain: the steps table, the per-profile summary, the
-    transitions, the multipliers, single support under joint PD, the JSON."""
+    """simulate-study on one robust plan, one gain and two dampings: the steps table, the per-profile summary,
+    the transitions, the multipliers, single support under joint PD, the JSON."""
     from biped_planner.sim.study import StudySpec, run_study
 
     spec = StudySpec(gains=(1600.0,), num_steps=2, requests=((0.5119, 0.4095),), mass_scales=(1.0,),
-                     gaits=("two_phase",), profiles=("robust",))
-    (row,) = run_study(spec, SimConfig(), tmp_path)
+                     gaits=("two_phase",), profiles=("robust",), kd_inertias_kg_m2=(0.1, 2.0))
+    row, damped = run_study(spec, SimConfig(), tmp_path)
     assert row.error is None and row.runs[(1.0, 1600.0)]["steps_walked"] == 2
     assert row.planned_from.startswith("library (")  # as the node plans it: from the shipped library's nearest entry
+    assert damped.planned_from == row.planned_from  # one plan, tracked with each damping
+    assert row.runs[(1.0, 1600.0)]["kd_n_m_s_rad"] == pytest.approx(2.0 * np.sqrt(0.1 * 1600.0))
+    assert damped.runs[(1.0, 1600.0)]["kd_n_m_s_rad"] == pytest.approx(2.0 * np.sqrt(2.0 * 1600.0))
     assert abs(row.multipliers[1600.0]) < 1.0  # Kp 1600 contracts (docs/robustness.md)
     text = (tmp_path / "simulation.md").read_text()
     assert "## Contact transitions" in text and "## Step-to-step multipliers" in text
-    assert "| robust | 1 | 1 |" in text  # the summary: 1 plan, walking at kp 1600
-    assert f"| robust | two_phase | 0.5119 | 0.4095 | {row.planned_from} | " in text
-    line = next(s for s in text.splitlines() if s.startswith("| robust | two_phase | 0.5119 | 0.4095 | **"))
+    assert "| robust, kd I 0.1 | 1 | 1 |" in text  # the summary: 1 plan, walking at kp 1600
+    assert "| robust, kd I 2 | 1 |" in text
+    label = "| robust, kd I 0.1 | two_phase | 0.5119 | 0.4095 |"
+    assert f"{label} {row.planned_from} | " in text
+    line = next(s for s in text.splitlines() if s.startswith(f"{label} **"))
     assert f"{row.multipliers[1600.0].real:+.2f}" in line
-    statics = next(s for s in text.splitlines() if s.startswith("| robust | two_phase | 0.5119 | 0.4095 | 0.600 |"))
-    floor, rate = statics.split("|")[6:8]
-    assert float(floor) > 200.0 and float(rate) < 0.0
+    rates = []
+    for setting in ("0.1", "2"):
+        statics = next(s for s in text.splitlines()
+                       if s.startswith(f"| robust, kd I {setting} | two_phase | 0.5119 | 0.4095 | 0.600 |"))
+        floor, rate = statics.split("|")[6:8]
+        assert float(floor) > 200.0 and float(rate) < 0.0
+        rates.append(float(rate))
+    assert rates[1] < rates[0]  # the larger damping makes the frozen-posture sway decay faster
     saved = json.loads((tmp_path / "figures" / "simulation" / "simulation.json").read_text())
     assert saved[0]["multipliers"]["1600"][0] == row.multipliers[1600.0].real
+    assert [r["kd_inertia_kg_m2"] for r in saved] == [0.1, 2.0]

@@ -1,4 +1,5 @@
-"""`biped-planner library build | info`: build a gait library on the pool, or describe one."""
+"""`biped-planner library build | info | audit`: build a gait library on the pool, describe one, or probe the
+reachable region between its rows."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from ..library import (
     geometric_values,
 )
 from ..pool import PlannerSpec, progress_bar, shutdown
+from .region_audit import DEFAULT_FRACTIONS
 
 
 def grid_from_args(args: argparse.Namespace) -> LibraryGrid:
@@ -122,6 +124,28 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_audit(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from .region_audit import audit_jobs, run_audit, summary_lines
+
+    params = load_planner()
+    profile = args.profile or params.default_profile
+    jobs = [j for g in (args.gait or GAIT_TYPES)
+            for j in audit_jobs(params, g, profile, tuple(args.fractions), args.library)]
+    print(f"{len(jobs)} points half-way between the {profile} region's rows -> planned as the node plans them",
+          file=sys.stderr)
+    try:
+        points = run_audit(jobs, workers=args.workers, address=args.address, max_time_s=args.max_time,
+                           progress=progress_bar("audit "))
+    finally:
+        shutdown()
+    if args.json:
+        Path(args.json).write_text(json.dumps([asdict(p) for p in points], indent=1))
+    print("\n".join(summary_lines(points)))
+    return 0 if all(p.planned for p in points) else 1
+
+
 def add_library_commands(sub: argparse._SubParsersAction) -> None:
     """`library build` and `library info`."""
     lib = sub.add_parser("library", help="gait library: build (solve, verify, store a grid) or info")
@@ -144,3 +168,15 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     i = lsub.add_parser("info", help="describe a library folder: grid, points verified, size, config match")
     i.add_argument("path", nargs="?", default="library")
     i.set_defaults(func=cmd_info)
+    a = lsub.add_parser("audit", help="plan points between the reachable region's rows as the node does; list "
+                                      "those inside the region that get no plan (exit status 1 if any)")
+    a.add_argument("--profile", choices=PROFILES, default=None, help="default: planner.yaml's default profile")
+    a.add_argument("--gait", action="append", choices=GAIT_TYPES)
+    a.add_argument("--fractions", type=float, nargs="+", default=list(DEFAULT_FRACTIONS),
+                   help="where in each interpolated speed span to probe (0 slowest, 1 fastest)")
+    a.add_argument("--library", default="default", help="'default' (the shipped one), 'none' (cold), or a folder")
+    a.add_argument("--workers", type=int, default=None, help="Ray actors (default: all CPUs; 1: this process, no Ray)")
+    a.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
+    a.add_argument("--max-time", type=float, default=60.0, help="IPOPT wall-time limit per solve (s)")
+    a.add_argument("--json", default=None, help="write every probe's outcome to this file")
+    a.set_defaults(func=cmd_audit)

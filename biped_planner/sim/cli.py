@@ -57,7 +57,8 @@ class NodeLikePlanner:
 def add_sim_options(p: argparse.ArgumentParser) -> None:
     """Gains and simulator settings shared by simulate and simulate-study."""
     p.add_argument("--rate", type=float, default=DEFAULTS.rate_hz, help="trajectory sample rate (Hz)")
-    p.add_argument("--kd", type=float, default=None, help="derivative gain (N m s/rad); default 2 sqrt(0.1 kp)")
+    p.add_argument("--kd", type=float, default=None,
+                   help="derivative gain (N m s/rad); default 2 sqrt(I kp), I from --kd-inertia")
     p.add_argument("--timestep", type=float, default=DEFAULTS.timestep_s, help="MuJoCo time step (s)")
     p.add_argument("--contact-time-constant", type=float, default=DEFAULTS.contact_time_constant_s,
                    help="MuJoCo contact solref time constant (s), critically damped")
@@ -77,7 +78,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from .metrics import format_metrics, run_metrics
     from .runner import simulate_reference
 
-    config = config_from(args, kp_n_m_rad=args.kp, num_steps=args.steps, torso_mass_scale=args.torso_mass_scale)
+    config = config_from(args, kp_n_m_rad=args.kp, num_steps=args.steps, torso_mass_scale=args.torso_mass_scale,
+                         kd_inertia_kg_m2=args.kd_inertia)
     try:
         if args.from_bag:
             from .reference import from_bag
@@ -127,7 +129,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     spec = StudySpec(gains=tuple(args.kp), num_steps=args.steps, profiles=tuple(args.profile or [None]),
                      requests=tuple(StudySpec.parse_request(r) for r in args.request) if args.request else None,
-                     mass_scales=tuple(args.torso_mass_scale))
+                     mass_scales=tuple(args.torso_mass_scale), kd_inertias_kg_m2=tuple(args.kd_inertia))
     run_study(spec, config_from(args), Path(args.out), args.library)
     return 0
 
@@ -143,6 +145,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, default=DEFAULTS.num_steps, help="steps to walk")
     p.add_argument("--kp", type=float, default=DEFAULTS.kp_n_m_rad, help="proportional gain (N m/rad)")
     p.add_argument("--torso-mass-scale", type=float, default=1.0, help="simulated torso mass / Table 1")
+    p.add_argument("--kd-inertia", type=float, default=DEFAULTS.kd_inertia_kg_m2,
+                   help="kg m^2: kd = 2 sqrt(I kp) unless --kd is given (0.1, the default, is the issue's choice)")
     add_sim_options(p)
     p.add_argument("--return-map", type=int, metavar="STEP", default=None,
                    help="instead of walking, print the linearised step-to-step map's multipliers, from the middle "
@@ -157,6 +161,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--kp", type=float, nargs="+", default=[200.0, 400.0, 800.0, 1600.0])
     s.add_argument("--steps", type=int, default=20)
     s.add_argument("--torso-mass-scale", type=float, nargs="+", default=[1.0, 1.05])
+    s.add_argument("--kd-inertia", type=float, nargs="+", default=[DEFAULTS.kd_inertia_kg_m2],
+                   help="kg m^2, one or more: each plan is tracked with kd = 2 sqrt(I kp) for each (unless --kd)")
     s.add_argument("--request", nargs="*", metavar="SPEED:STEP",
                    help="requests as speed:step_length (m/s:m); default: the paper case and five others")
     s.add_argument("--profile", nargs="*", help="planner profiles to compare (when the planner has profiles)")

@@ -27,7 +27,8 @@ class SimConfig:
     """Simulation settings; units in the names. Defaults are the documented ones of `simulate`."""
 
     kp_n_m_rad: float = 400.0
-    kd_n_m_s_rad: float | None = None  # None: 2 sqrt(0.1 kp), the issue's choice
+    kd_n_m_s_rad: float | None = None  # None: 2 sqrt(kd_inertia_kg_m2 kp)
+    kd_inertia_kg_m2: float = 0.1  # the inertia kd critically damps at kp: 0.1 is the issue's choice
     num_steps: int = 10
     rate_hz: float = 100.0  # trajectory sample rate (the node's default)
     timestep_s: float = 0.0005
@@ -43,7 +44,9 @@ class SimConfig:
     @property
     def kd(self) -> float:
         """Derivative gain (N m s/rad)."""
-        return 2.0 * math.sqrt(0.1 * self.kp_n_m_rad) if self.kd_n_m_s_rad is None else self.kd_n_m_s_rad
+        if self.kd_n_m_s_rad is not None:
+            return self.kd_n_m_s_rad
+        return 2.0 * math.sqrt(self.kd_inertia_kg_m2 * self.kp_n_m_rad)
 
 
 @dataclass

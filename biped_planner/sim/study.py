@@ -36,6 +36,7 @@ class StudySpec:
     requests: tuple[tuple[float, float], ...] | None = None  # None: DEFAULT_REQUESTS
     mass_scales: tuple[float, ...] = (1.0, 1.05)
     gaits: tuple[str, ...] = GAIT_TYPES
+    kd_inertias_kg_m2: tuple[float, ...] = (0.1,)  # kd = 2 sqrt(I kp) per I: each plan is tracked with each
 
     @staticmethod
     def parse_request(text: str) -> tuple[float, float]:
@@ -52,6 +53,7 @@ class StudyRow:
     gait: str
     speed_m_s: float
     step_length_m: float
+    kd_inertia_kg_m2: float = 0.1
     error: str | None = None
     planned_from: str = ""  # NodeLikePlanner.plan's how: grid point, library (grid steps away), cold
     plan_summary: dict = field(default_factory=dict)
@@ -61,6 +63,12 @@ class StudyRow:
 
     def walks_everywhere(self, num_steps: int) -> bool:
         return self.error is None and all(m["steps_walked"] >= num_steps for m in self.runs.values())
+
+
+def setting(r: StudyRow, spec: StudySpec) -> str:
+    """The profile cell: the profile, and the damping when the study compares several."""
+    name = r.profile or "default"
+    return f"{name}, kd I {r.kd_inertia_kg_m2:g}" if len(spec.kd_inertias_kg_m2) > 1 else name
 
 
 def figure_gain(spec: StudySpec) -> float:
@@ -84,33 +92,22 @@ def run_study(spec: StudySpec, base: SimConfig, out: Path, library: str = "defau
     for profile in spec.profiles:
         for speed, step in spec.requests or DEFAULT_REQUESTS:
             for gait in spec.gaits:
-                row = StudyRow(profile, gait, speed, step)
-                rows.append(row)
                 print(f"{profile or 'default'} {gait} {speed:g} m/s {step:g} m ...", file=sys.stderr, flush=True)
+                same_plan = [StudyRow(profile, gait, speed, step, inertia) for inertia in spec.kd_inertias_kg_m2]
+                rows += same_plan
                 try:
-                    plan, row.planned_from = planner.plan(make_request(gait, speed, step, profile))
+                    plan, planned_from = planner.plan(make_request(gait, speed, step, profile))
                 except PlannerError as exc:
-                    row.error = f"{exc.code}: {exc}"
+                    for row in same_plan:
+                        row.error = f"{exc.code}: {exc}"
                     continue
                 reference = from_plan(plan, spec.num_steps, base.rate_hz, base.first_support_leg)
-                row.plan_summary = {**{k: plan.metrics.get(k) for k in ("min_margin_m", "transition_margin_m")},
-                                    "ssp_duration_s": reference.ssp_duration_s}
-                for mass in spec.mass_scales:
-                    for kp in spec.gains:
-                        config = dataclasses.replace(base, kp_n_m_rad=kp, num_steps=spec.num_steps,
-                                                     torso_mass_scale=mass)
-                        run = simulate_reference(reference, config)
-                        row.runs[(mass, kp)] = run_metrics(run)
-                        if row.figure is None and mass == 1.0 and kp == figure_gain(spec):
-                            name = f"{profile or 'default'}_{gait}_{speed:g}_{step:g}_kp{kp:g}.png"
-                            plot_run(run, out / FIGURE_DIR / name,
-                                     f"{profile or 'default'} {gait}, {speed:g} m/s, {step:g} m, kp {kp:g}: "
-                                     f"{run.steps_walked} steps ({run.stop_reason})")
-                            row.figure = str(FIGURE_DIR / name)
-                if spec.num_steps >= 2:  # the linearised step-to-step map at each gain, nominal model
-                    for kp in spec.gains:
-                        config = dataclasses.replace(base, kp_n_m_rad=kp, num_steps=spec.num_steps)
-                        row.multipliers[kp] = complex(step_return_map(reference, config, map_step(spec)).eigenvalues[0])
+                for row in same_plan:
+                    row.planned_from = planned_from
+                    row.plan_summary = {**{k: plan.metrics.get(k) for k in ("min_margin_m", "transition_margin_m")},
+                                        "ssp_duration_s": reference.ssp_duration_s}
+                    damped = dataclasses.replace(base, kd_inertia_kg_m2=row.kd_inertia_kg_m2)
+                    _simulate_row(row, reference, spec, damped, out)
     (out / "simulation.md").write_text(markdown(rows, spec, base, time.perf_counter() - t0))
     (out / FIGURE_DIR / "simulation.json").write_text(json.dumps(
         [{**{k: v for k, v in dataclasses.asdict(r).items() if k not in ("runs", "multipliers")},
@@ -118,6 +115,27 @@ def run_study(spec: StudySpec, base: SimConfig, out: Path, library: str = "defau
           "multipliers": {f"{kp:g}": [v.real, v.imag] for kp, v in r.multipliers.items()}} for r in rows],
         indent=1, default=str))
     return rows
+
+
+def _simulate_row(row: StudyRow, reference, spec: StudySpec, base: SimConfig, out: Path) -> None:
+    """Every gain and torso mass of one plan under one damping, the figure's run, the step-to-step maps."""
+    label = setting(row, spec)
+    for mass in spec.mass_scales:
+        for kp in spec.gains:
+            config = dataclasses.replace(base, kp_n_m_rad=kp, num_steps=spec.num_steps, torso_mass_scale=mass)
+            run = simulate_reference(reference, config)
+            row.runs[(mass, kp)] = run_metrics(run)
+            if row.figure is None and mass == 1.0 and kp == figure_gain(spec):
+                name = (f"{label.replace(', kd I ', '_kdI')}_{row.gait}_{row.speed_m_s:g}_{row.step_length_m:g}"
+                        f"_kp{kp:g}.png")
+                plot_run(run, out / FIGURE_DIR / name,
+                         f"{label} {row.gait}, {row.speed_m_s:g} m/s, {row.step_length_m:g} m, kp {kp:g}: "
+                         f"{run.steps_walked} steps ({run.stop_reason})")
+                row.figure = str(FIGURE_DIR / name)
+    if spec.num_steps >= 2:  # the linearised step-to-step map at each gain, nominal model
+        for kp in spec.gains:
+            config = dataclasses.replace(base, kp_n_m_rad=kp, num_steps=spec.num_steps)
+            row.multipliers[kp] = complex(step_return_map(reference, config, map_step(spec)).eigenvalues[0])
 
 
 def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: float) -> str:
@@ -133,7 +151,11 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
         "",
         "Each plan's multi-step trajectory (the node's, legs alternating, sampled at "
         f"{base.rate_hz:g} Hz) is tracked in MuJoCo by a joint PD + feed-forward servo, "
-        "tau = effort + kp (q_ref - q) + kd (qd_ref - qd), kd = 2 sqrt(0.1 kp) unless given, reference interpolated "
+        "tau = effort + kp (q_ref - q) + kd (qd_ref - qd), "
+        + (f"kd = {base.kd_n_m_s_rad:g} N m s/rad" if base.kd_n_m_s_rad is not None else
+           "kd = 2 sqrt(I kp) with I = " + " or ".join(f"{v:g}" for v in spec.kd_inertias_kg_m2)
+           + " kg m² (`--kd-inertia`; 0.1 is the issue's choice, and the *kd I* of a row when several are compared)")
+        + ", reference interpolated "
         f"(cubic Hermite) at every {base.timestep_s * 1e3:g} ms physics step, from the plan's first sample "
         "(base pose and velocity included). Model from robot.yaml (Table 1), planar root, contact spheres "
         f"(r = {base.sphere_radius_m * 1e3:g} mm) centred on the heel and toe sole corners (floor lowered by r), "
@@ -154,7 +176,7 @@ def markdown(rows: list[StudyRow], spec: StudySpec, base: SimConfig, elapsed_s: 
         "|" + "---|" * len(header),
     ]
     for r in rows:
-        cells = [r.profile or "default", r.gait, f"{r.speed_m_s:g}", f"{r.step_length_m:g}", r.planned_from]
+        cells = [setting(r, spec), r.gait, f"{r.speed_m_s:g}", f"{r.step_length_m:g}", r.planned_from]
         if r.error:
             lines.append("| " + " | ".join(cells + [f"plan failed: {r.error}"] + [""] * (len(header) - 6)) + " |")
             continue
@@ -188,10 +210,11 @@ def _summary_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
            "| profile | plans | " + " | ".join(f"kp {kp:g}" for kp in spec.gains) + " |",
            "|---|---|" + "---|" * len(spec.gains)]
     for profile in spec.profiles:
-        mine = [r for r in rows if r.profile == profile]
-        cells = [str(sum(r.error is None and all(r.runs[(m, kp)]["steps_walked"] >= spec.num_steps
-                                                 for m in spec.mass_scales) for r in mine)) for kp in spec.gains]
-        out.append(f"| {profile or 'default'} | {len(mine)} | " + " | ".join(cells) + " |")
+        for inertia in spec.kd_inertias_kg_m2:
+            mine = [r for r in rows if r.profile == profile and r.kd_inertia_kg_m2 == inertia]
+            cells = [str(sum(r.error is None and all(r.runs[(m, kp)]["steps_walked"] >= spec.num_steps
+                                                     for m in spec.mass_scales) for r in mine)) for kp in spec.gains]
+            out.append(f"| {setting(mine[0], spec)} | {len(mine)} | " + " | ".join(cells) + " |")
     return out + [""]
 
 
@@ -211,7 +234,7 @@ def _transition_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
         m = r.runs.get((1.0, kp))
         if r.error or m is None:
             continue
-        out.append(f"| {r.profile or 'default'} | {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | "
+        out.append(f"| {setting(r, spec)} | {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | "
                    f"{m['steps_walked']} | "
                    f"{1e3 * m['max_touchdown_timing_error_s']:.0f} | {m['missed_touchdowns']} | "
                    f"{m['min_early_dsp_load_ratio']:.2f} | {m['peak_impact_force_n']:.0f} / "
@@ -239,7 +262,7 @@ def _multiplier_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
             nominal = r.runs.get((1.0, kp))
             fell = nominal is not None and nominal["steps_walked"] < map_step(spec) + 2
             cells.append((f"**{text}**" if abs(v) < 1.0 else text) + (" f" if fell else ""))
-        out.append(f"| {r.profile or 'default'} | {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | "
+        out.append(f"| {setting(r, spec)} | {r.gait} | {r.speed_m_s:g} | {r.step_length_m:g} | "
                    + " | ".join(cells) + " |")
     return out + [""]
 
@@ -265,7 +288,7 @@ def _statics_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
         runs = [r.runs.get((1.0, kp)) for kp in spec.gains]
         if r.error or None in runs:
             continue
-        cells = [r.profile or "default", r.gait, f"{r.speed_m_s:g}", f"{r.step_length_m:g}",
+        cells = [setting(r, spec), r.gait, f"{r.speed_m_s:g}", f"{r.step_length_m:g}",
                  f"{r.plan_summary['ssp_duration_s']:.3f}",
                  f"{runs[0]['ssp_stiffness_floor_n_m_rad']:.0f}"] + [f"{m['ssp_sway_rate_1_s']:+.2f}" for m in runs]
         if off:
