@@ -621,6 +621,27 @@ class GaitLibrary:
         return sum(f.stat().st_size for f in self.path.rglob("*") if f.is_file())
 
 
+@dataclass(frozen=True)
+class LibraryLoad:
+    """load_library's answer: the library (None: none configured, or refused) and a sentence for the log."""
+
+    library: GaitLibrary | None
+    message: str
+    refused: bool = False  # a library was configured but cannot be used (plans go cold): worth a warning
+
+
+def load_library(setting: str, robot: RobotParams, params: PlannerParams) -> LibraryLoad:
+    """The gait library of a library_dir setting (see library_path) for this robot and these parameters."""
+    path = library_path(setting)
+    if path is None:
+        return LibraryLoad(None, "no gait library: every plan starts from the default guess")
+    try:
+        library = GaitLibrary.load(path, robot, params)
+    except LibraryError as exc:
+        return LibraryLoad(None, f"gait library not used, plans go cold: {exc}", refused=True)
+    return LibraryLoad(library, f"gait library {path}: {len(library)} verified plans")
+
+
 @dataclass
 class LibraryPlan:
     """plan_with_library's answer: the plan and how it was found."""

@@ -224,3 +224,11 @@ def test_region_audit_probes_between_rows_and_plans_as_the_node_does(built, plan
     lines = summary_lines([near, far])
     assert lines[0].startswith(f"two_phase/{profile}: 1 of 2 points inside the region planned (1 from a library")
     assert lines[1].startswith("  no plan at 5 m/s x 0.4 m (150% of the span): unreachable")
+
+
+def test_region_audit_refuses_a_library_it_cannot_use(tmp_path, capsys):
+    """`library audit` with an unusable library stops with a clear error (it would measure the cold path)."""
+    from biped_planner import cli
+
+    assert cli.main(["library", "audit", "--library", str(tmp_path / "missing"), "--workers", "1"]) == 2
+    assert "error: gait library not used" in capsys.readouterr().err

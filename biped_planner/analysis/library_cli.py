@@ -127,17 +127,22 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_audit(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
+    from ..library import load_library
     from .region_audit import audit_jobs, run_audit, summary_lines
 
     params = load_planner()
     profile = args.profile or params.default_profile
+    loaded = load_library(args.library, load_robot(), params)
+    if loaded.refused:  # the audit would measure the cold path, not the node's
+        print(f"error: {loaded.message}", file=sys.stderr)
+        return 2
     jobs = [j for g in (args.gait or GAIT_TYPES)
             for j in audit_jobs(params, g, profile, tuple(args.fractions), args.library)]
     print(f"{len(jobs)} points half-way between the {profile} region's rows -> planned as the node plans them",
           file=sys.stderr)
     try:
         points = run_audit(jobs, workers=args.workers, address=args.address, max_time_s=args.max_time,
-                           progress=progress_bar("audit "))
+                           progress=progress_bar("audit "), library=loaded.library)
     finally:
         shutdown()
     if args.json:

@@ -78,18 +78,19 @@ _worker_libraries: dict[str, Any] = {}  # per worker process: library_dir settin
 
 def _pool_job(planner: Any, job: AuditJob) -> AuditPoint:
     """audit_point in a pool worker: the library loaded once per worker."""
-    from ..library import GaitLibrary, library_path
+    from ..library import load_library
 
     if job.library not in _worker_libraries:
-        path = library_path(job.library)
-        _worker_libraries[job.library] = (GaitLibrary.load(path, planner.robot, planner.params)
-                                          if path is not None else None)
+        _worker_libraries[job.library] = load_library(job.library, planner.robot, planner.params).library
     return audit_point(planner, _worker_libraries[job.library], job)
 
 
 def run_audit(jobs: list[AuditJob], *, workers: int | None = None, address: str | None = None,
-              max_time_s: float = 60.0, progress: ProgressFn | None = None) -> list[AuditPoint]:
-    """Every probe on the planning pool (see pool.imap_unordered), in job order."""
+              max_time_s: float = 60.0, progress: ProgressFn | None = None, library: Any = None) -> list[AuditPoint]:
+    """Every probe on the planning pool (see pool.imap_unordered), in job order. library: the jobs' library,
+    already loaded, for a pool in this process (workers=1) to use instead of loading it again."""
+    if workers == 1 and address is None and library is not None and jobs:
+        _worker_libraries.setdefault(jobs[0].library, library)
     spec = PlannerSpec(ipopt_options={"ipopt.max_wall_time": max_time_s})
     out: list[AuditPoint | None] = [None] * len(jobs)
     for i, point in imap_unordered(_pool_job, jobs, workers=workers, address=address, spec=spec, progress=progress):

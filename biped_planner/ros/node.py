@@ -54,13 +54,7 @@ from ..errors import (
     UnreachableRequestError,
     VerificationError,
 )
-from ..library import (
-    GaitLibrary,
-    LibraryError,
-    LibraryPlan,
-    library_path,
-    plan_with_library,
-)
+from ..library import GaitLibrary, LibraryPlan, load_library, plan_with_library
 from ..multistep import SteppedSamples, validate_sample_rate
 from ..planner import Planner, SolveProgress
 from ..request import PlanRequest, validate_request
@@ -254,17 +248,9 @@ class PlannerNode(Node):
 
     def _load_library(self, setting: str) -> GaitLibrary | None:
         """The gait library of `library_dir`, or None (none configured; or unusable: a warning, plans go cold)."""
-        path = library_path(setting)
-        if path is None:
-            self.get_logger().info("no gait library: every plan starts from the default guess")
-            return None
-        try:
-            library = GaitLibrary.load(path, self.planner.robot, self.planner.params)
-        except LibraryError as exc:
-            self.get_logger().warning(f"gait library not used: {exc}")
-            return None
-        self.get_logger().info(f"gait library {path}: {len(library)} verified plans")
-        return library
+        loaded = load_library(setting, self.planner.robot, self.planner.params)
+        (self.get_logger().warning if loaded.refused else self.get_logger().info)(loaded.message)
+        return loaded.library
 
     def warm_up(self) -> None:
         """Build the NLPs and solvers a request needs (first meshes, the library's common meshes): the default

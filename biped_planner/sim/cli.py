@@ -31,17 +31,14 @@ class NodeLikePlanner:
     one, "none" none, or a folder) when it holds the request's gait and profile, else cold."""
 
     def __init__(self, library_setting: str = "default") -> None:
-        from ..library import GaitLibrary, LibraryError, library_path
+        from ..library import load_library
         from ..planner import Planner
 
         self.planner = Planner()
-        self.library = None
-        path = library_path(library_setting)
-        if path is not None:
-            try:
-                self.library = GaitLibrary.load(path, self.planner.robot, self.planner.params)
-            except LibraryError as exc:
-                print(f"gait library not used, plans go cold: {exc}", file=sys.stderr)
+        loaded = load_library(library_setting, self.planner.robot, self.planner.params)
+        if loaded.refused:
+            print(loaded.message, file=sys.stderr)
+        self.library = loaded.library
 
     def plan(self, request: Any) -> tuple[Any, str]:
         """The plan (a GaitPlan) and how it was found: 'grid point' (restored), 'library (d)' (a start from the
