@@ -218,3 +218,12 @@ def test_study_writes_walking_transition_and_multiplier_tables(tmp_path):
     saved = json.loads((tmp_path / "figures" / "simulation" / "simulation.json").read_text())
     assert saved[0]["multipliers"]["1600"][0] == row.multipliers[1600.0].real
     assert [r["kd_inertia_kg_m2"] for r in saved] == [0.1, 2.0]
+
+
+def test_study_refuses_a_fixed_kd_with_several_dampings(tmp_path, capsys):
+    """--kd fixes kd for every run, so comparing --kd-inertia values would give identical rows: refused."""
+    from biped_planner import cli
+
+    code = cli.main(["simulate-study", "--out", str(tmp_path), "--kd", "10", "--kd-inertia", "0.1", "2"])
+    assert code == 2 and "--kd fixes kd" in capsys.readouterr().err
+    assert not (tmp_path / "simulation.md").exists()

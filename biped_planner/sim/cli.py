@@ -124,6 +124,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_study(args: argparse.Namespace) -> int:
     from .study import StudySpec, run_study
 
+    if args.kd is not None and len(args.kd_inertia) > 1:
+        print("error: --kd fixes kd for every run; several --kd-inertia values would compare nothing", file=sys.stderr)
+        return 2
     spec = StudySpec(gains=tuple(args.kp), num_steps=args.steps, profiles=tuple(args.profile or [None]),
                      requests=tuple(StudySpec.parse_request(r) for r in args.request) if args.request else None,
                      mass_scales=tuple(args.torso_mass_scale), kd_inertias_kg_m2=tuple(args.kd_inertia))

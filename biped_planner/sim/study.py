@@ -14,7 +14,7 @@ from ..errors import PlannerError
 from ..gaits import GAIT_TYPES
 from .figures import plot_run
 from .metrics import run_metrics
-from .reference import from_plan
+from .reference import Reference, from_plan
 from .returnmap import step_return_map
 from .runner import SimConfig, simulate_reference
 
@@ -117,7 +117,7 @@ def run_study(spec: StudySpec, base: SimConfig, out: Path, library: str = "defau
     return rows
 
 
-def _simulate_row(row: StudyRow, reference, spec: StudySpec, base: SimConfig, out: Path) -> None:
+def _simulate_row(row: StudyRow, reference: Reference, spec: StudySpec, base: SimConfig, out: Path) -> None:
     """Every gain and torso mass of one plan under one damping, the figure's run, the step-to-step maps."""
     label = setting(row, spec)
     for mass in spec.mass_scales:
