@@ -146,7 +146,7 @@ def cmd_audit(args: argparse.Namespace) -> int:
     finally:
         shutdown()
     if args.json:
-        Path(args.json).write_text(json.dumps([asdict(p) for p in points], indent=1))
+        Path(args.json).write_text(json.dumps([{**asdict(p), "planned": p.planned} for p in points], indent=1))
     print("\n".join(summary_lines(points)))
     return 0 if all(p.planned for p in points) else 1
 

@@ -35,12 +35,15 @@ class AuditPoint:
     """How one probe went: planned (and how) or refused (and why)."""
 
     job: AuditJob
-    planned: bool
     source: str  # plan_with_library's: "restored", "library_start", "cold"; "" when refused
     code: str  # "success" or the PlannerError code
     iterations: int
     time_s: float
     message: str = ""  # why the library start fell back to cold, or why the request was refused
+
+    @property
+    def planned(self) -> bool:
+        return self.code == "success"
 
 
 def audit_jobs(params: Any, gait: str, profile: str, fractions: tuple[float, ...] = DEFAULT_FRACTIONS,
@@ -68,8 +71,8 @@ def audit_point(planner: Any, library: Any, job: AuditJob) -> AuditPoint:
     try:
         found = plan_with_library(planner, library, request)
     except PlannerError as exc:
-        return AuditPoint(job, False, "", exc.code, -1, time.perf_counter() - t0, str(exc)[:300])
-    return AuditPoint(job, True, found.source, "success", found.plan.solver.iterations, time.perf_counter() - t0,
+        return AuditPoint(job, "", exc.code, -1, time.perf_counter() - t0, str(exc)[:300])
+    return AuditPoint(job, found.source, "success", found.plan.solver.iterations, time.perf_counter() - t0,
                       found.fallback_reason[:300])
 
 

@@ -120,14 +120,14 @@ def run_study(spec: StudySpec, base: SimConfig, out: Path, library: str = "defau
 def _simulate_row(row: StudyRow, reference: Reference, spec: StudySpec, base: SimConfig, out: Path) -> None:
     """Every gain and torso mass of one plan under one damping, the figure's run, the step-to-step maps."""
     label = setting(row, spec)
+    tag = (row.profile or "default") + (f"_kdI{row.kd_inertia_kg_m2:g}" if len(spec.kd_inertias_kg_m2) > 1 else "")
     for mass in spec.mass_scales:
         for kp in spec.gains:
             config = dataclasses.replace(base, kp_n_m_rad=kp, num_steps=spec.num_steps, torso_mass_scale=mass)
             run = simulate_reference(reference, config)
             row.runs[(mass, kp)] = run_metrics(run)
             if row.figure is None and mass == 1.0 and kp == figure_gain(spec):
-                name = (f"{label.replace(', kd I ', '_kdI')}_{row.gait}_{row.speed_m_s:g}_{row.step_length_m:g}"
-                        f"_kp{kp:g}.png")
+                name = f"{tag}_{row.gait}_{row.speed_m_s:g}_{row.step_length_m:g}_kp{kp:g}.png"
                 plot_run(run, out / FIGURE_DIR / name,
                          f"{label} {row.gait}, {row.speed_m_s:g} m/s, {row.step_length_m:g} m, kp {kp:g}: "
                          f"{run.steps_walked} steps ({run.stop_reason})")
