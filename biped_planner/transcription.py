@@ -68,6 +68,7 @@ class ConstraintBlock:
     name: str
     size: int
     kind: str  # "eq" (= 0) or "ineq" (>= 0)
+    upper: np.ndarray | None = None  # "ineq" rows: upper bounds (default +inf), a range row in one NLP row
 
 
 @dataclass(frozen=True)
@@ -137,6 +138,7 @@ class GaitTranscription:
         self.constraint_blocks: list[ConstraintBlock] = []
         self._g: list[ca.SX] = []
         self.path_functions: dict[str, ca.Function] = {}
+        self.path_inequalities: dict[str, ca.SX] = {}  # per phase: every gate inequality row x point (>= 0)
         self._build()
 
     # --- request-dependent timing -------------------------------------------------------------
@@ -192,11 +194,11 @@ class GaitTranscription:
                 "dsp": (heel_strike_point - step_length, transition)}
 
     # --- building ------------------------------------------------------------------------------
-    def _add_constraint(self, name: str, expr: ca.SX, kind: str) -> None:
+    def _add_constraint(self, name: str, expr: ca.SX, kind: str, upper: np.ndarray | None = None) -> None:
         expr = ca.vec(expr)
         if expr.numel() == 0:
             return
-        self.constraint_blocks.append(ConstraintBlock(name, expr.numel(), kind))
+        self.constraint_blocks.append(ConstraintBlock(name, expr.numel(), kind, upper))
         self._g.append(expr)
 
     def _path_function(self, phase: Phase) -> ca.Function:
@@ -219,14 +221,24 @@ class GaitTranscription:
 
         ineqs, ineq_names = [], []
         joints = ca.DM(JOINT_MATRIX) @ q + ca.DM(JOINT_OFFSET)
+        # Two-sided limits of linear expressions: the gate checks both rows (>= 0); the NLP keeps the first of
+        # each pair as one range row, 0 <= row <= width, and drops the second (half the slacks for IPOPT).
+        range_widths: dict[int, float] = {}  # kept row -> width
+        paired: set[int] = set()  # dropped rows
+
+        def add_range(low_side: ca.SX, high_side: ca.SX, width: float, name: str) -> None:
+            range_widths[len(ineqs)], paired_row = width, len(ineqs) + 1
+            paired.add(paired_row)
+            ineqs.extend([low_side, high_side])
+            ineq_names.extend([name] * 2)
+
         for j, kind in enumerate(JOINT_KINDS):
             lo, hi = m.robot.joint_limits.for_joint(kind)
-            ineqs += [joints[j] - lo, hi - joints[j]]
-            ineq_names += ["joint_limit"] * 2
+            add_range(joints[j] - lo, hi - joints[j], hi - lo, "joint_limit")
         joint_rates = ca.DM(JOINT_MATRIX) @ qd
         vmax = m.robot.joint_limits.velocity_rad_s
-        ineqs += [vmax - joint_rates, vmax + joint_rates]
-        ineq_names += ["joint_velocity_limit"] * 12
+        for k in range(6):
+            add_range(vmax - joint_rates[k], vmax + joint_rates[k], 2 * vmax, "joint_velocity_limit")
         # Friction cone (eq. 25) per foot in contact: |F_x| <= mu * sum F_y over that foot's contacts
         # (in body weights).
         names = phase.force_names
@@ -272,6 +284,10 @@ class GaitTranscription:
             ["eq", "ineq", "cost", "zmp", "zmp_des"])
         fn.eq_names = eq_names  # type: ignore[attr-defined]
         fn.ineq_names = ineq_names  # type: ignore[attr-defined]
+        # The NLP's rows of "ineq" (the paired rows dropped) and their upper bounds.
+        fn.nlp_ineq_rows = [i for i in range(len(ineqs)) if i not in paired]  # type: ignore[attr-defined]
+        fn.nlp_ineq_upper = np.array([range_widths.get(i, np.inf)  # type: ignore[attr-defined]
+                                      for i in fn.nlp_ineq_rows])
         return fn
 
     def _build(self) -> None:
@@ -305,7 +321,9 @@ class GaitTranscription:
                 blocks["q"], blocks["qd"], blocks["qdd"], blocks["u"], blocks["lam"], t_phase, t_group,
                 ca.repmat(groups[ph.group], 1, npts), ca.repmat(self.p_request, 1, npts))
             self._add_constraint(f"{ph.name}.path_eq", eq, "eq")
-            self._add_constraint(f"{ph.name}.path_ineq", ineq, "ineq")
+            self.path_inequalities[ph.name] = ineq
+            self._add_constraint(f"{ph.name}.path_ineq", ineq[fn.nlp_ineq_rows, :], "ineq",
+                                 np.tile(fn.nlp_ineq_upper, npts))
             group_elapsed[ph.group] = group_elapsed[ph.group] + dur
 
             # Hermite-Simpson (separated): x_{k+1} - x_k = h/6 (f_k + 4 f_m + f_{k+1}),
@@ -360,7 +378,8 @@ class GaitTranscription:
         self.g = ca.vertcat(*self._g)
         self.objective = objective
         self.lbg = np.concatenate([np.zeros(b.size) for b in self.constraint_blocks])
-        self.ubg = np.concatenate([np.zeros(b.size) if b.kind == "eq" else np.full(b.size, np.inf)
+        self.ubg = np.concatenate([np.zeros(b.size) if b.kind == "eq" else
+                                   (np.full(b.size, np.inf) if b.upper is None else b.upper)
                                    for b in self.constraint_blocks])
         self.nlp = {"x": self.x, "p": self.p, "f": self.objective, "g": self.g}
 

@@ -197,3 +197,40 @@ def test_the_nlp_cache_never_evicts_the_nlp_it_hands_out(params):
     assert {("two_phase", (4, 4), "paper"), ("two_phase", (4, 4), "robust")} <= set(planner._solvers)
     assert ("two_phase", (5, 5), "robust") in planner._solvers
     assert ("two_phase", (3, 5), "robust") not in planner._solvers
+
+
+@pytest.mark.parametrize("gait", GAITS)
+def test_two_sided_limits_are_one_nlp_row_each_bounding_what_the_gate_checks(planner, params, gait):
+    """Joint position and velocity limits reach IPOPT as one range row per pair (half the slacks), and each
+    row bounds exactly the gate's two rows: at random points the kept row is the first, width minus it the
+    second, and nothing else of the gate's rows is left out of the NLP."""
+    import casadi as ca
+
+    from biped_planner.request import PlanRequest, validate_request
+    from biped_planner.transcription import Mesh
+
+    gs = planner.solver_for(gait)
+    tr = gs.transcription
+    request = validate_request(PlanRequest(gait, params.paper_speed_m_s, params.paper_step_length_m), params)
+    lbx, ubx = tr.bounds(request)
+    rng = np.random.default_rng(3)
+    p = tr.nlp_parameters(request, Mesh.uniform(tr.counts))
+    offsets = np.cumsum([0] + [b.size for b in tr.constraint_blocks])
+    for ph in tr.gait.phases:
+        fn = tr.path_functions[ph.name]
+        kept, widths = fn.nlp_ineq_rows, fn.nlp_ineq_upper
+        dropped = sorted(set(range(len(fn.ineq_names))) - set(kept))
+        assert len(dropped) == 12 and {fn.ineq_names[i] for i in dropped} == {"joint_limit", "joint_velocity_limit"}
+        k = [b.name for b in tr.constraint_blocks].index(f"{ph.name}.path_ineq")
+        gate_rows = ca.Function("gate", [tr.x, tr.p], [tr.path_inequalities[ph.name]])
+        for _ in range(3):
+            x = rng.uniform(np.maximum(lbx, -2.0), np.minimum(ubx, 2.0))
+            gate = np.asarray(gate_rows(x, p))
+            nlp = np.asarray(gs.constraint_fn(x, p)).ravel()[offsets[k]:offsets[k + 1]].reshape(gate.shape[1], -1).T
+            np.testing.assert_allclose(nlp, gate[kept, :], atol=1e-9)
+            for row, width in enumerate(widths):
+                if np.isfinite(width):  # a range row: its pair is width - row
+                    pair = kept[row] + 1
+                    assert pair in dropped
+                    np.testing.assert_allclose(width - nlp[row], gate[pair, :], atol=1e-9)
+        assert np.all(tr.ubg[offsets[k]:offsets[k + 1]] == np.tile(widths, gate.shape[1]))
