@@ -222,13 +222,13 @@ class GaitTranscription:
         ineqs, ineq_names = [], []
         joints = ca.DM(JOINT_MATRIX) @ q + ca.DM(JOINT_OFFSET)
         # Two-sided limits of linear expressions: the gate checks both rows (>= 0); the NLP keeps the first of
-        # each pair as one range row, 0 <= row <= width, and drops the second (half the slacks for IPOPT).
+        # each pair as one range row, 0 <= row <= width, and drops the second (one IPOPT slack, not two).
         range_widths: dict[int, float] = {}  # kept row -> width
         paired: set[int] = set()  # dropped rows
 
         def add_range(low_side: ca.SX, high_side: ca.SX, width: float, name: str) -> None:
-            range_widths[len(ineqs)], paired_row = width, len(ineqs) + 1
-            paired.add(paired_row)
+            range_widths[len(ineqs)] = width
+            paired.add(len(ineqs) + 1)
             ineqs.extend([low_side, high_side])
             ineq_names.extend([name] * 2)
 
