@@ -113,6 +113,9 @@ class SolverOptions:
     linear_solver: str = "mumps"
     # MUMPS fill-reducing ordering per gait (IPOPT's mumps_pivot_order: 0 AMD, ..., 7 MUMPS's own choice).
     mumps_pivot_order: tuple[tuple[str, int], ...] = ()
+    # The NLP's Jacobian, gradient and Hessian: "compiled" (per-point pieces in C, cached on disk), "assembled"
+    # (the same pieces in CasADi's virtual machine) or "casadi" (CasADi's own); biped_planner.derivatives.
+    derivatives: str = "compiled"
 
     def pivot_order(self, gait_type: str) -> int:
         """The MUMPS ordering for a gait (7, MUMPS's automatic choice, when planner.yaml names none)."""
@@ -164,6 +167,7 @@ class ProfileParams:
 PAPER_PROFILE = "paper"
 # Profile names a request may use, when planner.yaml defines them (docs/robustness.md for "robust").
 PROFILES = (PAPER_PROFILE, "robust")
+DERIVATIVE_MODES = ("compiled", "assembled", "casadi")  # SolverOptions.derivatives
 
 
 @dataclass(frozen=True)
@@ -341,6 +345,8 @@ def _solver_options(d: dict) -> SolverOptions:
     for gait, order in orders.items():
         if not isinstance(order, int) or not 0 <= order <= 7:
             raise ConfigError(f"solver.mumps_pivot_order.{gait} must be an integer in 0..7, got {order!r}")
+    if d.get("derivatives", "compiled") not in DERIVATIVE_MODES:
+        raise ConfigError(f"solver.derivatives must be one of {DERIVATIVE_MODES}, got {d['derivatives']!r}")
     return SolverOptions(**d, mumps_pivot_order=tuple(sorted(orders.items())))
 
 

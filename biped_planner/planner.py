@@ -19,6 +19,7 @@ import casadi as ca
 import numpy as np
 
 from .config import PlannerParams, RobotParams, load_planner, load_robot
+from .derivatives import nlp_derivatives
 from .errors import PlanCancelledError, SolverFailedError, SolverTimeoutError, VerificationError
 from .gaits import make_gait
 from .guess import GuessBuilder
@@ -263,6 +264,8 @@ class Planner:
         }
         if s.linear_solver == "mumps":
             opts["ipopt.mumps_pivot_order"] = s.pivot_order(gait_type)
+        if s.derivatives != "casadi":
+            opts.update(nlp_derivatives(tr, s.derivatives))
         opts.update(self._ipopt_options)
         constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
         return _GaitSolver(tr, GuessBuilder(tr), constraint_fn, time.perf_counter() - t0, opts, hook)

@@ -136,3 +136,8 @@ solver:
   mumps_pivot_order:
     two_phase: 7
     three_phase: 0
+  # IPOPT's Jacobian, gradient and Hessian: compiled (per-point pieces compiled to C once per machine, cached
+  # in $BIPED_PLANNER_CACHE_DIR or ~/.cache/biped_planner/derivatives; needs cc), assembled (the same pieces
+  # in CasADi's virtual machine) or casadi (CasADi's own, of the whole NLP). Same values; see
+  # docs/benchmark.md, round 9.
+  derivatives: compiled
