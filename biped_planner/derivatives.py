@@ -33,6 +33,7 @@ from .transcription import POINT_BLOCKS, GaitTranscription
 
 CACHE_ENV = "BIPED_PLANNER_CACHE_DIR"  # where compiled pieces are kept (default ~/.cache/biped_planner)
 COMPILE_FLAGS = ("-O2", "-shared", "-fPIC")
+DERIVATIVE_OPTIONS = ("jac_g", "grad_f", "hess_lag")  # the nlpsol options nlp_derivatives returns
 _log = logging.getLogger(__name__)
 
 
@@ -88,9 +89,9 @@ def point_functions(tr: GaitTranscription, phase: Phase) -> dict[str, ca.Functio
 
 
 def compiled(functions: dict[str, ca.Function], directory: Path | None = None) -> dict[str, ca.Function]:
-    """The functions compiled into one shared library, cached under `directory` by a hash of its C source and
-    the compiler flags (a stale or foreign entry is never reused). Raises RuntimeError without a C compiler,
-    CalledProcessError when compiling fails."""
+    """The functions compiled into one shared library, cached under `directory` by a hash of its C source, the
+    compiler, its flags and CasADi's version (a stale or foreign entry is never reused). Raises RuntimeError
+    without a C compiler, OSError or CalledProcessError when compiling fails."""
     directory = Path(directory or cache_dir())
     directory.mkdir(parents=True, exist_ok=True)
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
@@ -103,7 +104,8 @@ def compiled(functions: dict[str, ca.Function], directory: Path | None = None) -
             gen.add(f)
         gen.generate(f"{tmp}/")
         source = Path(tmp) / f"{stem}.c"
-        key = hashlib.sha256(source.read_bytes() + " ".join(COMPILE_FLAGS).encode()).hexdigest()[:16]
+        recipe = " ".join((compiler, *COMPILE_FLAGS, ca.__version__)).encode()
+        key = hashlib.sha256(source.read_bytes() + recipe).hexdigest()[:16]
         library = directory / f"{stem}_{key}.so"
         if not library.exists():
             _log.info("compiling %s (once per machine) into %s", stem, library)
@@ -169,10 +171,13 @@ def nlp_derivatives(tr: GaitTranscription, mode: str = "compiled",
                 _log.warning("NLP derivatives not compiled (%s); evaluated in CasADi's virtual machine", detail)
                 mode = "assembled"
         # Global index of each entry of v, per point (columns).
-        index = [layout.blocks[f"{ph.name}.{b}"][0] + np.arange(layout.blocks[f"{ph.name}.{b}"][1])[:, None]
-                 + layout.blocks[f"{ph.name}.{b}"][1] * np.arange(npts)[None, :] for b in POINT_BLOCKS]
-        index += [np.full((1, npts), layout.blocks[f"{d.name}.duration"][0]) for d in (ph, *_earlier_in_group(tr, ph))]
-        index = np.vstack(index)
+        columns = []
+        for b in POINT_BLOCKS:
+            off, size, _ = layout.blocks[f"{ph.name}.{b}"]
+            columns.append(off + np.arange(size)[:, None] + size * np.arange(npts)[None, :])
+        for d in (ph, *_earlier_in_group(tr, ph)):
+            columns.append(np.full((1, npts), layout.blocks[f"{d.name}.duration"][0]))
+        index = np.vstack(columns)
         v = ca.reshape(x[index.ravel(order="F").tolist()], index.shape[0], npts)
         frac = p[mesh_offset:mesh_offset + n]
         mesh_offset += n

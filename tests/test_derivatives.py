@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from biped_planner.derivatives import compiled, nlp_derivatives, point_functions
+from biped_planner.derivatives import DERIVATIVE_OPTIONS, compiled, nlp_derivatives, point_functions
 from biped_planner.gaits import make_gait
 from biped_planner.transcription import GaitTranscription
 
@@ -52,6 +52,7 @@ def test_assembled_derivatives_equal_casadis_on_random_points_meshes_and_multipl
     DSP1's duration), the Simpson weights and the robust profile's landing cone included."""
     tr = _transcription(model, params, gait, counts, profile)
     ours, reference = nlp_derivatives(tr, mode, cache), _reference(tr)
+    assert tuple(ours) == DERIVATIVE_OPTIONS  # what the FD baseline strips (analysis/bench.py)
     rng = np.random.default_rng(11)
     for _ in range(3):
         x = rng.uniform(-1.0, 1.0, tr.layout.size)
@@ -81,6 +82,19 @@ def test_compiled_pieces_are_cached_by_their_source(model, params, tmp_path):
     hess = ssp["hess"]
     args = [np.linspace(0.1, 0.9, hess.size1_in(i)) for i in range(hess.n_in())]
     np.testing.assert_allclose(np.array(again["hess"](*args)), np.array(hess(*args)), rtol=1e-12, atol=1e-12)
+
+
+def test_without_a_working_compiler_the_same_pieces_run_uncompiled(model, params, tmp_path, monkeypatch, caplog):
+    """A machine without cc still plans: a warning, and the values of the "assembled" mode."""
+    monkeypatch.setenv("CC", str(tmp_path / "no_such_cc"))
+    tr = _transcription(model, params, *CASES[0])
+    with caplog.at_level("WARNING", logger="biped_planner.derivatives"):
+        ours = nlp_derivatives(tr, "compiled", tmp_path)
+    assert "not compiled" in caplog.text and not list(tmp_path.glob("*.so"))
+    x = np.linspace(-0.5, 0.5, tr.layout.size)
+    p = np.concatenate([[0.7, 0.45, 0.5, 0.05, 0.6], *(np.full(n, 1.0 / n) for n in tr.counts)])
+    lam_g = np.linspace(-1.0, 1.0, tr.g.numel())
+    _same(ours["hess_lag"](x, p, 1.0, lam_g), _reference(tr)["hess_lag"](x, p, 1.0, lam_g))
 
 
 def test_unknown_derivatives_mode_is_refused(model, params, tmp_path):

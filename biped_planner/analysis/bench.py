@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..config import PlannerParams, load_paper_planner
+from ..derivatives import DERIVATIVE_OPTIONS
 from ..errors import PlannerError, VerificationError
 from ..gaits import GAIT_TYPES
 from ..library import GaitLibrary, LibraryGrid, build_library, geometric_values, plan_with_library
@@ -94,7 +95,8 @@ def _fd_baseline(planner: Planner, gait: str, request: PlanRequest, limit_s: flo
                           "enable_jacobian": False, "fd_method": "forward"})
     t0 = time.perf_counter()
     solver = ca.nlpsol("baseline", "ipopt", nlp_fn, {
-        **gs.options, "ipopt.hessian_approximation": "limited-memory", "ipopt.max_wall_time": limit_s})
+        **{k: v for k, v in gs.options.items() if k not in DERIVATIVE_OPTIONS},  # the FD oracle's own
+        "ipopt.hessian_approximation": "limited-memory", "ipopt.max_wall_time": limit_s})
     build = time.perf_counter() - t0
     lbx, ubx = tr.bounds(request)
     mesh = Mesh.uniform(tr.counts)
