@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import logging
 import math
 import os
 import signal
@@ -171,11 +172,28 @@ def _trim_memory() -> None:
         pass
 
 
+class CoreLogBridge(logging.Handler):
+    """The core's Python log records (logger "biped_planner": e.g. compiling the NLP's derivatives on a new
+    machine) in the node's ROS log."""
+
+    def __init__(self, ros_logger) -> None:
+        super().__init__(logging.INFO)
+        self.ros_logger = ros_logger
+
+    def emit(self, record: logging.LogRecord) -> None:
+        log = (self.ros_logger.error if record.levelno >= logging.ERROR else
+               self.ros_logger.warning if record.levelno >= logging.WARNING else self.ros_logger.info)
+        log(record.getMessage())
+
+
 class PlannerNode(Node):
     """The planning node. `planner` may be injected (tests); else one is built from the YAML defaults."""
 
     def __init__(self, planner: Planner | None = None, **kwargs) -> None:
         super().__init__("biped_planner", **kwargs)
+        self.core_log = CoreLogBridge(self.get_logger())
+        logging.getLogger("biped_planner").addHandler(self.core_log)
+        logging.getLogger("biped_planner").setLevel(logging.INFO)
         self.declare_parameter("planner_yaml", "", ParameterDescriptor(
             description="planner.yaml to load instead of the packaged one (read at start-up)", read_only=True))
         yaml_path = str(self.get_parameter("planner_yaml").value)
@@ -229,6 +247,10 @@ class PlannerNode(Node):
             threading.Thread(target=self.warm_up, name="nlp_warm_up", daemon=True).start()
         self.get_logger().info(f"ready: action and service {self.resolve_service_name('~/plan_gait')} "
                                "(one solve at a time: service BUSY, action goal rejected)")
+
+    def destroy_node(self) -> None:
+        logging.getLogger("biped_planner").removeHandler(self.core_log)
+        super().destroy_node()
 
     def _param(self, name: str):
         return self.params.value(name)
