@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from biped_planner.config import load_planner, load_robot
-from biped_planner.model import BipedModel
+from biped_planner.core.config import load_planner, load_robot
+from biped_planner.core.model import BipedModel
 
 
 @pytest.fixture(scope="session")
@@ -26,7 +26,7 @@ def model(robot):
 @pytest.fixture(scope="session")
 def planner():
     """The default planner, its solves capped at 60 s (a refusal by time-out is a typed answer too)."""
-    from biped_planner.planner import Planner
+    from biped_planner.core.planner import Planner
 
     return Planner(ipopt_options={"ipopt.max_wall_time": 60.0})
 
@@ -35,7 +35,7 @@ def planner():
 def paper_plans(planner, params):
     """Both gaits of the paper case (step 0.4095 m, 0.5119 m/s) from the default guess, the paper's NLP (the
     paper profile; the default profile's plans are tested in test_planner.py and through the node)."""
-    from biped_planner.request import PlanRequest
+    from biped_planner.core.request import PlanRequest
 
     return {
         gait: planner.plan(PlanRequest(gait, params.paper_speed_m_s, params.paper_step_length_m, profile="paper"))

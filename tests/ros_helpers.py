@@ -74,7 +74,7 @@ def fast_planner_yaml(folder: Path, intervals_per_phase: int = 4) -> Path:
     """
     import yaml
 
-    from biped_planner.config import default_config_dir
+    from biped_planner.core.config import default_config_dir
 
     d = yaml.safe_load((default_config_dir() / "planner.yaml").read_text())
     d["transcription"]["intervals_per_phase"] = intervals_per_phase

@@ -1,4 +1,4 @@
-"""The derivatives handed to IPOPT (biped_planner.derivatives) are CasADi's own, entry by entry."""
+"""The derivatives handed to IPOPT (biped_planner.core.derivatives) are CasADi's own, entry by entry."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from biped_planner.derivatives import DERIVATIVE_OPTIONS, compiled, nlp_derivatives, point_functions
-from biped_planner.gaits import make_gait
-from biped_planner.transcription import GaitTranscription
+from biped_planner.core.derivatives import DERIVATIVE_OPTIONS, compiled, nlp_derivatives, point_functions
+from biped_planner.core.gaits import make_gait
+from biped_planner.core.transcription import GaitTranscription
 
 CASES = [("two_phase", (3, 4), "paper"), ("three_phase", (3, 2, 3), "robust")]
 
@@ -88,7 +88,7 @@ def test_without_a_working_compiler_the_same_pieces_run_uncompiled(model, params
     """A machine without cc still plans: a warning, and the values of the "assembled" mode."""
     monkeypatch.setenv("CC", str(tmp_path / "no_such_cc"))
     tr = _transcription(model, params, *CASES[0])
-    with caplog.at_level("WARNING", logger="biped_planner.derivatives"):
+    with caplog.at_level("WARNING", logger="biped_planner.core.derivatives"):
         ours = nlp_derivatives(tr, "compiled", tmp_path)
     assert "not compiled" in caplog.text and not list(tmp_path.glob("*.so"))
     x = np.linspace(-0.5, 0.5, tr.layout.size)

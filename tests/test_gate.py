@@ -9,20 +9,20 @@ import time
 import numpy as np
 import pytest
 
-from biped_planner.config import MeshRefinement
-from biped_planner.errors import (
+from biped_planner.core.config import MeshRefinement
+from biped_planner.core.errors import (
     InvalidRequestError,
     PlanCancelledError,
     SolverFailedError,
     UnreachableRequestError,
     VerificationError,
 )
-from biped_planner.mesh import refine, refine_phase
-from biped_planner.model import JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES
-from biped_planner.multistep import CONTACT_POINT_FORCE_NAMES, sample_steps, validate_sample_rate
-from biped_planner.request import PlanRequest
-from biped_planner.solution import mechanical_work
-from biped_planner.transcription import Mesh
+from biped_planner.core.mesh import refine, refine_phase
+from biped_planner.core.model import JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES
+from biped_planner.core.multistep import CONTACT_POINT_FORCE_NAMES, sample_steps, validate_sample_rate
+from biped_planner.core.request import PlanRequest
+from biped_planner.core.solution import mechanical_work
+from biped_planner.core.transcription import Mesh
 
 JOINTS = ["left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle"]
 

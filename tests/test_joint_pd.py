@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from biped_planner.joint_pd import JointPDStatics, statics_for
-from biped_planner.model import joint_angles
+from biped_planner.core.model import joint_angles
+from biped_planner.sim.joint_pd import JointPDStatics, statics_for
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from biped_planner.config import load_planner
-from biped_planner.library import (
+from biped_planner.core.config import load_planner
+from biped_planner.core.library import (
     MANIFEST,
     GaitLibrary,
     LibraryError,
@@ -17,9 +17,9 @@ from biped_planner.library import (
     geometric_values,
     plan_with_library,
 )
-from biped_planner.pool import PlannerSpec, run_all, shutdown
-from biped_planner.request import PlanRequest
-from biped_planner.solution import METRIC_NAMES, compute_metrics
+from biped_planner.core.pool import PlannerSpec, run_all, shutdown
+from biped_planner.core.request import PlanRequest
+from biped_planner.core.solution import METRIC_NAMES, compute_metrics
 
 pytestmark = pytest.mark.slow
 
@@ -146,7 +146,7 @@ def test_a_build_may_add_profiles_to_a_library_but_never_drop_one(built):
     holds from the index is refused before any solve."""
     from dataclasses import replace
 
-    from biped_planner.library import _check_folder
+    from biped_planner.core.library import _check_folder
 
     other = next(p for p in ("paper", "robust") if p not in GRID.profiles)
     with pytest.raises(LibraryError, match="would drop"):
@@ -155,13 +155,13 @@ def test_a_build_may_add_profiles_to_a_library_but_never_drop_one(built):
 
 
 def _config():
-    from biped_planner.config import load_planner, load_robot
+    from biped_planner.core.config import load_planner, load_robot
 
     return load_robot(), load_planner()
 
 
 def _validated(planner, request: PlanRequest) -> PlanRequest:
-    from biped_planner.request import validate_request
+    from biped_planner.core.request import validate_request
 
     return validate_request(request, planner.params)
 
@@ -169,7 +169,7 @@ def _validated(planner, request: PlanRequest) -> PlanRequest:
 def test_profile_constraints_count_only_for_the_profiles_a_library_holds():
     """Defining or changing another profile leaves a paper library valid; a library holding a profile is
     bound to that profile's constraints."""
-    from biped_planner.config import ProfileParams
+    from biped_planner.core.config import ProfileParams
 
     robot, params = _config()
     paper_only = params.with_overrides(profiles=(("paper", ProfileParams()),), default_profile="paper",
@@ -188,7 +188,7 @@ def test_the_common_mesh_is_the_smallest_that_holds_most_points():
     fine mesh in one phase (here (20, 60)) do not force the fine count into every phase."""
     from types import SimpleNamespace
 
-    from biped_planner.library import common_counts
+    from biped_planner.core.library import common_counts
 
     def entry(counts, profile="robust", verified=True):
         return SimpleNamespace(verified=verified, counts=counts,
@@ -204,7 +204,7 @@ def test_region_audit_probes_between_rows_and_plans_as_the_node_does(built, plan
     """`library audit`: probes half-way between the region's rows, inside its interpolated span; a probe is
     planned from the library as the node plans it, and a request the planner refuses counts as no plan."""
     from biped_planner.analysis.region_audit import AuditJob, audit_jobs, audit_point, summary_lines
-    from biped_planner.request import region_speed_span
+    from biped_planner.core.request import region_speed_span
 
     rows = params.region("two_phase", "robust")
     jobs = audit_jobs(params, "two_phase", "robust", fractions=(0.0, 0.5, 1.0))

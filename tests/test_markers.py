@@ -8,9 +8,9 @@ import pytest
 
 pytest.importorskip("visualization_msgs")
 
-from biped_planner.multistep import sample_steps  # noqa: E402
+from biped_planner.core.multistep import sample_steps  # noqa: E402
+from biped_planner.core.urdf import DEFAULT_JOINT_NAMES  # noqa: E402
 from biped_planner.ros.markers import plan_markers  # noqa: E402
-from biped_planner.urdf import DEFAULT_JOINT_NAMES  # noqa: E402
 
 
 @pytest.mark.parametrize("gait", ["two_phase", "three_phase"])

@@ -6,8 +6,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from biped_planner.gaits import FLAT_SUPPORT_FOOT
-from biped_planner.model import POINT_NAMES, RELABEL, ZERO_POSE, Contact, joint_angles
+from biped_planner.core.gaits import FLAT_SUPPORT_FOOT
+from biped_planner.core.model import POINT_NAMES, RELABEL, ZERO_POSE, Contact, joint_angles
 
 RNG = np.random.default_rng(7)
 

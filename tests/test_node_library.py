@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import pytest
 
-from biped_planner.config import load_planner
-from biped_planner.library import GaitLibrary, LibraryGrid, build_library, default_library_dir
-from biped_planner.pool import PlannerSpec
+from biped_planner.core.config import load_planner
+from biped_planner.core.library import GaitLibrary, LibraryGrid, build_library, default_library_dir
+from biped_planner.core.pool import PlannerSpec
 from tests.ros_helpers import call, fast_planner_yaml, isolated_ros_env, start_node, stop_node
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]

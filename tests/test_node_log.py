@@ -38,7 +38,7 @@ def test_core_log_records_reach_the_node_log_until_the_node_is_destroyed(tmp_pat
             Parameter("library_dir", value="none"), Parameter("unique_name_check_s", value=0.0),
             Parameter("bag_dir", value=str(tmp_path))])
         node.core_log.ros_logger = Recorder()
-        core = logging.getLogger("biped_planner.derivatives")
+        core = logging.getLogger("biped_planner.core.derivatives")
         core.info("compiling %s", "point_ssp")
         core.warning("not compiled")
         assert heard == [("info", "compiling point_ssp"), ("warning", "not compiled")]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from biped_planner.model import POINT_NAMES
-from biped_planner.solution import dense_times
+from biped_planner.core.model import POINT_NAMES
+from biped_planner.core.solution import dense_times
 
 pytestmark = pytest.mark.slow
 GAITS = ("two_phase", "three_phase")
@@ -103,8 +103,8 @@ def test_mumps_ordering_comes_from_planner_yaml_per_gait(planner, params, tmp_pa
     """planner.yaml's solver.mumps_pivot_order reaches IPOPT per gait; a value outside 0..7 is refused."""
     import yaml
 
-    from biped_planner.config import default_config_dir, load_planner
-    from biped_planner.errors import ConfigError
+    from biped_planner.core.config import default_config_dir, load_planner
+    from biped_planner.core.errors import ConfigError
 
     assert params.solver.pivot_order("three_phase") == 0 and params.solver.pivot_order("two_phase") == 7
     for gait in ("two_phase", "three_phase"):
@@ -132,7 +132,7 @@ def _late_swing_heel(plan, from_fraction: float) -> tuple[np.ndarray, np.ndarray
 def test_robust_profile_lands_the_heel_inside_its_cone(planner, params, paper_plans):
     """The robust profile's landing cone holds on a dense resampling of what is published, and it is not
     a constraint the paper optimum meets anyway."""
-    from biped_planner.request import PlanRequest
+    from biped_planner.core.request import PlanRequest
 
     cone = params.profile("robust")
     robust = planner.plan(PlanRequest("two_phase", params.paper_speed_m_s, params.paper_step_length_m,
@@ -150,9 +150,9 @@ def test_profiles_come_from_planner_yaml(tmp_path):
     """A profile planner.yaml lacks is refused as a request field; an unknown one in planner.yaml is refused."""
     import yaml
 
-    from biped_planner.config import default_config_dir, load_planner
-    from biped_planner.errors import ConfigError, InvalidRequestError
-    from biped_planner.request import PlanRequest, validate_request
+    from biped_planner.core.config import default_config_dir, load_planner
+    from biped_planner.core.errors import ConfigError, InvalidRequestError
+    from biped_planner.core.request import PlanRequest, validate_request
 
     d = yaml.safe_load((default_config_dir() / "planner.yaml").read_text())
     assert d["profiles"]["default"] == "robust"  # requests without a profile get plans that walk
@@ -178,7 +178,7 @@ def test_the_nlp_cache_never_evicts_the_nlp_it_hands_out(params):
     (two gaits x two profiles), a refined NLP is still built, handed out and kept until the next one."""
     from dataclasses import replace
 
-    from biped_planner.planner import Planner
+    from biped_planner.core.planner import Planner
 
     small = params.with_overrides(intervals_per_phase=3, mesh=replace(params.mesh, max_cached_nlps=4))
     planner = Planner(params=small)
@@ -206,8 +206,8 @@ def test_two_sided_limits_are_one_nlp_row_each_bounding_what_the_gate_checks(pla
     second, and nothing else of the gate's rows is left out of the NLP."""
     import casadi as ca
 
-    from biped_planner.request import PlanRequest, validate_request
-    from biped_planner.transcription import Mesh
+    from biped_planner.core.request import PlanRequest, validate_request
+    from biped_planner.core.transcription import Mesh
 
     gs = planner.solver_for(gait)
     tr = gs.transcription

@@ -13,7 +13,7 @@ pytest.importorskip("rclpy")
 @pytest.fixture(scope="module")
 def recorded(planner, params, tmp_path_factory):
     from biped_planner.analysis.studies import solve_and_record
-    from biped_planner.request import PlanRequest
+    from biped_planner.core.request import PlanRequest
 
     bag_dir = tmp_path_factory.mktemp("bags")
     out = {}

@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from biped_planner.errors import InvalidRequestError, UnreachableRequestError
-from biped_planner.request import PlanRequest, validate_request
+from biped_planner.core.errors import InvalidRequestError, UnreachableRequestError
+from biped_planner.core.request import PlanRequest, validate_request
 
 GOOD = {"gait_type": "three_phase", "speed_m_s": 0.5119, "step_length_m": 0.4095}
 
@@ -55,7 +55,7 @@ def test_good_request_gets_defaults(params):
 
 
 def test_planner_rejects_bad_request_without_building(params):
-    from biped_planner.planner import Planner
+    from biped_planner.core.planner import Planner
 
     planner = Planner(params=params)
     t0 = time.perf_counter()
@@ -87,7 +87,7 @@ def test_a_profile_that_reaches_less_has_its_own_region(params, tmp_path):
     library's verified entries), the paper profile's by reachable.region; a region for no profile is refused."""
     import yaml
 
-    from biped_planner.config import ConfigError, default_config_dir, load_planner
+    from biped_planner.core.config import ConfigError, default_config_dir, load_planner
 
     fast = PlanRequest("two_phase", 1.0, 0.2214)  # inside reachable.region, beyond the robust entries' speeds
     assert validate_request(replace_profile(fast, "paper"), params).profile == "paper"

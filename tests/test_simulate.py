@@ -10,7 +10,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from biped_planner.model import JOINT_MATRIX, POINT_NAMES  # noqa: E402
+from biped_planner.core.model import JOINT_MATRIX, POINT_NAMES  # noqa: E402
 from biped_planner.sim import SimConfig, simulate, walk_steps  # noqa: E402
 from biped_planner.sim.metrics import run_metrics  # noqa: E402
 from biped_planner.sim.reference import from_plan  # noqa: E402
@@ -161,7 +161,7 @@ def test_simulate_command_prints_json(planner, monkeypatch, capsys):
     """`biped-planner simulate --json` plans, simulates two steps and prints the metrics."""
     from biped_planner import cli
 
-    monkeypatch.setattr("biped_planner.planner.Planner", lambda: planner)
+    monkeypatch.setattr("biped_planner.core.planner.Planner", lambda: planner)
     code = cli.main(["simulate", "--gait", "two_phase", "--steps", "2", "--kp", "800", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and out["steps_walked"] == 2 and out["gait"] == "two_phase"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from biped_planner.stability import signed_margin, transition_margin
+from biped_planner.core.stability import signed_margin, transition_margin
 
 FOOT = 0.16
 STEP = 0.4095

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from biped_planner.model import JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES
-from biped_planner.urdf import DEFAULT_JOINT_NAMES, make_urdf
+from biped_planner.core.model import JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES
+from biped_planner.core.urdf import DEFAULT_JOINT_NAMES, make_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_committed_urdf_is_the_generated_one(robot):
-    assert (ROOT / "urdf" / "biped_planner.urdf").read_text() == make_urdf(robot)
+    assert (ROOT / "urdf" / "biped_planner.core.urdf").read_text() == make_urdf(robot)
 
 
 def _urdf_chain(root: ET.Element, first_joint: str) -> list[tuple[np.ndarray, float, float]]:

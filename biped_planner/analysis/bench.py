@@ -15,15 +15,15 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..config import PlannerParams, load_paper_planner
-from ..derivatives import DERIVATIVE_OPTIONS
-from ..errors import PlannerError, VerificationError
-from ..gaits import GAIT_TYPES
-from ..library import GaitLibrary, LibraryGrid, build_library, geometric_values, plan_with_library
-from ..planner import Planner
-from ..pool import PlannerSpec, shutdown
-from ..request import PlanRequest, validate_request
-from ..transcription import Mesh
+from ..core.config import PlannerParams, load_paper_planner
+from ..core.derivatives import DERIVATIVE_OPTIONS
+from ..core.errors import PlannerError, VerificationError
+from ..core.gaits import GAIT_TYPES
+from ..core.library import GaitLibrary, LibraryGrid, build_library, geometric_values, plan_with_library
+from ..core.planner import Planner
+from ..core.pool import PlannerSpec, shutdown
+from ..core.request import PlanRequest, random_requests, validate_request
+from ..core.transcription import Mesh
 
 GENERATED_END = "## Targets and the gap"  # docs/benchmark.md: the generated table stops above this heading
 
@@ -212,23 +212,6 @@ def run_bench(cfg: BenchConfig, gaits=GAIT_TYPES, progress=print) -> dict:
 def _bench_params(cfg: BenchConfig) -> PlannerParams:
     params = load_paper_planner()  # the paper's NLP, as the baseline's
     return params.with_overrides(intervals_per_phase=cfg.intervals_per_phase) if cfg.intervals_per_phase else params
-
-
-def random_requests(params: PlannerParams, gait: str, n: int, speeds: tuple[float, float],
-                    steps: tuple[float, float], seed: int) -> list[PlanRequest]:
-    """n requests log-uniform in the box, inside the reachable region (seeded; rejection sampling)."""
-    rng = np.random.default_rng(seed)
-    low, high = np.log([speeds[0], steps[0]]), np.log([speeds[1], steps[1]])
-    out: list[PlanRequest] = []
-    while len(out) < n:
-        v, s = np.exp(rng.uniform(low, high))
-        request = PlanRequest(gait, round(float(v), 4), round(float(s), 4))
-        try:
-            validate_request(request, params)
-        except PlannerError:
-            continue
-        out.append(request)
-    return out
 
 
 def _timed(fn, *args, **kw) -> tuple[object | None, float]:

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..config import PROFILES
+from ..core.config import PROFILES
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -25,8 +25,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..config import load_paper_planner
-    from ..planner import Planner
+    from ..core.config import load_paper_planner
+    from ..core.planner import Planner
     from .studies import sweep
 
     results = sweep(Planner(params=load_paper_planner()), Path(args.out), Path(args.bag_dir))

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import PlannerError, SolverFailedError, VerificationError
-from ..gaits import GAIT_TYPES
+from ..core.errors import PlannerError, SolverFailedError, VerificationError
+from ..core.gaits import GAIT_TYPES
 
 DEFAULT_STEP_LENGTHS_M = tuple(float(v) for v in np.round(np.linspace(0.15, 0.65, 8), 4))
 DEFAULT_SPEEDS_M_S = tuple(float(v) for v in np.round(np.linspace(0.1, 1.3, 8), 4))
@@ -45,9 +45,9 @@ _worker_planner = None
 def _plan_point(gait: str, step: float, speed: float, max_time_s: float) -> MapPoint:
     """Plan one grid point in a worker process (its own Planner, NLPs cached across points)."""
     global _worker_planner
-    from ..config import load_paper_planner
-    from ..planner import Planner
-    from ..request import PlanRequest
+    from ..core.config import load_paper_planner
+    from ..core.planner import Planner
+    from ..core.request import PlanRequest
 
     if _worker_planner is None:
         _worker_planner = Planner(params=load_paper_planner(), ipopt_options={"ipopt.max_wall_time": max_time_s})

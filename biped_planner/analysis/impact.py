@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import Contact
-from ..solution import GaitPlan
+from ..core.model import Contact
+from ..core.solution import GaitPlan
 
 # Held through the impact (labels before the leg swap): the rear (support) foot flat, the landing heel pinned.
 HELD = (Contact("support_heel", "xy"), Contact("support_toe", "y"), Contact("swing_heel", "xy"))
@@ -58,9 +58,9 @@ def heel_strike_impact(plan: GaitPlan, heel_down_m_s: float) -> HeelStrikeImpact
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ..config import load_planner
-    from ..planner import Planner
-    from ..request import PlanRequest
+    from ..core.config import load_planner
+    from ..core.planner import Planner
+    from ..core.request import PlanRequest
 
     params = load_planner()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -12,7 +12,7 @@ import rclpy
 from biped_planner_interfaces.srv import PlanGait
 from rclpy.executors import MultiThreadedExecutor
 
-from ..config import load_planner
+from ..core.config import load_planner
 from ..ros.node import PlannerNode
 
 
@@ -45,7 +45,7 @@ def measure_node_overhead(calls: int = 5, gait: str = "two_phase", record_bags: 
             ipopt.append(r.metrics.solve_time)
             overheads.append(rt - r.metrics.solve_time)
         # The core's own share (initial guess, verification, metrics): plan() wall time minus IPOPT's.
-        from ..request import PlanRequest
+        from ..core.request import PlanRequest
 
         core = []
         for _ in range(calls):
@@ -79,8 +79,7 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
     requests on grid points, through the service; median, sources (restored / library start / cold), and
     per request the wall time. The NLPs the node builds at start-up are built first (not timed).
     profile: the requests' constraint profile ("": the node's default)."""
-    from ..request import PlanRequest
-    from .bench import random_requests
+    from ..core.request import PlanRequest, random_requests
 
     params = load_planner()
     profile = profile or params.default_profile

@@ -8,9 +8,9 @@ import json
 import sys
 from pathlib import Path
 
-from ..config import PROFILES, load_planner, load_robot
-from ..gaits import GAIT_TYPES
-from ..library import (
+from ..core.config import PROFILES, load_planner, load_robot
+from ..core.gaits import GAIT_TYPES
+from ..core.library import (
     DEFAULT_SPACING,
     MANIFEST,
     GaitLibrary,
@@ -20,7 +20,7 @@ from ..library import (
     config_hash,
     geometric_values,
 )
-from ..pool import PlannerSpec, progress_bar, shutdown
+from ..core.pool import PlannerSpec, progress_bar, shutdown
 from .region_audit import DEFAULT_FRACTIONS
 
 
@@ -74,7 +74,7 @@ def profile_region_rows(manifest: dict, params, profile: str) -> dict[str, list[
     """planner.yaml reachable.region_by_profile rows for a profile, from a library holding it and the paper
     profile: per grid step length, the profile's verified run of speeds, widened to reachable.region's span at
     that step length on each side where it verified every grid point the paper profile did."""
-    from ..request import region_speed_span
+    from ..core.request import region_speed_span
 
     regions = verified_regions(manifest)
     out = {}
@@ -127,7 +127,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_audit(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from ..library import load_library
+    from ..core.library import load_library
     from .region_audit import audit_jobs, run_audit, summary_lines
 
     params = load_planner()

@@ -11,7 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..config import load_planner
+from ..core.config import load_planner
 from ..ros.main_job import terminate
 from ..ros.node import WARM_UP_DONE
 

@@ -12,9 +12,9 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import PlannerError
-from ..pool import PlannerSpec, ProgressFn, imap_unordered
-from ..request import PlanRequest, region_speed_span
+from ..core.errors import PlannerError
+from ..core.pool import PlannerSpec, ProgressFn, imap_unordered
+from ..core.request import PlanRequest, region_speed_span
 
 # Where in each interpolated speed span to probe: near both edges and inside.
 DEFAULT_FRACTIONS = (0.05, 0.3, 0.5, 0.7, 0.95)
@@ -64,7 +64,7 @@ def audit_jobs(params: Any, gait: str, profile: str, fractions: tuple[float, ...
 
 def audit_point(planner: Any, library: Any, job: AuditJob) -> AuditPoint:
     """Plan one probe as the node does (library start, else cold) and judge it by the gate."""
-    from ..library import plan_with_library
+    from ..core.library import plan_with_library
 
     t0 = time.perf_counter()
     request = PlanRequest(job.gait, job.speed_m_s, job.step_length_m, profile=job.profile)
@@ -81,7 +81,7 @@ _worker_libraries: dict[str, Any] = {}  # per worker process: library_dir settin
 
 def _pool_job(planner: Any, job: AuditJob) -> AuditPoint:
     """audit_point in a pool worker: the library loaded once per worker."""
-    from ..library import load_library
+    from ..core.library import load_library
 
     if job.library not in _worker_libraries:
         _worker_libraries[job.library] = load_library(job.library, planner.robot, planner.params).library

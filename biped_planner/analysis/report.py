@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 
-from ..config import load_robot  # noqa: E402
-from ..model import POINT_NAMES, BipedModel  # noqa: E402
+from ..core.config import load_robot  # noqa: E402
+from ..core.model import POINT_NAMES, BipedModel  # noqa: E402
 from ..ros.bag import BagError, read_bag  # noqa: E402
 from ..ros.msgdefs import message_class  # noqa: E402
 

@@ -9,14 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import load_paper_planner, load_robot
-from ..errors import PlannerError
-from ..model import BipedModel
-from ..planner import Planner
-from ..request import PlanRequest
+from ..core.config import load_paper_planner, load_robot
+from ..core.errors import PlannerError
+from ..core.model import BipedModel
+from ..core.planner import Planner
+from ..core.request import PlanRequest
+from ..core.urdf import DEFAULT_JOINT_NAMES
 from ..ros import conversions
 from ..ros.recording import record_plan
-from ..urdf import DEFAULT_JOINT_NAMES
 from .bench import machine_info
 from .report import fig_zmp, load_bag, plt, report_bag
 
@@ -128,7 +128,7 @@ PROFILE_FIGURES = ("objective", "torque_squared", "energy_j", "cost_of_transport
 def landing_cone_margin(plan, rate_1_s: float, from_ssp_fraction: float, samples: int = 400) -> float:
     """min(swing heel height - |its horizontal speed| / rate) over the late SSP (m): >= 0 inside the robust
     profile's landing cone; for any plan (the paper profile has no such constraint)."""
-    from ..model import POINT_NAMES
+    from ..core.model import POINT_NAMES
 
     ssp = next(ph for ph in plan.phases if ph.phase.group == "ssp")
     v = ssp.interpolate(np.linspace(from_ssp_fraction * ssp.duration, ssp.duration, samples))

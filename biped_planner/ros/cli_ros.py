@@ -17,7 +17,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from ..request import PROFILES
+from ..core.request import PROFILES
 from . import conversions
 from .bag import BagError, read_bag
 from .msgdefs import message_class

@@ -13,8 +13,8 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ..multistep import SteppedSamples, sample_steps
-from ..solution import GaitPlan
+from ..core.multistep import SteppedSamples, sample_steps
+from ..core.solution import GaitPlan
 
 CODE_NAMES = {v: k for k, v in vars(PlanningErrorCode).items() if k.isupper() and isinstance(v, int)}
 

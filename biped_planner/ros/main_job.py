@@ -13,8 +13,8 @@ from pathlib import Path
 import rclpy
 from biped_planner_interfaces.srv import PlanGait
 
-from ..cli import format_table
-from ..config import load_planner
+from ..core.config import load_planner
+from ..core.summary import format_table
 
 # GaitMetrics field -> key of the core's summary (the table's rows).
 METRIC_KEYS = {

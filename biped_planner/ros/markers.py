@@ -14,7 +14,7 @@ from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..multistep import SteppedSamples
+from ..core.multistep import SteppedSamples
 
 PHASE_COLOURS = ((0.2, 0.5, 1.0), (1.0, 0.6, 0.1), (0.6, 0.2, 0.9), (0.3, 0.8, 0.3))
 GROUND_Z = 0.001  # m, lines just above the ground plane

@@ -45,8 +45,8 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from ..config import load_planner
-from ..errors import (
+from ..core.config import load_planner
+from ..core.errors import (
     InvalidRequestError,
     PlanCancelledError,
     PlannerError,
@@ -55,11 +55,11 @@ from ..errors import (
     UnreachableRequestError,
     VerificationError,
 )
-from ..library import GaitLibrary, LibraryPlan, load_library, plan_with_library
-from ..multistep import SteppedSamples, validate_sample_rate
-from ..planner import Planner, SolveProgress
-from ..request import PlanRequest, validate_request
-from ..urdf import make_urdf
+from ..core.library import GaitLibrary, LibraryPlan, load_library, plan_with_library
+from ..core.multistep import SteppedSamples, validate_sample_rate
+from ..core.planner import Planner, SolveProgress
+from ..core.request import PlanRequest, validate_request
+from ..core.urdf import make_urdf
 from . import conversions
 from .bag import BagError
 from .jtc import JtcConfig, trajectory_problems

@@ -17,9 +17,9 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..config import PlannerParams
-from ..request import PROFILES
-from ..urdf import DEFAULT_JOINT_NAMES
+from ..core.config import PlannerParams
+from ..core.request import PROFILES
+from ..core.urdf import DEFAULT_JOINT_NAMES
 from .jtc import command_interface_problem
 
 ALL_PROFILES = "all"  # warm_up_profiles: the default profile, then the library's others

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from rclpy.serialization import serialize_message
 
-from ..multistep import SteppedSamples
+from ..core.multistep import SteppedSamples
 from . import conversions
 from .bag import BagMessage, QosSpec, TopicSpec, write_bag
 

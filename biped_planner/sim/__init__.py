@@ -6,7 +6,7 @@ one-number answer (steps walked before a fall, or num_steps).
 
 from __future__ import annotations
 
-from ..solution import GaitPlan
+from ..core.solution import GaitPlan
 from .reference import Reference, from_plan
 from .runner import SimConfig, SimRun, simulate_reference
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..urdf import DEFAULT_JOINT_NAMES
+from ..core.urdf import DEFAULT_JOINT_NAMES
 from .runner import SimRun
 
 

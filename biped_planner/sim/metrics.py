@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import load_robot
-from ..joint_pd import statics_for
+from ..core.config import load_robot
+from .joint_pd import statics_for
 from .mjcf import LEGS
 from .reference import Reference, other_leg
 from .runner import STOP_REASONS, SimRun
@@ -28,7 +28,7 @@ def ssp_joint_angles(ref: Reference) -> np.ndarray:
 
 
 def joint_pd_statics(ref: Reference, kp: float, kd: float, torso_mass_scale: float = 1.0) -> dict[str, float]:
-    """The plan's single support under a uniform joint PD (biped_planner.joint_pd), planned robot: the largest
+    """The plan's single support under a uniform joint PD (biped_planner.sim.joint_pd), planned robot: the largest
     stiffness floor (N m/rad), the largest frozen-posture sway rate at these gains (1/s), and the largest
     static joint error (rad) a torso torso_mass_scale times heavier leaves at this kp."""
     floor, rate, error = statics_for(load_robot()).worst(ssp_joint_angles(ref), kp, kd, torso_mass_scale)

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..config import RobotParams
-from ..urdf import DEFAULT_JOINT_NAMES, LEG_OFFSET_Y_M
+from ..core.config import RobotParams
+from ..core.urdf import DEFAULT_JOINT_NAMES, LEG_OFFSET_Y_M
 
 BASE_JOINTS = ("base_x", "base_z", "base_pitch")
 LEGS = ("left", "right")

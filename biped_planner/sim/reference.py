@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..multistep import LEGS, sample_steps
-from ..solution import GaitPlan
-from ..urdf import DEFAULT_JOINT_NAMES
+from ..core.multistep import LEGS, sample_steps
+from ..core.solution import GaitPlan
+from ..core.urdf import DEFAULT_JOINT_NAMES
 
 
 @dataclass

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ..solution import GaitPlan
+from ..core.solution import GaitPlan
 from .mjcf import LEGS
 from .reference import Reference, from_plan
 from .runner import Plant, SimConfig, servo_command, servo_samples, start_state

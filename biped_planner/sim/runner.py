@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from ..config import RobotParams, load_planner, load_robot
+from ..core.config import RobotParams, load_planner, load_robot
 from .mjcf import BASE_JOINTS, FOOT_POINTS, LEGS, ContactParams, ServoGains, make_mjcf
 from .reference import Reference
 

@@ -10,8 +10,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import PlannerError
-from ..gaits import GAIT_TYPES
+from ..core.errors import PlannerError
+from ..core.gaits import GAIT_TYPES
 from .figures import plot_run
 from .metrics import run_metrics
 from .reference import Reference, from_plan
@@ -84,7 +84,7 @@ def map_step(spec: StudySpec) -> int:
 def run_study(spec: StudySpec, base: SimConfig, out: Path, library: str = "default") -> list[StudyRow]:
     """Plan as the node does (from the gait library `library`, see NodeLikePlanner), simulate, write
     out/simulation.md, out/figures/simulation/*.png and simulation.json."""
-    from .cli import NodeLikePlanner, make_request
+    from .planning import NodeLikePlanner, make_request
 
     planner = NodeLikePlanner(library)
     (out / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
@@ -268,7 +268,7 @@ def _multiplier_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
 
 
 def _statics_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
-    """Each plan's single support under the uniform joint PD (biped_planner.joint_pd): floor, sway rates and
+    """Each plan's single support under the uniform joint PD (biped_planner.sim.joint_pd): floor, sway rates and
     the static error of the model error simulated."""
     off = [m for m in spec.mass_scales if m != 1.0][:1]
     out = ["## Single support under joint PD", "",

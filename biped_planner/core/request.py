@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .config import PROFILES, PlannerParams
-from .errors import InvalidRequestError, UnreachableRequestError
+from .errors import InvalidRequestError, PlannerError, UnreachableRequestError
 from .gaits import GAIT_TYPES
 
 GUESS_TYPES = ("default", "random")
@@ -117,3 +117,20 @@ def validate_request(request: PlanRequest, params: PlannerParams, check_reachabl
                 f"{request.gait_type} ({source}): {where}")
     return replace(request, speed_m_s=speed, step_length_m=step, weight=weight,
                    clearance_height_m=clearance, profile=profile)
+
+
+def random_requests(params: PlannerParams, gait: str, n: int, speeds: tuple[float, float],
+                    steps: tuple[float, float], seed: int) -> list[PlanRequest]:
+    """n requests log-uniform in the box, inside the reachable region (seeded; rejection sampling)."""
+    rng = np.random.default_rng(seed)
+    low, high = np.log([speeds[0], steps[0]]), np.log([speeds[1], steps[1]])
+    out: list[PlanRequest] = []
+    while len(out) < n:
+        v, s = np.exp(rng.uniform(low, high))
+        request = PlanRequest(gait, round(float(v), 4), round(float(s), 4))
+        try:
+            validate_request(request, params)
+        except PlannerError:
+            continue
+        out.append(request)
+    return out

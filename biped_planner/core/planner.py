@@ -2,7 +2,7 @@
 
 A plan is answered only if it passes the verification gate (planner.yaml, verification) on the dense
 resampling of its interpolants. The first solve uses the uniform mesh of intervals_per_phase; while the
-gate fails, the mesh is refined where the dense figures say (biped_planner.mesh) and the problem is
+gate fails, the mesh is refined where the dense figures say (biped_planner.core.mesh) and the problem is
 solved again from the previous plan resampled on the new mesh, up to mesh_refinement.max_rounds.
 """
 

@@ -15,7 +15,7 @@ from .errors import ConfigError
 def default_config_dir() -> Path:
     """Directory holding robot.yaml and planner.yaml (source tree, or the installed share/)."""
     here = Path(__file__).resolve().parent
-    candidates = [here.parent / "msg_config" / "config", here / "config"]
+    candidates = [here.parents[1] / "msg_config" / "config", here / "config"]
     try:  # installed as a ROS package: share/biped_planner/config
         import sys
 
@@ -114,7 +114,7 @@ class SolverOptions:
     # MUMPS fill-reducing ordering per gait (IPOPT's mumps_pivot_order: 0 AMD, ..., 7 MUMPS's own choice).
     mumps_pivot_order: tuple[tuple[str, int], ...] = ()
     # The NLP's Jacobian, gradient and Hessian: "compiled" (per-point pieces in C, cached on disk), "assembled"
-    # (the same pieces in CasADi's virtual machine) or "casadi" (CasADi's own); biped_planner.derivatives.
+    # (the same pieces in CasADi's virtual machine) or "casadi" (CasADi's own); biped_planner.core.derivatives.
     derivatives: str = "compiled"
 
     def pivot_order(self, gait_type: str) -> int:

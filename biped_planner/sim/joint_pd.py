@@ -17,8 +17,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .config import RobotParams
-from .model import JOINT_MATRIX, JOINT_OFFSET, BipedModel
+from ..core.config import RobotParams
+from ..core.model import JOINT_MATRIX, JOINT_OFFSET, BipedModel
 
 # Joint angles from the 6 absolute angles after the support foot's, with that foot flat (angle 0).
 _J6 = JOINT_MATRIX[:, 1:]
