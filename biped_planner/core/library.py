@@ -46,7 +46,7 @@ DEFAULT_SPACING = 0.04  # relative grid spacing: every request within ~2 % of an
 UNHASHED_PARAMS = ("reachable_step_length_m", "reachable_speed_m_s", "reachable_step_period_s",
                    "reachable_clearance_height_m", "reachable_region", "reachable_profile_regions",
                    "paper_step_length_m", "paper_speed_m_s", "intervals_per_phase", "mesh", "solver",
-                   "default_profile", "profiles")
+                   "default_profile", "profiles", "walk")
 SAME_VALUE_REL = 1e-9  # a request is "on" a grid point when speed and step length agree to this
 PREFER_COMMON_MESH_WITHIN = 1.0  # grid steps: a start from the common mesh rather than build another NLP
 RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
