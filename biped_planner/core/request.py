@@ -27,11 +27,31 @@ class PlanRequest:
     guess: str = "default"
     seed: int = 0
     profile: str | None = None  # None = the configured default profile
+    # A walk's transient step (gait_type "GAIT/KIND", gaits.make_gait): where the swing heel lands ahead of the
+    # support heel (m; None = step_length_m) and the boundary states (q, qd; None = standing).
+    landing_m: float | None = None
+    start_state: tuple[float, ...] | None = None
+    end_state: tuple[float, ...] | None = None
 
     @property
     def step_period_s(self) -> float:
         """T = step_length / speed (s)."""
         return self.step_length_m / self.speed_m_s
+
+    @property
+    def base_gait(self) -> str:
+        """two_phase / three_phase, whatever the step kind."""
+        return self.gait_type.split("/")[0]
+
+    @property
+    def step_kind(self) -> str:
+        """periodic, or a walk's initiation / transition / termination."""
+        return self.gait_type.partition("/")[2] or "periodic"
+
+    @property
+    def landing_distance_m(self) -> float:
+        """Where the swing heel lands ahead of the support heel (m)."""
+        return self.step_length_m if self.landing_m is None else self.landing_m
 
 
 def _finite(field: str, value: object) -> float:
@@ -72,6 +92,8 @@ def region_speed_span(params: PlannerParams, gait_type: str, step_length_m: floa
 def validate_request(request: PlanRequest, params: PlannerParams, check_reachable: bool = True) -> PlanRequest:
     """Check every field; return the request with defaults filled in. Raises InvalidRequestError, and
     UnreachableRequestError outside the reachable region (unless check_reachable is False: studies)."""
+    if isinstance(request.gait_type, str) and "/" in request.gait_type:
+        return _validate_transient(request, params)
     if not isinstance(request.gait_type, str) or request.gait_type not in GAIT_TYPES:
         shown = repr(request.gait_type)
         shown = shown if len(shown) <= 40 else shown[:37] + "..."
@@ -134,3 +156,26 @@ def random_requests(params: PlannerParams, gait: str, n: int, speeds: tuple[floa
             continue
         out.append(request)
     return out
+
+
+def _validate_transient(request: PlanRequest, params: PlannerParams) -> PlanRequest:
+    """A walk's transient step (built by core.walk, not by users): its periodic fields checked as a periodic
+    request's (outside the region too), its kind and boundary states as the kind needs them."""
+    base = validate_request(replace(request, gait_type=request.base_gait, landing_m=None, start_state=None,
+                                    end_state=None), params, check_reachable=False)
+    kind = request.step_kind
+    if kind not in ("initiation", "transition", "termination"):
+        raise InvalidRequestError("gait_type", f"unknown step kind {kind!r} in {request.gait_type!r}")
+    needs = {"initiation": (False, True), "transition": (True, True), "termination": (True, False)}[kind]
+    for name, state, needed in (("start_state", request.start_state, needs[0]),
+                                ("end_state", request.end_state, needs[1])):
+        if needed and (state is None or len(state) != 14 or not all(math.isfinite(v) for v in state)):
+            raise InvalidRequestError(name, f"a {kind} step needs 14 finite values (q, qd), got {state!r}")
+        if not needed and state is not None:
+            raise InvalidRequestError(name, f"a {kind} step stands at this end; no state is given")
+    landing = _finite("landing_m", request.landing_distance_m)
+    if not 0.0 <= landing <= 2 * base.step_length_m:
+        raise InvalidRequestError("landing_m", f"must lie in [0, 2 step lengths], got {landing:g} m")
+    return replace(base, gait_type=request.gait_type, landing_m=landing,
+                   start_state=None if request.start_state is None else tuple(map(float, request.start_state)),
+                   end_state=None if request.end_state is None else tuple(map(float, request.end_state)))
