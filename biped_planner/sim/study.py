@@ -19,8 +19,7 @@ from .returnmap import step_return_map
 from .runner import SimConfig, simulate_reference
 
 # The paper case and five others over the reachable range (speed m/s, step m), each inside both profiles'
-# regions (the robust two-phase region starts at 1.001 m/s at 0.55 m and 0.615 m/s at 0.5 m: hence 1.02 and
-# 0.65 m/s rather than round 4's 1.0 and 0.6).
+# regions (the robust two-phase region starts at 1.001 m/s at 0.55 m and 0.615 m/s at 0.5 m: hence 1.02, 0.65).
 DEFAULT_REQUESTS = ((0.5119, 0.4095), (0.8, 0.25), (0.5, 0.38), (0.65, 0.5), (0.7, 0.45), (1.02, 0.55))
 FIGURE_DIR = Path("figures") / "simulation"
 REASON_MARKS = {"completed": "", "hip_low": " h", "torso_pitch": " p", "body_contact": " c", "off_track": " x"}
@@ -274,7 +273,7 @@ def _statics_table(rows: list[StudyRow], spec: StudySpec) -> list[str]:
     out = ["## Single support under joint PD", "",
            "With the support foot flat, a joint PD with one stiffness kp on every joint holds a posture against "
            "gravity only when kp exceeds the posture's stiffness floor, -lambda_min of the gravity Hessian in "
-           "joint coordinates (`biped_planner/joint_pd.py`, docs/robustness.md). Floor: the largest over the "
+           "joint coordinates (`biped_planner/sim/joint_pd.py`, docs/robustness.md). Floor: the largest over the "
            "plan's single support. Rate: the largest real part of the frozen-posture closed loop at that kp and "
            "its kd (1/s); positive: an error grows over the single support by exp(rate x SSP) before the double "
            "support can correct it."
