@@ -13,8 +13,12 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ZmpTrajectory.msg"
   "msg/GaitMetrics.msg"
   "msg/ResolvedPlanRequest.msg"
+  "msg/WalkSegment.msg"
+  "msg/ResolvedWalkRequest.msg"
   "srv/PlanGait.srv"
   "action/PlanGait.action"
+  "srv/PlanWalk.srv"
+  "action/PlanWalk.action"
   DEPENDENCIES builtin_interfaces std_msgs trajectory_msgs action_msgs
 )
 
