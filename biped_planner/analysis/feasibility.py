@@ -213,3 +213,269 @@ def main_feasibility(args) -> int:
     (out / "feasibility.md").write_text(markdown(points, os.path.relpath(figure, out), commands))
     print(json.dumps(regions))
     return 0
+
+
+# --- the continuation map (issue 23): `biped-planner library map --doc docs` ---------------------------
+@dataclass
+class ContinuationCell:
+    """One point of a continuation map, as rendered: how it verified, or what binds where it is refused."""
+
+    gait: str
+    profile: str
+    step_length_m: float
+    speed_m_s: float
+    verified: bool
+    code: str
+    how: str  # "library entry ...", "continuation from ... in n solves", "cold", "refused", "not attempted"
+    max_intervals: int
+    time_s: float
+    min_margin_m: float | None
+    binding: str = ""  # the binding constraint line (continuation.binding) of a refused point
+
+    @property
+    def family(self) -> str:
+        from ..core.continuation import binding_family
+
+        return binding_family(self.binding) if self.binding else ""
+
+
+def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
+    """Every grid point of a continuation map folder (library.run_map), attempted or not, in grid order."""
+    from ..core.library import POINTS_DIR, GridPoint, LibraryEntry
+
+    cells = []
+    for gait in grid.gaits:
+        for profile in grid.profiles:
+            for step in grid.step_lengths_m:
+                for speed in grid.speeds_m_s:
+                    point = GridPoint(gait, profile, speed, step)
+                    file = folder / POINTS_DIR / f"{point.key}.npz"
+                    if not file.is_file():
+                        cells.append(ContinuationCell(gait, profile, step, speed, False, "", "not attempted", 0,
+                                                      0.0, None, "no verified neighbour to continue from"))
+                        continue
+                    e = LibraryEntry.read(file)
+                    cells.append(ContinuationCell(gait, profile, step, speed, e.verified, e.status, e.source,
+                                                  max(e.counts, default=0), e.solve_time_s,
+                                                  e.metrics.get("min_margin_m"), e.binding))
+    return cells
+
+
+def box_of(cells: list[ContinuationCell], columns: dict[str, list[list[float]]]) -> dict[str, list[float]]:
+    """planner.yaml's reachable box from the region rows: step lengths, speeds and the step periods they span
+    (the periods of the verified points inside the rows, so the box never cuts a row)."""
+    rows = [r for rs in columns.values() for r in rs]
+    periods = [c.step_length_m / c.speed_m_s for c in cells if c.verified and any(
+        r[0] == c.step_length_m and r[1] - 1e-9 <= c.speed_m_s <= r[2] + 1e-9 for r in columns.get(c.gait, []))]
+    return {"step_length_m": [min(r[0] for r in rows), max(r[0] for r in rows)],
+            "speed_m_s": [min(r[1] for r in rows), max(r[2] for r in rows)],
+            "step_period_s": [round(min(periods), 3), round(max(periods), 3)]}
+
+
+def refused_rows(cells: list[ContinuationCell]) -> dict[str, list[list]]:
+    """Per gait, the refused points with their binding family: [step length, speed, family] (planner.yaml
+    reachable.refused_by_profile, what an UNREACHABLE message cites)."""
+    out: dict[str, list[list]] = {}
+    for c in cells:
+        if not c.verified and c.how != "not attempted":
+            out.setdefault(c.gait, []).append([c.step_length_m, c.speed_m_s, c.family or c.code])
+    return out
+
+
+def draw_continuation_map(cells: list[ContinuationCell], columns: dict[str, list[list[float]]], path: Path) -> Path:
+    """One panel per gait: verified (how: library seed or continuation), refused (binding family), region."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    gaits = sorted({c.gait for c in cells}, key=GAIT_TYPES.index)
+    fig, axes = plt.subplots(1, len(gaits), figsize=(6.6 * len(gaits), 5.6), squeeze=False)
+    families = sorted({c.family for c in cells if not c.verified})
+    markers = dict(zip(families, "xv^<>sPD*hp"))
+    for ax, gait in zip(axes[0], gaits):
+        mine = [c for c in cells if c.gait == gait]
+        seeded = [c for c in mine if c.verified and not c.how.startswith("continuation")]
+        continued = [c for c in mine if c.verified and c.how.startswith("continuation")]
+        ax.scatter([c.step_length_m for c in seeded], [c.speed_m_s for c in seeded], c="tab:green", marker="o",
+                   s=50, label=f"verified from a library entry / cold ({len(seeded)})")
+        ax.scatter([c.step_length_m for c in continued], [c.speed_m_s for c in continued], c="tab:blue",
+                   marker="o", s=50, label=f"verified by continuation ({len(continued)})")
+        for family in families:
+            sel = [c for c in mine if not c.verified and c.family == family]
+            if sel:
+                ax.scatter([c.step_length_m for c in sel], [c.speed_m_s for c in sel], c="tab:red",
+                           marker=markers[family], s=60, label=f"refused: {family} ({len(sel)})")
+        poly = _polygon(columns.get(gait, []))
+        ax.fill(poly[:, 0], poly[:, 1], color="tab:green", alpha=0.12, label="reachable region (planner.yaml)")
+        ax.set_ylim(0.0, max(c.speed_m_s for c in mine) * 1.1)
+        ax.set_xlabel("step length (m)")
+        ax.set_ylabel("speed (m/s)")
+        profile = mine[0].profile
+        ax.set_title(f"{gait}, {profile} profile: {sum(c.verified for c in mine)} of {len(mine)} verified")
+        ax.legend(fontsize=7, loc="upper left")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def continuation_markdown(cells: list[ContinuationCell], figures: list[str], command: str, summary: dict | None,
+                          columns: dict[str, list[list[float]]], box: dict[str, list[float]]) -> str:
+    """The continuation map as tables, one per gait and profile, then every refused point with its binding."""
+    profiles = sorted({c.profile for c in cells})
+    took = (f" (its last run {summary['wall_s'] / 60:.1f} min, {summary['jobs']} jobs in {summary['rounds']} rounds)"
+            if summary else "")
+    work = sum(c.time_s for c in cells)  # every solve of every point, all runs (in-worker wall time)
+    lines = ["# The reachable range, measured (continuation map)", "",
+             f"Generated by `{command}`{took}, one worker under `nice -n 10`, on this machine ({os.cpu_count()} "
+             f"cores shared with other jobs: times are noisy); the points' solves took {work / 60:.1f} min in all "
+             "(one worker: the map's build time, resumed runs included); rendered from the map folder by "
+             "`biped-planner library map --render-only --doc docs`. Profile(s): " + ", ".join(profiles) + ".", "",
+             "How a point is planned (`biped_planner/core/library.py` `run_map`, "
+             "`biped_planner/core/continuation.py`): "
+             "a point within one library grid step of a verified entry of the shipped library starts from it (the "
+             "node's library start); every point not verified then is re-solved by **continuation** from each "
+             "verified grid neighbour (both directions along both axes): steps of at most 15 % in speed and step "
+             "length, each from the previous step's plan, halved down to 2 % when a step does not converge; only "
+             "the point itself must pass the verification gate (with mesh refinement; the gate is unchanged). "
+             "Rounds repeat until no point has a verified neighbour it was not tried from. For a point that stays "
+             "refused, the **binding constraint**: the gate figure furthest over its threshold when its own plan "
+             "converged, else the constraint family carrying the largest share of the multipliers (each row's "
+             "|multiplier| x the gate's tolerance of that family) in the last plan that converged on the way.", "",
+             "Cells: `V n` verified, at most n intervals in a phase, `L` from a library entry / `C k` by continuation "
+             "in k solves, then the smallest ZMP margin (mm); `R` refused, with its binding family; `-` never "
+             "attempted (no verified neighbour).", ""]
+    lines += [f"![continuation map]({f})" for f in figures] + [""]
+    for gait in sorted({c.gait for c in cells}, key=GAIT_TYPES.index):
+        for profile in profiles:
+            mine = [c for c in cells if c.gait == gait and c.profile == profile]
+            if not mine:
+                continue
+            steps = sorted({c.step_length_m for c in mine})
+            speeds = sorted({c.speed_m_s for c in mine})
+            verified = sum(c.verified for c in mine)
+            lines += [f"## {gait}, {profile}: {verified} of {len(mine)} verified ({verified / len(mine):.0%})", "",
+                      "| speed (m/s) \\ step (m) | " + " | ".join(f"{s:.3f}" for s in steps) + " |",
+                      "|---|" + "---|" * len(steps)]
+            for v in speeds[::-1]:
+                row = []
+                for s in steps:
+                    c = next(q for q in mine if q.step_length_m == s and q.speed_m_s == v)
+                    if c.verified:
+                        how = c.how.split(" in ")[-1].split(" ")[0] if c.how.startswith("continuation") else ""
+                        tag = f"C {how}" if how else ("cold" if c.how == "cold" else "L")
+                        margin = "" if c.min_margin_m is None else f", {1e3 * c.min_margin_m:.0f}"
+                        row.append(f"V {c.max_intervals} {tag}{margin}")
+                    elif c.how == "not attempted":
+                        row.append("-")
+                    else:
+                        row.append(f"R {c.family}")
+                lines.append(f"| {v:.3f} | " + " | ".join(row) + " |")
+            lines += ["", f"Region rows (planner.yaml `reachable.region_by_profile.{profile}.{gait}`, per step length "
+                          "the longest run of verified speeds): " + ", ".join(
+                              f"{r[0]:.4g} m: {r[1]:.4g}-{r[2]:.4g} m/s" for r in columns.get(gait, [])) + ".", ""]
+            refused = [c for c in mine if not c.verified]
+            if refused:
+                lines += ["| refused point | code | binding constraint |", "|---|---|---|"]
+                lines += [f"| {c.speed_m_s:.4g} m/s x {c.step_length_m:.4g} m | {c.code or '-'} | "
+                          f"{c.binding.replace('|', '/')} |" for c in refused]
+                lines.append("")
+    lines += [f"Reachable box (planner.yaml `reachable`): step length {box['step_length_m'][0]:g}-"
+              f"{box['step_length_m'][1]:g} m, speed {box['speed_m_s'][0]:g}-{box['speed_m_s'][1]:g} m/s, step "
+              f"period {box['step_period_s'][0]:g}-{box['step_period_s'][1]:g} s (the verified points inside the "
+              "rows).", ""]
+    return "\n".join(lines) + "\n"
+
+
+def write_continuation_docs(folder: Path, grid, out: Path, command: str) -> dict:
+    """Render a continuation map folder: out/feasibility.md, feasibility.json, figures/feasibility.png; returns
+    what planner.yaml's reachable section takes (box, region rows, refused points with their binding)."""
+    cells = continuation_cells(folder, grid)
+    columns = {g: region_columns(cells, g) for g in sorted({c.gait for c in cells}, key=GAIT_TYPES.index)}
+    box = box_of(cells, columns)
+    figure = draw_continuation_map(cells, columns, out / "figures" / "feasibility.png")
+    summary_file = folder / "map_summary.json"
+    summary = json.loads(summary_file.read_text()) if summary_file.is_file() else None
+    (out / "feasibility.md").write_text(continuation_markdown(cells, [os.path.relpath(figure, out)], command,
+                                                              summary, columns, box))
+    reachable = {"box": box, "profile": grid.profiles[0], "region": columns, "refused": refused_rows(cells)}
+    (out / "feasibility.json").write_text(json.dumps({"cells": [asdict(c) for c in cells], "reachable": reachable,
+                                                      "command": command, "summary": summary,
+                                                      "cpus": os.cpu_count()}, indent=1))
+    return reachable
+
+
+def _flow(row: list) -> str:
+    return "[" + ", ".join(json.dumps(float(v) if isinstance(v, int) else v) for v in row) + "]"
+
+
+def reachable_section(reachable: dict, current: dict) -> str:
+    """planner.yaml's reachable section (with its comment) from a continuation map's `reachable` (see
+    write_continuation_docs) for its profile, keeping `current`'s other rows (the yaml as loaded): the box
+    covers both the map's rows and every region kept."""
+    profile = reachable["profile"]
+    box = {k: list(v) for k, v in reachable["box"].items()}
+    kept = [current.get("region") or {}]
+    kept += [rows for p, rows in (current.get("region_by_profile") or {}).items() if p != profile]
+    for rows in (r for regions in kept for r in regions.values() if r):
+        box["step_length_m"] = [min(box["step_length_m"][0], rows[0][0]), max(box["step_length_m"][1], rows[-1][0])]
+        box["speed_m_s"] = [min(box["speed_m_s"][0], min(r[1] for r in rows)),
+                            max(box["speed_m_s"][1], max(r[2] for r in rows))]
+    old_period = current.get("step_period_s", box["step_period_s"])
+    box["step_period_s"] = [min(box["step_period_s"][0], old_period[0]), max(box["step_period_s"][1], old_period[1])]
+    lines = [
+        "# Requests outside the reachable region are refused before any solve (UNREACHABLE). The region is measured.",
+        f"# The {profile} profile's rows (region_by_profile.{profile}) come from the continuation map, `biped-planner "
+        "library map",
+        "# --doc docs` (docs/feasibility.md: a 10 x 10 grid, each point from a library entry or by continuation from",
+        "# its verified neighbours, judged by the verification gate); per gait and grid step length, the longest run",
+        "# of verified speeds as [step length (m), slowest, fastest speed (m/s)], linear between the step lengths.",
+        "# `region` (the paper profile and any profile without rows of its own) is the earlier cold 8 x 8 map's.",
+        "# The box covers every row (its step periods: those of the verified points inside the rows); the rows",
+        "# decide. refused_by_profile: the map's refused points [step length (m), speed (m/s), binding constraint],",
+        "# cited by an UNREACHABLE message (the refused point nearest the request). Written by",
+        "# biped_planner/analysis/feasibility.py (reachable_section); do not edit by hand.",
+        "reachable:",
+        f"  step_length_m: {_flow(box['step_length_m'])}",
+        f"  speed_m_s: {_flow(box['speed_m_s'])}",
+        f"  step_period_s: {_flow(box['step_period_s'])}",
+        f"  clearance_height_m: {_flow(list(current.get('clearance_height_m', [0.0, 0.5])))}"
+        "    # coarse: the solver is the judge of what the leg can lift",
+    ]
+
+    def block(name: str, regions: dict, indent: str) -> None:
+        lines.append(f"{indent}{name}:")
+        for gait, rows in regions.items():
+            lines.append(f"{indent}  {gait}:")
+            lines.extend(f"{indent}    - {_flow(list(r))}" for r in rows)
+
+    if current.get("region"):
+        block("region", current["region"], "  ")
+    by_profile = {p: rows for p, rows in (current.get("region_by_profile") or {}).items() if p != profile}
+    by_profile[profile] = {g: rows for g, rows in reachable["region"].items() if rows}
+    lines.append("  region_by_profile:")
+    for p, regions in by_profile.items():
+        block(p, regions, "    ")
+    refused = {p: rows for p, rows in (current.get("refused_by_profile") or {}).items() if p != profile}
+    refused[profile] = reachable["refused"]
+    lines.append("  refused_by_profile:")
+    for p, regions in refused.items():
+        block(p, regions, "    ")
+    return "\n".join(lines) + "\n"
+
+
+def update_planner_yaml(path: Path, reachable: dict) -> None:
+    """Replace planner.yaml's reachable section (and the comment lines right above it) with
+    reachable_section's; every other line stays as it is."""
+    import yaml
+
+    text = path.read_text().splitlines(keepends=True)
+    start = next(i for i, line in enumerate(text) if line.startswith("reachable:"))
+    end = next((i for i in range(start + 1, len(text)) if text[i][:1] not in (" ", "\n", "")), len(text))
+    while start > 0 and text[start - 1].startswith("#"):
+        start -= 1
+    current = yaml.safe_load("".join(text))["reachable"]
+    path.write_text("".join(text[:start]) + reachable_section(reachable, current) + "".join(text[end:]))

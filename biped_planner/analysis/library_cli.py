@@ -151,6 +151,53 @@ def cmd_audit(args: argparse.Namespace) -> int:
     return 0 if all(p.planned for p in points) else 1
 
 
+def map_grid(args: argparse.Namespace) -> LibraryGrid:
+    """The continuation map's grid: n values evenly spaced (linear) over each range, as the feasibility map."""
+    import numpy as np
+
+    params = load_planner()
+    speeds = tuple(float(v) for v in np.round(np.linspace(*args.speed_range, args.n_speeds), 4))
+    steps = tuple(float(v) for v in np.round(np.linspace(*args.step_range, args.n_steps), 4))
+    return LibraryGrid(speeds, steps, tuple(args.gait or GAIT_TYPES), (args.profile or params.default_profile,))
+
+
+def cmd_map(args: argparse.Namespace) -> int:
+    import time
+
+    from ..core.library import load_library, run_map
+
+    grid = map_grid(args)
+    if not args.render_only:
+        loaded = load_library(args.library, load_robot(), load_planner())
+        if loaded.refused:
+            print(f"error: {loaded.message}", file=sys.stderr)
+            return 2
+        spec = PlannerSpec(ipopt_options={"ipopt.max_wall_time": args.max_time})
+        t0 = time.perf_counter()
+        print(f"continuation map: {len(grid.speeds_m_s)} x {len(grid.step_lengths_m)} x {len(grid.gaits)} gaits, "
+              f"profile {grid.profiles[0]} -> {args.out}", file=sys.stderr, flush=True)
+        try:
+            summary = run_map(args.out, grid, library=None if args.cold_seeds else loaded.library, spec=spec,
+                              workers=args.workers, address=args.address, max_path_s=args.max_path_time,
+                              cold_seeds=args.cold_seeds, log=lambda s: print(
+                                  f"[{time.perf_counter() - t0:7.0f} s] {s}", file=sys.stderr, flush=True))
+        finally:
+            shutdown()
+        print(summary.line())
+    if args.doc:
+        from .feasibility import update_planner_yaml, write_continuation_docs
+
+        reachable = write_continuation_docs(Path(args.out), grid, Path(args.doc), args.command or _command_line())
+        if args.planner_yaml:
+            update_planner_yaml(Path(args.planner_yaml), reachable)
+        print(json.dumps(reachable))
+    return 0
+
+
+def _command_line() -> str:
+    return "biped-planner " + " ".join(sys.argv[1:])
+
+
 def add_library_commands(sub: argparse._SubParsersAction) -> None:
     """`library build` and `library info`."""
     lib = sub.add_parser("library", help="gait library: build (solve, verify, store a grid) or info")
@@ -185,3 +232,27 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--max-time", type=float, default=60.0, help="IPOPT wall-time limit per solve (s)")
     a.add_argument("--json", default=None, help="write every probe's outcome to this file")
     a.set_defaults(func=cmd_audit)
+    m = lsub.add_parser("map", help="the continuation map: every point of a speed x step-length grid planned by "
+                                    "continuation from its verified neighbours until nothing changes (resumable; "
+                                    "the folder is a gait library); --doc renders docs/feasibility.md from it")
+    m.add_argument("--out", default="map", help="map folder (created; resumed when it exists)")
+    m.add_argument("--gait", action="append", choices=GAIT_TYPES)
+    m.add_argument("--profile", choices=PROFILES, default=None, help="default: planner.yaml's default profile")
+    m.add_argument("--step-range", type=float, nargs=2, default=[0.15, 0.65], help="m")
+    m.add_argument("--n-steps", type=int, default=10, help="step lengths, linear over --step-range")
+    m.add_argument("--speed-range", type=float, nargs=2, default=[0.1, 1.3], help="m/s")
+    m.add_argument("--n-speeds", type=int, default=10, help="speeds, linear over --speed-range")
+    m.add_argument("--library", default="default",
+                   help="seeds: points within one grid step of its entries start from them ('none': cold seeds)")
+    m.add_argument("--cold-seeds", action="store_true", help="seed every point cold (default guess) instead")
+    m.add_argument("--workers", type=int, default=None, help="Ray actors (default: all CPUs; 1: this process, no Ray)")
+    m.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
+    m.add_argument("--max-time", type=float, default=40.0, help="IPOPT wall-time limit per plan (s)")
+    m.add_argument("--max-path-time", type=float, default=90.0, help="time limit of one continuation path (s)")
+    m.add_argument("--doc", default=None, help="write feasibility.md / .json / figures there from the map")
+    m.add_argument("--render-only", action="store_true", help="no solving: only --doc from what is stored")
+    m.add_argument("--planner-yaml", default=None,
+                   help="with --doc: rewrite this planner.yaml's reachable section from the map (its profile's rows, "
+                        "the box, the refused points with their binding constraint)")
+    m.add_argument("--command", default=None, help="with --doc: the command line to cite (default: this one)")
+    m.set_defaults(func=cmd_map)

@@ -3,7 +3,7 @@
 A profile's region is measured per step length of a grid (a run of verified speeds) and interpolated linearly
 between those step lengths, so a request can be inside it and still have no plan. The audit plans points half-way
 between each pair of rows, spread over the interpolated speed span, as the planning node plans them (the gait
-library's nearest entry, cold when that fails), and lists those that get no plan.
+library's nearest entry, then continuation from it, cold when both fail), and lists those that get no plan.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ class AuditPoint:
     """How one probe went: planned (and how) or refused (and why)."""
 
     job: AuditJob
-    source: str  # plan_with_library's: "restored", "library_start", "cold"; "" when refused
+    source: str  # plan_with_library's: "restored", "library_start", "continuation", "cold"; "" when refused
     code: str  # "success" or the PlannerError code
     iterations: int
     time_s: float
@@ -107,10 +107,11 @@ def summary_lines(points: list[AuditPoint]) -> list[str]:
     for key in sorted({(p.job.gait, p.job.profile) for p in points}):
         mine = [p for p in points if (p.job.gait, p.job.profile) == key]
         planned = [p for p in mine if p.planned]
-        sources = {s: sum(p.source == s for p in planned) for s in ("library_start", "restored", "cold")}
+        sources = {s: sum(p.source == s for p in planned)
+                   for s in ("library_start", "restored", "continuation", "cold")}
         lines.append(f"{key[0]}/{key[1]}: {len(planned)} of {len(mine)} points inside the region planned "
                      f"({sources['library_start']} from a library start, {sources['restored']} grid points, "
-                     f"{sources['cold']} cold)")
+                     f"{sources['continuation']} by continuation, {sources['cold']} cold)")
         for p in mine:
             if not p.planned:
                 lines.append(f"  no plan at {p.job.speed_m_s:g} m/s x {p.job.step_length_m:g} m "

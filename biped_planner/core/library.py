@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from .config import PAPER_PROFILE, PlannerParams, ProfileParams, RobotParams, load_planner, load_robot
+from .continuation import RUNTIME_MIN_STEPS, ContinuationError, binding, continue_to
 from .errors import PlannerError, SolverFailedError, SolverTimeoutError, VerificationError
 from .gaits import GAIT_TYPES
 from .pool import PlannerSpec, ProgressFn, imap_unordered
@@ -46,10 +47,12 @@ DEFAULT_SPACING = 0.04  # relative grid spacing: every request within ~2 % of an
 UNHASHED_PARAMS = ("reachable_step_length_m", "reachable_speed_m_s", "reachable_step_period_s",
                    "reachable_clearance_height_m", "reachable_region", "reachable_profile_regions",
                    "paper_step_length_m", "paper_speed_m_s", "intervals_per_phase", "mesh", "solver",
-                   "default_profile", "profiles", "walk")
+                   "default_profile", "profiles", "walk", "reachable_refused")
 SAME_VALUE_REL = 1e-9  # a request is "on" a grid point when speed and step length agree to this
 PREFER_COMMON_MESH_WITHIN = 1.0  # grid steps: a start from the common mesh rather than build another NLP
 RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
+SEED_WITHIN_STEPS = 1.0  # continuation map seeds: a point this many library grid steps from an entry starts from it
+MAP_PATH_TIME_S = 90.0  # continuation map: time limit of one continuation path (s)
 
 
 def default_library_dir() -> Path | None:
@@ -185,6 +188,8 @@ class LibraryEntry:
     counts: tuple[int, ...] = ()
     message: str = ""
     own_mesh_reason: str = ""  # why it is not on its gait's common mesh (needs finer, or that re-solve failed)
+    tried: tuple[str, ...] = ()  # continuation map: the neighbour keys this point was continued from
+    binding: str = ""  # continuation map: the constraint that binds where the point stays refused
     metrics: dict[str, float] = field(default_factory=dict)  # the plan's metrics (what the gate's pass computes)
     mesh: Mesh | None = field(default=None, repr=False)
     raw_solution: np.ndarray | None = field(default=None, repr=False)
@@ -201,12 +206,13 @@ class LibraryEntry:
                 "source": self.source, "neighbour_pass": self.neighbour_pass, "found_in_pass": self.found_in_pass,
                 "solve_time_s": self.solve_time_s,
                 "iterations": self.iterations, "counts": list(self.counts), "message": self.message,
-                "own_mesh_reason": self.own_mesh_reason, "metrics": self.metrics}
+                "own_mesh_reason": self.own_mesh_reason, "metrics": self.metrics, "tried": list(self.tried),
+                "binding": self.binding}
 
     @staticmethod
     def from_meta(meta: dict, path: Path | None = None) -> LibraryEntry:
         return LibraryEntry(**{**meta, "request": PlanRequest(**meta["request"]), "counts": tuple(meta["counts"]),
-                               "path": path})
+                               "tried": tuple(meta.get("tried", ())), "path": path})
 
     def load_arrays(self) -> LibraryEntry:
         """Read the solution, mesh and multipliers from the point file (once)."""
@@ -473,6 +479,153 @@ def _write_manifest(path: Path, grid: LibraryGrid, digest: str, params: PlannerP
     os.replace(tmp, path / MANIFEST)
 
 
+# --- the continuation map (issue 23) ------------------------------------------------------------------
+@dataclass(frozen=True)
+class MapJob:
+    """One point of the map and where to start it from: a library entry / neighbours (tried in order), or
+    cold when there are none."""
+
+    point: Any  # library.GridPoint
+    current: Any  # its LibraryEntry so far (None: never attempted)
+    starts: tuple[Any, ...] = ()  # verified LibraryEntry (arrays loaded): neighbours, or a library seed
+    seed: bool = False  # the starts are library entries (not grid neighbours: not recorded as tried)
+    max_path_s: float = MAP_PATH_TIME_S  # time limit of one continuation path (s)
+
+
+def map_point(planner: Any, job: MapJob) -> Any:
+    """A pool job: plan the point from each start in turn by continuation (cold when there is none) until one
+    verifies; record the starts tried and, when it stays refused, the binding constraint."""
+    t0 = time.perf_counter()
+    request = job.point.request()
+    prior = job.current
+    tried = tuple(prior.tried) if prior is not None else ()
+    spent = prior.solve_time_s if prior is not None else 0.0
+    errors: list[tuple[PlannerError, Any]] = []
+    if not job.starts:
+        try:
+            plan = planner.plan(request, check_reachable=False)
+            return replace(_entry_from_plan(job.point, plan, "cold", spent + time.perf_counter() - t0, True),
+                           tried=tried)
+        except PlannerError as exc:
+            errors.append((exc, None))
+    for start in job.starts:
+        start_plan = _restore(planner, start)
+        try:
+            found = continue_to(planner, start_plan, request, deadline_s=job.max_path_s)
+        except PlannerError as exc:
+            errors.append((exc, start_plan))
+            if not job.seed:
+                tried += (start.key,)
+            continue
+        source = (f"{'library entry' if job.seed else 'continuation from'} {start.key} in {found.solves} "
+                  f"solve{'s' if found.solves > 1 else ''}")
+        entry = _entry_from_plan(job.point, found.plan, source, spent + time.perf_counter() - t0, True)
+        return replace(entry, tried=tried + (() if job.seed else (start.key,)))
+    # Refused: why, from the attempt that got closest (a ContinuationError's fraction of the way).
+    exc, start_plan = max(errors, key=lambda e: getattr(e[0], "fraction", -1.0))
+    validated = validate_request(request, planner.params, check_reachable=False)
+    return LibraryEntry(job.point.key, validated, exc.code, solve_time_s=spent + time.perf_counter() - t0,
+                        message=str(exc)[:400], tried=tried, binding=binding(planner, exc, start_plan)[:300],
+                        source="refused")
+
+
+@dataclass
+class MapSummary:
+    """What a map run did: verified / total per gait, solves run, rounds, wall time."""
+
+    per_gait: dict[str, str]
+    jobs: int
+    rounds: int
+    wall_s: float
+
+    def line(self) -> str:
+        gaits = ", ".join(f"{g} {v}" for g, v in self.per_gait.items())
+        return f"{gaits} verified; {self.jobs} jobs in {self.rounds} rounds, {self.wall_s:.1f} s"
+
+
+def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = None, workers: int | None = 1,
+            address: str | None = None, max_path_s: float = MAP_PATH_TIME_S, cold_seeds: bool = False,
+            progress: Callable[[str], Any] | None = None, log: Callable[[str], None] | None = None) -> MapSummary:
+    """The continuation map over `grid` (library.LibraryGrid, every point, the reachable region ignored), stored
+    in `path` as a gait library (points/<key>.npz with multipliers, manifest.json): resumable, each result
+    written as it comes; a rerun solves only what is left.
+
+    Seeds: each point within SEED_WITHIN_STEPS library grid steps of an entry of `library` starts from it
+    (cold when no library is given, or for every point with cold_seeds). Then rounds until nothing changes:
+    every point not verified is re-solved by continuation from each verified grid neighbour it has not been
+    tried from (both directions along both axes). A refused point keeps its binding constraint."""
+    spec = spec or PlannerSpec()
+    robot, params = spec.robot or load_robot(), spec.params or load_planner()
+    spec = replace(spec, robot=robot, params=params)
+    path = Path(path)
+    points_dir = path / POINTS_DIR
+    points_dir.mkdir(parents=True, exist_ok=True)
+    digest = config_hash(robot, params, grid.profiles)
+    points = [p for g in grid.gaits for pr in grid.profiles for p in _grid_points(grid, g, pr)]
+    entries = {p.key: LibraryEntry.read(points_dir / f"{p.key}.npz") for p in points
+               if (points_dir / f"{p.key}.npz").is_file()}
+    t0, n_jobs, rounds = time.perf_counter(), 0, 0
+    say = log or (lambda _s: None)
+
+    def run(label: str, jobs: list[MapJob]) -> int:
+        bar = progress(label) if progress and jobs else None
+        changed = 0
+        for _, entry in imap_unordered(map_point, jobs, workers=workers, address=address, spec=spec, progress=bar):
+            entry.write(points_dir)
+            changed += entry.verified
+            entries[entry.key] = entry
+            say(f"{entry.key}: {entry.status} ({entry.solve_time_s:.1f} s) {entry.source or ''} {entry.binding}")
+            _write_manifest(path, grid, digest, params, {p.key: entries[p.key] for p in points if p.key in entries})
+        return changed
+
+    # Seeds.
+    seeds = []
+    for p in points:
+        if p.key in entries:
+            continue
+        found = library.nearest(_validated(p, params)) if library is not None else None
+        if cold_seeds or library is None:
+            seeds.append(MapJob(p, None, max_path_s=max_path_s))
+        elif found is not None and found[1] <= SEED_WITHIN_STEPS:
+            seeds.append(MapJob(p, None, (found[0].load_arrays(),), seed=True, max_path_s=max_path_s))
+    n_jobs += len(seeds)
+    run("seeds     ", seeds)
+    # Continuation rounds until no point has a verified neighbour it was not tried from.
+    while True:
+        jobs = []
+        for p in points:
+            e = entries.get(p.key)
+            if e is not None and e.verified:
+                continue
+            tried = set(e.tried) if e is not None else set()
+            near = [entries[n.key] for n in grid.neighbours(p)
+                    if n.key in entries and entries[n.key].verified and n.key not in tried]
+            if near:
+                jobs.append(MapJob(p, e, tuple(n.load_arrays() for n in near), max_path_s=max_path_s))
+        if not jobs:
+            break
+        rounds += 1
+        n_jobs += len(jobs)
+        run(f"round {rounds:<3d} ", jobs)
+    mine = [entries[p.key] for p in points if p.key in entries]
+    per_gait = {f"{g}/{pr}": f"{sum(e.verified for e in mine if (e.request.gait_type, e.request.profile) == (g, pr))}"
+                             f"/{sum(1 for p in points if (p.gait, p.profile) == (g, pr))}"
+                for g in grid.gaits for pr in grid.profiles}
+    summary = MapSummary(per_gait, n_jobs, rounds, time.perf_counter() - t0)
+    _write_manifest(path, grid, digest, params, {e.key: e for e in mine}, {"map": asdict(summary)})
+    (path / "map_summary.json").write_text(json.dumps(asdict(summary), indent=1))
+    return summary
+
+
+def _validated(point: GridPoint, params: PlannerParams) -> PlanRequest:
+    return validate_request(point.request(), params, check_reachable=False)
+
+
+def _grid_points(grid: Any, gait: str, profile: str) -> list[Any]:
+    """Every point of the grid of one gait and profile (the map ignores the reachable region)."""
+    return [GridPoint(gait, profile, v, s) for s in grid.step_lengths_m for v in grid.speeds_m_s]
+
+
 # --- use ---------------------------------------------------------------------------------------------
 class GaitLibrary:
     """A loaded library: its verified entries, nearest-entry look-up, restored start plans (cached)."""
@@ -647,16 +800,31 @@ class LibraryPlan:
     """plan_with_library's answer: the plan and how it was found."""
 
     plan: Any  # GaitPlan
-    source: str  # "restored" (grid point, no solve) | "library_start" (from the nearest entry) | "cold"
+    # "restored" (grid point, no solve) | "library_start" (from the nearest entry) | "continuation" (from the
+    # nearest entry in steps, after the direct start failed) | "cold"
+    source: str
     entry_key: str | None = None
     distance: float | None = None  # grid steps from the entry used
-    fallback_reason: str = ""  # why the library start was not used, when source == "cold"
+    fallback_reason: str = ""  # why the library start was not used, when source is "continuation" or "cold"
+    solves: int = 1  # planner.plan calls of the path that answered (continuation: its steps; restored: 0)
+
+    def describe(self) -> str:
+        """How the plan was found, in one phrase (for a response message or a log)."""
+        if self.source == "restored":
+            return f"answered from library entry {self.entry_key} (no solve)"
+        if self.source == "library_start":
+            return f"started from library entry {self.entry_key} ({self.distance:.2f} grid steps away)"
+        if self.source == "continuation":
+            return (f"continuation from library entry {self.entry_key} ({self.distance:.2f} grid steps away) in "
+                    f"{self.solves} steps, after the direct start failed ({self.fallback_reason[:120]})")
+        return "cold start" + (f" (library start failed: {self.fallback_reason[:120]})" if self.fallback_reason else "")
 
 
-def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRequest,
-                      **plan_kwargs: Any) -> LibraryPlan:
+def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRequest, *,
+                      continuation: bool = True, **plan_kwargs: Any) -> LibraryPlan:
     """Answer from the library: a grid point restored (no solve), else a start from the nearest entry, else
-    the cold path. plan_kwargs go to Planner.plan (progress, cancel, check_reachable, ...); a request the
+    (continuation, issue 23) from that entry in small steps toward the request (continuation.continue_to),
+    else the cold path. plan_kwargs go to Planner.plan (progress, cancel, check_reachable, ...); a request the
     planner refuses (invalid, unreachable) or a cancel raises as from plan()."""
     validated = validate_request(request, planner.params, plan_kwargs.get("check_reachable", True))
     found = library.nearest(validated) if library is not None else None
@@ -665,10 +833,17 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
         entry, distance = found
         try:
             if library.exact(validated, found) is entry:  # judged by this process's gate once (kept), no solve
-                return LibraryPlan(library.start_plan(planner, entry), "restored", entry.key, distance)
+                return LibraryPlan(library.start_plan(planner, entry), "restored", entry.key, distance, solves=0)
             entry, distance = library.nearest(validated, on_common_mesh_within=PREFER_COMMON_MESH_WITHIN)
             plan = planner.plan(request, start_from=library.start_plan(planner, entry), **plan_kwargs)
             return LibraryPlan(plan, "library_start", entry.key, distance)
         except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
             reason = f"{type(exc).__name__}: {exc}"[:300]
+        if continuation:
+            try:
+                path = continue_to(planner, library.start_plan(planner, entry), validated,
+                                   min_steps=RUNTIME_MIN_STEPS, **plan_kwargs)
+                return LibraryPlan(path.plan, "continuation", entry.key, distance, reason, path.solves)
+            except (SolverFailedError, SolverTimeoutError, VerificationError, ContinuationError) as exc:
+                reason = f"{reason}; continuation: {exc}"[:600]
     return LibraryPlan(planner.plan(request, **plan_kwargs), "cold", fallback_reason=reason)

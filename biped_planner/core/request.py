@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .config import PROFILES, PlannerParams
+from .config import PROFILES, PlannerParams, default_config_dir
 from .errors import InvalidRequestError, PlannerError, UnreachableRequestError
 from .gaits import GAIT_TYPES
 
@@ -68,11 +70,50 @@ def _finite(field: str, value: object) -> float:
     return v
 
 
-def _within(field: str, value: float, bounds: tuple[float, float], unit: str) -> None:
+def _within(field: str, value: float, bounds: tuple[float, float], unit: str,
+            why: Callable[[], str] = lambda: "") -> None:
     lo, hi = bounds
     if not lo <= value <= hi:
         raise UnreachableRequestError(
-            field, f"{value:g} {unit} is outside what this robot can reach [{lo:g}, {hi:g}] {unit}")
+            field, f"{value:g} {unit} is outside what this robot can reach [{lo:g}, {hi:g}] {unit}{why()}")
+
+
+@functools.lru_cache(maxsize=4)
+def _packaged_reachable(path: str) -> dict:
+    """The `reachable:` section of a planner.yaml (read once)."""
+    import yaml
+
+    try:
+        return dict(yaml.safe_load(open(path).read()).get("reachable") or {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+
+
+def refused_points(params: PlannerParams, gait_type: str, profile: str) -> tuple[tuple[float, float, str], ...]:
+    """The continuation map's refused points of a gait and profile, [step length (m), speed (m/s), binding
+    constraint family] (planner.yaml reachable.refused_by_profile, docs/feasibility.md). Taken from
+    params.reachable_refused when the configuration carries it, else from the packaged planner.yaml when its
+    region rows are these parameters' (so another planner.yaml never cites a foreign map)."""
+    table = getattr(params, "reachable_refused", None)
+    if table is None:
+        reachable = _packaged_reachable(str(default_config_dir() / "planner.yaml"))
+        rows = (reachable.get("region_by_profile") or {}).get(profile, {}).get(gait_type) or \
+            (reachable.get("region") or {}).get(gait_type) or []
+        if [tuple(float(v) for v in r) for r in rows] != [tuple(r) for r in params.region(gait_type, profile)]:
+            return ()
+        table = reachable.get("refused_by_profile") or {}
+    return tuple((float(r[0]), float(r[1]), str(r[2])) for r in (table.get(profile) or {}).get(gait_type, ()))
+
+
+def binding_note(params: PlannerParams, gait_type: str, profile: str, step_length_m: float, speed_m_s: float) -> str:
+    """"; the map refuses ... there: <binding constraint>" for the refused map point nearest (log speed, log
+    step length) to a request, or "" when the map names none."""
+    points = refused_points(params, gait_type, profile)
+    if not points or step_length_m <= 0 or speed_m_s <= 0:
+        return ""
+    s, v, family = min(points, key=lambda p: math.hypot(math.log(p[0] / step_length_m), math.log(p[1] / speed_m_s)))
+    return (f"; the nearest point the continuation map refuses, {v:g} m/s x {s:g} m, is bound by the {family} "
+            "(docs/feasibility.md)")
 
 
 def region_speed_span(params: PlannerParams, gait_type: str, step_length_m: float,
@@ -121,9 +162,10 @@ def validate_request(request: PlanRequest, params: PlannerParams, check_reachabl
     if isinstance(request.seed, bool) or not isinstance(request.seed, int) or request.seed < 0:
         raise InvalidRequestError("seed", f"must be a non-negative integer, got {request.seed!r}")
     if check_reachable:
-        _within("step_length_m", step, params.reachable_step_length_m, "m")
-        _within("speed_m_s", speed, params.reachable_speed_m_s, "m/s")
-        _within("step_period_s (step_length / speed)", step / speed, params.reachable_step_period_s, "s")
+        why = functools.partial(binding_note, params, request.gait_type, profile, step, speed)
+        _within("step_length_m", step, params.reachable_step_length_m, "m", why)
+        _within("speed_m_s", speed, params.reachable_speed_m_s, "m/s", why)
+        _within("step_period_s (step_length / speed)", step / speed, params.reachable_step_period_s, "s", why)
         _within("clearance_height_m", clearance, params.reachable_clearance_height_m, "m")
         span = region_speed_span(params, request.gait_type, step, profile)
         if span is None or not span[0] - 1e-9 <= speed <= span[1] + 1e-9:
@@ -136,7 +178,7 @@ def validate_request(request: PlanRequest, params: PlannerParams, check_reachabl
             raise UnreachableRequestError(
                 "speed_m_s" if span else "step_length_m",
                 f"{speed:g} m/s at step length {step:g} m is outside the measured reachable region of "
-                f"{request.gait_type} ({source}): {where}")
+                f"{request.gait_type} ({source}): {where}{why()}")
     return replace(request, speed_m_s=speed, step_length_m=step, weight=weight,
                    clearance_height_m=clearance, profile=profile)
 

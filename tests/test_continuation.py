@@ -1,0 +1,149 @@
+"""Continuation (issue 23): the run-time path through plan_with_library, the map driver on a tiny grid
+(converges, resumable), the binding constraint of a refused point, and UNREACHABLE messages that name it."""
+
+from __future__ import annotations
+
+import shutil
+import time
+
+import numpy as np
+import pytest
+
+from biped_planner.core.config import load_planner
+from biped_planner.core.continuation import (
+    BOUND_FAMILIES,
+    ROW_FAMILIES,
+    ContinuationError,
+    binding,
+    binding_family,
+    multiplier_families,
+)
+from biped_planner.core.errors import PlannerError, SolverFailedError, UnreachableRequestError
+from biped_planner.core.library import (
+    POINTS_DIR,
+    GaitLibrary,
+    GridPoint,
+    LibraryEntry,
+    LibraryGrid,
+    default_library_dir,
+    plan_with_library,
+    run_map,
+)
+from biped_planner.core.planner import Planner
+from biped_planner.core.request import PlanRequest, refused_points, validate_request
+
+# Three-phase, robust profile, at the shipped library's 0.2898 m row: 0.6 m/s starts from a library entry;
+# 0.45 m/s (25 % slower) is reached from 0.6 by continuation. With IPOPT capped at 30 iterations the direct
+# jump 0.6 -> 0.45 does not converge and 15 % steps do (measured: 3 solves, ~6 s).
+STEP_M = 0.2898
+SEEDED, CONTINUED = GridPoint("three_phase", "robust", 0.6, STEP_M), GridPoint("three_phase", "robust", 0.45, STEP_M)
+FEW_ITERATIONS = 30
+# A region row pair that holds 0.45 m/s at 0.2898 m (the shipped region starts at 0.6 m/s there).
+ROWS = {"three_phase": ((0.25, 0.3, 1.2), (0.35, 0.3, 1.2))}
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    path = default_library_dir()
+    if path is None:
+        pytest.skip("no shipped gait library")
+    return GaitLibrary.load(path)
+
+
+@pytest.fixture(scope="module")
+def seeded_map(tmp_path_factory, shipped):
+    """A one-point map (0.6 m/s x 0.2898 m, seeded from the shipped library): a gait library of one entry."""
+    path = tmp_path_factory.mktemp("map1")
+    summary = run_map(path, LibraryGrid((0.6,), (STEP_M,), ("three_phase",), ("robust",)), library=shipped, workers=1)
+    assert summary.per_gait == {"three_phase/robust": "1/1"}
+    return path
+
+
+def test_map_converges_and_resumes(tmp_path, seeded_map, shipped):
+    grid = LibraryGrid((CONTINUED.speed_m_s, SEEDED.speed_m_s), (STEP_M,), ("three_phase",), ("robust",))
+    (tmp_path / POINTS_DIR).mkdir()
+    shutil.copy(seeded_map / POINTS_DIR / f"{SEEDED.key}.npz", tmp_path / POINTS_DIR)  # as if stopped after it
+    t0 = time.perf_counter()
+    summary = run_map(tmp_path, grid, library=shipped, workers=1)
+    assert summary.per_gait == {"three_phase/robust": "2/2"} and summary.jobs == 1  # only the point left
+    continued = LibraryEntry.read(tmp_path / POINTS_DIR / f"{CONTINUED.key}.npz")
+    assert continued.verified and continued.source.startswith(f"continuation from {SEEDED.key}")
+    assert continued.tried == (SEEDED.key,)
+    again = run_map(tmp_path, grid, library=shipped, workers=1)  # nothing changes: nothing solved
+    assert again.jobs == 0 and again.per_gait == summary.per_gait
+    assert len(GaitLibrary.load(tmp_path)) == 2  # the map folder is a gait library
+    assert time.perf_counter() - t0 < 120
+
+
+def test_a_request_that_fails_cold_is_planned_by_continuation(seeded_map):
+    params = load_planner().with_overrides(reachable_profile_regions={"robust": ROWS})
+    planner = Planner(params=params, ipopt_options={"ipopt.max_iter": FEW_ITERATIONS})
+    request = PlanRequest("three_phase", CONTINUED.speed_m_s, STEP_M)
+    validate_request(request, params)  # inside the region
+    with pytest.raises(PlannerError):
+        planner.plan(request)  # the cold path fails
+    library = GaitLibrary.load(seeded_map, params=params)
+    found = plan_with_library(planner, library, request)
+    assert found.source == "continuation" and found.entry_key == SEEDED.key and found.solves >= 2
+    assert found.plan.verification_failures == () and found.plan.request.speed_m_s == CONTINUED.speed_m_s
+    assert "SolverFailedError" in found.fallback_reason and "continuation" in found.describe()
+    with pytest.raises(PlannerError):  # without continuation: library start, then cold, both fail
+        plan_with_library(planner, library, request, continuation=False)
+
+
+def test_binding_constraint_from_multipliers(seeded_map):
+    planner = Planner()
+    entry = LibraryEntry.read(seeded_map / POINTS_DIR / f"{SEEDED.key}.npz").load_arrays()
+    assert entry.raw_multipliers  # the map keeps them: a refused neighbour's binding reads them
+    plan = planner.restore(entry.request, entry.mesh, entry.raw_solution, raw_multipliers=entry.raw_multipliers)
+    shares = multiplier_families(planner, plan)
+    known = {f for f, _ in ROW_FAMILIES.values()} | {f for f, _ in BOUND_FAMILIES.values()}
+    assert shares and set(shares) <= known and sum(shares.values()) == pytest.approx(1.0)
+    assert list(shares.values()) == sorted(shares.values(), reverse=True)
+    cause = SolverFailedError("Infeasible_Problem_Detected", 50, 1.0)
+    error = ContinuationError("stopped", cause, plan, (0.6, STEP_M), 3, 0.5)
+    text = binding(planner, error)
+    assert binding_family(text) == next(iter(shares)) and "Infeasible_Problem_Detected" in text
+    assert error.code == cause.code  # the node maps the last step's code
+
+
+def test_outside_the_region_refused_at_once_with_its_binding_constraint():
+    params = load_planner()
+    refused = [(gait, r) for gait in ("two_phase", "three_phase")
+               for r in refused_points(params, gait, params.default_profile)]
+    if not refused:
+        pytest.skip("planner.yaml names no refused point of the continuation map")
+    gait, (step, speed, family) = refused[0]
+    t0 = time.perf_counter()
+    with pytest.raises(UnreachableRequestError) as info:
+        validate_request(PlanRequest(gait, speed, step), params)
+    assert time.perf_counter() - t0 < 0.5  # no solve
+    assert f"bound by the {family}" in str(info.value) and f"{speed:g} m/s x {step:g} m" in str(info.value)
+
+
+def test_another_region_cites_no_foreign_map():
+    params = load_planner().with_overrides(reachable_profile_regions={"robust": ROWS})
+    assert refused_points(params, "three_phase", "robust") == ()
+    with pytest.raises(UnreachableRequestError) as info:
+        validate_request(PlanRequest("three_phase", 0.2, 0.3), params)
+    assert "bound by" not in str(info.value)
+
+
+def test_intermediate_requests_are_geometric(seeded_map):
+    """continue_to's path: speeds and step lengths of the intermediate requests are log-linear and each step at
+    most 15 %."""
+    seen: list[tuple[float, float]] = []
+
+    class Recorder:
+        max_wall_time_s = 60.0
+
+        def plan(self, request, **_kwargs):
+            seen.append((request.speed_m_s, request.step_length_m))
+            return type("P", (), {"request": request})()
+
+    from biped_planner.core.continuation import MAX_STEP_LOG, continue_to
+
+    start = type("P", (), {"request": PlanRequest("three_phase", 0.6, 0.3)})()
+    continue_to(Recorder(), start, PlanRequest("three_phase", 0.2, 0.4))
+    logs = np.log([(0.6, 0.3)] + seen)
+    assert seen[-1] == (0.2, 0.4) and np.all(np.abs(np.diff(logs, axis=0)) <= MAX_STEP_LOG + 1e-12)
