@@ -1,4 +1,5 @@
-"""`biped-planner call` (a running node's action, with progress) and `biped-planner replay` (a recorded bag)."""
+"""`biped-planner call` (a running node's action, with progress) and `biped-planner replay` (a recorded bag):
+the argparse wiring and the action client; the replay itself is in replay.py, the argument checks in cli_args.py."""
 
 from __future__ import annotations
 
@@ -11,25 +12,13 @@ from pathlib import Path
 import rclpy
 from biped_planner_interfaces.action import PlanGait as PlanGaitAction
 from rclpy.action import ActionClient
-from rclpy.duration import Duration
-from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
 
 from ..core.request import PROFILES
 from . import conversions
 from .bag import BagError, read_bag
-from .msgdefs import message_class
-
-
-def qos_from_recording(qos: dict) -> QoSProfile:
-    return QoSProfile(
-        depth=int(qos.get("depth", 10) or 10), history=HistoryPolicy.KEEP_LAST,
-        reliability=(ReliabilityPolicy.BEST_EFFORT if qos.get("reliability") == "best_effort"
-                     else ReliabilityPolicy.RELIABLE),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.get("durability") == "transient_local"
-                    else DurabilityPolicy.VOLATILE))
+from .cli_args import for_field, integer, number, one_line_errors, seconds
+from .replay import ReplayError, ReplayOptions, load_qos_overrides, parse_remaps, replay
 
 
 def metrics_summary(metrics) -> dict:
@@ -123,49 +112,17 @@ def cmd_call(args: argparse.Namespace) -> int:
             rclpy.shutdown()
 
 
-def replay_topic(name: str, namespace: str, remaps: dict[str, str]) -> str:
-    """A recorded topic's name on replay: remapped if asked, else under `namespace` (if any)."""
-    if name in remaps:
-        return remaps[name]
-    ns = namespace.strip("/")
-    return f"/{ns}{name}" if ns else name
-
-
-def _parse_remaps(items: list[str]) -> dict[str, str]:
-    out = {}
-    for item in items:
-        src, sep, dst = item.partition(":=")
-        if not sep or not src.startswith("/") or not dst.startswith("/"):
-            raise ValueError(f"--remap wants /from:=/to, got {item!r}")
-        out[src] = dst
-    return out
-
-
-def _wait_for_subscribers(node: Node, matched: dict[str, int], deadline_s: float, settle_s: float = 0.5) -> bool:
-    """Until every stream topic (volatile: a late subscriber misses it) has a matched subscriber; once one
-    has, the others get settle_s more (topics nobody listens to do not hold the replay up).
-
-    `matched` is kept by the publishers' matched events: a writer-reader match at the DDS level. The graph's
-    subscription count can say "matched" a few hundred ms earlier, and what is published meanwhile is lost."""
-    t_end = time.monotonic() + deadline_s
-    while time.monotonic() < t_end:
-        rclpy.spin_once(node, timeout_sec=0.02)
-        if matched and all(matched.values()):
-            return True
-        if any(matched.values()):
-            t_end = min(t_end, time.monotonic() + settle_s)
-    return any(matched.values())
-
-
 def cmd_replay(args: argparse.Namespace) -> int:
-    """Republish a bag with its timing and QoS once its subscribers match; nothing lost (reliable topics acked)."""
-    if not args.rate > 0:
-        print("error: --rate must be positive", file=sys.stderr)
-        return 2
+    """Republish a bag paced by the clock, writers with the recorded QoS, once its subscribers have matched."""
     try:
-        remaps = _parse_remaps(args.remap)
+        options = ReplayOptions(
+            rate=args.rate, burst=args.burst, namespace=args.namespace, remaps=parse_remaps(args.remap),
+            clock=args.clock, wait_for_subscribers_s=args.wait_for_subscribers, min_subscribers=args.subscribers,
+            ack_timeout_s=args.ack_timeout, linger_s=args.linger,
+            qos_overrides=load_qos_overrides(Path(args.qos_profile_overrides_path))
+            if args.qos_profile_overrides_path else {})
         messages = list(read_bag(Path(args.bag)))
-    except (BagError, ValueError) as exc:
+    except (BagError, ReplayError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if not messages:
@@ -174,92 +131,61 @@ def cmd_replay(args: argparse.Namespace) -> int:
     rclpy.init()
     node = Node("biped_planner_replay")
     try:
-        publishers: dict[str, tuple] = {}
-        matched: dict[str, int] = {}  # stream topic -> subscribers matched at the DDS level
-        # Reliable topics: wait for the acks every half history (a KEEP_LAST writer drops its oldest unacked
-        # message when full: a burst faster than the subscriber would lose messages). Timing may slip then.
-        ack_window: dict[str, int] = {}
-        unacked: dict[str, int] = {}
-        stalled = False
-        for m in messages:
-            if m.topic not in publishers:
-                try:
-                    cls = message_class(m.type_name)
-                except (ImportError, AttributeError, ValueError):
-                    print(f"warning: skipping {m.topic}: type {m.type_name} not installed", file=sys.stderr)
-                    publishers[m.topic] = (None, False)
-                    continue
-                qos = qos_from_recording(m.qos)
-                latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                events = None
-                if not latched:
-                    matched[m.topic] = 0
-                    events = PublisherEventCallbacks(
-                        matched=lambda info, topic=m.topic: matched.__setitem__(topic, info.current_count))
-                if qos.reliability == ReliabilityPolicy.RELIABLE:
-                    ack_window[m.topic] = max(1, qos.depth // 2)
-                pub = node.create_publisher(cls, replay_topic(m.topic, args.namespace, remaps), qos,
-                                            event_callbacks=events)
-                publishers[m.topic] = (pub, latched)
-        clock = node.create_publisher(Clock, "/clock", 10) if args.clock else None
-        if args.wait_for_subscribers > 0 and not _wait_for_subscribers(node, matched, args.wait_for_subscribers):
-            print(f"warning: no subscriber on any stream topic after {args.wait_for_subscribers:.0f} s; "
-                  "playing anyway", file=sys.stderr)
-        t_first = messages[0].log_time_ns
-        t0 = time.monotonic()
-        for m in messages:
-            due = (m.log_time_ns - t_first) * 1e-9 / args.rate
-            delay = due - (time.monotonic() - t0)
-            if delay > 0:
-                time.sleep(delay)
-            pub = publishers[m.topic][0]
-            if pub is not None:
-                if clock is not None:
-                    clock.publish(Clock(clock=conversions.stamp(m.log_time_ns)))
-                pub.publish(m.data)  # serialized CDR, as recorded
-                if m.topic in ack_window:
-                    unacked[m.topic] = unacked.get(m.topic, 0) + 1
-                    if unacked[m.topic] >= ack_window[m.topic]:
-                        stalled |= not pub.wait_for_all_acked(Duration(seconds=args.ack_timeout))
-                        unacked[m.topic] = 0
-        played = time.monotonic() - t0
-        acked = not stalled and all(p.wait_for_all_acked(Duration(seconds=args.ack_timeout))
-                    for p, _ in publishers.values() if p is not None)
-        print(f"replayed {len(messages)} messages on {sum(p is not None for p, _ in publishers.values())} topics "
-              f"in {played:.2f} s" + ("" if acked else "; WARNING: not every message was acknowledged"),
+        report = replay(node, messages, options, warn=lambda text: print(f"warning: {text}", file=sys.stderr))
+        acks = {None: "", True: "; all acknowledged",
+                False: f"; WARNING: not every message acknowledged within {options.ack_timeout_s:g} s"}[report.acked]
+        print(f"replayed {report.messages} messages on {report.topics} topics in {report.played_s:.3f} s "
+              f"(matching {report.matching_s:.2f} s, latest {report.max_lag_s * 1e3:.1f} ms behind time){acks}",
               file=sys.stderr)
-        time.sleep(args.linger)  # keep latched topics available to late subscribers a moment
         return 0
+    except KeyboardInterrupt:
+        return 130
     finally:
         node.destroy_node()
-        rclpy.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    c = sub.add_parser("call", help="send a goal to a running biped_planner_node's ~/plan_gait action, with progress")
+    goal = PlanGaitAction.Goal  # numeric options are checked against its field types and documented ranges
+    c = one_line_errors(sub.add_parser(
+        "call", help="send a goal to a running biped_planner_node's ~/plan_gait action, with progress"))
     c.add_argument("--gait", required=True)
-    c.add_argument("--speed", type=float, required=True, help="m/s")
-    c.add_argument("--step-length", type=float, required=True, help="m")
-    c.add_argument("--weight", type=float, default=None)
-    c.add_argument("--clearance", type=float, default=None, help="m")
-    c.add_argument("--num-steps", type=int, default=0)
-    c.add_argument("--sample-rate", type=float, default=None, help="Hz")
+    c.add_argument("--speed", type=for_field(goal, "speed", above=0.0), required=True, help="m/s, > 0")
+    c.add_argument("--step-length", type=for_field(goal, "step_length", above=0.0), required=True, help="m, > 0")
+    c.add_argument("--weight", type=for_field(goal, "weight", minimum=0.0, maximum=1.0), default=None,
+                   help="w of eq. 32, in [0, 1]")
+    c.add_argument("--clearance", type=for_field(goal, "clearance", minimum=0.0), default=None, help="m")
+    c.add_argument("--num-steps", type=for_field(goal, "num_steps"), default=0, help="0: the node's parameter")
+    c.add_argument("--sample-rate", type=for_field(goal, "sample_rate", minimum=0.0), default=None, help="Hz")
     c.add_argument("--guess", default="", choices=("", "default", "random"))
-    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--seed", type=for_field(goal, "seed"), default=0)
     c.add_argument("--profile", default="", choices=("", *PROFILES))
     c.add_argument("--action", default="/biped_planner/plan_gait")
-    c.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the action server")
-    c.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for the answer")
+    c.add_argument("--wait", type=seconds(), default=30.0, help="seconds to wait for the action server")
+    c.add_argument("--timeout", type=seconds(), default=600.0, help="seconds to wait for the answer")
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_call)
-    r = sub.add_parser("replay", help="republish a recorded bag with its timing and QoS")
+    r = one_line_errors(sub.add_parser(
+        "replay", help="republish a recorded bag paced by its recorded times, with the recorded QoS"))
     r.add_argument("bag", help="bag folder (or its .mcap file)")
-    r.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
-    r.add_argument("--wait-for-subscribers", type=float, default=10.0, metavar="S",
-                   help="wait up to S s for subscribers on the stream topics (0: start at once)")
+    pace = r.add_mutually_exclusive_group()
+    pace.add_argument("--rate", type=number(above=0.0, what="a playback rate"), default=1.0,
+                      help="playback speed factor: recorded times divided by it (default 1)")
+    pace.add_argument("--burst", action="store_true",
+                      help="no pacing: every message back to back, as fast as the writers and transport take them "
+                           "(readers whose history cannot hold the burst lose messages)")
+    r.add_argument("--wait-for-subscribers", type=seconds(), default=10.0, metavar="S",
+                   help="wait up to S s for subscribers on the stream topics before playing (0: start at once)")
+    r.add_argument("--subscribers", type=integer(1, 2**31 - 1, what="a count"), default=1, metavar="N",
+                   help="matched subscribers each stream topic (and /clock) waits for (default 1)")
     r.add_argument("--namespace", default="", help="replay every topic under this namespace, e.g. /replay")
     r.add_argument("--remap", action="append", default=[], metavar="/FROM:=/TO", help="rename one topic")
     r.add_argument("--clock", action="store_true", help="publish /clock with the recorded times (use_sim_time)")
-    r.add_argument("--ack-timeout", type=float, default=5.0, help="s to wait for reliable subscribers' acks")
-    r.add_argument("--linger", type=float, default=0.5, help="s to keep latched topics up after the end")
+    r.add_argument("--qos-profile-overrides-path", default=None, metavar="FILE",
+                   help="YAML: recorded topic -> history / depth / reliability / durability (as ros2 bag play)")
+    r.add_argument("--ack-timeout", type=seconds(), default=5.0, metavar="S",
+                   help="at the end, wait up to S s for reliable subscribers' acknowledgements (0: do not wait)")
+    r.add_argument("--linger", type=seconds(), default=0.5, metavar="S",
+                   help="keep latched topics up S s after the end")
     r.set_defaults(func=cmd_replay)

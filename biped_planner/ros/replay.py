@@ -1,0 +1,233 @@
+"""Bag replay as `ros2 bag play` does it: writers with the recorded QoS (or a per-topic override), messages paced
+by the clock only (recorded log times scaled by the rate, /clock on request), never waiting on readers.
+
+Matching is waited for once, before the first message: every stream topic (volatile: a late reader misses what
+went before) until the DDS-level matched events count the readers asked for. While streaming nothing waits on
+acknowledgements: on Fast DDS a reliable writer's acks follow its heartbeats (every 3 s by default), so pacing
+by acks played an 8 s, 100 Hz bag in about a minute and reliable readers of depth 10 lost most of it. At the end
+a bounded wait for acknowledgements keeps a reliable reader from being cut off by the process exiting.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import rclpy
+import yaml
+from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from . import conversions
+from .bag import RecordedMessage
+from .msgdefs import message_class
+
+
+class ReplayError(Exception):
+    """Replay input that cannot be used (an overrides file, a remap), with a message for the user."""
+
+
+# rosbag2 records the policies by name (Jazzy) or as rmw enum values (Humble and older bags).
+HISTORY = {"keep_last": HistoryPolicy.KEEP_LAST, "keep_all": HistoryPolicy.KEEP_ALL,
+           1: HistoryPolicy.KEEP_LAST, 2: HistoryPolicy.KEEP_ALL}
+RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT,
+               1: ReliabilityPolicy.RELIABLE, 2: ReliabilityPolicy.BEST_EFFORT}
+DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL,
+              1: DurabilityPolicy.TRANSIENT_LOCAL, 2: DurabilityPolicy.VOLATILE}
+OVERRIDE_VALUES = {"history": ("keep_last", "keep_all"), "reliability": ("reliable", "best_effort"),
+                   "durability": ("volatile", "transient_local")}
+MAX_DEPTH = 2**31 - 1
+CLOCK_TOPIC = "/clock"
+MATCH_SETTLE_S = 0.5  # once one stream topic has its readers, how long the others get after the last new match
+
+
+def qos_from_recording(recorded: dict, override: dict | None = None) -> QoSProfile:
+    """The writer's QoS: the recorded offered profile, with an override's keys replacing the recorded ones.
+    Unknown or missing policies fall back to reliable, volatile, keep_last 10 (rclpy's default)."""
+    q = {**recorded, **(override or {})}
+    depth = q.get("depth")
+    return QoSProfile(
+        history=HISTORY.get(q.get("history", "keep_last"), HistoryPolicy.KEEP_LAST),
+        depth=depth if isinstance(depth, int) and not isinstance(depth, bool) and depth > 0 else 10,
+        reliability=RELIABILITY.get(q.get("reliability"), ReliabilityPolicy.RELIABLE),
+        durability=DURABILITY.get(q.get("durability"), DurabilityPolicy.VOLATILE))
+
+
+def load_qos_overrides(path: Path) -> dict[str, dict]:
+    """A `--qos-profile-overrides-path` file as `ros2 bag play` reads it: recorded topic -> any of history
+    (keep_last | keep_all), depth (>= 1), reliability (reliable | best_effort), durability (volatile |
+    transient_local). Raises ReplayError naming the file and the entry at fault."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ReplayError(f"{path}: cannot read the QoS overrides ({exc.strerror or exc})") from None
+    except yaml.YAMLError as exc:
+        raise ReplayError(f"{path}: not YAML ({str(exc).splitlines()[0]})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ReplayError(f"{path}: expected a mapping of topic -> QoS profile, got {type(data).__name__}")
+    out: dict[str, dict] = {}
+    for topic, profile in data.items():
+        where = f"{path}: {topic}"
+        if not isinstance(topic, str) or not topic.startswith("/"):
+            raise ReplayError(f"{path}: {topic!r}: topic names are absolute (/name), as recorded")
+        if not isinstance(profile, dict) or not profile:
+            raise ReplayError(f"{where}: expected a mapping of QoS policies")
+        for key, value in profile.items():
+            if key == "depth":
+                if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_DEPTH:
+                    raise ReplayError(f"{where}: depth must be an integer in [1, {MAX_DEPTH}], got {value!r}")
+            elif key in OVERRIDE_VALUES:
+                if value not in OVERRIDE_VALUES[key]:
+                    raise ReplayError(f"{where}: {key} must be one of {', '.join(OVERRIDE_VALUES[key])}, "
+                                      f"got {value!r}")
+            else:
+                raise ReplayError(f"{where}: unsupported QoS key {key!r} (supported: history, depth, "
+                                  "reliability, durability)")
+        out[topic] = dict(profile)
+    return out
+
+
+def replay_topic(name: str, namespace: str, remaps: dict[str, str]) -> str:
+    """A recorded topic's name on replay: remapped if asked, else under `namespace` (if any)."""
+    if name in remaps:
+        return remaps[name]
+    ns = namespace.strip("/")
+    return f"/{ns}{name}" if ns else name
+
+
+def parse_remaps(items: Sequence[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        src, sep, dst = item.partition(":=")
+        if not sep or not src.startswith("/") or not dst.startswith("/"):
+            raise ReplayError(f"--remap wants /from:=/to, got {item!r}")
+        out[src] = dst
+    return out
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    rate: float = 1.0  # playback speed factor (> 0)
+    burst: bool = False  # no pacing: every message back to back
+    namespace: str = ""
+    remaps: dict[str, str] = field(default_factory=dict)
+    clock: bool = False  # publish /clock with the recorded times
+    wait_for_subscribers_s: float = 10.0  # 0: start at once
+    min_subscribers: int = 1  # matched readers every stream topic waits for
+    ack_timeout_s: float = 5.0  # at the end, for reliable readers' acknowledgements (0: none)
+    linger_s: float = 0.5  # latched topics stay up this long after the end
+    qos_overrides: dict[str, dict] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ReplayReport:
+    messages: int
+    topics: int
+    matching_s: float  # from the publishers' creation to the first message
+    matched: dict[str, int]  # stream topic (as replayed) -> readers matched when playing started
+    played_s: float  # first message to last
+    max_lag_s: float  # latest a message went out after its due time
+    acked: bool | None  # every reliable reader acknowledged everything within ack_timeout_s (None: not waited)
+
+
+def wait_for_matching(node: Node, matched: dict[str, int], minimum: int, deadline_s: float,
+                      settle_s: float = MATCH_SETTLE_S) -> bool:
+    """Spin until every stream topic has `minimum` readers matched at the DDS level (the publishers' matched
+    events; the graph's subscription count can say so a few hundred ms earlier, and what is published meanwhile
+    is lost). Once one topic has them, the others get settle_s after the last new match: a topic nobody reads
+    does not hold the replay up. True when every topic had its readers."""
+    t_end = time.monotonic() + deadline_s
+    seen, t_change = dict(matched), time.monotonic()
+    while (now := time.monotonic()) < t_end:
+        if all(n >= minimum for n in matched.values()):
+            return True
+        if matched != seen:
+            seen, t_change = dict(matched), now
+        if any(n >= minimum for n in matched.values()) and now - t_change >= settle_s:
+            return False
+        rclpy.spin_once(node, timeout_sec=0.01)
+    return all(n >= minimum for n in matched.values())
+
+
+def _sleep_until(t: float) -> None:
+    while (left := t - time.monotonic()) > 0:
+        time.sleep(min(left, 0.5))
+
+
+def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptions,
+           warn: Callable[[str], None]) -> ReplayReport:
+    """Republish `messages` (in log-time order) from `node`; returns what happened. Types not installed are
+    skipped with a warning; so are overrides for topics the bag does not have."""
+    publishers: dict[str, Publisher | None] = {}
+    reliable: list[Publisher] = []
+    matched: dict[str, int] = {}  # stream topic (as replayed) -> readers matched at the DDS level
+
+    def on_match(topic: str) -> PublisherEventCallbacks:
+        return PublisherEventCallbacks(matched=lambda info: matched.__setitem__(topic, info.current_count))
+
+    for topic in sorted(set(options.qos_overrides) - {m.topic for m in messages}):
+        warn(f"QoS override for {topic}: the bag has no such topic")
+    for m in messages:
+        if m.topic in publishers:
+            continue
+        try:
+            cls = message_class(m.type_name)
+        except (ImportError, AttributeError, ValueError):
+            warn(f"skipping {m.topic}: type {m.type_name} not installed")
+            publishers[m.topic] = None
+            continue
+        qos = qos_from_recording(m.qos, options.qos_overrides.get(m.topic))
+        name = replay_topic(m.topic, options.namespace, options.remaps)
+        stream = qos.durability == DurabilityPolicy.VOLATILE
+        if stream:
+            matched[name] = 0
+        pub = node.create_publisher(cls, name, qos, event_callbacks=on_match(name) if stream else None)
+        publishers[m.topic] = pub
+        if qos.reliability == ReliabilityPolicy.RELIABLE:
+            reliable.append(pub)
+    clock = None
+    if options.clock:
+        matched[CLOCK_TOPIC] = 0
+        # reliable keep_last: matches reliable and best-effort readers (rclcpp's ClockQoS is best effort)
+        clock = node.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(depth=10), event_callbacks=on_match(CLOCK_TOPIC))
+        reliable.append(clock)
+    t_created = time.monotonic()
+    if options.wait_for_subscribers_s > 0 and not wait_for_matching(
+            node, matched, options.min_subscribers, options.wait_for_subscribers_s):
+        short = ", ".join(f"{t} {n}" for t, n in matched.items() if n < options.min_subscribers)
+        warn(f"fewer than {options.min_subscribers} subscriber(s) matched after {options.wait_for_subscribers_s:g} s "
+             f"({short}); playing anyway")
+    at_start = dict(matched)
+    t_first = messages[0].log_time_ns
+    last_clock = None
+    max_lag = 0.0
+    t0 = time.monotonic()
+    for m in messages:
+        pub = publishers[m.topic]
+        if pub is None:
+            continue
+        if not options.burst:
+            due = t0 + (m.log_time_ns - t_first) * 1e-9 / options.rate
+            _sleep_until(due)
+            max_lag = max(max_lag, time.monotonic() - due)
+        if clock is not None and (last_clock is None or m.log_time_ns > last_clock):
+            clock.publish(Clock(clock=conversions.stamp(m.log_time_ns)))
+            last_clock = m.log_time_ns
+        pub.publish(m.data)  # serialized CDR, as recorded
+    played = time.monotonic() - t0
+    acked = None
+    if options.ack_timeout_s > 0:  # one deadline for all the writers
+        t_end = time.monotonic() + options.ack_timeout_s
+        acked = all([p.wait_for_all_acked(Duration(seconds=max(0.0, t_end - time.monotonic()))) for p in reliable])
+    _sleep_until(time.monotonic() + options.linger_s)
+    return ReplayReport(messages=len(messages), topics=sum(p is not None for p in publishers.values()),
+                        matching_s=t0 - t_created, matched=at_start, played_s=played, max_lag_s=max_lag,
+                        acked=acked)

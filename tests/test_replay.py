@@ -1,0 +1,210 @@
+"""`biped-planner replay` over real DDS, every party in its own process: clock pacing, recorded QoS, namespace, /clock.
+
+The bag is synthetic (no planning solve): 8 s of 100 Hz JointState and PoseStamped, 801 of each, plus a latched
+trajectory, written by the product's bag writer with the node's recording QoS (reliable, keep_last 100). One
+subscriber process (`python -m tests.test_replay subscribe ...`) holds the reader QoS the issue names, reliable
+depth 10, reliable depth 1000 and best effort depth 10, on every stream topic, on one SingleThreadedExecutor spinning
+in a thread; it stamps each arrival with CLOCK_MONOTONIC (one clock for every process on Linux) and reads the
+message's own header stamp from its raw CDR, so "every message, in order" is an exact comparison.
+Figures are printed (run with -s to see them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import statistics
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.ros_helpers import CLI_EXE, isolated_ros_env
+
+pytestmark = [pytest.mark.ros]
+rclpy = pytest.importorskip("rclpy")
+
+REPO = Path(__file__).resolve().parents[1]
+STREAMS = {"/joint_states": "sensor_msgs/msg/JointState", "/biped_planner/base_pose": "geometry_msgs/msg/PoseStamped"}
+LATCHED_TOPIC = "/biped_planner/joint_trajectory"
+VARIANTS = {"reliable_10": ("reliable", 10), "reliable_1000": ("reliable", 1000), "best_effort_10": ("best_effort", 10)}
+HZ, SECONDS = 100, 8.0
+START_NS = 1_766_000_000 * 10**9  # log time of the first message (any epoch time)
+WALL_TOLERANCE = 0.05  # of duration / rate (the issue's figure)
+ARRIVAL_TOLERANCE_S = 0.020  # the issue's figure
+
+
+def make_bag(root: Path) -> tuple[Path, list[int]]:
+    """The synthetic bag and its stream log times (ns), one per sample, shared by both stream topics."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from biped_planner.ros.bag import BagMessage, TopicSpec, write_bag
+    from biped_planner.ros.conversions import stamp
+    from biped_planner.ros.recording import LATCHED_SPEC, STREAM_SPEC
+
+    joints = [f"{side}_{j}" for side in ("left", "right") for j in ("hip", "knee", "ankle")]
+    times = [START_NS + round(i * 1e9 / HZ) for i in range(int(SECONDS * HZ) + 1)]
+
+    def messages():
+        yield BagMessage(LATCHED_TOPIC, START_NS, serialize_message(JointTrajectory(joint_names=joints)))
+        for i, t in enumerate(times):
+            js = JointState(name=joints, position=[math.sin(0.05 * i + k) for k in range(6)],
+                            velocity=[math.cos(0.05 * i + k) for k in range(6)], effort=[0.1 * k for k in range(6)])
+            js.header.stamp = stamp(t)
+            yield BagMessage("/joint_states", t, serialize_message(js))
+            pose = PoseStamped()
+            pose.header.stamp, pose.header.frame_id = stamp(t), "odom"
+            pose.pose.position.x, pose.pose.position.z, pose.pose.orientation.w = 0.005 * i, 0.8, 1.0
+            yield BagMessage("/biped_planner/base_pose", t, serialize_message(pose))
+
+    specs = [TopicSpec(LATCHED_TOPIC, "trajectory_msgs/msg/JointTrajectory", LATCHED_SPEC),
+             *(TopicSpec(name, type_name, STREAM_SPEC) for name, type_name in STREAMS.items())]
+    return write_bag(root, "synthetic", specs, messages()), times
+
+
+# --- the subscriber process ------------------------------------------------------------------------------------
+def _stamp_ns(cdr: bytes) -> int:
+    """builtin_interfaces/Time at the start of a message (std_msgs/Header.stamp, Clock.clock) from its raw CDR."""
+    if cdr[1] != 1:
+        raise ValueError("expected little-endian CDR")
+    sec, nanosec = struct.unpack_from("<iI", cdr, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def subscriber_main(argv: list[str]) -> int:
+    """Subscribe, print "ready", record (stamp, arrival) per subscription until every one has --expect, dump JSON."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from trajectory_msgs.msg import JointTrajectory
+
+    from biped_planner.ros.msgdefs import message_class
+
+    ap = argparse.ArgumentParser(prog="tests.test_replay subscribe")
+    ap.add_argument("out")
+    ap.add_argument("--expect", type=int, required=True, help="messages per stream subscription")
+    ap.add_argument("--prefix", default="", help="namespace of the replayed topics")
+    ap.add_argument("--clock", action="store_true", help="subscribe /clock too (as many as --expect)")
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--timeout", type=float, default=60.0)
+    args = ap.parse_args(argv)
+    rclpy.init()
+    node = rclpy.create_node("replay_test_subscriber")
+    rows: dict[str, list[tuple[int, int]]] = {}
+
+    def recorder(key: str):
+        out = rows.setdefault(key, [])
+        return lambda cdr: out.append((_stamp_ns(cdr), time.monotonic_ns()))
+
+    topics = {args.prefix.rstrip("/") + name: message_class(t) for name, t in STREAMS.items()}
+    if args.clock:
+        topics["/clock"] = Clock
+    for topic, cls in topics.items():
+        for variant in args.variants.split(","):
+            reliability, depth = VARIANTS[variant]
+            qos = QoSProfile(depth=depth, reliability=(ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort"
+                                                       else ReliabilityPolicy.RELIABLE))
+            node.create_subscription(cls, topic, recorder(f"{topic} {variant}"), qos, raw=True)
+    latched: list = []
+    node.create_subscription(JointTrajectory, args.prefix.rstrip("/") + LATCHED_TOPIC, latched.append,
+                             QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    print("ready", flush=True)
+    deadline = time.monotonic() + args.timeout
+    while time.monotonic() < deadline and not (latched and all(len(r) >= args.expect for r in rows.values())):
+        time.sleep(0.02)
+    time.sleep(0.3)  # anything extra (a duplicate) would arrive now
+    executor.shutdown()
+    Path(args.out).write_text(json.dumps({"rows": rows, "latched": len(latched)}))
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+# --- the tests -------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    return make_bag(tmp_path_factory.mktemp("replay"))
+
+
+def start_subscriber(out: Path, expect: int, prefix: str = "", clock: bool = False,
+                     variants: str = ",".join(VARIANTS), timeout: float = 60.0) -> subprocess.Popen:
+    args = [sys.executable, "-m", "tests.test_replay", "subscribe", str(out), "--expect", str(expect),
+            "--prefix", prefix, "--variants", variants, "--timeout", str(timeout), *(["--clock"] if clock else [])]
+    proc = subprocess.Popen(args, cwd=REPO, env=isolated_ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    line = proc.stdout.readline().strip()
+    assert line == "ready", (line, proc.stderr.read() if proc.poll() is not None else "")
+    return proc
+
+
+def _percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1)]
+
+
+@pytest.mark.parametrize(("rate", "namespace", "clock"), [(1.0, "", False), (4.0, "", False), (4.0, "/r", True)],
+                         ids=["rate1", "rate4", "rate4-namespace-clock"])
+def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clock):
+    path, times = bag
+    out = tmp_path / "arrivals.json"
+    sub = start_subscriber(out, len(times), prefix=namespace, clock=clock)
+    try:
+        t_launch = time.monotonic_ns()
+        replay = subprocess.run([CLI_EXE, "replay", str(path), "--rate", f"{rate:g}", "--subscribers", "3",
+                                 "--wait-for-subscribers", "20", "--linger", "0",
+                                 *(["--namespace", namespace] if namespace else []), *(["--clock"] if clock else [])],
+                                env=isolated_ros_env(), capture_output=True, text=True, timeout=120)
+        t_exit = time.monotonic_ns()
+        assert replay.returncode == 0, replay.stderr
+        assert sub.wait(timeout=60) == 0, sub.stderr.read()
+    finally:
+        if sub.poll() is None:
+            sub.kill()
+    data = json.loads(out.read_text())
+    rows = data["rows"]
+    assert data["latched"] == 1
+    assert len(rows) == 3 * (len(STREAMS) + clock)
+    duration_s = (times[-1] - times[0]) * 1e-9 / rate
+    scaled = [(t - times[0]) * 1e-9 / rate for t in times]
+    # every message, in order, exactly once, on every subscription (/clock: one tick per recorded time)
+    for key, got in rows.items():
+        assert [s for s, _ in got] == times, f"{key}: {len(got)} of {len(times)} or out of order"
+    # arrival times against the recorded ones scaled by the rate, up to the replay's start (one offset per run)
+    offset = statistics.median(a * 1e-9 - s for got in rows.values() for (_, a), s in zip(got, scaled))
+    first = min(got[0][1] for got in rows.values()) * 1e-9
+    last = max(got[-1][1] for got in rows.values()) * 1e-9
+    startup, wall = first - t_launch * 1e-9, (t_exit - t_launch) * 1e-9
+    played = float(re.search(r" in ([0-9.]+) s", replay.stderr).group(1))
+    print(f"\nreplay rate {rate:g}{' ns ' + namespace if namespace else ''}{' clock' if clock else ''}: "
+          f"{len(times)} samples x {len(rows)} subscriptions; wall {wall:.3f} s = start-up {startup:.3f} s + "
+          f"{wall - startup:.3f} s (duration/rate {duration_s:.3f} s); arrivals span {last - first:.3f} s; "
+          f"replay says played in {played:.3f} s")
+    worst = 0.0
+    for key, got in rows.items():
+        err = [abs(a * 1e-9 - s - offset) for (_, a), s in zip(got, scaled)]
+        worst = max(worst, max(err))
+        print(f"  {key:42s} |arrival - recorded/rate| median {statistics.median(err) * 1e3:5.2f} ms, "
+              f"p95 {_percentile(err, 0.95) * 1e3:5.2f} ms, max {max(err) * 1e3:5.2f} ms")
+    assert worst <= ARRIVAL_TOLERANCE_S
+    assert abs((wall - startup) - duration_s) <= WALL_TOLERANCE * duration_s
+    assert abs((last - first) - duration_s) <= WALL_TOLERANCE * duration_s
+    assert abs(played - duration_s) <= WALL_TOLERANCE * duration_s
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] != ["subscribe"]:
+        sys.exit("usage: python -m tests.test_replay subscribe OUT --expect N [--prefix NS] [--clock]")
+    sys.exit(subscriber_main(sys.argv[2:]))
