@@ -82,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     u = sub.add_parser("urdf", help="print (or write) the robot's URDF generated from robot.yaml")
     u.add_argument("--out", default=None)
     u.set_defaults(func=cmd_urdf)
+    from .ros import cli_walk  # walk, call-walk: importable without rclpy (call-walk imports it when run)
+
+    cli_walk.add_commands(sub)
     try:
         from .analysis import cli as analysis_cli
         from .ros import cli_ros

@@ -1,4 +1,4 @@
-"""GaitPlan -> ROS messages (JointTrajectory, ZmpTrajectory, GaitMetrics, JointState stream)."""
+"""GaitPlan / WalkPlan -> ROS messages (JointTrajectory, ZmpTrajectory, GaitMetrics, JointState stream)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,14 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from biped_planner_interfaces.msg import GaitMetrics, PlanningErrorCode, ResolvedPlanRequest, ZmpTrajectory
+from biped_planner_interfaces.msg import (
+    GaitMetrics,
+    PlanningErrorCode,
+    ResolvedPlanRequest,
+    ResolvedWalkRequest,
+    WalkSegment,
+    ZmpTrajectory,
+)
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
@@ -15,6 +22,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ..core.multistep import SteppedSamples, sample_steps
 from ..core.solution import GaitPlan
+from ..core.walk import WalkPlan
 
 CODE_NAMES = {v: k for k, v in vars(PlanningErrorCode).items() if k.isupper() and isinstance(v, int)}
 
@@ -72,8 +80,10 @@ def joint_trajectory(samples: SteppedSamples, frame_id: str,
     return msg
 
 
-def zmp_trajectory(samples: SteppedSamples, plan: GaitPlan, frame_id: str,
+def zmp_trajectory(samples: SteppedSamples, plan: GaitPlan | list[GaitPlan], frame_id: str,
                    friction_coefficient: float) -> ZmpTrajectory:
+    """The ZMP message of sampled steps; margins: the smallest of the plan's (or of every plan of a walk)."""
+    plans = plan if isinstance(plan, list) else [plan]
     msg = ZmpTrajectory()
     msg.header.frame_id = frame_id
     msg.time_from_start = [duration(float(t)) for t in samples.t]
@@ -90,12 +100,14 @@ def zmp_trajectory(samples: SteppedSamples, plan: GaitPlan, frame_id: str,
      msg.right_heel_force_x, msg.right_heel_force_z, msg.right_toe_force_x,
      msg.right_toe_force_z) = (row.tolist() for row in samples.contact_point_forces)
     msg.friction_coefficient = float(friction_coefficient)
-    msg.transition_margin = float(plan.metrics["transition_margin_m"])
-    msg.min_margin = float(plan.metrics["min_margin_m"])
+    msg.transition_margin = min(float(p.metrics["transition_margin_m"]) for p in plans)
+    msg.min_margin = min(float(p.metrics["min_margin_m"]) for p in plans)
     return msg
 
 
 def gait_metrics(plan: GaitPlan, frame_id: str) -> GaitMetrics:
+    """One step's metrics, solver statistics and gate figures (a walk's transient step: periodicity_error carries
+    its boundary-state error; both keep their own name in verification_names)."""
     m, v, s, r = plan.metrics, plan.verification, plan.solver, plan.request
     msg = GaitMetrics()
     msg.header.frame_id = frame_id
@@ -115,12 +127,40 @@ def gait_metrics(plan: GaitPlan, frame_id: str) -> GaitMetrics:
     msg.max_constraint_violation = float(v["max_constraint_violation"])
     msg.max_path_violation_between_points = float(v["max_path_violation_between_points"])
     msg.max_contact_drift = float(v["max_contact_drift_m"])
-    msg.periodicity_error = float(v["periodicity_error"])
+    msg.periodicity_error = float(v.get("periodicity_error", v.get("boundary_error", math.nan)))
     msg.intervals_per_phase = [int(ph.n_intervals) for ph in plan.phases]
     msg.profile = str(r.profile)
     figures = {k: float(x) for k, x in v.items() if isinstance(x, (int, float, np.floating, np.integer))}
     msg.verification_names, msg.verification_values = list(figures), list(figures.values())
     return msg
+
+
+def walk_messages(walk: WalkPlan, sample_rate_hz: float, joint_names: list[str], first_support_leg: str,
+                  frame_id: str, friction_coefficient: float, content: TrajectoryContent = TrajectoryContent()):
+    """Everything a walk becomes on the wire: (samples, trajectory, zmp, per-step metrics, resolved request)."""
+    samples = walk.samples(sample_rate_hz, joint_names, first_support_leg)
+    plans = [s.plan for s in walk.steps]
+    return (samples, joint_trajectory(samples, frame_id, content),
+            zmp_trajectory(samples, plans, frame_id, friction_coefficient),
+            [gait_metrics(p, frame_id) for p in plans], resolved_walk_request(walk, sample_rate_hz))
+
+
+def step_start_times(walk: WalkPlan) -> list[float]:
+    """When each step of a walk starts (s from the trajectory's start; on the trajectory's grid)."""
+    return np.concatenate([[0.0], np.cumsum([s.plan.period_s for s in walk.steps])[:-1]]).tolist()
+
+
+def resolved_walk_request(walk: WalkPlan, sample_rate_hz: float) -> ResolvedWalkRequest:
+    """A walk's request as planned (defaults filled in from its first step) and the steps it became, for the bag."""
+    w, first = walk.request, walk.steps[0].plan.request
+    return ResolvedWalkRequest(
+        gait_type=w.gait_type, start=w.start, end=w.end, start_state=list(w.start_state or ()),
+        segments=[WalkSegment(speed=float(g.speed_m_s), step_length=float(g.step_length_m), steps=int(g.steps))
+                  for g in w.segments],
+        weight=float(first.weight), clearance=float(first.clearance_height_m), sample_rate=float(sample_rate_hz),
+        profile=str(first.profile), step_kinds=[s.kind for s in walk.steps],
+        step_segments=[int(s.segment) for s in walk.steps], step_start_times=step_start_times(walk),
+        end_state=list(walk.end_state or ()))
 
 
 def joint_state(samples: SteppedSamples, i: int, stamp_ns: int) -> JointState:

@@ -1,10 +1,10 @@
 """A plan drawn as a visualization_msgs/MarkerArray (RViz, Foxglove): the sampled values, nothing computed.
 
-Namespaces: `footprints` (each stance foot, heel to toe), `support_polygon` (per phase of every step, at the
-phase's middle sample, coloured by phase), `zmp` and `zmp_desired` (paths on the ground), `base_path` (the
-pelvis, base_link), `com_path` (the centre of mass), `swing_toe` and `clearance_curve` (per single support:
-the swing toe's path and eq. 26's floor under it). x forward, z up, in the node's frame_id (y = 0 is the
-sagittal plane).
+Namespaces: `footprints` (each stance foot, heel to toe; both feet side by side in a walk's standing phases),
+`support_polygon` (per phase of every step, at the phase's middle sample, coloured by phase), `zmp` and
+`zmp_desired` (paths on the ground), `base_path` (the pelvis, base_link), `com_path` (the centre of mass),
+`swing_toe` and `clearance_curve` (per single support: the swing toe's path and eq. 26's floor under it).
+x forward, z up, in the node's frame_id (y = 0 is the sagittal plane).
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ from ..core.multistep import SteppedSamples
 
 PHASE_COLOURS = ((0.2, 0.5, 1.0), (1.0, 0.6, 0.1), (0.6, 0.2, 0.9), (0.3, 0.8, 0.3))
 GROUND_Z = 0.001  # m, lines just above the ground plane
+STAND_LABEL = "STAND"  # a walk's standing phase (core.gaits): both feet flat side by side
+LEGS = ("left", "right")
 
 
 def _colour(rgb: tuple[float, float, float], a: float = 1.0) -> ColorRGBA:
@@ -70,15 +72,21 @@ def plan_markers(samples: SteppedSamples, frame_id: str) -> MarkerArray:
         label.text = f"{names[phase]} (step {int(samples.step_index[mid])})"
         out.markers.append(label)
     ssp = names.index("SSP") if "SSP" in names else 0
+    stand = names.index(STAND_LABEL) if STAND_LABEL in names else -1
     feet = [(a, b) for a, b, phase in segments if phase == ssp]
-    for k, (a, b) in enumerate(feet):
+    prints = [(a, b, (samples.support_leg[(a + b) // 2],) if phase == ssp else LEGS)
+              for a, b, phase in segments if phase in (ssp, stand)]
+    k = 0
+    for a, b, legs in prints:
         mid = (a + b) // 2
         lo, hi = float(samples.support_min_x[mid]), float(samples.support_max_x[mid])
-        foot = _marker(frame_id, "footprints", k, Marker.CUBE, (0.9, 0.9, 0.9), 0.0)
-        foot.pose.position.x, foot.pose.position.z = 0.5 * (lo + hi), 0.0
-        foot.pose.position.y = 0.06 if samples.support_leg[mid] == "left" else -0.06
-        foot.scale.x, foot.scale.y, foot.scale.z = max(hi - lo, 1e-3), 0.05, 0.004
-        out.markers.append(foot)
+        for leg in legs:  # standing: both feet flat side by side, over the support foot's span
+            foot = _marker(frame_id, "footprints", k, Marker.CUBE, (0.9, 0.9, 0.9), 0.0)
+            foot.pose.position.x, foot.pose.position.z = 0.5 * (lo + hi), 0.0
+            foot.pose.position.y = 0.06 if leg == "left" else -0.06
+            foot.scale.x, foot.scale.y, foot.scale.z = max(hi - lo, 1e-3), 0.05, 0.004
+            out.markers.append(foot)
+            k += 1
     ground = np.full(len(samples.t), GROUND_Z)
     out.markers.append(_line(frame_id, "zmp", 0, (1.0, 0.1, 0.1), samples.zmp_x, ground))
     out.markers.append(_line(frame_id, "zmp_desired", 0, (0.1, 0.9, 0.1), samples.zmp_desired_x, ground + 0.001))

@@ -1,14 +1,15 @@
 """biped_planner_node: a thin ROS 2 adapter over the planning core.
 
 Action and service ~/plan_gait (biped_planner_interfaces/action/PlanGait with feedback and cancel, and
-srv/PlanGait for one-shot calls; the two share the name, their DDS topics differ). Publishes ~/joint_trajectory,
-~/zmp, ~/metrics, ~/markers and robot_description (reliable + transient_local, depth 1), /diagnostics, and
-records every successful plan as a rosbag2 MCAP bag.
+srv/PlanGait for one-shot calls; the two share the name, their DDS topics differ), and the same pair
+~/plan_walk (action/PlanWalk, srv/PlanWalk: a walk from standing through segments to standing, as one
+trajectory). Publishes ~/joint_trajectory, ~/zmp, ~/metrics, ~/markers and robot_description (reliable +
+transient_local, depth 1), /diagnostics, and records every successful plan or walk as a rosbag2 MCAP bag.
 
-Concurrency policy: one solve at a time. A service call that arrives during a solve is answered BUSY at
-once; an action goal that arrives during a solve is rejected (the only reason this node rejects a goal).
-The solve runs in a worker thread; the executor (multi-threaded) keeps serving parameters, BUSY answers,
-cancel requests and feedback meanwhile. SIGINT / SIGTERM cancel a running solve, answer its caller
+Concurrency policy: one solve at a time, plans and walks alike. A service call that arrives during a solve is
+answered BUSY at once; an action goal that arrives during a solve is rejected (the only reason this node rejects
+a goal). The solve runs in a worker thread; the executor (multi-threaded) keeps serving parameters, BUSY
+answers, cancel requests and feedback meanwhile. SIGINT / SIGTERM cancel a running solve, answer its caller
 (CANCELLED), finish or remove a bag being written, and exit 0 within 2 s.
 """
 
@@ -28,8 +29,9 @@ from pathlib import Path
 
 import rclpy
 from biped_planner_interfaces.action import PlanGait as PlanGaitAction
+from biped_planner_interfaces.action import PlanWalk as PlanWalkAction
 from biped_planner_interfaces.msg import GaitMetrics, PlanningErrorCode, ZmpTrajectory
-from biped_planner_interfaces.srv import PlanGait
+from biped_planner_interfaces.srv import PlanGait, PlanWalk
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
@@ -59,13 +61,15 @@ from ..core.library import GaitLibrary, LibraryPlan, load_library, plan_with_lib
 from ..core.multistep import SteppedSamples, validate_sample_rate
 from ..core.planner import Planner, SolveProgress
 from ..core.request import PlanRequest, validate_request
+from ..core.solution import GaitPlan
 from ..core.urdf import make_urdf
+from ..core.walk import WalkProgress, WalkRequest, WalkSegment, plan_walk, validate_walk
 from . import conversions
 from .bag import BagError
 from .jtc import JtcConfig, trajectory_problems
 from .markers import plan_markers
 from .params import MAX_SAMPLE_RATE_HZ, MAX_STEPS, ParameterTable, warm_up_profile_list
-from .recording import record_plan
+from .recording import record_plan, record_walk
 
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -86,6 +90,9 @@ ABANDON_AFTER_CANCEL_S = 0.15  # a job that does not stop by then (NLP build) is
 BAG_GRACE_S = 1.0  # after SIGINT / SIGTERM a bag being written may complete for this long, then it is removed
 DRAIN_S = 1.5  # at shutdown: wait this long at most for callers to be answered
 PREVIEW_PERIOD_S = 0.02
+# A walk's trajectory points (all steps, at its sample rate) at most: about 40 MB of JointTrajectory. Refused
+# before any solve (estimated from the periodic steps), INVALID_REQUEST naming `segments`.
+MAX_WALK_POINTS = 200_000
 
 
 class NodeNameInUse(RuntimeError):
@@ -111,15 +118,40 @@ class Outcome:
         msg.trajectory, msg.zmp, msg.metrics = self.trajectory, self.zmp, self.metrics
         return msg
 
+    def fill_walk(self, msg):
+        """Copy into a PlanWalk.Response or PlanWalkAction.Result (a refusal: no steps)."""
+        msg.success, msg.message, msg.bag_path = self.success, self.message, self.bag_path
+        msg.error_code.val = self.code
+        msg.trajectory, msg.zmp = self.trajectory, self.zmp
+        return msg
+
+
+@dataclass
+class WalkOutcome(Outcome):
+    """A served walk: the Outcome's fields, with one GaitMetrics per step."""
+
+    step_metrics: list[GaitMetrics] = field(default_factory=list)
+    step_kinds: list[str] = field(default_factory=list)
+    step_segments: list[int] = field(default_factory=list)
+    end_state: list[float] = field(default_factory=list)
+
+    def fill_walk(self, msg):
+        super().fill_walk(msg)
+        msg.metrics, msg.step_kinds, msg.step_segments = self.step_metrics, self.step_kinds, self.step_segments
+        msg.end_state = self.end_state
+        return msg
+
 
 @dataclass
 class _Job:
     """One solve in its worker thread."""
 
     cancel: threading.Event
+    what: str = "plan_gait"  # the interface served: plan_gait | plan_walk
     started: float = field(default_factory=time.monotonic)
     stage: str = "building"
     progress: SolveProgress | None = None
+    walk: WalkProgress | None = None  # a walk: the step being planned
     outcome: Outcome | None = None
     done: threading.Event = field(default_factory=threading.Event)
     # A solve leaves large free arenas behind; an answer from a kept library plan does not, and a full
@@ -238,6 +270,11 @@ class PlannerNode(Node):
         self.action = ActionServer(self, PlanGaitAction, "~/plan_gait", execute_callback=self._on_goal_execute,
                                    goal_callback=self._on_goal, cancel_callback=self._on_cancel,
                                    callback_group=group)
+        self.walk_service = self.create_service(PlanWalk, "~/plan_walk", self._on_walk_service, callback_group=group)
+        self.walk_action = ActionServer(self, PlanWalkAction, "~/plan_walk",
+                                        execute_callback=self._on_walk_goal_execute,
+                                        goal_callback=lambda goal: self._on_goal(goal, "plan_walk"),
+                                        cancel_callback=self._on_cancel, callback_group=group)
         self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
         self._preview_timer = None
         self._preview_t0 = time.monotonic()
@@ -245,7 +282,8 @@ class PlannerNode(Node):
         self._update_preview()
         if self._param("warm_up"):
             threading.Thread(target=self.warm_up, name="nlp_warm_up", daemon=True).start()
-        self.get_logger().info(f"ready: action and service {self.resolve_service_name('~/plan_gait')} "
+        self.get_logger().info(f"ready: actions and services {self.resolve_service_name('~/plan_gait')}, "
+                               f"{self.resolve_service_name('~/plan_walk')} "
                                "(one solve at a time: service BUSY, action goal rejected)")
 
     def destroy_node(self) -> None:
@@ -328,9 +366,9 @@ class PlannerNode(Node):
             outcome = self._serve(request, threading.Event(), None)
         return outcome.fill(response)
 
-    def _on_goal(self, goal: PlanGaitAction.Goal) -> GoalResponse:
+    def _on_goal(self, goal, what: str = "plan_gait") -> GoalResponse:
         if self._stopping.is_set() or not self._solve_lock.acquire(blocking=False):
-            self.get_logger().warning("plan_gait goal rejected: another plan is being solved (BUSY)")
+            self.get_logger().warning(f"{what} goal rejected: another plan is being solved (BUSY)")
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT  # the accepted goal owns the solve lock until its job ends
 
@@ -363,17 +401,51 @@ class PlannerNode(Node):
             goal_handle.abort()
         return result
 
-    def _serve(self, request, cancel: threading.Event, feedback, cancel_requested=lambda: False) -> Outcome:
-        """Run one plan (the solve lock is held by the caller) in a worker thread; wait for it, or for a cancel."""
+    def _on_walk_service(self, request: PlanWalk.Request, response: PlanWalk.Response) -> PlanWalk.Response:
+        if not self._solve_lock.acquire(blocking=False):
+            outcome = self._refused(PlanningErrorCode.BUSY, "another plan is being solved; try again", "plan_walk")
+        else:
+            outcome = self._serve(request, threading.Event(), None, what="plan_walk")
+        return outcome.fill_walk(response)
+
+    def _on_walk_goal_execute(self, goal_handle) -> PlanWalkAction.Result:
+        def feedback(job: _Job) -> None:
+            p, w = job.progress, job.walk
+            fb = PlanWalkAction.Feedback(stage=job.stage, elapsed=time.monotonic() - job.started)
+            if w is not None:
+                fb.step, fb.total, fb.kind = int(w.step), int(w.total), str(w.kind)
+            if p is not None:
+                fb.iteration, fb.objective = int(p.iteration), float(p.objective)
+                fb.primal_infeasibility = float(p.primal_infeasibility)
+                fb.dual_infeasibility = float(p.dual_infeasibility)
+                fb.refinement_round = int(p.refinement_round)
+                fb.intervals_per_phase = [int(n) for n in p.intervals_per_phase]
+            goal_handle.publish_feedback(fb)
+
+        outcome = self._serve(goal_handle.request, threading.Event(), feedback,
+                              lambda: goal_handle.is_cancel_requested, what="plan_walk")
+        result = outcome.fill_walk(PlanWalkAction.Result())
+        if outcome.success:
+            goal_handle.succeed()
+        elif outcome.code == PlanningErrorCode.CANCELLED and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        return result
+
+    def _serve(self, request, cancel: threading.Event, feedback, cancel_requested=lambda: False,
+               what: str = "plan_gait") -> Outcome:
+        """Run one plan or walk (the solve lock is held by the caller) in a worker thread; wait for it, or for a
+        cancel."""
         with self._callers_lock:
             self._callers += 1
         try:
-            job = _Job(cancel=cancel)
+            job = _Job(cancel=cancel, what=what)
             if self._stopping.is_set():
                 self._solve_lock.release()
-                return self._refused(PlanningErrorCode.CANCELLED, "node is shutting down")
+                return self._refused(PlanningErrorCode.CANCELLED, "node is shutting down", what)
             self._job = job
-            threading.Thread(target=self._work, args=(request, job), name="plan_job", daemon=True).start()
+            threading.Thread(target=self._work, args=(request, job), name=f"{what}_job", daemon=True).start()
             sent, cancelled_at = 0.0, math.inf
             while not job.done.wait(POLL_S):
                 if self._stopping.is_set() or cancel_requested():
@@ -383,7 +455,7 @@ class PlannerNode(Node):
                     if time.monotonic() - cancelled_at > ABANDON_AFTER_CANCEL_S and job.stage != "recording":
                         # Not stopped by now (an NLP build or a verification cannot be interrupted): answer anyway;
                         # the worker publishes nothing (it checks the cancel before recording) and frees the lock.
-                        return self._refused(PlanningErrorCode.CANCELLED, f"cancelled while {job.stage}")
+                        return self._refused(PlanningErrorCode.CANCELLED, f"cancelled while {job.stage}", what)
                 if feedback is not None and time.monotonic() - sent >= FEEDBACK_PERIOD_S:
                     sent = time.monotonic()
                     feedback(job)
@@ -392,8 +464,8 @@ class PlannerNode(Node):
             with self._callers_lock:
                 self._callers -= 1
 
-    def _refused(self, code: int, message: str) -> Outcome:
-        self.get_logger().warning(f"plan_gait refused ({conversions.CODE_NAMES.get(code, code)}): {message}")
+    def _refused(self, code: int, message: str, what: str = "plan_gait") -> Outcome:
+        self.get_logger().warning(f"{what} refused ({conversions.CODE_NAMES.get(code, code)}): {message}")
         self._stats["refused"] += 1
         self._stats["last"] = (code, message, None)
         self._publish_diagnostics()
@@ -401,19 +473,21 @@ class PlannerNode(Node):
 
     def _work(self, request, job: _Job) -> None:
         """Worker thread: plan, convert, check, record, publish; always ends with job.outcome and the lock free."""
+        what = job.what
         try:
             with self._core_lock:  # after the warm-up: CasADi work on two threads at once can crash
-                job.outcome = self._plan(request, job)
+                job.outcome = self._plan_walk(request, job) if what == "plan_walk" else self._plan(request, job)
         except PlannerError as exc:
             code = next((c for cls, c in ERROR_CODES.items() if isinstance(exc, cls)), PlanningErrorCode.INTERNAL_ERROR)
             stopping = code == PlanningErrorCode.CANCELLED and self._stopping.is_set()
             reason = "node is shutting down: " if stopping else ""
-            job.outcome = self._refused(code, reason + str(exc))
+            job.outcome = self._refused(code, reason + str(exc), what)
         except BagError as exc:
-            job.outcome = self._refused(PlanningErrorCode.RECORDING_FAILED, f"plan not recorded, not published: {exc}")
+            job.outcome = self._refused(PlanningErrorCode.RECORDING_FAILED, f"plan not recorded, not published: {exc}",
+                                        what)
         except Exception as exc:  # keep serving whatever happens  # noqa: BLE001
             self.get_logger().error(f"internal error: {exc!r}")
-            job.outcome = self._refused(PlanningErrorCode.INTERNAL_ERROR, f"internal error: {exc!r}")
+            job.outcome = self._refused(PlanningErrorCode.INTERNAL_ERROR, f"internal error: {exc!r}", what)
         finally:
             self._job = None
             job.done.set()
@@ -421,11 +495,16 @@ class PlannerNode(Node):
             if job.trim_memory:
                 _trim_memory()
 
-    def _knobs(self, request) -> tuple[PlanRequest, int, float]:
-        """The core request with the node's defaults filled in, checked before any solve."""
+    def _rate(self, request) -> float:
+        """The request's sample rate (0: the node's), checked."""
         rate = float(request.sample_rate) if request.sample_rate != 0.0 else float(self._param("sample_rate_hz"))
         if not math.isfinite(rate) or not 0.0 < rate <= MAX_SAMPLE_RATE_HZ:
             raise InvalidRequestError("sample_rate", f"must lie in (0, {MAX_SAMPLE_RATE_HZ:g}] Hz, got {rate:g}")
+        return rate
+
+    def _knobs(self, request) -> tuple[PlanRequest, int, float]:
+        """The core request with the node's defaults filled in, checked before any solve."""
+        rate = self._rate(request)
         steps = int(request.num_steps) or int(self._param("num_steps"))
         if not 1 <= steps <= MAX_STEPS:
             raise InvalidRequestError("num_steps", f"must lie in [1, {MAX_STEPS}], got {steps}")
@@ -440,6 +519,31 @@ class PlannerNode(Node):
         validate_sample_rate(rate, checked.step_period_s)
         return plan_request, steps, rate
 
+    def _walk_knobs(self, request) -> tuple[WalkRequest, float]:
+        """A PlanWalk request as the core's WalkRequest with the node's defaults filled in, checked before any
+        solve (a bad segment named by its index and field: segments[2].speed_m_s)."""
+        rate = self._rate(request)
+        walk = WalkRequest(
+            gait_type=request.gait_type,
+            segments=tuple(WalkSegment(float(g.speed), float(g.step_length), int(g.steps)) for g in request.segments),
+            start=request.start or "standing", end=request.end or "standing",
+            start_state=tuple(float(v) for v in request.start_state) if len(request.start_state) else None,
+            weight=float(request.weight) if request.use_weight else float(self._param("weight")),
+            clearance_height_m=(float(request.clearance) if request.clearance != 0.0
+                                else float(self._param("clearance_height_m"))),
+            profile=request.profile or str(self._param("profile")))
+        checked = validate_walk(walk, self.planner.params)
+        for i, seg in enumerate(checked.segments):
+            try:
+                validate_sample_rate(rate, seg.step_length_m / seg.speed_m_s)
+            except InvalidRequestError as exc:
+                raise InvalidRequestError("sample_rate", f"segments[{i}]: {exc.reason}") from None
+        points = rate * sum(seg.steps * seg.step_length_m / seg.speed_m_s for seg in checked.segments)
+        if points > MAX_WALK_POINTS:
+            raise InvalidRequestError("segments", f"the periodic steps alone are {points:.0f} trajectory points at "
+                                      f"{rate:g} Hz; at most {MAX_WALK_POINTS} (fewer steps or a lower sample_rate)")
+        return checked, rate
+
     def _content(self) -> conversions.TrajectoryContent:
         return conversions.TrajectoryContent(velocities=bool(self._param("trajectory_velocities")),
                                              accelerations=bool(self._param("trajectory_accelerations")),
@@ -451,10 +555,81 @@ class PlannerNode(Node):
                          command_interfaces=tuple(self._param("controller_command_interfaces")),
                          allow_nonzero_velocity_at_trajectory_end=True)
 
+    def walk_jtc_config(self, end: str) -> JtcConfig:
+        """A walk's trajectory is checked with JTC's default end rule: a walk that ends standing ends at rest."""
+        return replace(self.jtc_config(), allow_nonzero_velocity_at_trajectory_end=end == "walking")
+
     def _progress(self, job: _Job):
         def on_progress(p: SolveProgress) -> None:
             job.stage, job.progress = "solving", p
         return on_progress
+
+    def _walk_progress(self, job: _Job):
+        def on_progress(w: WalkProgress) -> None:
+            job.walk = w
+            if w.solver is None:  # a new step: its NLP is built (or taken from the library) first
+                job.stage, job.progress = "building", None
+            else:
+                job.stage, job.progress = "solving", w.solver
+        return on_progress
+
+    def _plan_walk(self, request, job: _Job) -> WalkOutcome:
+        """Plan, convert, check, record and publish a walk (the worker thread; the core lock is held)."""
+        received = self.get_clock().now().to_msg()
+        walk_request, rate = self._walk_knobs(request)
+        segments = ", ".join(f"{g.speed_m_s:g} m/s x {g.step_length_m:g} m x {g.steps}" for g in walk_request.segments)
+        self.get_logger().info(f"planning a {walk_request.gait_type} walk ({walk_request.profile} profile): "
+                               f"{walk_request.start}, {segments}, {walk_request.end}")
+
+        def periodic(r: PlanRequest) -> tuple[GaitPlan, str]:
+            found = plan_with_library(self.planner, self.library, r, progress=self._progress(job), cancel=job.cancel)
+            return found.plan, found.describe()
+
+        walk = plan_walk(self.planner, walk_request, periodic=periodic, progress=self._walk_progress(job),
+                         cancel=job.cancel)
+        job.stage = "verifying"
+        frame = str(self._param("frame_id"))
+        samples, trajectory, zmp, metrics, resolved = conversions.walk_messages(
+            walk, rate, list(self._param("joint_names")), str(self._param("first_support_leg")), frame,
+            self.planner.params.friction_coefficient, self._content())
+        resolved.header.stamp = received
+        problems = trajectory_problems(trajectory, self.walk_jtc_config(walk_request.end))
+        if problems:
+            raise VerificationError("walk trajectory fails joint_trajectory_controller's rules: " +
+                                    "; ".join(problems[:3]))
+        if job.cancel.is_set():
+            raise PlanCancelledError(sum(s.plan.solver.iterations for s in walk.steps), time.monotonic() - job.started)
+        job.stage = "recording"
+        bag_path = ""
+        if self._param("record_bags"):
+            bag_path = str(record_walk(Path(str(self._param("bag_dir"))), resolved, trajectory, zmp, metrics,
+                                       samples, frame, self._topic_names(), abort=self._recording_aborted))
+        self._publish(samples, trajectory, zmp, metrics[-1], frame)
+        kinds = [s.kind for s in walk.steps]
+        t = walk.timings_s
+        message = (f"{walk_request.gait_type} walk: {len(kinds)} steps ({', '.join(kinds)}), {walk.duration_s:.2f} s "
+                   f"long, planned in {t.get('total_s', math.nan):.1f} s (transient steps "
+                   f"{t.get('transient_s', math.nan):.1f} s, periodic {t.get('periodic_s', math.nan):.1f} s)")
+        self.get_logger().info(message + (f"; bag {bag_path}" if bag_path else ""))
+        self._stats["plans"] += 1
+        self._stats["last"] = (PlanningErrorCode.SUCCESS, message, metrics[-1])
+        self._publish_diagnostics()
+        return WalkOutcome(True, PlanningErrorCode.SUCCESS, message, trajectory, zmp, metrics[-1], bag_path,
+                           step_metrics=metrics, step_kinds=kinds, step_segments=[int(s.segment) for s in walk.steps],
+                           end_state=list(walk.end_state or ()))
+
+    def _publish(self, samples: SteppedSamples, trajectory: JointTrajectory, zmp: ZmpTrajectory,
+                 metrics: GaitMetrics, frame: str) -> None:
+        """Publish a complete, verified, recorded plan or walk on the latched topics (and the controller's)."""
+        self.trajectory_pub.publish(trajectory)
+        self.zmp_pub.publish(zmp)
+        self.metrics_pub.publish(metrics)
+        self.markers_pub.publish(plan_markers(samples, frame))
+        self._last_samples = samples  # numpy arrays, for the preview
+        self._preview_t0 = time.monotonic()
+        if self.controller_pub is not None:  # keep the (large) message only when it may have to be re-sent
+            self._last_trajectory = trajectory
+            self.controller_pub.publish(trajectory)
 
     def _plan(self, request, job: _Job) -> Outcome:
         received = self.get_clock().now().to_msg()
@@ -481,16 +656,7 @@ class PlannerNode(Node):
         if self._param("record_bags"):
             bag_path = str(record_plan(Path(str(self._param("bag_dir"))), resolved, trajectory, zmp, metrics,
                                        samples, frame, self._topic_names(), abort=self._recording_aborted))
-        # Publish only a complete, verified, recorded plan.
-        self.trajectory_pub.publish(trajectory)
-        self.zmp_pub.publish(zmp)
-        self.metrics_pub.publish(metrics)
-        self.markers_pub.publish(plan_markers(samples, frame))
-        self._last_samples = samples  # numpy arrays, for the preview
-        self._preview_t0 = time.monotonic()
-        if self.controller_pub is not None:  # keep the (large) message only when it may have to be re-sent
-            self._last_trajectory = trajectory
-            self.controller_pub.publish(trajectory)
+        self._publish(samples, trajectory, zmp, metrics, frame)  # only a complete, verified, recorded plan
         message = (f"{plan.gait.name}: {_source_text(found)}, {plan.solver.iterations} iterations, "
                    f"{plan.solver.solve_time_s:.2f} s, "
                    f"mesh {list(metrics.intervals_per_phase)}, energy {plan.metrics['energy_j']:.2f} J, "
@@ -502,7 +668,8 @@ class PlannerNode(Node):
         return Outcome(True, PlanningErrorCode.SUCCESS, message, trajectory, zmp, metrics, bag_path)
 
     def _topic_names(self) -> dict[str, str]:
-        return {"request": self.resolve_topic_name("~/plan_request"), "trajectory": self.trajectory_pub.topic_name,
+        return {"request": self.resolve_topic_name("~/plan_request"),
+                "walk_request": self.resolve_topic_name("~/walk_request"), "trajectory": self.trajectory_pub.topic_name,
                 "zmp": self.zmp_pub.topic_name, "metrics": self.metrics_pub.topic_name,
                 "base_pose": self.resolve_topic_name("~/base_pose")}
 

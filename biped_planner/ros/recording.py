@@ -1,4 +1,4 @@
-"""Record one plan as a bag (used by the node and by the sweep): the topics a control stack sees."""
+"""Record one plan, or one walk, as a bag (used by the node and by the sweep): the topics a control stack sees."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from datetime import datetime, timezone
 from itertools import count
 from pathlib import Path
 
+import numpy as np
 from rclpy.serialization import serialize_message
 
 from ..core.multistep import SteppedSamples
@@ -20,9 +21,25 @@ STREAM_SPEC = QosSpec(durability="volatile", reliability="reliable", depth=100)
 DEFAULT_TOPICS = {
     "request": "/biped_planner/plan_request", "trajectory": "/biped_planner/joint_trajectory",
     "zmp": "/biped_planner/zmp", "metrics": "/biped_planner/metrics", "joint_states": "/joint_states",
-    "base_pose": "/biped_planner/base_pose",
+    "base_pose": "/biped_planner/base_pose", "walk_request": "/biped_planner/walk_request",
 }
 _sequence = count(1)
+
+
+def _stream(samples: SteppedSamples, start_ns: int, names: dict[str, str], frame_id: str,
+            at_sample: dict[int, list[tuple[str, object]]]) -> Iterator[BagMessage]:
+    """The per-sample JointState / PoseStamped streams, generated one message at a time; at_sample[i]'s messages
+    are logged at sample i's time, before its stream messages."""
+    for i, t_ns in conversions.sample_times_ns(samples, start_ns):
+        for topic, msg in at_sample.get(i, ()):
+            yield BagMessage(topic, t_ns, serialize_message(msg))
+        yield BagMessage(names["joint_states"], t_ns, serialize_message(conversions.joint_state(samples, i, t_ns)))
+        yield BagMessage(names["base_pose"], t_ns, serialize_message(conversions.base_pose(samples, i, t_ns, frame_id)))
+
+
+def _bag_name(kind: str, gait_type: str) -> str:
+    when = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
+    return f"{kind}_{when}_{os.getpid()}_{next(_sequence):04d}_{gait_type.split('/')[0]}"
 
 
 def record_plan(bag_dir: Path, request, trajectory, zmp, metrics, samples: SteppedSamples, frame_id: str,
@@ -46,11 +63,42 @@ def record_plan(bag_dir: Path, request, trajectory, zmp, metrics, samples: Stepp
     def messages() -> Iterator[BagMessage]:
         for spec, m in zip(specs, (request, trajectory, zmp, metrics)):
             yield BagMessage(spec.name, start_ns, serialize_message(m))
-        for i, t_ns in conversions.sample_times_ns(samples, start_ns):
-            yield BagMessage(names["joint_states"], t_ns, serialize_message(conversions.joint_state(samples, i, t_ns)))
-            yield BagMessage(names["base_pose"], t_ns,
-                             serialize_message(conversions.base_pose(samples, i, t_ns, frame_id)))
+        yield from _stream(samples, start_ns, names, frame_id, {})
 
-    when = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
-    name = f"plan_{when}_{os.getpid()}_{next(_sequence):04d}_{metrics.gait_type}"
-    return write_bag(Path(bag_dir).expanduser().resolve(), name, specs, messages(), abort=abort)
+    return write_bag(Path(bag_dir).expanduser().resolve(), _bag_name("plan", metrics.gait_type), specs, messages(),
+                     abort=abort)
+
+
+def record_walk(bag_dir: Path, request, trajectory, zmp, metrics: list, samples: SteppedSamples, frame_id: str,
+                topics: dict[str, str] | None = None, abort: Callable[[], bool] | None = None) -> Path:
+    """Write the one bag of a whole walk; returns its folder (walk_<time>_..._<gait>). Raises bag.BagError.
+
+    Topics: the walk request as planned (ResolvedWalkRequest: segments, step kinds, step start times), the
+    trajectory and ZMP of the whole walk (latched, at the start), one GaitMetrics per step logged at the time
+    its step starts (so a replay shows the metrics of the step being walked), and the JointState / PoseStamped
+    streams of every sample.
+    """
+    names = {**DEFAULT_TOPICS, **(topics or {})}
+    start_ns = time.time_ns()
+    specs = [
+        TopicSpec(names["walk_request"], "biped_planner_interfaces/msg/ResolvedWalkRequest", LATCHED_SPEC),
+        TopicSpec(names["trajectory"], "trajectory_msgs/msg/JointTrajectory", LATCHED_SPEC),
+        TopicSpec(names["zmp"], "biped_planner_interfaces/msg/ZmpTrajectory", LATCHED_SPEC),
+        TopicSpec(names["metrics"], "biped_planner_interfaces/msg/GaitMetrics", LATCHED_SPEC),
+        TopicSpec(names["joint_states"], "sensor_msgs/msg/JointState", STREAM_SPEC),
+        TopicSpec(names["base_pose"], "geometry_msgs/msg/PoseStamped", STREAM_SPEC),
+    ]
+    steps = np.asarray(samples.step_index)
+    n_steps = int(steps.max()) + 1 if steps.size else 0
+    if len(metrics) != n_steps:
+        raise ValueError(f"{len(metrics)} metrics for a walk of {n_steps} steps")
+    firsts = np.concatenate([[0], np.flatnonzero(np.diff(steps)) + 1])
+    at_sample = {int(i): [(names["metrics"], m)] for i, m in zip(firsts, metrics)}
+
+    def messages() -> Iterator[BagMessage]:
+        for spec, m in zip(specs, (request, trajectory, zmp)):
+            yield BagMessage(spec.name, start_ns, serialize_message(m))
+        yield from _stream(samples, start_ns, names, frame_id, at_sample)
+
+    return write_bag(Path(bag_dir).expanduser().resolve(), _bag_name("walk", request.gait_type), specs, messages(),
+                     abort=abort)

@@ -27,7 +27,7 @@ float64 max_dynamics_residual   # relative, on the dense resampling (10x the col
 float64 max_constraint_violation  # at the collocation points
 float64 max_path_violation_between_points
 float64 max_contact_drift       # (m)
-float64 periodicity_error
+float64 periodicity_error       # a walk's transient step (initiation, transition, termination): its boundary-state error
 uint32[] intervals_per_phase    # Hermite-Simpson intervals of each phase, in phase order (the mesh used)
 string profile                  # constraint profile the plan was solved with
 # Every verification figure of the dense resampling (names as in the core's GaitPlan.verification).
