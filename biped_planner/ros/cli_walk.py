@@ -16,6 +16,7 @@ from typing import Any
 
 from ..core.config import PROFILES
 from ..core.errors import InvalidRequestError, PlannerError
+from .cli_args import number, one_line_errors, seconds
 
 # core.walk (CasADi) is imported by the commands: `biped-planner --help` and the other commands stay fast.
 
@@ -65,8 +66,6 @@ def walk_request(args: argparse.Namespace):
 
     if not args.segment:
         raise UsageError("at least one --segment SPEED,STEP_LENGTH,STEPS is needed")
-    if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
-        raise UsageError(f"--rate must be a positive number of Hz, got {args.rate:g}")
     return WalkRequest(gait_type=args.gait, segments=tuple(parse_segment(s) for s in args.segment),
                        start=args.start, end=args.end, start_state=parse_state(args.start_state),
                        weight=args.weight, clearance_height_m=args.clearance, profile=args.profile)
@@ -98,13 +97,15 @@ class _Progress:
     """One line per step on stderr; the latest IPOPT iteration overwritten in place, at most 5 Hz."""
 
     def __init__(self, stream=sys.stderr) -> None:
-        self.stream, self.t0, self.shown = stream, time.monotonic(), 0.0
+        self.stream, self.t0, self.shown, self.lines = stream, time.monotonic(), 0.0, 0
 
     def __call__(self, w) -> None:  # core.walk.WalkProgress
         now = time.monotonic()
         head = f"{w.kind} {w.step + 1}/{w.total}"
         if w.solver is None:
-            print(f"\n{head}: planning ({now - self.t0:.1f} s)", end="", file=self.stream, flush=True)
+            print(f"{chr(10) if self.lines else ''}{head}: planning ({now - self.t0:.1f} s)", end="", file=self.stream,
+                  flush=True)
+            self.lines += 1
         elif now - self.shown >= 0.2:
             self.shown = now
             p = w.solver
@@ -303,24 +304,26 @@ def _walk_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start-state", default=None, metavar="V1,...,V14",
                    help="--start walking: a previous walk's end_state (q, qd at toe-off)")
     p.add_argument("--end", default="standing", help="standing (default) or walking (the last segment's state)")
-    p.add_argument("--weight", type=float, default=None, help="w of eq. 32, in [0, 1]")
-    p.add_argument("--clearance", type=float, default=None, help="swing clearance h of eq. 26 (m)")
+    p.add_argument("--weight", type=number(0.0, 1.0), default=None, help="w of eq. 32, in [0, 1]")
+    p.add_argument("--clearance", type=number(above=0.0), default=None, help="swing clearance h of eq. 26 (m)")
     p.add_argument("--profile", choices=PROFILES, default=None,
                    help="constraint profile (default: planner.yaml profiles.default)")
-    p.add_argument("--rate", type=float, default=None,
+    p.add_argument("--rate", type=number(above=0.0), default=None,
                    help=f"trajectory sample rate (Hz; default: walk {DEFAULT_RATE_HZ:g}, call-walk the node's)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register `walk` and `call-walk`."""
-    w = sub.add_parser("walk", help="plan a walk (standing -> segments -> standing) with the planning core")
+    w = one_line_errors(sub.add_parser("walk", help="plan a walk (standing -> segments -> standing) with the "
+                                                    "planning core"))
     _walk_options(w)
     w.add_argument("--bag-dir", default=None, help="record the walk's bag here (needs rclpy)")
     w.set_defaults(func=cmd_walk)
-    c = sub.add_parser("call-walk", help="send a walk to a running biped_planner_node's ~/plan_walk action")
+    c = one_line_errors(sub.add_parser("call-walk", help="send a walk to a running biped_planner_node's ~/plan_walk "
+                                                         "action"))
     _walk_options(c)
     c.add_argument("--action", default=DEFAULT_ACTION)
-    c.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the action server")
-    c.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the answer")
+    c.add_argument("--wait", type=seconds(), default=30.0, help="seconds to wait for the action server")
+    c.add_argument("--timeout", type=seconds(), default=1800.0, help="seconds to wait for the answer")
     c.set_defaults(func=cmd_call_walk)
