@@ -36,7 +36,10 @@ LATCHED_TOPIC = "/biped_planner/joint_trajectory"
 VARIANTS = {"reliable_10": ("reliable", 10), "reliable_1000": ("reliable", 1000), "best_effort_10": ("best_effort", 10)}
 HZ, SECONDS = 100, 8.0
 START_NS = 1_766_000_000 * 10**9  # log time of the first message (any epoch time)
-WALL_TOLERANCE = 0.05  # of duration / rate (the figure)
+WALL_TOLERANCE = 0.05  # of duration / rate (the figure), for the stream
+# After the last message: the final wait for acknowledgements (the writers heartbeat every 20 ms) and the rclpy
+# process's exit (Fast DDS's static teardown, ~0.4 s for any rclpy process here): a fixed cost, as start-up is.
+WIND_DOWN_MAX_S = 1.0
 ARRIVAL_TOLERANCE_S = 0.020  # the figure
 
 
@@ -127,6 +130,7 @@ def subscriber_main(argv: list[str]) -> int:
         time.sleep(0.02)
     time.sleep(0.3)  # anything extra (a duplicate) would arrive now
     executor.shutdown()
+    spinner.join()
     Path(args.out).write_text(json.dumps({"rows": rows, "latched": len(latched)}))
     node.destroy_node()
     rclpy.shutdown()
@@ -187,21 +191,23 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
     first = min(got[0][1] for got in rows.values()) * 1e-9
     last = max(got[-1][1] for got in rows.values()) * 1e-9
     startup, wall = first - t_launch * 1e-9, (t_exit - t_launch) * 1e-9
+    wind_down = t_exit * 1e-9 - last
     played = float(re.search(r" in ([0-9.]+) s", replay.stderr).group(1))
     print(f"\nreplay rate {rate:g}{' ns ' + namespace if namespace else ''}{' clock' if clock else ''}: "
           f"{len(times)} samples x {len(rows)} subscriptions; wall {wall:.3f} s = start-up {startup:.3f} s + "
-          f"{wall - startup:.3f} s (duration/rate {duration_s:.3f} s); arrivals span {last - first:.3f} s; "
-          f"replay says played in {played:.3f} s")
-    worst = 0.0
+          f"stream {last - first:.3f} s (duration/rate {duration_s:.3f} s; the replay's own figure {played:.3f} s) + "
+          f"wind-down {wind_down:.3f} s\n  {replay.stderr.strip().splitlines()[-1]}")
+    worst = (0.0, "")
     for key, got in rows.items():
         err = [abs(a * 1e-9 - s - offset) for (_, a), s in zip(got, scaled)]
-        worst = max(worst, max(err))
+        worst = max(worst, (max(err), f"{key} message {err.index(max(err))}"))
         print(f"  {key:42s} |arrival - recorded/rate| median {statistics.median(err) * 1e3:5.2f} ms, "
               f"p95 {_percentile(err, 0.95) * 1e3:5.2f} ms, max {max(err) * 1e3:5.2f} ms")
-    assert worst <= ARRIVAL_TOLERANCE_S
-    assert abs((wall - startup) - duration_s) <= WALL_TOLERANCE * duration_s
+    assert worst[0] <= ARRIVAL_TOLERANCE_S, f"{worst[1]}: {worst[0] * 1e3:.1f} ms off"
     assert abs((last - first) - duration_s) <= WALL_TOLERANCE * duration_s
     assert abs(played - duration_s) <= WALL_TOLERANCE * duration_s
+    assert 0 <= wind_down <= WIND_DOWN_MAX_S
+    assert "all acknowledged" in replay.stderr
 
 
 if __name__ == "__main__":

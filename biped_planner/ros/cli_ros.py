@@ -18,7 +18,7 @@ from ..core.request import PROFILES
 from . import conversions
 from .bag import BagError, read_bag
 from .cli_args import for_field, integer, number, one_line_errors, seconds
-from .replay import ReplayError, ReplayOptions, load_qos_overrides, parse_remaps, replay
+from .replay import ReplayError, ReplayOptions, fast_dds_writer_profile, load_qos_overrides, parse_remaps, replay
 
 
 def metrics_summary(metrics) -> dict:
@@ -128,8 +128,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if not messages:
         print(f"error: {args.bag}: no messages", file=sys.stderr)
         return 2
-    rclpy.init()
-    node = Node("biped_planner_replay")
+    with fast_dds_writer_profile():  # read when the participant and the node are made
+        rclpy.init()
+        node = Node("biped_planner_replay")
     try:
         report = replay(node, messages, options, warn=lambda text: print(f"warning: {text}", file=sys.stderr))
         acks = {None: "", True: "; all acknowledged",

@@ -5,13 +5,18 @@ Matching is waited for once, before the first message: every stream topic (volat
 went before) until the DDS-level matched events count the readers asked for. While streaming nothing waits on
 acknowledgements: on Fast DDS a reliable writer's acks follow its heartbeats (every 3 s by default), so pacing
 by acks played an 8 s, 100 Hz bag in about a minute and reliable readers of depth 10 lost most of it. At the end
-a bounded wait for acknowledgements keeps a reliable reader from being cut off by the process exiting.
+a bounded wait for acknowledgements keeps a reliable reader from being cut off by the process exiting; with
+Fast DDS the replay's writers heartbeat every 20 ms (fast_dds_writer_profile), so that wait, and the repair of a
+sample lost on the way, take tens of ms instead of up to 3 s.
 """
 
 from __future__ import annotations
 
+import os
+import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,7 +49,39 @@ OVERRIDE_VALUES = {"history": ("keep_last", "keep_all"), "reliability": ("reliab
                    "durability": ("volatile", "transient_local")}
 MAX_DEPTH = 2**31 - 1
 CLOCK_TOPIC = "/clock"
+HEARTBEAT_PERIOD_NS = 20_000_000  # Fast DDS's default is 3 s
+FAST_DDS_PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+FAST_DDS_PROFILE_FILES = ("DEFAULT_FASTRTPS_PROFILES.xml", "DEFAULT_FASTDDS_PROFILES.xml")
 MATCH_SETTLE_S = 0.5  # once one stream topic has its readers, how long the others get after the last new match
+# The matched event is the writer's side; the reader matches the writer on its own SEDP exchange, a few ms apart on
+# loopback (up to ~10 ms seen under load), and a volatile reader drops what arrives before. So hold a moment more.
+MATCH_GRACE_S = 0.25
+
+
+@contextmanager
+def fast_dds_writer_profile() -> Iterator[bool]:
+    """Around rclpy.init() and the node's creation: a default Fast DDS writer profile whose reliable writers
+    heartbeat every HEARTBEAT_PERIOD_NS (the rest as Fast DDS's defaults; ROS QoS still set by the rmw).
+    Nothing is changed under another rmw or when the user has a Fast DDS profile of their own. Yields whether
+    the profile applies."""
+    rmw = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    if (rmw != "rmw_fastrtps_cpp" or any(os.environ.get(k) for k in FAST_DDS_PROFILE_ENV)
+            or any(Path(f).exists() for f in FAST_DDS_PROFILE_FILES)):
+        yield False
+        return
+    xml = ('<?xml version="1.0" encoding="UTF-8" ?>\n'
+           '<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles>\n'
+           '  <data_writer profile_name="biped_planner_replay" is_default_profile="true"><times><heartbeatPeriod>'
+           f'<sec>0</sec><nanosec>{HEARTBEAT_PERIOD_NS}</nanosec></heartbeatPeriod></times></data_writer>\n'
+           '</profiles></dds>\n')
+    with tempfile.TemporaryDirectory(prefix="biped_planner_replay_") as folder:
+        path = Path(folder) / "fastdds_profile.xml"
+        path.write_text(xml)
+        os.environ[FAST_DDS_PROFILE_ENV[0]] = str(path)
+        try:
+            yield True
+        finally:
+            del os.environ[FAST_DDS_PROFILE_ENV[0]]
 
 
 def qos_from_recording(recorded: dict, override: dict | None = None) -> QoSProfile:
@@ -200,11 +237,13 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
         clock = node.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(depth=10), event_callbacks=on_match(CLOCK_TOPIC))
         reliable.append(clock)
     t_created = time.monotonic()
-    if options.wait_for_subscribers_s > 0 and not wait_for_matching(
-            node, matched, options.min_subscribers, options.wait_for_subscribers_s):
-        short = ", ".join(f"{t} {n}" for t, n in matched.items() if n < options.min_subscribers)
-        warn(f"fewer than {options.min_subscribers} subscriber(s) matched after {options.wait_for_subscribers_s:g} s "
-             f"({short}); playing anyway")
+    if options.wait_for_subscribers_s > 0:
+        if not wait_for_matching(node, matched, options.min_subscribers, options.wait_for_subscribers_s):
+            short = ", ".join(f"{t} {n}" for t, n in matched.items() if n < options.min_subscribers)
+            warn(f"fewer than {options.min_subscribers} subscriber(s) matched after "
+                 f"{options.wait_for_subscribers_s:g} s ({short}); playing anyway")
+        if any(matched.values()):
+            _sleep_until(time.monotonic() + MATCH_GRACE_S)
     at_start = dict(matched)
     t_first = messages[0].log_time_ns
     last_clock = None
