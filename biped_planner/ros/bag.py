@@ -121,6 +121,7 @@ def write_bag(root: Path, name: str, topics: list[TopicSpec], messages: Iterable
 
 # libyaml's emitter when PyYAML has it (its wheels do): the pure-Python one took ~12 ms of every bag.
 _YAML_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def _yaml_text(data: object) -> str:
@@ -188,9 +189,12 @@ def read_bag(bag: Path) -> Iterator[RecordedMessage]:
             header = reader.get_header()
             if header.profile != "ros2":
                 raise BagError(f"{path}: MCAP profile {header.profile!r}, expected 'ros2'")
+            qos_by_channel: dict[int, dict] = {}  # parsed once per channel: per message it was most of a replay's start
             for schema, channel, message in reader.iter_messages(log_time_order=True):
-                qos_text = channel.metadata.get("offered_qos_profiles", "[]")
-                qos = (yaml.safe_load(qos_text) or [{}])[0]
+                qos = qos_by_channel.get(channel.id)
+                if qos is None:
+                    qos_text = channel.metadata.get("offered_qos_profiles", "[]")
+                    qos = qos_by_channel[channel.id] = (yaml.load(qos_text, Loader=_YAML_LOADER) or [{}])[0]
                 yield RecordedMessage(channel.topic, schema.name if schema else "", message.log_time,
                                       bytes(message.data), qos)
     except BagError:
