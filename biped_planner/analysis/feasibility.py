@@ -241,8 +241,11 @@ class ContinuationCell:
 
 def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
     """Every grid point of a continuation map folder (library.run_map), attempted or not, in grid order."""
+    from ..core.config import load_robot
+    from ..core.continuation import FOOT_OVERLAP, geometric_binding
     from ..core.library import POINTS_DIR, GridPoint, LibraryEntry
 
+    foot_length_m = load_robot().foot.length_m
     cells = []
     for gait in grid.gaits:
         for profile in grid.profiles:
@@ -255,9 +258,13 @@ def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
                                                       0.0, None, "no verified neighbour to continue from"))
                         continue
                     e = LibraryEntry.read(file)
+                    why = e.binding
+                    geometric = geometric_binding(foot_length_m, step)
+                    if not e.verified and geometric and not why.startswith(FOOT_OVERLAP):
+                        why = f"{geometric}; {why}"  # a map stored before the check (same rule as map_point)
                     cells.append(ContinuationCell(gait, profile, step, speed, e.verified, e.status, e.source,
                                                   max(e.counts, default=0), e.solve_time_s,
-                                                  e.metrics.get("min_margin_m"), e.binding))
+                                                  e.metrics.get("min_margin_m"), why))
     return cells
 
 

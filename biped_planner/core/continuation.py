@@ -215,6 +215,19 @@ def gate_family(figures: dict[str, float], thresholds: Any) -> tuple[str, float]
     return worst
 
 
+FOOT_OVERLAP = "foot length"  # family of a step shorter than the foot (the planar feet would overlap)
+
+
+def geometric_binding(foot_length_m: float, step_length_m: float) -> str:
+    """The geometric limit a step shorter than the foot meets ("" otherwise): heel to heel less than heel to
+    toe puts the rear toe ahead of the front heel at heel strike, where the double-support polygon and the
+    ZMP reference (transcription.zmp_reference_anchors) assume the feet one behind the other."""
+    if step_length_m >= foot_length_m:
+        return ""
+    return (f"{FOOT_OVERLAP} (step {step_length_m:g} m < the foot's {foot_length_m:g} m: the feet overlap at "
+            "heel strike)")
+
+
 def binding(planner: Any, error: PlannerError, fallback_plan: Any = None) -> str:
     """One line naming the constraint that binds where a request stays refused (see the module docstring):
     the worst gate figure when the request's own plan converged, else the largest multiplier family of the

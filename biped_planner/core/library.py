@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from .config import PAPER_PROFILE, PlannerParams, ProfileParams, RobotParams, load_planner, load_robot
-from .continuation import RUNTIME_MIN_STEPS, ContinuationError, binding, continue_to
+from .continuation import RUNTIME_MIN_STEPS, ContinuationError, binding, continue_to, geometric_binding
 from .errors import PlannerError, SolverFailedError, SolverTimeoutError, VerificationError
 from .gaits import GAIT_TYPES
 from .pool import PlannerSpec, ProgressFn, imap_unordered
@@ -524,9 +524,10 @@ def map_point(planner: Any, job: MapJob) -> Any:
     # Refused: why, from the attempt that got closest (a ContinuationError's fraction of the way).
     exc, start_plan = max(errors, key=lambda e: getattr(e[0], "fraction", -1.0))
     validated = validate_request(request, planner.params, check_reachable=False)
+    why = "; ".join(filter(None, (geometric_binding(planner.robot.foot.length_m, job.point.step_length_m),
+                                  binding(planner, exc, start_plan))))
     return LibraryEntry(job.point.key, validated, exc.code, solve_time_s=spent + time.perf_counter() - t0,
-                        message=str(exc)[:400], tried=tried, binding=binding(planner, exc, start_plan)[:300],
-                        source="refused")
+                        message=str(exc)[:400], tried=tried, binding=why[:300], source="refused")
 
 
 @dataclass
