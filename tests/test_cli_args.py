@@ -23,7 +23,7 @@ NUMERIC = {
              "--num-steps": str(2**32), "--sample-rate": "1e400", "--seed": str(2**32), "--wait": "1e400",
              "--timeout": "1e400"},
     "replay": {"--rate": "1e400", "--wait-for-subscribers": "1e400", "--subscribers": str(2**31),
-               "--ack-timeout": "1e400", "--linger": "1e400"},
+               "--fast-window": str(2**31), "--ack-timeout": "1e400", "--linger": "1e400"},
 }
 CASES = [(cmd, option, label, value) for cmd, options in NUMERIC.items() for option, overflow in options.items()
          for label, value in (("negative", "-5"), ("nan", "nan"), ("overflow", overflow), ("non-number", "abc"))]
@@ -71,7 +71,7 @@ def test_good_values_pass_with_their_type(capsys, argv, field, expected):
     [*CALL, "--speed", "inf"],
     [*REPLAY, "--rate", "0"],
     [*REPLAY, "--subscribers", "0"],
-    [*REPLAY, "--rate", "2", "--burst"],  # a pace or none, not both
+    [*REPLAY, "--rate", "2", "--fast"],  # a pace or none, not both
 ])
 def test_out_of_range_values_are_refused_in_one_line(capsys, argv):
     code, lines = _parse(argv, capsys)

@@ -85,6 +85,7 @@ def _stamp_ns(cdr: bytes) -> int:
 
 def subscriber_main(argv: list[str]) -> int:
     """Subscribe, print "ready", record (stamp, arrival) per subscription until every one has --expect, dump JSON."""
+    from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
@@ -103,6 +104,7 @@ def subscriber_main(argv: list[str]) -> int:
     rclpy.init()
     node = rclpy.create_node("replay_test_subscriber")
     rows: dict[str, list[tuple[int, int]]] = {}
+    matched: dict[str, int] = {}  # subscription -> when its reader matched the replay's writer (the reader's side)
 
     def recorder(key: str):
         out = rows.setdefault(key, [])
@@ -116,7 +118,10 @@ def subscriber_main(argv: list[str]) -> int:
             reliability, depth = VARIANTS[variant]
             qos = QoSProfile(depth=depth, reliability=(ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort"
                                                        else ReliabilityPolicy.RELIABLE))
-            node.create_subscription(cls, topic, recorder(f"{topic} {variant}"), qos, raw=True)
+            key = f"{topic} {variant}"
+            events = SubscriptionEventCallbacks(
+                matched=lambda info, key=key: matched.setdefault(key, time.monotonic_ns()) if info.current_count else 0)
+            node.create_subscription(cls, topic, recorder(key), qos, raw=True, event_callbacks=events)
     latched: list = []
     node.create_subscription(JointTrajectory, args.prefix.rstrip("/") + LATCHED_TOPIC, latched.append,
                              QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
@@ -131,7 +136,7 @@ def subscriber_main(argv: list[str]) -> int:
     time.sleep(0.3)  # anything extra (a duplicate) would arrive now
     executor.shutdown()
     spinner.join()
-    Path(args.out).write_text(json.dumps({"rows": rows, "latched": len(latched)}))
+    Path(args.out).write_text(json.dumps({"rows": rows, "latched": len(latched), "matched": matched}))
     node.destroy_node()
     rclpy.shutdown()
     return 0
@@ -196,7 +201,9 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
     print(f"\nreplay rate {rate:g}{' ns ' + namespace if namespace else ''}{' clock' if clock else ''}: "
           f"{len(times)} samples x {len(rows)} subscriptions; wall {wall:.3f} s = start-up {startup:.3f} s + "
           f"stream {last - first:.3f} s (duration/rate {duration_s:.3f} s; the replay's own figure {played:.3f} s) + "
-          f"wind-down {wind_down:.3f} s\n  {replay.stderr.strip().splitlines()[-1]}")
+          f"wind-down {wind_down:.3f} s\n  {replay.stderr.strip().splitlines()[-1]}\n  readers matched (their side) "
+          f"{(first - max(data['matched'].values()) * 1e-9) * 1e3:.0f} to "
+          f"{(first - min(data['matched'].values()) * 1e-9) * 1e3:.0f} ms before the first arrival")
     worst = (0.0, "")
     for key, got in rows.items():
         err = [abs(a * 1e-9 - s - offset) for (_, a), s in zip(got, scaled)]
@@ -208,6 +215,84 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
     assert abs(played - duration_s) <= WALL_TOLERANCE * duration_s
     assert 0 <= wind_down <= WIND_DOWN_MAX_S
     assert "all acknowledged" in replay.stderr
+
+
+def test_fast_gives_reliable_readers_everything_faster_than_recorded(bag, tmp_path):
+    path, times = bag
+    out = tmp_path / "arrivals.json"
+    sub = start_subscriber(out, len(times), variants="reliable_10,reliable_1000")
+    try:
+        replay = subprocess.run([CLI_EXE, "replay", str(path), "--fast", "--subscribers", "2", "--linger", "0"],
+                                env=isolated_ros_env(), capture_output=True, text=True, timeout=120)
+        assert replay.returncode == 0, replay.stderr
+        assert sub.wait(timeout=60) == 0, sub.stderr.read()
+    finally:
+        if sub.poll() is None:
+            sub.kill()
+    rows = json.loads(out.read_text())["rows"]
+    assert len(rows) == 2 * len(STREAMS)
+    for key, got in rows.items():
+        assert [s for s, _ in got] == times, f"{key}: {len(got)} of {len(times)} or out of order"
+    played = float(re.search(r" in ([0-9.]+) s", replay.stderr).group(1))
+    print(f"\n--fast: {len(times)} samples x {len(rows)} subscriptions in {played:.3f} s ({SECONDS:g} s recorded)")
+    assert played < SECONDS and "all acknowledged" in replay.stderr
+
+
+def test_qos_overrides_set_the_writers_qos(bag, tmp_path):
+    """In this process: the writers' QoS as recorded unless overridden per topic (as the graph reports them)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+
+    from biped_planner.ros.bag import read_bag
+    from biped_planner.ros.replay import ReplayOptions, load_qos_overrides, replay
+
+    path, times = bag
+    overrides = tmp_path / "qos.yaml"
+    overrides.write_text("/joint_states: {reliability: best_effort, depth: 5}\n"
+                         "/biped_planner/base_pose: {history: keep_all}\n/not/in/the/bag: {depth: 3}\n")
+    isolated_ros_env()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("replay_qos_test", context=context)
+    warnings: list[str] = []
+    try:
+        report = replay(node, list(read_bag(path)), ReplayOptions(
+            fast=True, wait_for_subscribers_s=0, ack_timeout_s=1, linger_s=0,
+            qos_overrides=load_qos_overrides(overrides)), warn=warnings.append)
+        # reliability and durability as DDS discovery reports them; history and depth are not discovered
+        offered = {t: node.get_publishers_info_by_topic(t)[0].qos_profile for t in (*STREAMS, LATCHED_TOPIC)}
+        made = {p.topic_name: p.qos_profile for p in node.publishers}
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    assert {t: (q.reliability, q.durability) for t, q in offered.items()} == {
+        "/joint_states": (ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE),
+        "/biped_planner/base_pose": (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),  # as recorded
+        LATCHED_TOPIC: (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)}  # as recorded
+    assert (made["/joint_states"].history, made["/joint_states"].depth) == (HistoryPolicy.KEEP_LAST, 5)
+    assert made["/biped_planner/base_pose"].history == HistoryPolicy.KEEP_ALL
+    assert (made[LATCHED_TOPIC].history, made[LATCHED_TOPIC].depth) == (HistoryPolicy.KEEP_LAST, 1)
+    assert warnings == ["QoS override for /not/in/the/bag: the bag has no such topic"]
+    assert report.messages == 2 * len(times) + 1 and report.played_s < 0.5 * SECONDS  # --fast, nobody reading
+    assert report.acked and report.stalled == 0
+
+
+@pytest.mark.parametrize(("text", "error"), [
+    ("/joint_states: {depth: 0}", "depth must be an integer"),
+    ("/joint_states: {depth: true}", "depth must be an integer"),
+    ("/joint_states: {reliability: sometimes}", "reliability must be one of reliable, best_effort"),
+    ("/joint_states: {deadline: {sec: 1}}", "unsupported QoS key 'deadline'"),
+    ("joint_states: {depth: 5}", "topic names are absolute"),
+    ("[/joint_states]", "expected a mapping of topic"),
+    ("/joint_states: [", "not YAML"),
+])
+def test_a_bad_overrides_file_is_one_line_and_exit_2(bag, tmp_path, capsys, text, error):
+    from biped_planner.cli import main
+
+    overrides = tmp_path / "qos.yaml"
+    overrides.write_text(text + "\n")
+    assert main(["replay", str(bag[0]), "--qos-profile-overrides-path", str(overrides)]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {overrides}") and error in lines[0], lines
 
 
 if __name__ == "__main__":

@@ -18,7 +18,16 @@ from ..core.request import PROFILES
 from . import conversions
 from .bag import BagError, read_bag
 from .cli_args import for_field, integer, number, one_line_errors, seconds
-from .replay import ReplayError, ReplayOptions, fast_dds_writer_profile, load_qos_overrides, parse_remaps, replay
+from .replay import (
+    FAST_HEARTBEAT_PERIOD_NS,
+    HEARTBEAT_PERIOD_NS,
+    ReplayError,
+    ReplayOptions,
+    fast_dds_writer_profile,
+    load_qos_overrides,
+    parse_remaps,
+    replay,
+)
 
 
 def metrics_summary(metrics) -> dict:
@@ -116,7 +125,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     """Republish a bag paced by the clock, writers with the recorded QoS, once its subscribers have matched."""
     try:
         options = ReplayOptions(
-            rate=args.rate, burst=args.burst, namespace=args.namespace, remaps=parse_remaps(args.remap),
+            rate=args.rate, fast=args.fast, fast_window=args.fast_window, namespace=args.namespace,
+            remaps=parse_remaps(args.remap),
             clock=args.clock, wait_for_subscribers_s=args.wait_for_subscribers, min_subscribers=args.subscribers,
             ack_timeout_s=args.ack_timeout, linger_s=args.linger,
             qos_overrides=load_qos_overrides(Path(args.qos_profile_overrides_path))
@@ -128,16 +138,21 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if not messages:
         print(f"error: {args.bag}: no messages", file=sys.stderr)
         return 2
-    with fast_dds_writer_profile():  # read when the participant and the node are made
+    if args.fast and not args.ack_timeout > 0:
+        print("error: --fast waits on acknowledgements: give it --ack-timeout > 0", file=sys.stderr)
+        return 2
+    # read when the participant and the node are made
+    with fast_dds_writer_profile(FAST_HEARTBEAT_PERIOD_NS if args.fast else HEARTBEAT_PERIOD_NS):
         rclpy.init()
         node = Node("biped_planner_replay")
     try:
         report = replay(node, messages, options, warn=lambda text: print(f"warning: {text}", file=sys.stderr))
         acks = {None: "", True: "; all acknowledged",
                 False: f"; WARNING: not every message acknowledged within {options.ack_timeout_s:g} s"}[report.acked]
+        pace = (f"{report.stalled} windows without acks in time" if options.fast
+                else f"latest {report.max_lag_s * 1e3:.1f} ms behind time")
         print(f"replayed {report.messages} messages on {report.topics} topics in {report.played_s:.3f} s "
-              f"(matching {report.matching_s:.2f} s, latest {report.max_lag_s * 1e3:.1f} ms behind time){acks}",
-              file=sys.stderr)
+              f"(matching {report.matching_s:.2f} s, {pace}){acks}", file=sys.stderr)
         return 0
     except KeyboardInterrupt:
         return 130
@@ -173,9 +188,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     pace = r.add_mutually_exclusive_group()
     pace.add_argument("--rate", type=number(above=0.0, what="a playback rate"), default=1.0,
                       help="playback speed factor: recorded times divided by it (default 1)")
-    pace.add_argument("--burst", action="store_true",
-                      help="no pacing: every message back to back, as fast as the writers and transport take them "
-                           "(readers whose history cannot hold the burst lose messages)")
+    pace.add_argument("--fast", action="store_true",
+                      help="as fast as the readers allow: no clock; on each reliable topic, every --fast-window "
+                           "messages wait for every reader's acknowledgement (best-effort topics: no wait)")
+    r.add_argument("--fast-window", type=integer(1, 2**31 - 1, what="a count"), default=10, metavar="N",
+                   help="--fast: messages in flight per topic (default 10: lossless for reader depths >= 10)")
     r.add_argument("--wait-for-subscribers", type=seconds(), default=10.0, metavar="S",
                    help="wait up to S s for subscribers on the stream topics before playing (0: start at once)")
     r.add_argument("--subscribers", type=integer(1, 2**31 - 1, what="a count"), default=1, metavar="N",

@@ -50,6 +50,7 @@ OVERRIDE_VALUES = {"history": ("keep_last", "keep_all"), "reliability": ("reliab
 MAX_DEPTH = 2**31 - 1
 CLOCK_TOPIC = "/clock"
 HEARTBEAT_PERIOD_NS = 20_000_000  # Fast DDS's default is 3 s
+FAST_HEARTBEAT_PERIOD_NS = 5_000_000  # --fast waits on acks all along: a window costs about one heartbeat
 FAST_DDS_PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 FAST_DDS_PROFILE_FILES = ("DEFAULT_FASTRTPS_PROFILES.xml", "DEFAULT_FASTDDS_PROFILES.xml")
 MATCH_SETTLE_S = 0.5  # once one stream topic has its readers, how long the others get after the last new match
@@ -59,9 +60,9 @@ MATCH_GRACE_S = 0.25
 
 
 @contextmanager
-def fast_dds_writer_profile() -> Iterator[bool]:
+def fast_dds_writer_profile(heartbeat_ns: int = HEARTBEAT_PERIOD_NS) -> Iterator[bool]:
     """Around rclpy.init() and the node's creation: a default Fast DDS writer profile whose reliable writers
-    heartbeat every HEARTBEAT_PERIOD_NS (the rest as Fast DDS's defaults; ROS QoS still set by the rmw).
+    heartbeat every heartbeat_ns (the rest as Fast DDS's defaults; ROS QoS still set by the rmw).
     Nothing is changed under another rmw or when the user has a Fast DDS profile of their own. Yields whether
     the profile applies."""
     rmw = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
@@ -72,7 +73,7 @@ def fast_dds_writer_profile() -> Iterator[bool]:
     xml = ('<?xml version="1.0" encoding="UTF-8" ?>\n'
            '<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles>\n'
            '  <data_writer profile_name="biped_planner_replay" is_default_profile="true"><times><heartbeatPeriod>'
-           f'<sec>0</sec><nanosec>{HEARTBEAT_PERIOD_NS}</nanosec></heartbeatPeriod></times></data_writer>\n'
+           f'<sec>0</sec><nanosec>{heartbeat_ns}</nanosec></heartbeatPeriod></times></data_writer>\n'
            '</profiles></dds>\n')
     with tempfile.TemporaryDirectory(prefix="biped_planner_replay_") as folder:
         path = Path(folder) / "fastdds_profile.xml"
@@ -153,7 +154,8 @@ def parse_remaps(items: Sequence[str]) -> dict[str, str]:
 @dataclass(frozen=True)
 class ReplayOptions:
     rate: float = 1.0  # playback speed factor (> 0)
-    burst: bool = False  # no pacing: every message back to back
+    fast: bool = False  # as fast as the readers allow: no clock; acks every fast_window messages per reliable topic
+    fast_window: int = 10  # rclpy's default reader depth
     namespace: str = ""
     remaps: dict[str, str] = field(default_factory=dict)
     clock: bool = False  # publish /clock with the recorded times
@@ -173,6 +175,7 @@ class ReplayReport:
     played_s: float  # first message to last
     max_lag_s: float  # latest a message went out after its due time
     acked: bool | None  # every reliable reader acknowledged everything within ack_timeout_s (None: not waited)
+    stalled: int = 0  # --fast: windows whose acknowledgements did not come within ack_timeout_s
 
 
 def wait_for_matching(node: Node, matched: dict[str, int], minimum: int, deadline_s: float,
@@ -205,6 +208,8 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
     skipped with a warning; so are overrides for topics the bag does not have."""
     publishers: dict[str, Publisher | None] = {}
     reliable: list[Publisher] = []
+    window: dict[str, int] = {}  # --fast: reliable topic -> messages sent before waiting for every reader's acks
+    in_flight: dict[str, int] = {}
     matched: dict[str, int] = {}  # stream topic (as replayed) -> readers matched at the DDS level
 
     def on_match(topic: str) -> PublisherEventCallbacks:
@@ -230,6 +235,9 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
         publishers[m.topic] = pub
         if qos.reliability == ReliabilityPolicy.RELIABLE:
             reliable.append(pub)
+            if options.fast:  # a KEEP_LAST writer must not replace what is in flight
+                keep = qos.depth if qos.history == HistoryPolicy.KEEP_LAST else options.fast_window
+                window[m.topic], in_flight[m.topic] = max(1, min(options.fast_window, keep)), 0
     clock = None
     if options.clock:
         matched[CLOCK_TOPIC] = 0
@@ -245,15 +253,23 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
         if any(matched.values()):
             _sleep_until(time.monotonic() + MATCH_GRACE_S)
     at_start = dict(matched)
+    if options.fast:  # a best-effort reader sends no acknowledgements: nothing tells --fast to wait for it
+        names = {replay_topic(t, options.namespace, options.remaps) for t in window}
+        unpaced = sorted(n for n in names for info in node.get_subscriptions_info_by_topic(n)
+                         if info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT)
+        if unpaced:
+            warn(f"best-effort subscribers on {', '.join(dict.fromkeys(unpaced))}: --fast cannot pace for them "
+                 "(they may lose messages); --rate paces for every reader")
     t_first = messages[0].log_time_ns
     last_clock = None
     max_lag = 0.0
+    stalled = 0
     t0 = time.monotonic()
     for m in messages:
         pub = publishers[m.topic]
         if pub is None:
             continue
-        if not options.burst:
+        if not options.fast:
             due = t0 + (m.log_time_ns - t_first) * 1e-9 / options.rate
             _sleep_until(due)
             max_lag = max(max_lag, time.monotonic() - due)
@@ -261,6 +277,14 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
             clock.publish(Clock(clock=conversions.stamp(m.log_time_ns)))
             last_clock = m.log_time_ns
         pub.publish(m.data)  # serialized CDR, as recorded
+        if m.topic in window:
+            in_flight[m.topic] += 1
+            if in_flight[m.topic] >= window[m.topic]:
+                in_flight[m.topic] = 0
+                if not pub.wait_for_all_acked(Duration(seconds=options.ack_timeout_s)):
+                    if not stalled:
+                        warn(f"{pub.topic_name}: no acknowledgement within {options.ack_timeout_s:g} s; going on")
+                    stalled += 1
     played = time.monotonic() - t0
     acked = None
     if options.ack_timeout_s > 0:  # one deadline for all the writers
@@ -269,4 +293,4 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
     _sleep_until(time.monotonic() + options.linger_s)
     return ReplayReport(messages=len(messages), topics=sum(p is not None for p in publishers.values()),
                         matching_s=t0 - t_created, matched=at_start, played_s=played, max_lag_s=max_lag,
-                        acked=acked)
+                        acked=acked, stalled=stalled)
