@@ -233,3 +233,20 @@ def test_a_walk_from_standing_to_standing_is_at_rest_at_both_ends_and_recorded(r
     assert request is not None and list(request.step_kinds) == list(r.step_kinds)
     assert [(s.speed, s.step_length, s.steps) for s in request.segments] == [(*PAPER, 1)]
     assert np.allclose(request.step_start_times, np.concatenate([[0.0], np.cumsum(periods)[:-1]]))
+
+
+@pytest.mark.parametrize(("args", "text"), [
+    (["--segment", "0.5119,0.4095,1", "--segment", "0.62,0.45,1", "--segment", "nan,0.45,1"],
+     "segments[2].speed_m_s: is NaN"),
+    (["--segment", "5,0.4095,1"], "segments[0].speed_m_s"),
+    (["--segment", "0.5119,0.4095,5000"], "segments[0].steps"),
+    (["--segment", "0.5119,0.4095"], "SPEED,STEP_LENGTH,STEPS"),
+    ([], "at least one --segment"),
+    (["--segment", "0.5119,0.4095,1", "--rate", "-1"], "--rate"),
+])
+def test_walk_cli_refuses_bad_input_in_one_line_before_planning(args, text, tmp_path):
+    res = subprocess.run([CLI_EXE, "walk", "--gait", "two_phase", "--json", "--bag-dir", str(tmp_path / "bags"), *args],
+                         capture_output=True, text=True, timeout=60)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1 and text in lines[0], res.stderr
+    assert res.stdout == "" and not (tmp_path / "bags").exists()
