@@ -16,6 +16,7 @@ from typing import Any
 
 from ..core.config import PROFILES
 from ..core.errors import InvalidRequestError, PlannerError
+from ..core.urdf import DEFAULT_JOINT_NAMES
 from .cli_args import number, one_line_errors, seconds
 
 # core.walk (CasADi) is imported by the commands: `biped-planner --help` and the other commands stay fast.
@@ -24,7 +25,6 @@ DEFAULT_RATE_HZ = 100.0  # the node's sample_rate_hz default
 DEFAULT_ACTION = "/biped_planner/plan_walk"
 DISCOVERY_SETTLE_S = 1.0  # after the action server is visible, before sending the goal (feedback writer match)
 FEEDBACK_DRAIN_S = 0.2  # after the result, for feedback still on its way
-JOINT_NAMES = ["left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle"]
 
 
 class UsageError(ValueError):
@@ -168,7 +168,7 @@ def cmd_walk(args: argparse.Namespace) -> int:
     if record is not None:
         conversions, recording, bag_error = record
         samples, trajectory, zmp, metrics, resolved = conversions.walk_messages(
-            walk, rate, JOINT_NAMES, "left", "world", planner.params.friction_coefficient)
+            walk, rate, list(DEFAULT_JOINT_NAMES), "left", "world", planner.params.friction_coefficient)
         try:
             out["bag_path"] = str(recording.record_walk(Path(args.bag_dir), resolved, trajectory, zmp, metrics,
                                                         samples, "world"))
