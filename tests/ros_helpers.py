@@ -18,7 +18,10 @@ CLI_EXE = shutil.which("biped-planner", path=str(VENV_BIN)) or "biped-planner"
 def isolated_ros_env() -> dict[str, str]:
     """A ROS domain of its own for this test session, DDS on loopback."""
     if "BIPED_TEST_DOMAIN" not in os.environ:
-        os.environ["BIPED_TEST_DOMAIN"] = str(random.randint(30, 200))
+        # one domain per pytest-xdist worker (gw0, gw1, ...), offset at random so parallel runs do not meet
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+        base = random.randint(30, 100)
+        os.environ["BIPED_TEST_DOMAIN"] = str(base + 2 * int(worker.lstrip("gw") or 0))
     os.environ["ROS_DOMAIN_ID"] = os.environ["BIPED_TEST_DOMAIN"]
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     return dict(os.environ)

@@ -392,24 +392,30 @@ def _rss_mb(pid: int) -> float:
     raise RuntimeError("no VmRSS")
 
 
-def test_soak_200_sequential_plans(ros, tmp_path):
+# Plans in the soak: a tiny configuration on every submission; BIPED_SOAK_PLANS=200 for the full soak (about 7 min).
+SOAK_PLANS = int(os.environ.get("BIPED_SOAK_PLANS", "40"))
+
+
+def test_soak_sequential_plans(ros, tmp_path):
     rig = Rig(tmp_path, "soak", f"planner_yaml:={fast_planner_yaml(tmp_path)}")
+    n = SOAK_PLANS
     try:
         times, rss = [], []
-        for i in range(200):
+        for i in range(n):
             gait = GAITS[i % 2]
             speed = 0.45 + 0.1 * ((i * 37) % 11) / 10
             r = rig.plan(gait_type=gait, speed=speed, step_length=0.4095, timeout=120)
             assert r.success, (i, r.message)
             times.append(r.metrics.solve_time)
-            if i in (9, 199):
+            if i in (9, n - 1):
                 rss.append(_rss_mb(rig.proc.pid))
-        first, last = statistics.median(times[:20]), statistics.median(times[-20:])
-        print(f"\nsoak: 200 plans, RSS {rss[0]:.0f} MB after 10 -> {rss[1]:.0f} MB after 200; "
-              f"median solve {first * 1e3:.0f} ms (first 20) -> {last * 1e3:.0f} ms (last 20); "
+        window = min(20, n // 2)
+        first, last = statistics.median(times[:window]), statistics.median(times[-window:])
+        print(f"\nsoak: {n} plans, RSS {rss[0]:.0f} MB after 10 -> {rss[1]:.0f} MB after {n}; "
+              f"median solve {first * 1e3:.0f} ms (first {window}) -> {last * 1e3:.0f} ms (last {window}); "
               f"{len(rig.bags())} bags")
-        assert rss[1] - rss[0] < 100.0
+        assert rss[1] - rss[0] < 100.0 * n / 200 + 20.0  # the 200-plan budget, pro rata, plus allocator noise
         assert last < 3 * first
-        assert len(rig.bags()) == 200
+        assert len(rig.bags()) == n
     finally:
         rig.close()

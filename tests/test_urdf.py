@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_committed_urdf_is_the_generated_one(robot):
-    assert (ROOT / "urdf" / "biped_planner.core.urdf").read_text() == make_urdf(robot)
+    assert (ROOT / "urdf" / "biped_planner.urdf").read_text() == make_urdf(robot)
 
 
 def _urdf_chain(root: ET.Element, first_joint: str) -> list[tuple[np.ndarray, float, float]]:

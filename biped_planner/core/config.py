@@ -171,6 +171,21 @@ DERIVATIVE_MODES = ("compiled", "assembled", "casadi")  # SolverOptions.derivati
 
 
 @dataclass(frozen=True)
+class WalkParams:
+    """Walks (planner.yaml, walk): standing phases and the limits of a walk request."""
+
+    stand_duration_s: tuple[float, float] = (0.3, 1.2)  # a standing phase of an initiation / termination (s)
+    max_segments: int = 16
+    max_steps_per_segment: int = 100
+    # A transition steps the speed and the step length by at most this fraction of the larger of the two
+    # segments' values per transient step (more change: intermediate periodic plans in between).
+    max_change_per_transition: float = 0.35
+    # Weight of a transient step's smoothing term (sum of squared point-to-point changes of the scaled forces,
+    # torques and accelerations; transcription._smoothing).
+    smoothing_weight: float = 10.0
+
+
+@dataclass(frozen=True)
 class PlannerParams:
     """Table 2 of the paper plus the project's documented readings (paper-notes.md)."""
 
@@ -208,6 +223,7 @@ class PlannerParams:
         default_factory=dict)
     mesh: MeshRefinement = field(default_factory=MeshRefinement)
     verification: VerificationThresholds = field(default_factory=VerificationThresholds)
+    walk: WalkParams = field(default_factory=WalkParams)
 
     def interval_counts(self) -> tuple[int, ...]:
         """The ladder of interval counts a phase may take (count_factors x intervals_per_phase)."""
@@ -350,6 +366,18 @@ def _solver_options(d: dict) -> SolverOptions:
     return SolverOptions(**d, mumps_pivot_order=tuple(sorted(orders.items())))
 
 
+def _walk_params(d: dict) -> WalkParams:
+    """planner.yaml's walk section (defaults for what it leaves out)."""
+    d = dict(d)
+    if "stand_duration_s" in d:
+        d["stand_duration_s"] = _interval("walk.stand_duration_s", d["stand_duration_s"])
+    walk = WalkParams(**d)
+    if walk.stand_duration_s[0] <= 0 or walk.max_segments < 1 or walk.max_steps_per_segment < 1 \
+            or not 0 < walk.max_change_per_transition <= 1:
+        raise ConfigError(f"walk: invalid values {walk}")
+    return walk
+
+
 def load_planner(path: str | Path | None = None) -> PlannerParams:
     """Load and validate planner.yaml (defaults to the packaged one)."""
     path = Path(path) if path else default_config_dir() / "planner.yaml"
@@ -390,6 +418,7 @@ def load_planner(path: str | Path | None = None) -> PlannerParams:
             default_profile=default_profile, profiles=profiles,
             mesh=_mesh_refinement(d.get("mesh_refinement", {})),
             verification=VerificationThresholds(**d.get("verification", {})),
+            walk=_walk_params(d.get("walk", {})),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: invalid planner parameters: {exc!r}") from exc

@@ -71,7 +71,7 @@ def point_functions(tr: GaitTranscription, phase: Phase) -> dict[str, ca.Functio
     t_phase = dur * tau
     t_group = ca.sum1(earlier) + t_phase if earlier.numel() else t_phase
     eq, ineq, cost, _, _ = fn(*(parts[b] * layout.scales[f"{phase.name}.{b}"] for b in POINT_BLOCKS), t_phase,
-                              t_group, tr.group_durations(p)[phase.group], p)
+                              t_group, tr.group_duration(phase, p, dur), p)
     rows = ca.vertcat(eq, ineq[fn.nlp_ineq_rows])
     jac = ca.jacobian(rows, v)
     cost_term = weight * dur * cost
@@ -214,13 +214,23 @@ def nlp_derivatives(tr: GaitTranscription, mode: str = "compiled",
     jac_rest = ca.jacobian(g_rest, tr.x)
     lam_rest = ca.SX.sym("lam_rest", len(rest))
     hess_rest = ca.triu(ca.hessian(ca.dot(lam_rest, g_rest), tr.x)[0])
-    rest_values, rest_jac = ca.Function(f"rest_jac_{tr.gait.name}", [tr.x, tr.p], [g_rest, jac_rest.nz[:]])(x, p)
-    rest_hess = ca.Function(f"rest_hess_{tr.gait.name}", [tr.x, tr.p, lam_rest], [hess_rest.nz[:]])(
+    rest_values, rest_jac = ca.Function(f"rest_jac_{tr.gait.ident}", [tr.x, tr.p], [g_rest, jac_rest.nz[:]])(x, p)
+    rest_hess = ca.Function(f"rest_hess_{tr.gait.ident}", [tr.x, tr.p, lam_rest], [hess_rest.nz[:]])(
         x, p, lam_g[rest.tolist()])
     r, c = (np.asarray(a) for a in jac_rest.sparsity().get_triplet())
     jac.add(rest_jac, rest[r], c)
     r, c = (np.asarray(a) for a in hess_rest.sparsity().get_triplet())
     hess.add(rest_hess, r, c)
+    # A transient step's smoothing term of the objective (quadratic, small): in SX too.
+    if not ca.SX(tr.smoothing).is_zero():
+        sm = ca.SX(tr.smoothing)
+        sm_grad, sm_hess = ca.gradient(sm, tr.x), ca.triu(ca.hessian(sm, tr.x)[0])
+        sm_value, sm_g = ca.Function(f"smooth_grad_{tr.gait.ident}", [tr.x, tr.p], [sm, sm_grad])(x, p)
+        sm_h = ca.Function(f"smooth_hess_{tr.gait.ident}", [tr.x, tr.p], [sm_hess.nz[:]])(x, p)
+        cost_terms.append(sm_value)
+        grad.add(ca.densify(sm_g), np.arange(nx)[:, None], np.zeros((nx, 1), dtype=int))
+        r, c = (np.asarray(a) for a in sm_hess.sparsity().get_triplet())
+        hess.add(lam_f * sm_h, r, c)
     # g in the NLP's block order.
     parts, start = [], 0
     for b in tr.constraint_blocks:
@@ -231,7 +241,7 @@ def nlp_derivatives(tr: GaitTranscription, mode: str = "compiled",
             start += b.size
     g = ca.vertcat(*parts)
     f = sum(cost_terms)
-    name = f"{tr.gait.name}_{'_'.join(map(str, tr.counts))}"
+    name = f"{tr.gait.ident}_{'_'.join(map(str, tr.counts))}"
     return {
         "jac_g": ca.Function(f"jac_g_{name}", [x, p], [g, jac.summed()], ["x", "p"], ["g", "jac_g_x"]),
         "grad_f": ca.Function(f"grad_f_{name}", [x, p], [f, ca.densify(grad.summed())], ["x", "p"], ["f", "grad_f_x"]),

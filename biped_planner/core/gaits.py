@@ -3,6 +3,10 @@
 Phase order follows the optimisation of the paper: the step starts at toe-off (SSP start) in the frame
 of the support heel; at heel strike the legs swap (reset map, eq. 19) and the frame moves to the new
 support heel; the DSP phase(s) follow; the state at the DSP end equals the SSP start (periodicity).
+
+A walk's transient steps are gaits too (`make_gait("two_phase/initiation", ...)`): the same phases, a
+standing phase (both feet flat side by side) before an initiation's swing or after a termination's landing,
+and boundary states instead of periodicity (`Gait.kind`, read by the transcription).
 """
 
 from __future__ import annotations
@@ -26,6 +30,9 @@ class Phase:
     duration_fraction_bounds: tuple[float, float] | None  # of the group's duration; None = whole group
     starts_with_reset: bool = False  # heel strike + leg swap just before this phase
     swing_clearance: bool = False  # eq. 26: swing toe and heel above the clearance curve f(t)
+    # Contacts held at velocity level (J qd = 0 at every point) instead of acceleration level: a standing phase,
+    # whose rest state (qd = 0) is then exact rather than up to the drift of integrated accelerations.
+    velocity_level_contacts: bool = False
 
     @property
     def force_names(self) -> tuple[str, ...]:
@@ -38,12 +45,35 @@ class Phase:
         return tuple(p for p in FOOT_POINTS if p not in touching)
 
 
+STEP_KINDS = ("periodic", "initiation", "transition", "termination")
+
+
 @dataclass(frozen=True)
 class Gait:
-    """A periodic step: phases in order; the last phase links back to the first."""
+    """A step: phases in order. A periodic step's last phase links back to its first; a transient one (kind
+    initiation, transition or termination) starts and ends at boundary states instead."""
 
     name: str
     phases: tuple[Phase, ...]
+    kind: str = "periodic"
+
+    @property
+    def ident(self) -> str:
+        """The name as an identifier (CasADi function names): "two_phase/initiation" -> "two_phase_initiation"."""
+        return self.name.replace("/", "_")
+
+    @property
+    def base(self) -> str:
+        """The gait type (two_phase / three_phase) of this step, whatever its kind."""
+        return self.name.split("/")[0]
+
+    @property
+    def starts_standing(self) -> bool:
+        return self.phases[0].group == "stand"
+
+    @property
+    def ends_standing(self) -> bool:
+        return self.phases[-1].group == "stand"
 
     def phase(self, name: str) -> Phase:
         return next(p for p in self.phases if p.name == name)
@@ -81,17 +111,42 @@ def _dsp2_part(bounds: tuple[float, float]) -> Phase:
     )
 
 
+def _stand(name: str, starts_with_reset: bool = False) -> Phase:
+    # Standing: both feet flat side by side (the swing foot's heel pinned beside the support heel), duration free
+    # within planner.yaml walk.stand_duration_s. After a termination's swing the landing foot comes down flat
+    # beside the other (heel strike at 0, then its toe): the reset starts the phase.
+    return Phase(
+        name=name, label="STAND", group="stand",
+        contacts=FLAT_SUPPORT_FOOT + (Contact("swing_heel", "xy"), Contact("swing_toe", "y")),
+        support_polygon=("support_heel", "support_toe"), duration_fraction_bounds=None,
+        starts_with_reset=starts_with_reset, velocity_level_contacts=True,
+    )
+
+
 GAIT_TYPES = ("two_phase", "three_phase")
 
 
 def make_gait(gait_type: str, dsp1_fraction_bounds: tuple[float, float]) -> Gait:
-    """The two gaits of the paper; DSP1's share of the DSP within dsp1_fraction_bounds (three-phase)."""
-    if gait_type == "two_phase":
-        return Gait("two_phase", (SSP, DSP1_WHOLE))
-    if gait_type == "three_phase":
+    """The two gaits of the paper; DSP1's share of the DSP within dsp1_fraction_bounds (three-phase).
+    "GAIT/KIND" (KIND one of STEP_KINDS) is that gait's transient step: initiation = standing, then the step;
+    termination = the swing, then standing (the foot lands flat beside the other); transition = the step
+    between two boundary states."""
+    base, _, kind = gait_type.partition("/")
+    kind = kind or "periodic"
+    if kind not in STEP_KINDS:
+        raise ValueError(f"unknown step kind {kind!r}; expected one of {STEP_KINDS}")
+    if base == "two_phase":
+        step: tuple[Phase, ...] = (SSP, DSP1_WHOLE)
+    elif base == "three_phase":
         lo, hi = dsp1_fraction_bounds
-        return Gait("three_phase", (SSP, _dsp1_part((lo, hi)), _dsp2_part((1.0 - hi, 1.0 - lo))))
-    raise ValueError(f"unknown gait type {gait_type!r}; expected one of {GAIT_TYPES}")
+        step = (SSP, _dsp1_part((lo, hi)), _dsp2_part((1.0 - hi, 1.0 - lo)))
+    else:
+        raise ValueError(f"unknown gait type {base!r}; expected one of {GAIT_TYPES}")
+    if kind == "initiation":
+        step = (_stand("stand_start"),) + step
+    elif kind == "termination":  # the swing foot lands flat beside the support foot: no double support on toes
+        step = (SSP, _stand("stand_end", starts_with_reset=True))
+    return Gait(gait_type if kind != "periodic" else base, step, kind)
 
 
 def relabel_point(name: str) -> str:
@@ -118,3 +173,25 @@ def touchdown_contacts(previous: Phase, phase: Phase) -> tuple[Contact, ...]:
     if phase.starts_with_reset:
         still = {relabel_point(p) for p in still}
     return tuple(c for c in phase.contacts if c != ROOT_CONTACT and c.point not in still)
+
+
+# Model coordinates (link angles): support foot, tibia, femur, torso, swing femur, tibia, foot.
+SWING_CHAIN_FROM_FOOT = (6, 5, 4)
+
+
+def free_coordinates(phase: Phase) -> tuple[int, ...]:
+    """The link angles a phase's contacts leave free (the others follow from the closed chain): a state inside
+    the phase is fixed by these angles and their rates without redundant equations. The support toe fixes the
+    support foot; each constrained direction of the swing foot fixes one more angle of the swing leg from the
+    foot up."""
+    fixed: set[int] = set()
+    swing_rows = 0
+    for c in phase.contacts:
+        if c == ROOT_CONTACT:
+            continue
+        if c.point.startswith("support_"):
+            fixed.add(0)
+        else:
+            swing_rows += len(c.directions)
+    fixed.update(SWING_CHAIN_FROM_FOOT[:swing_rows])
+    return tuple(i for i in range(7) if i not in fixed)

@@ -33,13 +33,23 @@ def _rot(angle: float, v: tuple[float, float]) -> np.ndarray:
     return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
+def standing_posture(model) -> np.ndarray:
+    """Link angles (rad) of standing with both feet flat side by side, the hips above the ankles at
+    HIP_HEIGHT_FRACTION of the straight-leg height, the torso upright (a walk's guess, not a constraint)."""
+    r = model.robot
+    ankle = np.array([r.foot.heel_to_ankle_m, r.foot.ankle_height_m])
+    hip = np.array([ankle[0], HIP_HEIGHT_FRACTION * r.leg_length_m])
+    tibia, femur = _leg_ik(ankle, hip, r.tibia.length_m, r.femur.length_m)
+    return np.array([0.0, tibia, femur, np.pi / 2, femur, tibia, 0.0])
+
+
 class GuessBuilder:
     """Builds NLP start points for one transcription."""
 
     def __init__(self, tr: GaitTranscription) -> None:
         self.tr = tr
         m = tr.model
-        z = ca.SX.sym("z", 6 + 5)
+        z = ca.SX.sym("z", 6 + max(len(ph.force_names) for ph in tr.gait.phases))
         self._force_split: dict[str, ca.Function] = {}
         for ph in tr.gait.phases:
             nf = len(ph.force_names)
@@ -48,6 +58,13 @@ class GuessBuilder:
             jac = ca.jacobian(res, zz)
             self._force_split[ph.name] = ca.Function(
                 f"split_{ph.name}", [m.q, m.qd, m.qdd], [jac, ca.substitute(res, zz, ca.DM.zeros(6 + nf))])
+
+    def static_forces(self, phase_name: str, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Torques (N m) and contact forces (body weights) that hold posture q at rest in a phase (least squares)."""
+        zero = np.zeros_like(q)
+        jac, res0 = (np.asarray(v) for v in self._force_split[phase_name](q, zero, zero))
+        z = np.linalg.lstsq(jac, -res0.ravel(), rcond=None)[0]
+        return z[:6], z[6:]
 
     def random(self, request: PlanRequest, lbx: np.ndarray, ubx: np.ndarray) -> np.ndarray:
         """The paper's protocol: every variable uniform within its bounds (seeded)."""

@@ -121,3 +121,50 @@ def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: li
         torso_pitch=-(smp.link_angles[3] - np.pi / 2), com_position=com, swing_toe_position=swing_toe,
         clearance_floor=smp.clearance_floor,
     )
+
+
+def concatenate_steps(plans: list[GaitPlan], rate_hz: float, joint_names: list[str],
+                      first_support_leg: str = "left") -> SteppedSamples:
+    """Different steps one after the other (a walk), on one grid: each step cut into ceil(T rate_hz) equal
+    intervals, its frame moved forward by the landing distances before it, legs swapped every step. The sample
+    on a boundary belongs to the step it starts (its last sample, the previous step's end, is dropped)."""
+    if not plans:
+        raise ValueError("no steps to concatenate")
+    other = {"left": "right", "right": "left"}
+    parts: list[SteppedSamples] = []
+    t0, x0, leg = 0.0, 0.0, first_support_leg
+    phase_names: list[str] = []
+    for k, plan in enumerate(plans):
+        part = sample_steps(plan, 1, rate_hz, joint_names, leg)
+        names = part.phase_names
+        remap = np.array([_index_of(phase_names, n) for n in names])
+        part.phase_index = remap[part.phase_index]
+        part.step_index = np.full(part.t.size, k)
+        part.t = part.t + t0
+        for attr in ("zmp_x", "zmp_desired_x", "support_min_x", "support_max_x"):
+            setattr(part, attr, getattr(part, attr) + x0)
+        for attr in ("hip_position", "com_position", "swing_toe_position"):
+            getattr(part, attr)[0] += x0
+        parts.append(part if k == len(plans) - 1 else _without_last(part))
+        t0 += plan.period_s
+        x0 += plan.request.landing_distance_m
+        leg = other[leg]
+    return SteppedSamples(**{
+        f: (sum((getattr(p, f) for p in parts), []) if f == "support_leg" else
+            phase_names if f == "phase_names" else joint_names if f == "joint_names" else
+            np.concatenate([getattr(p, f) for p in parts], axis=-1))
+        for f in SteppedSamples.__dataclass_fields__})
+
+
+def _index_of(names: list[str], name: str) -> int:
+    if name not in names:
+        names.append(name)
+    return names.index(name)
+
+
+def _without_last(s: SteppedSamples) -> SteppedSamples:
+    out = {}
+    for f in SteppedSamples.__dataclass_fields__:
+        v = getattr(s, f)
+        out[f] = v if f in ("joint_names", "phase_names") else v[:-1] if f == "support_leg" else v[..., :-1]
+    return SteppedSamples(**out)

@@ -30,6 +30,14 @@ from .solution import METRIC_NAMES, GaitPlan, PhaseTrajectory, SolverStats, comp
 from .transcription import GaitTranscription, Mesh
 
 SUCCESS_STATUSES = ("Solve_Succeeded",)
+# A walk's transient step may also end at IPOPT's acceptable level (planner.yaml solver.acceptable_tol): its
+# standing phase's force distribution is flat in the objective, and the last digits of the dual infeasibility
+# come slowly. The verification gate judges its physics on the dense resampling like every other plan's.
+TRANSIENT_SUCCESS_STATUSES = SUCCESS_STATUSES + ("Solved_To_Acceptable_Level",)
+# For the same reason a transient step's dual infeasibility keeps bouncing between 1e-6 and 1e-3 at a converged
+# point (objective and constraints settled to 1e-11): stop at 1e-6, or after 5 iterations at 1e-4. Optimality
+# only; the gate's thresholds are the same for every step (docs/walking.md).
+TRANSIENT_OPTIONS = {"ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5}
 TIMEOUT_STATUSES = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
 # IPOPT warm start from a neighbouring solution (time-scaled to the new period): keep the point and the
 # multipliers, start with a small barrier. Two-phase neighbours (+-5/10 %): mu_init 1e-6 median 3.1 s,
@@ -119,7 +127,7 @@ class _GaitSolver:
         with self.build_lock:
             if kind not in self.variants:
                 t0 = time.perf_counter()
-                name = f"{kind}_{self.transcription.gait.name}_{'_'.join(map(str, self.transcription.counts))}"
+                name = f"{kind}_{self.transcription.gait.ident}_{'_'.join(map(str, self.transcription.counts))}"
                 self.variants[kind] = ca.nlpsol(name, "ipopt", self.transcription.nlp, {**self.options, **extra})
                 self.build_time_s += time.perf_counter() - t0
             return self.variants[kind]
@@ -204,8 +212,10 @@ class Planner:
 
     def base_counts(self, gait_type: str) -> tuple[int, ...]:
         """Interval counts of the first mesh: intervals_per_phase in every phase."""
-        n_phases = len(make_gait(gait_type, self.params.dsp1_fraction_bounds).phases)
-        return (self.params.intervals_per_phase,) * n_phases
+        n = self.params.intervals_per_phase
+        # A standing phase (a walk's first or last step) moves slowly: half the intervals.
+        return tuple(max(2, n // 2) if ph.group == "stand" else n
+                     for ph in make_gait(gait_type, self.params.dsp1_fraction_bounds).phases)
 
     @property
     def max_wall_time_s(self) -> float:
@@ -254,7 +264,7 @@ class Planner:
         tr = GaitTranscription(self.model, make_gait(gait_type, self.params.dsp1_fraction_bounds),
                                self.params, counts, self.params.profile(profile))
         s = self.params.solver
-        hook = _IterationHook(f"progress_{gait_type}_{'_'.join(map(str, counts))}", tr.layout.size,
+        hook = _IterationHook(f"progress_{gait_type.replace('/', '_')}_{'_'.join(map(str, counts))}", tr.layout.size,
                               int(tr.g.numel()), int(tr.p.numel()))
         opts = {
             "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
@@ -263,7 +273,9 @@ class Planner:
             "ipopt.linear_solver": s.linear_solver, "iteration_callback": hook,
         }
         if s.linear_solver == "mumps":
-            opts["ipopt.mumps_pivot_order"] = s.pivot_order(gait_type)
+            opts["ipopt.mumps_pivot_order"] = s.pivot_order(gait_type.split("/")[0])
+        if tr.gait.kind != "periodic":
+            opts.update(TRANSIENT_OPTIONS)
         if s.derivatives != "casadi":
             opts.update(nlp_derivatives(tr, s.derivatives))
         opts.update(self._ipopt_options)
@@ -298,7 +310,9 @@ class Planner:
     def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None, start_from: GaitPlan | None = None,
              solver_options: dict | None = None, progress: Callable[[SolveProgress], None] | None = None,
              cancel: threading.Event | None = None, refine_mesh: bool = True,
-             check_reachable: bool = True, mesh: Mesh | None = None) -> GaitPlan:
+             check_reachable: bool = True, mesh: Mesh | None = None,
+             guess: Callable[[GaitTranscription, Mesh, np.ndarray, np.ndarray], np.ndarray] | None = None
+             ) -> GaitPlan:
         """Validate, solve, verify (refining the mesh as needed) one periodic step.
 
         Raises a PlannerError subclass: InvalidRequestError / UnreachableRequestError before any solve,
@@ -310,6 +324,8 @@ class Planner:
         solver variants). progress: called from the solving thread at most every 0.1 s. check_reachable:
         False lets studies (the feasibility map) solve outside the reachable region. mesh: the first mesh
         (default: the start's, else uniform on the configured counts); a start plan is resampled onto it.
+        guess: builds the cold start instead of the default guess, (transcription, mesh, lbx, ubx) -> x0 (a
+        walk's transient steps start from their neighbouring periodic plans so).
         """
         request = validate_request(request, self.params, check_reachable)
         run = _Run(progress, cancel, self.max_wall_time_s)
@@ -340,8 +356,12 @@ class Planner:
                 extra = {"lam_x0": warm_start.raw_multipliers["lam_x"], "lam_g0": warm_start.raw_multipliers["lam_g"]}
             else:
                 kind = "cold"
-                x0 = (gs.guesses.random(request, lbx, ubx) if request.guess == "random"
-                      else gs.guesses.default(request, lbx, ubx, mesh))
+                if guess is not None:
+                    x0 = np.clip(guess(tr, mesh, lbx, ubx), lbx, ubx)
+                elif request.guess == "random":
+                    x0 = gs.guesses.random(request, lbx, ubx)
+                else:
+                    x0 = gs.guesses.default(request, lbx, ubx, mesh)
             solver = (ca.nlpsol("plan_custom", "ipopt", tr.nlp, {**gs.options, **solver_options})
                       if solver_options else gs.variant(kind))
             plan = self._solve(gs, solver, run, request, mesh, x0, lbx, ubx, p, extra)
@@ -438,7 +458,8 @@ class Planner:
         if run.timed_out:
             raise SolverTimeoutError("Maximum_WallTime_Exceeded", iterations, run.solved_s,
                                      f"the solves of all refinement rounds together exceed {run.deadline_s:g} s")
-        if status not in SUCCESS_STATUSES:
+        accepted = SUCCESS_STATUSES if tr.gait.kind == "periodic" else TRANSIENT_SUCCESS_STATUSES
+        if status not in accepted:
             err = SolverTimeoutError if status in TIMEOUT_STATUSES else SolverFailedError
             raise err(status, iterations, solve_time)
         x = np.asarray(sol["x"]).ravel()
@@ -467,17 +488,18 @@ class Planner:
                 mesh: Mesh) -> list[PhaseTrajectory]:
         m = self.model
         groups = {k: float(v) for k, v in tr.group_durations(np.array(tr.param_vector(request))).items()}
-        anchors = {k: (float(a), float(b)) for k, (a, b) in tr.zmp_reference_anchors(request.step_length_m).items()}
-        out, t, elapsed, swapped = [], 0.0, {"ssp": 0.0, "dsp": 0.0}, False
+        anchors = {k: (float(a), float(b))
+                   for k, (a, b) in tr.zmp_reference_anchors(request.landing_distance_m).items()}
+        out, t, elapsed, swapped = [], 0.0, {"ssp": 0.0, "dsp": 0.0, "stand": 0.0}, False
         for ph, fractions in zip(tr.gait.phases, mesh.fractions):
             get = lambda name, ph=ph: tr.layout.get(x, f"{ph.name}.{name}")  # noqa: E731
             swapped = swapped or ph.starts_with_reset
             dur = float(get("duration")[0, 0])
             out.append(PhaseTrajectory(
                 phase=ph, t_start=t, duration=dur, fractions=np.asarray(fractions, float), swapped=swapped,
-                frame_offset_x=request.step_length_m if swapped else 0.0,
+                frame_offset_x=request.landing_distance_m if swapped else 0.0,
                 q=get("q"), qd=get("qd"), qdd=get("qdd"), u=get("u"), forces=get("lam") * m.body_weight_n,
-                group_offset=elapsed[ph.group], group_duration=groups[ph.group],
+                group_offset=elapsed[ph.group], group_duration=groups.get(ph.group, dur),
                 zmp_reference=anchors[ph.group]))
             t += dur
             elapsed[ph.group] += dur

@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from .config import VerificationThresholds
-from .gaits import Gait, Phase, relabel_point
+from .gaits import Gait, Phase, free_coordinates, relabel_point
 from .model import JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES, RELABEL, BipedModel
 from .stability import signed_margin, transition_margin
 from .transcription import Mesh
@@ -165,7 +165,7 @@ class GaitPlan:
 
     @property
     def t_dsp1_s(self) -> float:
-        return next(p.duration for p in self.phases if p.phase.name == "dsp1")
+        return next((p.duration for p in self.phases if p.phase.name == "dsp1"), float("nan"))
 
     def phase_at(self, t: np.ndarray) -> np.ndarray:
         starts = np.array([p.t_start for p in self.phases])
@@ -353,12 +353,12 @@ def compute_metrics(plan: GaitPlan, thresholds: VerificationThresholds = DEFAULT
         (float(left.support_min_x[0] - shift), float(left.support_max_x[0] - shift)),
         (float(right.support_min_x[0]), float(right.support_max_x[0])))
     hip_y = smp.points[1, POINT_NAMES.index("hip")]
-    step = plan.request.step_length_m
+    step = plan.request.landing_distance_m
     return {
         "t_dsp1_s": plan.t_dsp1_s,
         "torque_squared": torque_sq,
         "energy_j": work,
-        "cost_of_transport": work / (m.body_weight_n * step),
+        "cost_of_transport": work / (m.body_weight_n * step) if step > 0 else float("nan"),
         "peak_torque_n_m": float(np.max(np.abs(smp.joint_torques))),
         "transition_margin_m": trans,
         "min_margin_m": float(np.min(margin)),
@@ -419,6 +419,26 @@ class Verification:
     @property
     def passed(self) -> bool:
         return not self.failures
+
+
+def boundary_error(plan: GaitPlan) -> float:
+    """How far a step's ends are from where they must be (rad, rad/s, rad/s^2). Periodic: start state = end
+    state. A walk's transient step: a standing end at rest (qd; qdd in its free coordinates), a given end state in
+    the coordinates its phase leaves free (gaits.free_coordinates; the others are held by the contacts, whose
+    drift the gate checks); a start in all seven."""
+    first, last = plan.phases[0], plan.phases[-1]
+    if plan.gait.kind == "periodic":
+        return max(float(np.max(np.abs(first.q[:, 0] - last.q[:, -1]))),
+                   float(np.max(np.abs(first.qd[:, 0] - last.qd[:, -1]))))
+    errors = []
+    for ph, col, state in ((first, 0, plan.request.start_state), (last, -1, plan.request.end_state)):
+        if state is None:  # standing: at rest, accelerations zero in the free coordinates
+            errors += [np.abs(ph.qd[:, col]), np.abs(ph.qdd[list(free_coordinates(ph.phase)), col])]
+        else:
+            free = list(range(7)) if col == 0 else list(free_coordinates(ph.phase))
+            target = np.asarray(state, float)
+            errors += [np.abs(ph.q[free, col] - target[free]), np.abs(ph.qd[free, col] - target[[7 + i for i in free]])]
+    return float(max(e.max() for e in errors))
 
 
 def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray, collocation_violation: float,
@@ -488,13 +508,13 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
         on_knot = np.isin(t_local, ph.knots[1:-1])
         np.maximum.at(errors, np.maximum(idx[on_knot] - 1, 0), ratio[on_knot])
         interval_errors.append(errors)
-    first, last = plan.phases[0], plan.phases[-1]
+    first = plan.phases[0]
     worst_res = max(float(r.max()) for r in residuals)
+    closure = "periodicity_error" if plan.gait.kind == "periodic" else "boundary_error"
     figures.update(
         max_dynamics_residual=worst_res / worst_scale, max_dynamics_residual_abs=worst_res,
         max_constraint_violation=collocation_violation,
-        periodicity_error=max(float(np.max(np.abs(first.q[:, 0] - last.q[:, -1]))),
-                              float(np.max(np.abs(first.qd[:, 0] - last.qd[:, -1])))),
+        **{closure: boundary_error(plan)},
         toe_off_toe_vertical_velocity_m_s=float(np.asarray(m.point_velocities(first.q[:, 0], first.qd[:, 0]))[
             1, POINT_NAMES.index("swing_toe")]),
         max_path_violation_ratio=float(max(e.max() for e in interval_errors)),
@@ -510,7 +530,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
         ("max_zmp_outside_support_m", th.zmp_outside_support_m, "ZMP outside the support polygon (m)"),
         ("max_landing_cone_violation_m", th.distance_tolerance_m, "landing cone (m)"),
         ("max_contact_drift_m", th.contact_drift_m, "contact drift (m)"),
-        ("periodicity_error", th.periodicity, "periodicity"),
+        (closure, th.periodicity, "periodicity" if closure == "periodicity_error" else "boundary states"),
         ("max_constraint_violation", th.collocation_violation, "constraints at collocation points"),
     )
     failures = tuple(f"{label} {figures[key]:.3g} > {limit:.3g}" for key, limit, label in checks

@@ -6,6 +6,10 @@ point: equations of motion, contact acceleration of every non-root contact, and 
 Request values (speed, step length, weight, clearance) and the mesh (each interval's fraction of its
 phase) are NLP parameters, so one NLP per gait and interval counts serves every request and every mesh
 of those counts; request-dependent bounds (phase durations) are numbers passed at solve time.
+
+A transient step of a walk (Gait.kind initiation / transition / termination) is the same loop over its
+phases with boundary conditions in place of periodicity: a standing end (at rest, qd = qdd = 0, both feet
+flat side by side) or a fixed state (q, qd of the neighbouring periodic plan at toe-off: NLP parameters).
 """
 
 from __future__ import annotations
@@ -16,13 +20,17 @@ import casadi as ca
 import numpy as np
 
 from .config import PlannerParams, ProfileParams
-from .gaits import Gait, Phase, touchdown_contacts
-from .model import JOINT_KINDS, JOINT_MATRIX, JOINT_OFFSET, N_Q, RELABEL, BipedModel
+from .gaits import Gait, Phase, free_coordinates, touchdown_contacts
+from .model import JOINT_KINDS, JOINT_MATRIX, JOINT_OFFSET, N_Q, RELABEL, ROOT_CONTACT, BipedModel
 from .request import PlanRequest
 
 # Per-point parameters of the path functions: the request's values and the friction coefficient of the
 # cones (the NLP's is backed off from mu, the verification's is mu).
-PARAM_NAMES = ("speed_m_s", "step_length_m", "weight", "clearance_height_m", "friction_coefficient")
+# landing_m: where the swing heel lands ahead of the support heel (the step length, but 0 for a walk's last
+# step, which brings the feet side by side).
+PARAM_NAMES = ("speed_m_s", "step_length_m", "weight", "clearance_height_m", "friction_coefficient", "landing_m")
+# A fixed boundary state of a transient step: q and qd (rad, rad/s), the step's own frame.
+BOUNDARY_SIZE = 2 * N_Q
 POINT_BLOCKS = ("q", "qd", "qdd", "u", "lam")
 # Typical magnitudes (rad, rad/s, rad/s^2, N m, body weights): the NLP sees value / scale. Measured on the
 # paper case: three-phase 105 -> 85 iterations, two-phase unchanged (docs/benchmark.md).
@@ -134,7 +142,9 @@ class GaitTranscription:
         self.layout = Layout(f"{gait.name}.")
         self.p_request = ca.SX.sym("p", len(PARAM_NAMES))
         self.p_mesh = [ca.SX.sym(f"mesh_{ph.name}", n) for ph, n in zip(gait.phases, self.counts)]
-        self.p = ca.vertcat(self.p_request, *self.p_mesh)
+        # Boundary states of a transient step (start, end), each BOUNDARY_SIZE values; unused by a standing end.
+        self.p_boundary = ca.SX.sym("boundary", 0 if gait.kind == "periodic" else 2 * BOUNDARY_SIZE)
+        self.p = ca.vertcat(self.p_request, *self.p_mesh, self.p_boundary)
         self.constraint_blocks: list[ConstraintBlock] = []
         self._g: list[ca.SX] = []
         self.path_functions: dict[str, ca.Function] = {}
@@ -143,16 +153,24 @@ class GaitTranscription:
 
     # --- request-dependent timing -------------------------------------------------------------
     def group_durations(self, p: ca.SX | np.ndarray) -> dict[str, ca.SX]:
-        """Durations of the SSP and DSP groups (s) from speed and step length."""
+        """Durations of the SSP and DSP groups (s) from speed and step length. A standing phase's duration is
+        its own (free within bounds): group_duration() gives it."""
         period = p[1] / p[0]
         t_dsp = self.params.dsp_fraction * period
         return {"ssp": period - t_dsp, "dsp": t_dsp}
+
+    def group_duration(self, phase: Phase, p: ca.SX | np.ndarray, duration: ca.SX | float) -> ca.SX | float:
+        """The duration of a phase's group (s): from the request's timing, or the phase's own when standing."""
+        return duration if phase.group == "stand" else self.group_durations(p)[phase.group]
 
     def duration_bounds(self, request: PlanRequest) -> dict[str, tuple[float, float]]:
         """Numeric bounds (s) on each phase duration for a request."""
         groups = self.group_durations(np.array(self.param_vector(request)))
         out = {}
         for ph in self.gait.phases:
+            if ph.group == "stand":
+                out[ph.name] = self.params.walk.stand_duration_s
+                continue
             lo, hi = ph.duration_fraction_bounds or (1.0, 1.0)
             out[ph.name] = (lo * float(groups[ph.group]), hi * float(groups[ph.group]))
         return out
@@ -165,15 +183,26 @@ class GaitTranscription:
 
     def path_parameters(self, request: PlanRequest, friction_coefficient: float) -> np.ndarray:
         """The path functions' parameters (PARAM_NAMES) for a request and a friction coefficient."""
-        return np.array(self.param_vector(request) + [friction_coefficient])
+        return np.array(self.param_vector(request) + [friction_coefficient, request.landing_distance_m])
 
     def nlp_parameters(self, request: PlanRequest, mesh: Mesh) -> np.ndarray:
         """The whole NLP parameter vector: request values, the backed-off friction coefficient (cones hold
-        between collocation points too), then the mesh's interval fractions."""
+        between collocation points too), the mesh's interval fractions, then a transient step's boundary
+        states."""
         if mesh.counts != self.counts:
             raise ValueError(f"mesh counts {mesh.counts} do not match this NLP's {self.counts}")
         mu = self.params.friction_coefficient * (1.0 - self.params.friction_backoff_fraction)
-        return np.concatenate([self.path_parameters(request, mu), mesh.vector()])
+        return np.concatenate([self.path_parameters(request, mu), mesh.vector(), self.boundary_vector(request)])
+
+    def boundary_vector(self, request: PlanRequest) -> np.ndarray:
+        """A transient step's boundary states (start, then end; zeros for a standing end)."""
+        if self.gait.kind == "periodic":
+            return np.zeros(0)
+        out = np.zeros(2 * BOUNDARY_SIZE)
+        for i, state in enumerate((request.start_state, request.end_state)):
+            if state is not None:
+                out[i * BOUNDARY_SIZE:(i + 1) * BOUNDARY_SIZE] = state
+        return out
 
     def nominal_contact_x(self, point: str, step_length: ca.SX | float) -> ca.SX | float:
         """Where a contact point sits (m, phase frame): support heel 0, support toe l_f, rear toe l_f - L."""
@@ -182,16 +211,20 @@ class GaitTranscription:
                 "swing_heel": -step_length}[point]
 
     def zmp_reference_anchors(self, step_length: ca.SX | float) -> dict[str, tuple]:
-        """(start, end) of the desired ZMP (m) over each group, in that group's frame."""
+        """(start, end) of the desired ZMP (m) over each group, in that group's frame; `step_length` is where the
+        swing heel lands (landing_m). Standing: from / to the middle of the feet."""
         ssp = next(ph for ph in self.gait.phases if ph.group == "ssp")
-        last_dsp = [ph for ph in self.gait.phases if ph.group == "dsp"][-1]
+        # The double support the SSP follows (a walk's last step has none: then the SSP's own polygon).
+        last_dsp = next((ph for ph in reversed(self.gait.phases) if ph.group == "dsp"), ssp)
         nx = self.nominal_contact_x
         lo = ca.fmax(nx(last_dsp.support_polygon[0], step_length), nx(ssp.support_polygon[0], step_length))
         hi = ca.fmin(nx(last_dsp.support_polygon[1], step_length), nx(ssp.support_polygon[1], step_length))
         transition = lo + self.params.zmp_transition_fraction * (hi - lo)
         heel_strike_point = nx(ssp.support_polygon[1], step_length)  # the support toe
+        middle = 0.5 * self.model.robot.foot.length_m
         return {"ssp": (transition, heel_strike_point),
-                "dsp": (heel_strike_point - step_length, transition)}
+                "dsp": (heel_strike_point - step_length, transition),
+                "stand": (middle, transition) if self.gait.starts_standing else (transition, middle)}
 
     # --- building ------------------------------------------------------------------------------
     def _add_constraint(self, name: str, expr: ca.SX, kind: str, upper: np.ndarray | None = None) -> None:
@@ -216,8 +249,14 @@ class GaitTranscription:
         forces = bw * lam
 
         residual, contact_acc, zmp, _ = m.eom_residual(phase.contacts)(q, qd, qdd, u, forces)
-        eqs = [residual / bw, contact_acc]
-        eq_names = ["dynamics"] * 9 + ["contact_acceleration"] * contact_acc.numel()
+        if phase.velocity_level_contacts:  # J qd = 0 (m/s), each constrained direction of each non-root contact
+            rows = [(ca.jacobian(m.point_expr(c.point), m.q) @ qd)[i] for c in phase.contacts if c != ROOT_CONTACT
+                    for i, d in enumerate("xy") if d in c.directions]
+            eqs = [residual / bw, ca.vertcat(*rows)]
+            eq_names = ["dynamics"] * 9 + ["contact_velocity"] * len(rows)
+        else:
+            eqs = [residual / bw, contact_acc]
+            eq_names = ["dynamics"] * 9 + ["contact_acceleration"] * contact_acc.numel()
 
         ineqs, ineq_names = [], []
         joints = ca.DM(JOINT_MATRIX) @ q + ca.DM(JOINT_OFFSET)
@@ -272,7 +311,7 @@ class GaitTranscription:
             ineq_names += ["landing_cone"] * 2
 
         # Running cost (eq. 32): w * sum u^2 + (1 - w) * k_zmp * e * tanh(e / alpha), e = ZMP - ZMP_des.
-        start, end = self.zmp_reference_anchors(p[1])[phase.group]
+        start, end = self.zmp_reference_anchors(p[5])[phase.group]
         zmp_des = start + (end - start) * t_group / dur_group
         err = zmp - zmp_des
         cost = (weight * ca.sumsqr(u)
@@ -293,10 +332,10 @@ class GaitTranscription:
     def _build(self) -> None:
         m, L = self.model, self.layout
         groups = self.group_durations(self.p_request)
-        step_length = self.p_request[1]
+        landing = self.p_request[5]
         sym: dict[str, dict[str, ca.SX]] = {}
         objective = 0
-        group_elapsed: dict[str, ca.SX] = {"ssp": 0, "dsp": 0}
+        group_elapsed: dict[str, ca.SX] = {"ssp": 0, "dsp": 0, "stand": 0}
         for ph, n, frac in zip(self.gait.phases, self.counts, self.p_mesh):
             npts = 2 * n + 1
             sc = VARIABLE_SCALES
@@ -319,7 +358,7 @@ class GaitTranscription:
             t_group = group_elapsed[ph.group] + t_phase
             eq, ineq, cost, _, _ = fn.map(npts)(
                 blocks["q"], blocks["qd"], blocks["qdd"], blocks["u"], blocks["lam"], t_phase, t_group,
-                ca.repmat(groups[ph.group], 1, npts), ca.repmat(self.p_request, 1, npts))
+                ca.repmat(self.group_duration(ph, self.p_request, dur), 1, npts), ca.repmat(self.p_request, 1, npts))
             self._add_constraint(f"{ph.name}.path_eq", eq, "eq")
             self.path_inequalities[ph.name] = ineq
             self._add_constraint(f"{ph.name}.path_ineq", ineq[fn.nlp_ineq_rows, :], "ineq",
@@ -346,9 +385,14 @@ class GaitTranscription:
             if len(members) > 1:
                 self._add_constraint(f"{group}.duration_sum", sum(members) - total, "eq")
 
-        # Linkage between consecutive phases; the last links back to the first (periodic gait).
+        # Linkage between consecutive phases; the last links back to the first (periodic gait), or a transient
+        # step's ends meet its boundary conditions.
         phases = self.gait.phases
+        if self.gait.kind != "periodic":
+            self._boundary_conditions(sym)
         for i, ph in enumerate(phases):
+            if i == 0 and self.gait.kind != "periodic":
+                continue
             prev = phases[i - 1]
             end_q, end_qd = sym[prev.name]["q"][:, -1], sym[prev.name]["qd"][:, -1]
             start_q, start_qd = sym[ph.name]["q"][:, 0], sym[ph.name]["qd"][:, 0]
@@ -359,7 +403,7 @@ class GaitTranscription:
                 heel = ca.substitute([m.point_expr("swing_heel")], [m.q], [end_q])[0]
                 heel_vel = ca.substitute([ca.jacobian(m.point_expr("swing_heel"), m.q) @ m.qd],
                                          [m.q, m.qd], [end_q, end_qd])[0]
-                self._add_constraint(f"{link}.heel_strike_position", heel - ca.vertcat(step_length, 0), "eq")
+                self._add_constraint(f"{link}.heel_strike_position", heel - ca.vertcat(landing, 0), "eq")
                 self._add_constraint(f"{link}.heel_strike_velocity", heel_vel, "eq")
                 end_q, end_qd = ca.DM(RELABEL) @ end_q, ca.DM(RELABEL) @ end_qd
             self._add_constraint(f"{link}.state", ca.vertcat(start_q - end_q, start_qd - end_qd), "eq")
@@ -368,20 +412,63 @@ class GaitTranscription:
                 pos = ca.substitute([m.point_expr(c.point)], [m.q], [start_q])[0]
                 vel = ca.substitute([ca.jacobian(m.point_expr(c.point), m.q) @ m.qd], [m.q, m.qd],
                                     [start_q, start_qd])[0]
-                target = ca.vertcat(self.nominal_contact_x(c.point, step_length), 0)
+                target = ca.vertcat(self.nominal_contact_x(c.point, landing), 0)
                 rows = [i for i, d in enumerate("xy") if d in c.directions]
-                self._add_constraint(f"{link}.touchdown_{c.point}",
-                                     ca.vertcat(pos[rows] - target[rows], vel[rows]), "eq")
+                # (a velocity-level phase holds the velocity at its every point, this one too)
+                at_rest = [] if ph.velocity_level_contacts else [vel[rows]]
+                self._add_constraint(f"{link}.touchdown_{c.point}", ca.vertcat(pos[rows] - target[rows], *at_rest),
+                                     "eq")
 
         self.symbols = sym
         self.x = L.vector()
         self.g = ca.vertcat(*self._g)
-        self.objective = objective
+        self.smoothing = self._smoothing(sym)
+        self.objective = objective + self.smoothing
         self.lbg = np.concatenate([np.zeros(b.size) for b in self.constraint_blocks])
         self.ubg = np.concatenate([np.zeros(b.size) if b.kind == "eq" else
                                    (np.full(b.size, np.inf) if b.upper is None else b.upper)
                                    for b in self.constraint_blocks])
         self.nlp = {"x": self.x, "p": self.p, "f": self.objective, "g": self.g}
+
+    def _smoothing(self, sym: dict[str, dict[str, ca.SX]]) -> ca.SX:
+        """A transient step's regularisation: walk.smoothing_weight x the sum of squared changes between
+        consecutive points of the contact forces (body weights), torques and accelerations (scaled). Its fixed
+        ends otherwise let the optimum alternate between knots and midpoints where constraints are active (seen at
+        the end of an initiation's double support); a periodic step has none."""
+        weight = self.params.walk.smoothing_weight
+        if self.gait.kind == "periodic" or weight <= 0:
+            return ca.SX(0)
+        total = ca.SX(0)
+        for ph in self.gait.phases:
+            for block in ("lam", "u", "qdd"):
+                z = sym[ph.name][block] / VARIABLE_SCALES[block]
+                total += ca.sumsqr(z[:, 1:] - z[:, :-1])
+        return weight * total
+
+    def _boundary_conditions(self, sym: dict[str, dict[str, ca.SX]]) -> None:
+        """A transient step's two ends, each fixed in the coordinates its phase's contacts leave free
+        (gaits.free_coordinates; the others follow from the closed chain, and fixing them too would make the
+        constraints redundant). Standing: at rest (qd = 0; qdd = 0 in the free coordinates, so everywhere); a
+        start also puts the feet flat side by side (swing heel beside the support heel, both toes down; an end
+        is placed by its standing phase's touchdown). Otherwise the state given as parameters (the neighbouring
+        periodic plan's toe-off state, q and qd)."""
+        m, n = self.model, BOUNDARY_SIZE
+        for end, phase, col in (("start", self.gait.phases[0], 0), ("end", self.gait.phases[-1], -1)):
+            q, qd, qdd = (sym[phase.name][b][:, col] for b in ("q", "qd", "qdd"))
+            # The first point of a phase is constrained by nothing before it: all seven angles are free there.
+            free = list(range(N_Q)) if end == "start" and phase.group != "stand" else list(free_coordinates(phase))
+            if phase.group == "stand":
+                # The phase's velocity-level contacts hold the other coordinates at rest with these.
+                self._add_constraint(f"{end}.at_rest", ca.vertcat(qd[free], qdd[free]), "eq")
+                if end == "start":
+                    heel, toe, support_toe = (ca.substitute([m.point_expr(pt)], [m.q], [q])[0]
+                                              for pt in ("swing_heel", "swing_toe", "support_toe"))
+                    self._add_constraint(f"{end}.feet_side_by_side", ca.vertcat(heel, toe[1], support_toe[1]), "eq")
+            else:
+                state = self.p_boundary[0:n] if end == "start" else self.p_boundary[n:2 * n]
+                self._add_constraint(f"{end}.boundary_state",
+                                     ca.vertcat(q[free] - state[free], qd[free] - state[[N_Q + i for i in free]]),
+                                     "eq")
 
     # --- bounds --------------------------------------------------------------------------------
     def bounds(self, request: PlanRequest) -> tuple[np.ndarray, np.ndarray]:

@@ -120,6 +120,13 @@ reachable:
         - [0.434023, 0.4429, 0.7938]
         - [0.496569, 0.4429, 0.7857]
         - [0.568128, 0.4429, 1.2247]
+# Walks (biped-planner walk, ~/plan_walk): standing phases of a walk's first and last step, request limits.
+walk:
+  stand_duration_s: [0.3, 1.2]      # a standing phase (both feet flat side by side) lasts this long (s)
+  max_segments: 16
+  max_steps_per_segment: 100
+  max_change_per_transition: 0.35   # speed and step length change per transient step, of the larger value
+  smoothing_weight: 10.0            # transient steps: weight of the squared point-to-point changes of forces, torques, accelerations
 paper_case:
   step_length_m: 0.4095
   speed_m_s: 0.5119
