@@ -12,6 +12,7 @@ Figures are printed (run with -s to see them).
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import re
@@ -125,6 +126,8 @@ def subscriber_main(argv: list[str]) -> int:
     latched: list = []
     node.create_subscription(JointTrajectory, args.prefix.rstrip("/") + LATCHED_TOPIC, latched.append,
                              QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    gc.collect()
+    gc.freeze()  # no long collection pause in the measurement
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)

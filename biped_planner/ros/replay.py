@@ -12,6 +12,7 @@ sample lost on the way, take tens of ms instead of up to 3 s.
 
 from __future__ import annotations
 
+import gc
 import os
 import tempfile
 import time
@@ -161,7 +162,7 @@ class ReplayOptions:
     clock: bool = False  # publish /clock with the recorded times
     wait_for_subscribers_s: float = 10.0  # 0: start at once
     min_subscribers: int = 1  # matched readers every stream topic waits for
-    ack_timeout_s: float = 5.0  # at the end, for reliable readers' acknowledgements (0: none)
+    ack_timeout_s: float = 5.0  # at the end (and per --fast window), for reliable readers' acks (0: none)
     linger_s: float = 0.5  # latched topics stay up this long after the end
     qos_overrides: dict[str, dict] = field(default_factory=dict)
 
@@ -264,6 +265,8 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
     last_clock = None
     max_lag = 0.0
     stalled = 0
+    gc.collect()
+    gc.freeze()  # what exists now is never scanned again: no long collection pause in the middle of the stream
     t0 = time.monotonic()
     for m in messages:
         pub = publishers[m.topic]
@@ -286,6 +289,7 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
                         warn(f"{pub.topic_name}: no acknowledgement within {options.ack_timeout_s:g} s; going on")
                     stalled += 1
     played = time.monotonic() - t0
+    gc.unfreeze()
     acked = None
     if options.ack_timeout_s > 0:  # one deadline for all the writers
         t_end = time.monotonic() + options.ack_timeout_s
