@@ -30,9 +30,11 @@ class Phase:
     duration_fraction_bounds: tuple[float, float] | None  # of the group's duration; None = whole group
     starts_with_reset: bool = False  # heel strike + leg swap just before this phase
     swing_clearance: bool = False  # eq. 26: swing toe and heel above the clearance curve f(t)
-    # Contacts held at velocity level (J qd = 0 at every point) instead of acceleration level: a standing phase,
-    # whose rest state (qd = 0) is then exact rather than up to the drift of integrated accelerations.
-    velocity_level_contacts: bool = False
+    # Contact points held at velocity level (J qd = 0 at every point) instead of acceleration level: a standing
+    # phase's new contacts, so that its rest state (qd = 0) is exact rather than up to the drift of integrated
+    # accelerations. A contact carried over from the phase before stays at acceleration level (a velocity row
+    # at its first point would repeat what the previous phase already determines).
+    velocity_level_points: tuple[str, ...] = ()
 
     @property
     def force_names(self) -> tuple[str, ...]:
@@ -111,15 +113,14 @@ def _dsp2_part(bounds: tuple[float, float]) -> Phase:
     )
 
 
-def _stand(name: str, starts_with_reset: bool = False) -> Phase:
-    # Standing: both feet flat side by side (the swing foot's heel pinned beside the support heel), duration free
-    # within planner.yaml walk.stand_duration_s. After a termination's swing the landing foot comes down flat
-    # beside the other (heel strike at 0, then its toe): the reset starts the phase.
+def _stand(name: str, velocity_level_points: tuple[str, ...]) -> Phase:
+    # Standing: both feet flat side by side (the swing foot's heel beside the support heel), duration free within
+    # planner.yaml walk.stand_duration_s.
     return Phase(
         name=name, label="STAND", group="stand",
         contacts=FLAT_SUPPORT_FOOT + (Contact("swing_heel", "xy"), Contact("swing_toe", "y")),
         support_polygon=("support_heel", "support_toe"), duration_fraction_bounds=None,
-        starts_with_reset=starts_with_reset, velocity_level_contacts=True,
+        velocity_level_points=velocity_level_points,
     )
 
 
@@ -129,8 +130,8 @@ GAIT_TYPES = ("two_phase", "three_phase")
 def make_gait(gait_type: str, dsp1_fraction_bounds: tuple[float, float]) -> Gait:
     """The two gaits of the paper; DSP1's share of the DSP within dsp1_fraction_bounds (three-phase).
     "GAIT/KIND" (KIND one of STEP_KINDS) is that gait's transient step: initiation = standing, then the step;
-    termination = the swing, then standing (the foot lands flat beside the other); transition = the step
-    between two boundary states."""
+    termination = the swing, then standing (the swing foot lands flat beside the support foot, no leg swap);
+    transition = the step between two boundary states."""
     base, _, kind = gait_type.partition("/")
     kind = kind or "periodic"
     if kind not in STEP_KINDS:
@@ -143,9 +144,9 @@ def make_gait(gait_type: str, dsp1_fraction_bounds: tuple[float, float]) -> Gait
     else:
         raise ValueError(f"unknown gait type {base!r}; expected one of {GAIT_TYPES}")
     if kind == "initiation":
-        step = (_stand("stand_start"),) + step
-    elif kind == "termination":  # the swing foot lands flat beside the support foot: no double support on toes
-        step = (SSP, _stand("stand_end", starts_with_reset=True))
+        step = (_stand("stand_start", ("support_toe", "swing_heel", "swing_toe")),) + step
+    elif kind == "termination":  # the swing foot comes down flat beside the support foot, which stays the support
+        step = (SSP, _stand("stand_end", ("swing_heel", "swing_toe")))
     return Gait(gait_type if kind != "periodic" else base, step, kind)
 
 

@@ -423,7 +423,7 @@ class Verification:
 
 def boundary_error(plan: GaitPlan) -> float:
     """How far a step's ends are from where they must be (rad, rad/s, rad/s^2). Periodic: start state = end
-    state. A walk's transient step: a standing end at rest (qd; qdd in its free coordinates), a given end state in
+    state. A walk's transient step: a standing end at rest (qd; a start qdd too), a given end state in
     the coordinates its phase leaves free (gaits.free_coordinates; the others are held by the contacts, whose
     drift the gate checks); a start in all seven."""
     first, last = plan.phases[0], plan.phases[-1]
@@ -432,8 +432,10 @@ def boundary_error(plan: GaitPlan) -> float:
                    float(np.max(np.abs(first.qd[:, 0] - last.qd[:, -1]))))
     errors = []
     for ph, col, state in ((first, 0, plan.request.start_state), (last, -1, plan.request.end_state)):
-        if state is None:  # standing: at rest, accelerations zero in the free coordinates
-            errors += [np.abs(ph.qd[:, col]), np.abs(ph.qdd[list(free_coordinates(ph.phase)), col])]
+        if state is None:  # standing: at rest (a start also static; an end's acceleration is end_acceleration)
+            errors.append(np.abs(ph.qd[:, col]))
+            if col == 0:
+                errors.append(np.abs(ph.qdd[list(free_coordinates(ph.phase)), col]))
         else:
             free = list(range(7)) if col == 0 else list(free_coordinates(ph.phase))
             target = np.asarray(state, float)
@@ -515,6 +517,8 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
         max_dynamics_residual=worst_res / worst_scale, max_dynamics_residual_abs=worst_res,
         max_constraint_violation=collocation_violation,
         **{closure: boundary_error(plan)},
+        **({"end_acceleration_rad_s2": float(np.max(np.abs(plan.phases[-1].qdd[:, -1])))}
+           if plan.gait.ends_standing else {}),
         toe_off_toe_vertical_velocity_m_s=float(np.asarray(m.point_velocities(first.q[:, 0], first.qd[:, 0]))[
             1, POINT_NAMES.index("swing_toe")]),
         max_path_violation_ratio=float(max(e.max() for e in interval_errors)),

@@ -35,6 +35,8 @@ POINT_BLOCKS = ("q", "qd", "qdd", "u", "lam")
 # Typical magnitudes (rad, rad/s, rad/s^2, N m, body weights): the NLP sees value / scale. Measured on the
 # paper case: three-phase 105 -> 85 iterations, two-phase unchanged (docs/benchmark.md).
 VARIABLE_SCALES = {"q": 1.0, "qd": 5.0, "qdd": 50.0, "u": 20.0, "lam": 1.0}
+# A standing end's remaining acceleration (free coordinates, scaled), relative to the smoothing term's changes.
+STANDING_END_ACCELERATION_WEIGHT = 100.0
 
 
 class Layout:
@@ -249,14 +251,22 @@ class GaitTranscription:
         forces = bw * lam
 
         residual, contact_acc, zmp, _ = m.eom_residual(phase.contacts)(q, qd, qdd, u, forces)
-        if phase.velocity_level_contacts:  # J qd = 0 (m/s), each constrained direction of each non-root contact
-            rows = [(ca.jacobian(m.point_expr(c.point), m.q) @ qd)[i] for c in phase.contacts if c != ROOT_CONTACT
-                    for i, d in enumerate("xy") if d in c.directions]
-            eqs = [residual / bw, ca.vertcat(*rows)]
-            eq_names = ["dynamics"] * 9 + ["contact_velocity"] * len(rows)
-        else:
-            eqs = [residual / bw, contact_acc]
-            eq_names = ["dynamics"] * 9 + ["contact_acceleration"] * contact_acc.numel()
+        # Per constrained direction of each non-root contact: its acceleration (m/s^2, contact_acc's rows in this
+        # order), or its velocity J qd (m/s) for the phase's velocity-level points.
+        eqs, eq_names, row = [residual / bw], ["dynamics"] * 9, 0
+        for c in phase.contacts:
+            if c == ROOT_CONTACT:
+                continue
+            for i, d in enumerate("xy"):
+                if d not in c.directions:
+                    continue
+                if c.point in phase.velocity_level_points:
+                    eqs.append((ca.jacobian(m.point_expr(c.point), m.q) @ qd)[i])
+                    eq_names.append("contact_velocity")
+                else:
+                    eqs.append(contact_acc[row])
+                    eq_names.append("contact_acceleration")
+                row += 1
 
         ineqs, ineq_names = [], []
         joints = ca.DM(JOINT_MATRIX) @ q + ca.DM(JOINT_OFFSET)
@@ -415,7 +425,7 @@ class GaitTranscription:
                 target = ca.vertcat(self.nominal_contact_x(c.point, landing), 0)
                 rows = [i for i, d in enumerate("xy") if d in c.directions]
                 # (a velocity-level phase holds the velocity at its every point, this one too)
-                at_rest = [] if ph.velocity_level_contacts else [vel[rows]]
+                at_rest = [] if c.point in ph.velocity_level_points else [vel[rows]]
                 self._add_constraint(f"{link}.touchdown_{c.point}", ca.vertcat(pos[rows] - target[rows], *at_rest),
                                      "eq")
 
@@ -443,6 +453,10 @@ class GaitTranscription:
             for block in ("lam", "u", "qdd"):
                 z = sym[ph.name][block] / VARIABLE_SCALES[block]
                 total += ca.sumsqr(z[:, 1:] - z[:, :-1])
+        last = self.gait.phases[-1]
+        if last.group == "stand":  # settle: no acceleration left at a standing end
+            total += STANDING_END_ACCELERATION_WEIGHT * ca.sumsqr(
+                sym[last.name]["qdd"][list(free_coordinates(last)), -1] / VARIABLE_SCALES["qdd"])
         return weight * total
 
     def _boundary_conditions(self, sym: dict[str, dict[str, ca.SX]]) -> None:
@@ -458,8 +472,11 @@ class GaitTranscription:
             # The first point of a phase is constrained by nothing before it: all seven angles are free there.
             free = list(range(N_Q)) if end == "start" and phase.group != "stand" else list(free_coordinates(phase))
             if phase.group == "stand":
-                # The phase's velocity-level contacts hold the other coordinates at rest with these.
-                self._add_constraint(f"{end}.at_rest", ca.vertcat(qd[free], qdd[free]), "eq")
+                # The phase's velocity-level contacts hold the other coordinates at rest with these. A start is
+                # also static (qdd = 0); at an end, qdd = 0 as well made the KKT system singular (IPOPT's error in
+                # step computation), so there it is a cost (_smoothing) and a reported figure.
+                rest = ca.vertcat(qd[free], qdd[free]) if end == "start" else qd[free]
+                self._add_constraint(f"{end}.at_rest", rest, "eq")
                 if end == "start":
                     heel, toe, support_toe = (ca.substitute([m.point_expr(pt)], [m.q], [q])[0]
                                               for pt in ("swing_heel", "swing_toe", "support_toe"))
