@@ -15,6 +15,7 @@ import argparse
 import gc
 import json
 import math
+import os
 import re
 import statistics
 import struct
@@ -296,6 +297,33 @@ def test_a_bad_overrides_file_is_one_line_and_exit_2(bag, tmp_path, capsys, text
     assert main(["replay", str(bag[0]), "--qos-profile-overrides-path", str(overrides)]) == 2
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: {overrides}") and error in lines[0], lines
+
+
+def test_fast_without_an_ack_timeout_is_refused_in_one_line(bag, capsys):
+    from biped_planner.cli import main
+
+    assert main(["replay", str(bag[0]), "--fast", "--ack-timeout", "0"]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == ["error: --fast waits on acknowledgements: give it --ack-timeout > 0"]
+
+
+def test_the_heartbeat_profile_is_scoped_and_yields_to_the_users(monkeypatch, tmp_path):
+    from biped_planner.ros.replay import fast_dds_writer_profile
+
+    monkeypatch.chdir(tmp_path)
+    for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE", "RMW_IMPLEMENTATION"):
+        monkeypatch.delenv(key, raising=False)
+    with fast_dds_writer_profile(7_000_000) as applied:
+        xml = Path(os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]).read_text()
+    assert applied and "<nanosec>7000000</nanosec>" in xml and 'is_default_profile="true"' in xml
+    assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "/the/users.xml")
+    with fast_dds_writer_profile() as applied:
+        assert not applied and os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/the/users.xml"
+    monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE")
+    monkeypatch.setenv("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")
+    with fast_dds_writer_profile() as applied:
+        assert not applied and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ
 
 
 if __name__ == "__main__":

@@ -123,23 +123,22 @@ def cmd_call(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """Republish a bag paced by the clock, writers with the recorded QoS, once its subscribers have matched."""
+    if args.fast and not args.ack_timeout > 0:
+        print("error: --fast waits on acknowledgements: give it --ack-timeout > 0", file=sys.stderr)
+        return 2
     try:
+        overrides = load_qos_overrides(Path(args.qos_profile_overrides_path)) if args.qos_profile_overrides_path else {}
         options = ReplayOptions(
             rate=args.rate, fast=args.fast, fast_window=args.fast_window, namespace=args.namespace,
-            remaps=parse_remaps(args.remap),
-            clock=args.clock, wait_for_subscribers_s=args.wait_for_subscribers, min_subscribers=args.subscribers,
-            ack_timeout_s=args.ack_timeout, linger_s=args.linger,
-            qos_overrides=load_qos_overrides(Path(args.qos_profile_overrides_path))
-            if args.qos_profile_overrides_path else {})
+            remaps=parse_remaps(args.remap), clock=args.clock, wait_for_subscribers_s=args.wait_for_subscribers,
+            min_subscribers=args.subscribers, ack_timeout_s=args.ack_timeout, linger_s=args.linger,
+            qos_overrides=overrides)
         messages = list(read_bag(Path(args.bag)))
     except (BagError, ReplayError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if not messages:
         print(f"error: {args.bag}: no messages", file=sys.stderr)
-        return 2
-    if args.fast and not args.ack_timeout > 0:
-        print("error: --fast waits on acknowledgements: give it --ack-timeout > 0", file=sys.stderr)
         return 2
     # read when the participant and the node are made
     with fast_dds_writer_profile(FAST_HEARTBEAT_PERIOD_NS if args.fast else HEARTBEAT_PERIOD_NS):
