@@ -37,7 +37,8 @@ TRANSIENT_SUCCESS_STATUSES = SUCCESS_STATUSES + ("Solved_To_Acceptable_Level",)
 # For the same reason a transient step's dual infeasibility keeps bouncing between 1e-6 and 1e-3 at a converged
 # point (objective and constraints settled to 1e-11): stop at 1e-6, or after 5 iterations at 1e-4. Optimality
 # only; the gate's thresholds are the same for every step (docs/walking.md).
-TRANSIENT_OPTIONS = {"ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5}
+TRANSIENT_OPTIONS = {"ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5,
+                     "ipopt.acceptable_constr_viol_tol": 1e-9}
 TIMEOUT_STATUSES = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
 # IPOPT warm start from a neighbouring solution (time-scaled to the new period): keep the point and the
 # multipliers, start with a small barrier. Two-phase neighbours (+-5/10 %): mu_init 1e-6 median 3.1 s,

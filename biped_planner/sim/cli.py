@@ -98,8 +98,26 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_walk_study(args: argparse.Namespace) -> int:
+    from .walking import markdown, run_study
+
+    out = Path(args.out)
+    report = run_study(out, tuple(args.gait), args.rate, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    command = "biped-planner walk-study --out " + args.out + (" --gait " + " ".join(args.gait)
+                                                            if tuple(args.gait) != ("two_phase", "three_phase") else "")
+    (out / "walking.md").write_text(markdown(report, command))
+    print(out / "walking.md")
+    return 0
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    """Register simulate and simulate-study."""
+    """Register simulate, simulate-study and walk-study."""
+    w = sub.add_parser("walk-study", help="plan the study walks, check and simulate them -> OUT/walking.md + figures")
+    w.add_argument("--out", default="docs", help="folder of walking.md (figures and study.json in walking/)")
+    w.add_argument("--gait", nargs="+", choices=("two_phase", "three_phase"), default=["two_phase", "three_phase"])
+    w.add_argument("--rate", type=float, default=100.0, help="trajectory sample rate (Hz)")
+    w.set_defaults(func=cmd_walk_study)
+
     p = sub.add_parser("simulate", help="re-simulate a plan (a bag, or a request planned now) in MuJoCo")
     p.add_argument("--from-bag", metavar="PLAN_BAG", help="simulate the trajectory of this plan bag")
     p.add_argument("--gait", choices=("two_phase", "three_phase"), default="two_phase")

@@ -7,7 +7,7 @@ convention); positions in the frame of the first support heel at toe-off, x forw
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +39,10 @@ class Reference:
     first_support_leg: str
     speed_m_s: float
     step_length_m: float
+    # A walk (steps of different lengths, from rest to rest): each step's planned heel strike (s), and how long the
+    # last posture is held after the trajectory (s). None / 0 for a periodic plan repeated.
+    heel_strikes_s: tuple[float, ...] | None = None
+    hold_s: float = 0.0
 
     def support_leg(self, step: int) -> str:
         """SSP support leg of step `step` (legs alternate)."""
@@ -46,13 +50,16 @@ class Reference:
 
     def heel_strike_s(self, step: int) -> float:
         """Planned heel strike of step `step` (s)."""
+        if self.heel_strikes_s is not None:
+            return self.heel_strikes_s[step]
         return step * self.period_s + self.ssp_duration_s
 
     def interpolate(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q_ref, qd_ref (cubic Hermite on position/velocity and velocity/acceleration) and linear effort."""
         times = np.clip(times, self.t[0], self.t[-1])
-        dt = self.t[1] - self.t[0]
-        k = np.clip(((times - self.t[0]) / dt).astype(int), 0, self.t.size - 2)
+        # A walk's grid is uniform per step only: find each time's sample interval.
+        k = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, self.t.size - 2)
+        dt = self.t[k + 1] - self.t[k]
         s = (times - self.t[k]) / dt
 
         def hermite(p: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -100,3 +107,43 @@ def from_bag(path: Path) -> Reference:
         support_max_x=np.asarray(z.support_max_x), foot_forces=forces, period_s=float(m.period),
         ssp_duration_s=float(0.5 * (d.t[ssp_end - 1] + d.t[ssp_end])), num_steps=int(round(d.t[-1] / m.period)),
         first_support_leg=first, speed_m_s=float(m.speed), step_length_m=float(m.step_length))
+
+
+def with_hold(ref: Reference, hold_s: float, rate_hz: float) -> Reference:
+    """The reference followed by its last posture held for hold_s (zero velocity and acceleration, the last
+    feed-forward): a walk that ends standing is then simulated standing."""
+    n = int(np.ceil(hold_s * rate_hz))
+    if n <= 0:
+        return ref
+    t = np.concatenate([ref.t, ref.t[-1] + np.arange(1, n + 1) / rate_hz])
+
+    def held(a: np.ndarray, zero: bool = False) -> np.ndarray:
+        last = np.zeros_like(a[..., -1:]) if zero else a[..., -1:]
+        return np.concatenate([a, np.repeat(last, n, axis=-1)], axis=-1)
+
+    return replace(ref, t=t, positions=held(ref.positions), velocities=held(ref.velocities, True),
+                   accelerations=held(ref.accelerations, True), efforts=held(ref.efforts), hip=held(ref.hip),
+                   torso_pitch=held(ref.torso_pitch), zmp_x=held(ref.zmp_x), support_min_x=held(ref.support_min_x),
+                   support_max_x=held(ref.support_max_x), foot_forces=held(ref.foot_forces), hold_s=hold_s)
+
+
+def from_walk(walk, rate_hz: float, first_support_leg: str = "left", hold_s: float = 2.0) -> Reference:
+    """A planned walk (core.walk.WalkPlan) as the node publishes it, then its last posture held for hold_s."""
+    s = walk.samples(rate_hz, list(DEFAULT_JOINT_NAMES), first_support_leg)
+    strikes, t0 = [], 0.0
+    for step in walk.steps:
+        plan = step.plan
+        reset = next((p.t_start for p in plan.phases if p.phase.starts_with_reset), None)
+        # a termination lands without a leg swap: its strike is the end of its swing
+        strikes.append(t0 + (reset if reset is not None else next(p.t_end for p in plan.phases
+                                                                  if p.phase.group == "ssp")))
+        t0 += plan.period_s
+    last = walk.periodic_plans[-1].request
+    ref = Reference(
+        label=f"walk {walk.request.gait_type}", t=s.t, positions=s.positions, velocities=s.velocities,
+        accelerations=s.accelerations, efforts=s.efforts, hip=s.hip_position, torso_pitch=s.torso_pitch,
+        zmp_x=s.zmp_x, support_min_x=s.support_min_x, support_max_x=s.support_max_x, foot_forces=s.foot_forces,
+        period_s=walk.duration_s / len(walk.steps), ssp_duration_s=strikes[0], num_steps=len(walk.steps),
+        first_support_leg=first_support_leg, speed_m_s=last.speed_m_s, step_length_m=last.step_length_m,
+        heel_strikes_s=tuple(strikes))
+    return with_hold(ref, hold_s, rate_hz)

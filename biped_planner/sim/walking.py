@@ -1,0 +1,260 @@
+"""Walks in closed loop, and `biped-planner walk-study`: docs/walking.md (plans, gate figures, figures, MuJoCo).
+
+A walk is simulated from standing still at its first sample, tracked with joint PD + feed-forward through its
+whole length, then its last posture is held for HOLD_S; it "stood" when it did not fall and the base is at rest
+over the last second of the hold.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.walk import WalkPlan, WalkRequest, WalkSegment
+from .reference import Reference, from_walk
+from .runner import SimConfig, SimRun, simulate_reference
+
+HOLD_S = 2.0  # the last posture held after a walk (s)
+REST_WINDOW_S = 1.0  # "at rest": over the last second of the hold
+REST_SPEED_M_S = 0.01  # base speed below this (m/s) ...
+REST_PITCH_RATE_RAD_S = 0.05  # ... and torso pitch rate below this (rad/s)
+REQUIRED_GAINS = (800.0, 1600.0)  # N m/rad: must walk and stand (docs/robustness.md: no uniform PD below ~310)
+REPORTED_GAINS = (200.0, 400.0)  # reported, not required
+TORSO_MASS_SCALES = (0.95, 1.0, 1.05)
+KD_INERTIA_KG_M2 = 0.1  # Kd = 2 sqrt(0.1 Kp)
+
+
+@dataclass
+class WalkSimResult:
+    """One closed-loop run of a walk."""
+
+    kp_n_m_rad: float
+    torso_mass_scale: float
+    walked: bool  # tracked the whole walk and its hold without a fall
+    stood: bool  # walked, and at rest at the end
+    stop_reason: str
+    t_stop_s: float
+    final_base_speed_m_s: float
+    final_pitch_rate_rad_s: float
+
+
+def standing_at_end(run: SimRun) -> tuple[float, float]:
+    """Largest base speed (m/s) and torso pitch rate (rad/s) over the last REST_WINDOW_S of a run."""
+    last = run.t >= run.t[-1] - REST_WINDOW_S
+    speed = float(np.max(np.hypot(run.qvel[last, 0], run.qvel[last, 1])))
+    pitch_rate = float(np.max(np.abs(run.qvel[last, 2])))
+    return speed, pitch_rate
+
+
+def simulate_walk(ref: Reference, config: SimConfig) -> tuple[WalkSimResult, SimRun]:
+    """Track a walk's reference (with its hold) from standing still; did it walk, did it stand at the end?"""
+    run = simulate_reference(ref, config)
+    speed, pitch_rate = standing_at_end(run)
+    walked = not run.fell
+    stood = walked and speed < REST_SPEED_M_S and pitch_rate < REST_PITCH_RATE_RAD_S
+    return WalkSimResult(config.kp_n_m_rad, config.torso_mass_scale, walked, stood, run.stop_reason, run.t_stop_s,
+                         speed, pitch_rate), run
+
+
+# --- the study -------------------------------------------------------------------------------------------
+# The issue's walk, and walks that speed up and slow down over the reachable region (m/s, m, steps).
+STUDY_WALKS: tuple[tuple[str, tuple[tuple[float, float, int], ...]], ...] = (
+    ("paper case, then faster", ((0.5119, 0.4095, 4), (0.62, 0.45, 4))),
+    ("speeding up", ((0.45, 0.4, 3), (0.7, 0.5, 3))),
+    ("slowing down", ((0.75, 0.5, 3), (0.5, 0.4, 3))),
+    ("three segments", ((0.5, 0.4, 2), (0.65, 0.45, 2), (0.5, 0.4, 2))),
+    ("one segment", ((0.55, 0.42, 4),)),
+)
+
+
+def _figures(walk: WalkPlan, out: Path, stem: str, rate_hz: float) -> list[str]:
+    """Stick diagram, joint angles and efforts with step boundaries, ZMP in the support polygon."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..core.urdf import DEFAULT_JOINT_NAMES
+
+    s = walk.samples(rate_hz, list(DEFAULT_JOINT_NAMES))
+    boundaries = np.cumsum([0.0] + [st.plan.period_s for st in walk.steps])
+    names = []
+    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
+    for j, name in enumerate(s.joint_names):
+        axes[0].plot(s.t, s.positions[j], lw=1.0, label=name)
+        axes[1].plot(s.t, s.efforts[j], lw=1.0, label=name)
+    axes[0].set(ylabel="joint angle (rad)", title="joint angles (step boundaries dotted)")
+    axes[1].set(ylabel="effort (N m)", title="feed-forward efforts")
+    axes[2].fill_between(s.t, s.support_min_x, s.support_max_x, color="0.85", step="mid", label="support polygon")
+    axes[2].plot(s.t, s.zmp_x, color="k", lw=1.0, label="ZMP")
+    axes[2].set(xlabel="t (s)", ylabel="x (m)", title="ZMP inside the support polygon")
+    for ax in axes:
+        for b in boundaries:
+            ax.axvline(b, color="0.6", lw=0.6, ls=":")
+        ax.legend(fontsize=7, ncol=3, loc="upper left")
+    fig.tight_layout()
+    names.append(f"{stem}_joints.png")
+    fig.savefig(out / names[-1], dpi=80)
+    plt.close(fig)
+    # Stick diagram from the sampled link angles (planned points, world frame).
+    fig, ax = plt.subplots(figsize=(12, 3.2))
+    t_all, x0 = 0.0, 0.0
+    for k, st in enumerate(walk.steps):
+        plan = st.plan
+        times = np.linspace(0.0, plan.period_s, max(3, int(plan.period_s / 0.06)))
+        pts = plan.sample(times).points  # (2, 10, n), support-frame labels, x in the step frame
+        for i in range(times.size):
+            p = pts[:, :, i]
+            colour = "tab:blue" if k % 2 == 0 else "tab:red"
+            chain = [0, 2, 3, 4, 8, 7, 6, 9]  # support heel .. hip .. swing heel (model POINT_NAMES order)
+            ax.plot(p[0, chain] + x0, p[1, chain], color=colour, lw=0.5, alpha=0.6)
+            ax.plot(p[0, [4, 5]] + x0, p[1, [4, 5]], color="0.3", lw=0.5, alpha=0.6)
+        x0 += plan.request.landing_distance_m
+        t_all += plan.period_s
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_aspect("equal")
+    ax.set(xlabel="x (m)", ylabel="z (m)", title="planned stick diagram, standing to standing (colour per step)")
+    fig.tight_layout()
+    names.append(f"{stem}_stick.png")
+    fig.savefig(out / names[-1], dpi=80)
+    plt.close(fig)
+    return names
+
+
+def run_study(out: Path, gaits: tuple[str, ...] = ("two_phase", "three_phase"), rate_hz: float = 100.0,
+              walks: tuple = STUDY_WALKS, progress=print) -> dict[str, Any]:
+    """Plan every study walk per gait (the node's way: periodic steps from the gait library), check, simulate."""
+    from ..core.library import load_library, plan_with_library
+    from ..core.planner import Planner
+    from ..core.walk import plan_walk
+
+    out = Path(out)
+    (out / "walking").mkdir(parents=True, exist_ok=True)
+    planner = Planner()
+    library = load_library("default", planner.robot, planner.params).library
+
+    def periodic(r):
+        found = plan_with_library(planner, library, r)
+        return found.plan, found.describe()
+
+    rows: list[dict[str, Any]] = []
+    for gait in gaits:
+        for label, segments in walks:
+            request = WalkRequest(gait, tuple(WalkSegment(v, s, n) for v, s, n in segments))
+            stem = f"{gait}_{label.replace(' ', '_').replace(',', '')}"
+            progress(f"[walk-study] {gait}: {label}")
+            t0 = time.perf_counter()
+            try:
+                walk = plan_walk(planner, request, periodic=periodic)
+            except Exception as exc:  # a PlannerError: reported in the table, the study goes on
+                rows.append({"gait": gait, "label": label, "segments": segments, "error": f"{type(exc).__name__}: "
+                             f"{str(exc)[:300]}", "plan_time_s": time.perf_counter() - t0})
+                continue
+            plan_time = time.perf_counter() - t0
+            figures = _figures(walk, out / "walking", stem, rate_hz)
+            ref = from_walk(walk, rate_hz, hold_s=HOLD_S)
+            sims = []
+            for kp in REQUIRED_GAINS:
+                for scale in TORSO_MASS_SCALES:
+                    cfg = SimConfig(kp_n_m_rad=kp, kd_inertia_kg_m2=KD_INERTIA_KG_M2, torso_mass_scale=scale,
+                                    rate_hz=rate_hz)
+                    sims.append(dataclasses.asdict(simulate_walk(ref, cfg)[0]) | {"required": True})
+            for kp in REPORTED_GAINS:
+                cfg = SimConfig(kp_n_m_rad=kp, kd_inertia_kg_m2=KD_INERTIA_KG_M2, rate_hz=rate_hz)
+                sims.append(dataclasses.asdict(simulate_walk(ref, cfg)[0]) | {"required": False})
+            rows.append({"gait": gait, "label": label, "segments": segments, "plan_time_s": plan_time,
+                         "summary": walk.summary(), "figures": figures, "sims": sims,
+                         "duration_s": walk.duration_s})
+            (out / "walking" / "study.json").write_text(json.dumps(rows, indent=1, default=float))
+    return {"rows": rows, "rate_hz": rate_hz}
+
+
+def _fmt(v: float | None, f: str = "{:.2g}") -> str:
+    return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f.format(v)
+
+
+def markdown(report: dict[str, Any], command: str) -> str:
+    """docs/walking.md from run_study's report."""
+    rows = report["rows"]
+    lines = [
+        "# Walks: from standing, through speed changes, to standing",
+        "",
+        f"Generated by `{command}` (plans through the gait library, as the node plans them; closed loop in MuJoCo).",
+        "",
+        "A walk is one trajectory: an **initiation** step (standing, both feet flat side by side, at rest -> the "
+        "first segment's periodic state at toe-off), each segment's periodic step repeated, a **transition** "
+        "step between segments (two, through a periodic state half-way, when speed or step length change by more "
+        "than planner.yaml `walk.max_change_per_transition`), and a **termination** step (the last periodic state "
+        "-> the swing foot down flat beside the support foot, at rest). Every step is its own NLP with the "
+        "periodic step's model, contacts, ZMP, friction, clearance, joint limits and landing cone, boundary states "
+        "in place of periodicity, and passes the same verification gate with mesh refinement. See "
+        "docs/model.md (Walks) for the boundary conditions.",
+        "",
+        "## Walks and their steps",
+        "",
+        "| gait | walk | segments (m/s x m x steps) | steps | duration (s) | plan time (s) | transient steps: "
+        "kind, plan time (s), iterations, mesh, worst dense figure / threshold, boundary error |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        segs = ", ".join(f"{v:g} x {s:g} x {n}" for v, s, n in r["segments"])
+        if "error" in r:
+            lines.append(f"| {r['gait']} | {r['label']} | {segs} | - | - | {r['plan_time_s']:.1f} | "
+                         f"refused: {r['error']} |")
+            continue
+        steps = r["summary"]["steps"]
+        transient = "; ".join(
+            f"{st['kind']} {st['plan_time_s']:.1f} s, {st['iterations']} it, {tuple(st['intervals_per_phase'])}, "
+            f"{_fmt(st['verification'].get('max_path_violation_ratio'))}, "
+            f"{_fmt(st['verification'].get('boundary_error'))}"
+            for st in steps if st["kind"] != "periodic")
+        lines.append(f"| {r['gait']} | {r['label']} | {segs} | {len(steps)} | {r['duration_s']:.2f} | "
+                     f"{r['plan_time_s']:.1f} | {transient} |")
+    lines += ["", "Gate figures of every step (max over the dense resampling; each below its threshold, or the "
+              "step would not be in the walk):", "",
+              "| gait | walk | step | kind | dynamics residual (rel.) | ZMP outside (m) | friction (BW) | "
+              "boundary / periodicity | end acceleration (rad/s^2) |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            continue
+        seen = set()
+        for st in r["summary"]["steps"]:
+            key = (st["kind"], st["segment"], st["period_s"])
+            if st["kind"] == "periodic" and key in seen:
+                continue
+            seen.add(key)
+            v = st["verification"]
+            closure = v.get("boundary_error", v.get("periodicity_error"))
+            lines.append(f"| {r['gait']} | {r['label']} | {st['index']} | {st['kind']} | "
+                         f"{_fmt(v.get('max_dynamics_residual'))} | {_fmt(v.get('max_zmp_outside_support_m'))} | "
+                         f"{_fmt(v.get('max_friction_violation_body_weights'))} | {_fmt(closure)} | "
+                         f"{_fmt(v.get('end_acceleration_rad_s2'))} |")
+    lines += ["", "## Closed loop in MuJoCo", "",
+              f"Started standing still at the first sample, joint PD + feed-forward (Kd = 2 sqrt({KD_INERTIA_KG_M2:g} "
+              f"Kp)), the whole walk, then the last posture held {HOLD_S:g} s. *stood*: no fall and, over the last "
+              f"{REST_WINDOW_S:g} s, base speed < {REST_SPEED_M_S:g} m/s and torso pitch rate < "
+              f"{REST_PITCH_RATE_RAD_S:g} rad/s. Kp 800 and 1600 with the torso mass nominal and +-5 % are required; "
+              "Kp 200 and 400 are reported (docs/robustness.md: a uniform joint PD cannot hold single support below "
+              "about 310 N m/rad).", "",
+              "| gait | walk | Kp (N m/rad) | torso mass | walked | stood | stop | final base speed (m/s) |",
+              "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        for sim in r.get("sims", []):
+            kp = f"{sim['kp_n_m_rad']:g}" + ("" if sim["required"] else " (reported)")
+            walked, stood = ("yes" if sim[k] else "no" for k in ("walked", "stood"))
+            lines.append(f"| {r['gait']} | {r['label']} | {kp} | {sim['torso_mass_scale']:g} | {walked} | {stood} | "
+                         f"{sim['stop_reason']} at {sim['t_stop_s']:.2f} s | "
+                         f"{sim['final_base_speed_m_s']:.3g} |")
+    required = [s for r in rows for s in r.get("sims", []) if s["required"]]
+    stood = sum(s["stood"] for s in required)
+    lines += ["", f"Required runs standing at the end: {stood} / {len(required)}.", "", "## Figures", ""]
+    for r in rows:
+        for f in r.get("figures", []):
+            lines.append(f"- {r['gait']}, {r['label']}: ![{f}](walking/{f})")
+    return "\n".join(lines) + "\n"
