@@ -183,6 +183,7 @@ class WalkParams:
     # Weight of a transient step's smoothing term (sum of squared point-to-point changes of the scaled forces,
     # torques and accelerations; transcription._smoothing).
     smoothing_weight: float = 10.0
+    standing_knee_flexion_min_rad: float = 0.15  # both knees at least this bent while standing (rad)
 
 
 @dataclass(frozen=True)

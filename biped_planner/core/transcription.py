@@ -284,6 +284,14 @@ class GaitTranscription:
         for j, kind in enumerate(JOINT_KINDS):
             lo, hi = m.robot.joint_limits.for_joint(kind)
             add_range(joints[j] - lo, hi - joints[j], hi - lo, "joint_limit")
+        if phase.group == "stand":
+            # Standing knees stay bent (planner.yaml walk.standing_knee_flexion_min_rad): a straight leg between
+            # two resting ends is a singular chain, whose rest the contacts could not hold exactly.
+            lo_knee = self.params.walk.standing_knee_flexion_min_rad
+            for j, kind in enumerate(JOINT_KINDS):
+                if kind == "knee":
+                    ineqs.append(joints[j] - lo_knee)
+                    ineq_names.append("joint_limit")
         joint_rates = ca.DM(JOINT_MATRIX) @ qd
         vmax = m.robot.joint_limits.velocity_rad_s
         for k in range(6):

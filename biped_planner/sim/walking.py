@@ -103,23 +103,23 @@ def _figures(walk: WalkPlan, out: Path, stem: str, rate_hz: float) -> list[str]:
     fig.savefig(out / names[-1], dpi=80)
     plt.close(fig)
     # Stick diagram from the sampled link angles (planned points, world frame).
-    fig, ax = plt.subplots(figsize=(12, 3.2))
+    fig, ax = plt.subplots(figsize=(14, 4))
     t_all, x0 = 0.0, 0.0
     for k, st in enumerate(walk.steps):
         plan = st.plan
-        times = np.linspace(0.0, plan.period_s, max(3, int(plan.period_s / 0.06)))
-        pts = plan.sample(times).points  # (2, 10, n), support-frame labels, x in the step frame
+        times = np.linspace(0.0, plan.period_s, max(3, int(plan.period_s / 0.1)))
+        pts = plan.sample(times).points  # (2, 10, n): model POINT_NAMES, labels of the step's start, step frame
+        support, swing = ("tab:blue", "tab:red") if k % 2 == 0 else ("tab:red", "tab:blue")
         for i in range(times.size):
             p = pts[:, :, i]
-            colour = "tab:blue" if k % 2 == 0 else "tab:red"
-            chain = [0, 2, 3, 4, 8, 7, 6, 9]  # support heel .. hip .. swing heel (model POINT_NAMES order)
-            ax.plot(p[0, chain] + x0, p[1, chain], color=colour, lw=0.5, alpha=0.6)
-            ax.plot(p[0, [4, 5]] + x0, p[1, [4, 5]], color="0.3", lw=0.5, alpha=0.6)
+            for chain, colour in (([1, 0, 2, 1], support), ([2, 3, 4], support), ([4, 6, 7], swing),
+                                  ([7, 8, 9, 7], swing), ([4, 5], "0.3")):
+                ax.plot(p[0, chain] + x0, p[1, chain], color=colour, lw=0.6, alpha=0.7)
         x0 += plan.request.landing_distance_m
         t_all += plan.period_s
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_aspect("equal")
-    ax.set(xlabel="x (m)", ylabel="z (m)", title="planned stick diagram, standing to standing (colour per step)")
+    ax.set(xlabel="x (m)", ylabel="z (m)", title="planned stick diagram, standing to standing, every 0.1 s")
     fig.tight_layout()
     names.append(f"{stem}_stick.png")
     fig.savefig(out / names[-1], dpi=80)

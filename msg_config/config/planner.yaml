@@ -127,6 +127,7 @@ walk:
   max_steps_per_segment: 100
   max_change_per_transition: 0.35   # speed and step length change per transient step, of the larger value
   smoothing_weight: 10.0            # transient steps: weight of the squared point-to-point changes of forces, torques, accelerations
+  standing_knee_flexion_min_rad: 0.15   # both knees bent at least this much while standing (rad)
 paper_case:
   step_length_m: 0.4095
   speed_m_s: 0.5119
