@@ -1,0 +1,128 @@
+"""Walks in the core: hostile requests refused before any solve, naming the segment; a walk from standing to
+standing whose every step passed the gate, at rest at both ends, continuous across step boundaries, accepted by
+joint_trajectory_controller's default checks, and walked and stood in MuJoCo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from biped_planner.core.errors import InvalidRequestError, UnreachableRequestError
+from biped_planner.core.gaits import free_coordinates, make_gait
+from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
+from biped_planner.core.walk import WalkRequest, WalkSegment, plan_walk, toe_off_state, validate_walk
+
+PAPER = (0.5119, 0.4095)
+JOINTS = list(DEFAULT_JOINT_NAMES)
+RATE_HZ = 100.0
+
+
+@pytest.mark.parametrize(("segments", "field", "error"), [
+    ((), "segments", InvalidRequestError),
+    ((WalkSegment(*PAPER, 5000),), "segments[0].steps", InvalidRequestError),
+    ((WalkSegment(*PAPER, 1), WalkSegment(*PAPER, 1), WalkSegment(float("nan"), 0.4, 1)), "segments[2].speed_m_s",
+     InvalidRequestError),
+    ((WalkSegment(*PAPER, 1), WalkSegment(5.0, 0.4, 1)), "segments[1].", UnreachableRequestError),
+    ((WalkSegment(*PAPER, 1.5),), "segments[0].steps", InvalidRequestError),
+])
+def test_hostile_walks_are_refused_naming_the_segment(params, segments, field, error):
+    with pytest.raises(error) as info:
+        validate_walk(WalkRequest("two_phase", segments), params)
+    assert info.value.field.startswith(field), info.value.field
+    assert type(info.value) is error
+
+
+def test_walk_start_and_end_are_checked(params):
+    with pytest.raises(InvalidRequestError, match="start_state"):
+        validate_walk(WalkRequest("two_phase", (WalkSegment(*PAPER, 1),), start="walking"), params)
+    with pytest.raises(InvalidRequestError, match="end"):
+        validate_walk(WalkRequest("two_phase", (WalkSegment(*PAPER, 1),), end="running"), params)
+    with pytest.raises(InvalidRequestError, match="gait_type"):
+        validate_walk(WalkRequest("hopping", (WalkSegment(*PAPER, 1),)), params)
+
+
+def test_free_coordinates_leave_each_contact_set_its_degrees_of_freedom():
+    # 7 link angles less one per constrained direction of the non-root contacts
+    for key in ("two_phase/initiation", "three_phase/termination", "three_phase"):
+        for ph in make_gait(key, (0.2, 0.8)).phases:
+            rows = sum(len(c.directions) for c in ph.contacts if c.point != "support_heel")
+            assert len(free_coordinates(ph)) == 7 - rows, (key, ph.name)
+
+
+@pytest.fixture(scope="module")
+def walk(planner):
+    """standing -> one periodic step of the paper case -> standing, three-phase (periodic step from the library)."""
+    from biped_planner.core.library import load_library, plan_with_library
+
+    library = load_library("default", planner.robot, planner.params).library
+
+    def periodic(r):
+        found = plan_with_library(planner, library, r)
+        return found.plan, found.describe()
+
+    return plan_walk(planner, WalkRequest("three_phase", (WalkSegment(*PAPER, 1),)), periodic=periodic)
+
+
+def test_every_step_of_a_walk_passed_the_gate_and_meets_its_neighbours(walk, params):
+    kinds = [s.kind for s in walk.steps]
+    assert kinds == ["initiation", "periodic", "termination"]
+    th = params.verification
+    for s in walk.steps:
+        assert not s.plan.verification_failures, (s.kind, s.plan.verification_failures)
+        closure = s.plan.verification.get("boundary_error", s.plan.verification.get("periodicity_error"))
+        assert closure <= th.periodicity
+        assert s.plan.verification["max_path_violation_ratio"] <= 1.0
+    # Each step ends where the next begins: the periodic step's toe-off state, in the free coordinates of the
+    # ending phase (the others are held by its contacts: equal to the contact drift the gate bounds).
+    for a, b in zip(walk.steps[:-1], walk.steps[1:]):
+        end, start = a.plan.phases[-1], b.plan.phases[0]
+        free = list(free_coordinates(end.phase))
+        assert np.allclose(end.q[free, -1], start.q[free, 0], atol=1e-6)
+        assert np.allclose(end.qd[free, -1], start.qd[free, 0], atol=1e-6)
+        assert np.allclose(end.q[:, -1], start.q[:, 0], atol=1e-3)
+    assert np.allclose(toe_off_state(walk.periodic_plans[0]), toe_off_state(walk.steps[1].plan))
+
+
+def test_walk_samples_rest_at_both_ends_and_are_continuous(walk):
+    s = walk.samples(RATE_HZ, JOINTS)
+    assert np.all(np.diff(s.t) > 0)
+    assert np.max(np.abs(s.velocities[:, 0])) < 1e-9 and np.max(np.abs(s.velocities[:, -1])) < 1e-9
+    assert abs(s.t[-1] - walk.duration_s) < 1e-9
+    # Step boundaries are on the grid; across each, positions and velocities change no more than nearby samples do.
+    boundaries = np.cumsum([st.plan.period_s for st in walk.steps])[:-1]
+    for b in boundaries:
+        i = int(np.argmin(np.abs(s.t - b)))
+        assert abs(s.t[i] - b) < 1e-9
+        step = np.abs(np.diff(s.positions[:, i - 3:i + 4], axis=1)).max(axis=0)
+        assert step[3] <= 2.0 * max(step[2], step[4]) + 1e-6
+    # ZMP inside the support polygon at every sample.
+    assert np.all(s.zmp_x >= s.support_min_x - 1e-3) and np.all(s.zmp_x <= s.support_max_x + 1e-3)
+    # The initiation and the periodic step land one step length ahead each, the termination beside: the walk
+    # ends standing two step lengths ahead, the hips over the feet.
+    assert abs(s.hip_position[0, -1] - 2 * PAPER[1]) < 0.15
+
+
+def test_walk_trajectory_passes_jtc_default_checks(walk):
+    pytest.importorskip("trajectory_msgs")
+    from biped_planner.ros.conversions import joint_trajectory
+    from biped_planner.ros.jtc import JtcConfig, trajectory_problems
+
+    msg = joint_trajectory(walk.samples(RATE_HZ, JOINTS), "world")
+    config = JtcConfig(joints=tuple(JOINTS), command_interfaces=("position", "effort"))
+    assert config.allow_nonzero_velocity_at_trajectory_end is False
+    assert trajectory_problems(msg, config) == []
+
+
+def test_walk_walks_and_stands_in_mujoco(walk):
+    pytest.importorskip("mujoco")
+    from biped_planner.sim.reference import from_walk
+    from biped_planner.sim.runner import SimConfig
+    from biped_planner.sim.walking import HOLD_S, simulate_walk
+
+    ref = from_walk(walk, RATE_HZ, hold_s=HOLD_S)
+    assert abs(ref.t[-1] - (walk.duration_s + HOLD_S)) < 0.02
+    result, run = simulate_walk(ref, SimConfig(kp_n_m_rad=800.0))
+    assert result.walked, result.stop_reason
+    assert result.stood, (result.final_base_speed_m_s, result.final_pitch_rate_rad_s)
+    # The robot went forward about the planned two step lengths.
+    assert 1.5 * PAPER[1] < run.qpos[-1, 0] - run.qpos[0, 0] < 2.5 * PAPER[1]
