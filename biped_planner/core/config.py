@@ -184,6 +184,13 @@ class WalkParams:
     # torques and accelerations; transcription._smoothing).
     smoothing_weight: float = 10.0
     standing_knee_flexion_min_rad: float = 0.15  # both knees at least this bent while standing (rad)
+    # The last step lands this fraction of its segment's step length ahead (0: feet side by side). Stopping
+    # needs the support ahead of the centre of mass: from 0.62 m/s x 0.45 m a landing beside was infeasible.
+    termination_step_fraction: float = 0.5
+    # A walk starts from standing into, and stops from, periodic walking at most this fast (m/s): faster
+    # segments are reached and left through transition steps (from 0.62 m/s x 0.45 m a stop in one step was
+    # infeasible in both gaits; from 0.55 m/s it plans).
+    max_start_stop_speed_m_s: float = 0.55
 
 
 @dataclass(frozen=True)

@@ -113,13 +113,13 @@ def _dsp2_part(bounds: tuple[float, float]) -> Phase:
     )
 
 
-def _stand(name: str, velocity_level_points: tuple[str, ...]) -> Phase:
-    # Standing: both feet flat side by side (the swing foot's heel beside the support heel), duration free within
-    # planner.yaml walk.stand_duration_s.
+def _stand(name: str, velocity_level_points: tuple[str, ...], support_polygon: tuple[str, str]) -> Phase:
+    # Standing: both feet flat (a walk's start: side by side; its end: the last step's swing foot flat ahead),
+    # duration free within planner.yaml walk.stand_duration_s.
     return Phase(
         name=name, label="STAND", group="stand",
         contacts=FLAT_SUPPORT_FOOT + (Contact("swing_heel", "xy"), Contact("swing_toe", "y")),
-        support_polygon=("support_heel", "support_toe"), duration_fraction_bounds=None,
+        support_polygon=support_polygon, duration_fraction_bounds=None,
         velocity_level_points=velocity_level_points,
     )
 
@@ -130,7 +130,8 @@ GAIT_TYPES = ("two_phase", "three_phase")
 def make_gait(gait_type: str, dsp1_fraction_bounds: tuple[float, float]) -> Gait:
     """The two gaits of the paper; DSP1's share of the DSP within dsp1_fraction_bounds (three-phase).
     "GAIT/KIND" (KIND one of STEP_KINDS) is that gait's transient step: initiation = standing, then the step;
-    termination = the swing, then standing (the swing foot lands flat beside the support foot, no leg swap);
+    termination = the swing, then standing (the swing foot lands flat ahead, walk.termination_step_fraction of
+    a step length, no leg swap);
     transition = the step between two boundary states."""
     base, _, kind = gait_type.partition("/")
     kind = kind or "periodic"
@@ -143,10 +144,11 @@ def make_gait(gait_type: str, dsp1_fraction_bounds: tuple[float, float]) -> Gait
         step = (SSP, _dsp1_part((lo, hi)), _dsp2_part((1.0 - hi, 1.0 - lo)))
     else:
         raise ValueError(f"unknown gait type {base!r}; expected one of {GAIT_TYPES}")
-    if kind == "initiation":
-        step = (_stand("stand_start", ("support_toe", "swing_heel", "swing_toe")),) + step
-    elif kind == "termination":  # the swing foot comes down flat beside the support foot, which stays the support
-        step = (SSP, _stand("stand_end", ("swing_heel", "swing_toe")))
+    if kind == "initiation":  # feet side by side: one polygon
+        step = (_stand("stand_start", ("support_toe", "swing_heel", "swing_toe"), ("support_heel", "support_toe")),
+                ) + step
+    elif kind == "termination":  # the swing foot comes down flat ahead, the support foot stays the support
+        step = (SSP, _stand("stand_end", ("swing_heel", "swing_toe"), ("support_heel", "swing_toe")))
     return Gait(gait_type if kind != "periodic" else base, step, kind)
 
 

@@ -226,7 +226,9 @@ class GaitTranscription:
         middle = 0.5 * self.model.robot.foot.length_m
         return {"ssp": (transition, heel_strike_point),
                 "dsp": (heel_strike_point - step_length, transition),
-                "stand": (middle, transition) if self.gait.starts_standing else (transition, middle)}
+                # a walk's last step: to the middle of both flat feet, the swing foot's heel at the landing
+                "stand": ((middle, transition) if self.gait.starts_standing
+                          else (transition, middle + 0.5 * step_length))}
 
     # --- building ------------------------------------------------------------------------------
     def _add_constraint(self, name: str, expr: ca.SX, kind: str, upper: np.ndarray | None = None) -> None:
@@ -430,7 +432,11 @@ class GaitTranscription:
                 pos = ca.substitute([m.point_expr(c.point)], [m.q], [start_q])[0]
                 vel = ca.substitute([ca.jacobian(m.point_expr(c.point), m.q) @ m.qd], [m.q, m.qd],
                                     [start_q, start_qd])[0]
-                target = ca.vertcat(self.nominal_contact_x(c.point, landing), 0)
+                # The swing foot of a walk's last step lands flat ahead of the support foot, without a leg swap.
+                ahead = ph.group == "stand" and not ph.starts_with_reset and c.point.startswith("swing_")
+                x = (landing + (self.model.robot.foot.length_m if c.point == "swing_toe" else 0.0) if ahead
+                     else self.nominal_contact_x(c.point, landing))
+                target = ca.vertcat(x, 0)
                 rows = [i for i, d in enumerate("xy") if d in c.directions]
                 # (a velocity-level phase holds the velocity at its every point, this one too)
                 at_rest = [] if c.point in ph.velocity_level_points else [vel[rows]]

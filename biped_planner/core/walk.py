@@ -236,73 +236,101 @@ def _blend(a: WalkSegment, b: WalkSegment, s: float) -> tuple[float, float]:
     return (a.speed_m_s ** (1 - s) * b.speed_m_s ** s, a.step_length_m ** (1 - s) * b.step_length_m ** s)
 
 
+def _standing_anchor(params: PlannerParams, gait: str, seg: WalkSegment, profile: str | None) -> WalkSegment | None:
+    """The periodic gait a walk starts from standing or stops into standing when `seg` is faster than
+    walk.max_start_stop_speed_m_s: that speed at the step length nearest seg's inside the reachable region (None:
+    seg itself is slow enough)."""
+    from .request import region_speed_span
+
+    vmax = params.walk.max_start_stop_speed_m_s
+    if seg.speed_m_s <= vmax:
+        return None
+    lengths = np.linspace(params.reachable_step_length_m[0], params.reachable_step_length_m[1], 101)
+    spans = [(float(s), region_speed_span(params, gait, float(s), profile)) for s in (seg.step_length_m, *lengths)]
+    inside = [s for s, span in spans if span is not None and span[0] <= vmax <= span[1]]
+    if not inside:
+        return None
+    step = min(inside, key=lambda s: abs(s - seg.step_length_m))
+    return WalkSegment(vmax, round(float(step), 4), 0)
+
+
 def plan_walk(planner: Any, request: WalkRequest, *,
               periodic: Callable[[PlanRequest], tuple[GaitPlan, str]] | None = None,
               progress: Callable[[WalkProgress], None] | None = None,
               cancel: threading.Event | None = None) -> WalkPlan:
-    """Plan a walk: the segments' periodic steps (through `periodic`, e.g. the gait library; default a cold
-    Planner.plan), then every transient step from its neighbours. Raises what Planner.plan raises (a
-    PlannerError naming the step that failed); nothing partial is returned."""
+    """Plan a walk: the periodic steps (through `periodic`, e.g. the gait library; default a cold Planner.plan),
+    then every transient step between them. The periodic plans are the walk's anchors: each segment's, one
+    half-way between two segments that differ by more than walk.max_change_per_transition, and one at
+    walk.max_start_stop_speed_m_s before a stop from (after a start into) a faster segment; an anchor without
+    steps of its own is only the state where one transient step ends and the next begins. Raises what
+    Planner.plan raises (a PlannerError naming the step that failed); nothing partial is returned."""
+    from .errors import PlanCancelledError
+
     request = validate_walk(request, planner.params)
     t_walk = time.perf_counter()
-    limits = planner.params.walk
+    params, limits = planner.params, planner.params.walk
+    base = validate_request(request.periodic_request(0), params)
 
-    def plan_periodic(r: PlanRequest) -> tuple[GaitPlan, str]:
+    def plan_periodic(seg: WalkSegment) -> tuple[GaitPlan, str]:
+        r = replace(request.periodic_request(0), speed_m_s=seg.speed_m_s, step_length_m=seg.step_length_m)
         if periodic is not None:
             return periodic(r)
         return planner.plan(r, cancel=cancel), "cold"
 
-    base = validate_request(request.periodic_request(0), planner.params)
-    # Periodic plans of the segments, and the intermediate ones a large change needs.
+    # Anchors: (segment, index of the request's segment it belongs to, periodic steps there).
+    anchors: list[tuple[WalkSegment, int, int]] = []
+    first = _standing_anchor(params, request.gait_type, request.segments[0], request.profile)
+    if request.start == "standing" and first is not None:
+        anchors.append((first, 0, 0))
+    for i, seg in enumerate(request.segments):
+        if anchors:
+            a = anchors[-1][0]
+            change = max(abs(a.speed_m_s - seg.speed_m_s) / max(a.speed_m_s, seg.speed_m_s),
+                         abs(a.step_length_m - seg.step_length_m) / max(a.step_length_m, seg.step_length_m))
+            if change > limits.max_change_per_transition:
+                v, L = _blend(a, seg, 0.5)
+                anchors.append((WalkSegment(round(v, 6), round(L, 6), 0), i, 0))
+        anchors.append((seg, i, seg.steps))
+    last = _standing_anchor(params, request.gait_type, request.segments[-1], request.profile)
+    if request.end == "standing" and last is not None:
+        anchors.append((last, len(request.segments) - 1, 0))
+    # Their periodic plans.
     plans, hows, times = [], [], []
-    total = len(request.segments)
-    for i in range(len(request.segments)):
+    for k, (seg, _, _) in enumerate(anchors):
         if progress is not None:
-            progress(WalkProgress(i, total, "periodic"))
+            progress(WalkProgress(k, len(anchors), "periodic"))
         t0 = time.perf_counter()
-        plan, how = plan_periodic(request.periodic_request(i))
+        plan, how = plan_periodic(seg)
         plans.append(plan)
         hows.append(how)
         times.append(time.perf_counter() - t0)
-    transients: list[tuple[str, int, PlanRequest, GaitPlan | None, GaitPlan | None]] = []
-    start_state = request.start_state
+    # Transient steps: (kind, segment, request, source plan, target plan, index of the anchor it leads into).
+    transients: list[tuple[str, int, PlanRequest, GaitPlan | None, GaitPlan | None, int]] = []
+    p0 = plans[0]
+    into = (p0.request.speed_m_s, p0.request.step_length_m, p0.request.step_length_m)
     if request.start == "standing":
-        p0 = plans[0]
-        transients.append(("initiation", 0, _transient_request(
-            base, "initiation", p0.request.speed_m_s, p0.request.step_length_m, p0.request.step_length_m,
-            None, toe_off_state(p0)), None, p0))
+        transients.append(("initiation", 0, _transient_request(base, "initiation", *into, None, toe_off_state(p0)),
+                           None, p0, 0))
     else:
-        p0 = plans[0]
-        transients.append(("transition", 0, _transient_request(
-            base, "transition", p0.request.speed_m_s, p0.request.step_length_m, p0.request.step_length_m,
-            start_state, toe_off_state(p0)), None, p0))
-    for i in range(1, len(plans)):
-        a, b = request.segments[i - 1], request.segments[i]
-        change = max(abs(a.speed_m_s - b.speed_m_s) / max(a.speed_m_s, b.speed_m_s),
-                     abs(a.step_length_m - b.step_length_m) / max(a.step_length_m, b.step_length_m))
-        chain = [plans[i - 1]]
-        if change > limits.max_change_per_transition:  # two transient steps via a periodic state half-way
-            v, s = _blend(a, b, 0.5)
-            mid, _ = plan_periodic(replace(request.periodic_request(i), speed_m_s=round(v, 6),
-                                           step_length_m=round(s, 6)))
-            chain.append(mid)
-        chain.append(plans[i])
-        for src, dst in zip(chain[:-1], chain[1:]):
-            speed = 0.5 * (src.request.speed_m_s + dst.request.speed_m_s)
-            transients.append(("transition", i, _transient_request(
-                base, "transition", speed, dst.request.step_length_m, dst.request.step_length_m,
-                toe_off_state(src), toe_off_state(dst)), src, dst))
+        transients.append(("transition", 0, _transient_request(base, "transition", *into, request.start_state,
+                                                               toe_off_state(p0)), None, p0, 0))
+    for k in range(1, len(plans)):
+        src, dst = plans[k - 1], plans[k]
+        # At the destination's timing: its double support ends in its toe-off state (at the mean speed, a
+        # transition from 0.62 to 0.55 m/s x 0.45 m was infeasible; at the destination's it plans).
+        transients.append(("transition", anchors[k][1], _transient_request(
+            base, "transition", *(dst.request.speed_m_s, dst.request.step_length_m, dst.request.step_length_m),
+            toe_off_state(src), toe_off_state(dst)), src, dst, k))
     if request.end == "standing":
         pl = plans[-1]
-        transients.append(("termination", len(plans) - 1, _transient_request(
-            base, "termination", pl.request.speed_m_s, pl.request.step_length_m, 0.0, toe_off_state(pl), None),
-            pl, None))
-    # Plan the transient steps.
+        transients.append(("termination", len(request.segments) - 1, _transient_request(
+            base, "termination", pl.request.speed_m_s, pl.request.step_length_m,
+            limits.termination_step_fraction * pl.request.step_length_m, toe_off_state(pl), None),
+            pl, None, len(plans)))
+    # Plan them.
     solved: list[tuple[GaitPlan, float]] = []
-    for k, (kind, seg, r, src, dst) in enumerate(transients):
+    for k, (kind, seg, r, src, dst, _) in enumerate(transients):
         if cancel is not None and cancel.is_set():
-            from .errors import PlanCancelledError
-
             raise PlanCancelledError(0, time.perf_counter() - t_walk)
         report = None
         if progress is not None:
@@ -317,21 +345,14 @@ def plan_walk(planner: Any, request: WalkRequest, *,
             exc.args = (f"walk step {k} ({kind} into segment {seg}): {exc}",) + exc.args[1:]
             raise
         solved.append((plan, time.perf_counter() - t0))
-    # Assemble: transient steps around each segment's periodic steps.
+    # Assemble: the transient step into each anchor, then the anchor's periodic steps; the termination last.
     steps: list[WalkStep] = []
-    queue = list(zip(transients, solved))
-    first = queue.pop(0)
-    steps.append(WalkStep(first[0][0], 0, first[1][0], first[1][1], "transient"))
-    for i, plan in enumerate(plans):
-        if i > 0:
-            while queue and queue[0][0][0] == "transition" and queue[0][0][1] == i:
-                (kind, seg, *_), (tp, tt) = queue.pop(0)
-                steps.append(WalkStep(kind, seg, tp, tt, "transient"))
-        for n in range(request.segments[i].steps):
-            steps.append(WalkStep("periodic", i, plan, times[i] if n == 0 else 0.0, hows[i]))
-    for (kind, seg, *_), (tp, tt) in queue:
-        steps.append(WalkStep(kind, seg, tp, tt, "transient"))
-    transient_s = sum(t for _, t in solved)
+    for (kind, seg, _, _, _, target), (plan, plan_time) in zip(transients, solved):
+        steps.append(WalkStep(kind, seg, plan, plan_time, "transient"))
+        if target < len(anchors):
+            _, index, n = anchors[target]
+            steps += [WalkStep("periodic", index, plans[target], times[target] if j == 0 else 0.0, hows[target])
+                      for j in range(n)]
     return WalkPlan(request, steps, plans, toe_off_state(plans[-1]) if request.end == "walking" else None,
-                    {"transient_s": transient_s, "periodic_s": float(sum(times)),
+                    {"transient_s": float(sum(t for _, t in solved)), "periodic_s": float(sum(times)),
                      "total_s": time.perf_counter() - t_walk})

@@ -128,6 +128,8 @@ walk:
   max_change_per_transition: 0.35   # speed and step length change per transient step, of the larger value
   smoothing_weight: 10.0            # transient steps: weight of the squared point-to-point changes of forces, torques, accelerations
   standing_knee_flexion_min_rad: 0.15   # both knees bent at least this much while standing (rad)
+  termination_step_fraction: 0.5       # the last step lands this fraction of a step length ahead (0: side by side)
+  max_start_stop_speed_m_s: 0.55       # start into / stop from periodic walking at most this fast (m/s)
 paper_case:
   step_length_m: 0.4095
   speed_m_s: 0.5119
