@@ -123,6 +123,6 @@ def test_walk_walks_and_stands_in_mujoco(walk):
     assert abs(ref.t[-1] - (walk.duration_s + HOLD_S)) < 0.02
     result, run = simulate_walk(ref, SimConfig(kp_n_m_rad=800.0))
     assert result.walked, result.stop_reason
-    assert result.stood, (result.final_base_speed_m_s, result.final_pitch_rate_rad_s)
+    assert result.stood, (result.final_travel_m, result.final_pitch_range_rad)
     # The robot went forward about the planned two step lengths.
     assert 1.5 * PAPER[1] < run.qpos[-1, 0] - run.qpos[0, 0] < 2.5 * PAPER[1]

@@ -21,9 +21,9 @@ from .reference import Reference, from_walk
 from .runner import SimConfig, SimRun, simulate_reference
 
 HOLD_S = 2.0  # the last posture held after a walk (s)
-REST_WINDOW_S = 1.0  # "at rest": over the last second of the hold
-REST_SPEED_M_S = 0.01  # base speed below this (m/s) ...
-REST_PITCH_RATE_RAD_S = 0.05  # ... and torso pitch rate below this (rad/s)
+REST_WINDOW_S = 1.0  # "at rest": over the last second of the hold ...
+REST_TRAVEL_M = 0.005  # ... the base moves less than this (x and z range, m) ...
+REST_PITCH_RAD = 0.01  # ... and the torso pitch changes less than this (rad)
 REQUIRED_GAINS = (800.0, 1600.0)  # N m/rad: must walk and stand (docs/robustness.md: no uniform PD below ~310)
 REPORTED_GAINS = (200.0, 400.0)  # reported, not required
 TORSO_MASS_SCALES = (0.95, 1.0, 1.05)
@@ -40,26 +40,29 @@ class WalkSimResult:
     stood: bool  # walked, and at rest at the end
     stop_reason: str
     t_stop_s: float
-    final_base_speed_m_s: float
-    final_pitch_rate_rad_s: float
+    final_base_speed_m_s: float  # largest over the last REST_WINDOW_S
+    final_travel_m: float  # base x / z range over the last REST_WINDOW_S
+    final_pitch_range_rad: float
 
 
-def standing_at_end(run: SimRun) -> tuple[float, float]:
-    """Largest base speed (m/s) and torso pitch rate (rad/s) over the last REST_WINDOW_S of a run."""
+def standing_at_end(run: SimRun) -> tuple[float, float, float]:
+    """Over the last REST_WINDOW_S of a run: largest base speed (m/s), base travel (larger of the x and z ranges,
+    m) and torso pitch range (rad)."""
     last = run.t >= run.t[-1] - REST_WINDOW_S
     speed = float(np.max(np.hypot(run.qvel[last, 0], run.qvel[last, 1])))
-    pitch_rate = float(np.max(np.abs(run.qvel[last, 2])))
-    return speed, pitch_rate
+    travel = float(np.max(np.ptp(run.qpos[last, :2], axis=0)))
+    pitch = float(np.ptp(run.qpos[last, 2]))
+    return speed, travel, pitch
 
 
 def simulate_walk(ref: Reference, config: SimConfig) -> tuple[WalkSimResult, SimRun]:
     """Track a walk's reference (with its hold) from standing still; did it walk, did it stand at the end?"""
     run = simulate_reference(ref, config)
-    speed, pitch_rate = standing_at_end(run)
+    speed, travel, pitch = standing_at_end(run)
     walked = not run.fell
-    stood = walked and speed < REST_SPEED_M_S and pitch_rate < REST_PITCH_RATE_RAD_S
+    stood = walked and travel < REST_TRAVEL_M and pitch < REST_PITCH_RAD
     return WalkSimResult(config.kp_n_m_rad, config.torso_mass_scale, walked, stood, run.stop_reason, run.t_stop_s,
-                         speed, pitch_rate), run
+                         speed, travel, pitch), run
 
 
 # --- the study -------------------------------------------------------------------------------------------
@@ -238,19 +241,19 @@ def markdown(report: dict[str, Any], command: str) -> str:
     lines += ["", "## Closed loop in MuJoCo", "",
               f"Started standing still at the first sample, joint PD + feed-forward (Kd = 2 sqrt({KD_INERTIA_KG_M2:g} "
               f"Kp)), the whole walk, then the last posture held {HOLD_S:g} s. *stood*: no fall and, over the last "
-              f"{REST_WINDOW_S:g} s, base speed < {REST_SPEED_M_S:g} m/s and torso pitch rate < "
-              f"{REST_PITCH_RATE_RAD_S:g} rad/s. Kp 800 and 1600 with the torso mass nominal and +-5 % are required; "
+              f"{REST_WINDOW_S:g} s, the base moved less than {REST_TRAVEL_M * 1e3:g} mm and the torso pitch changed "
+              f"less than {REST_PITCH_RAD:g} rad. Kp 800 and 1600 with the torso mass nominal and +-5 % are required; "
               "Kp 200 and 400 are reported (docs/robustness.md: a uniform joint PD cannot hold single support below "
               "about 310 N m/rad).", "",
-              "| gait | walk | Kp (N m/rad) | torso mass | walked | stood | stop | final base speed (m/s) |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| gait | walk | Kp (N m/rad) | torso mass | walked | stood | stop | last second: base travel (mm), "
+              "largest base speed (m/s) |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         for sim in r.get("sims", []):
             kp = f"{sim['kp_n_m_rad']:g}" + ("" if sim["required"] else " (reported)")
             walked, stood = ("yes" if sim[k] else "no" for k in ("walked", "stood"))
             lines.append(f"| {r['gait']} | {r['label']} | {kp} | {sim['torso_mass_scale']:g} | {walked} | {stood} | "
                          f"{sim['stop_reason']} at {sim['t_stop_s']:.2f} s | "
-                         f"{sim['final_base_speed_m_s']:.3g} |")
+                         f"{sim['final_travel_m'] * 1e3:.2f}, {sim['final_base_speed_m_s']:.3g} |")
     required = [s for r in rows for s in r.get("sims", []) if s["required"]]
     stood = sum(s["stood"] for s in required)
     lines += ["", f"Required runs standing at the end: {stood} / {len(required)}.", "", "## Figures", ""]
