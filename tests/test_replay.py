@@ -5,7 +5,8 @@ trajectory, written by the product's bag writer with the node's recording QoS (r
 subscriber process (`python -m tests.test_replay subscribe ...`) holds the reader QoS the issue names, reliable
 depth 10, reliable depth 1000 and best effort depth 10, on every stream topic, on one SingleThreadedExecutor spinning
 in a thread; it stamps each arrival with CLOCK_MONOTONIC (one clock for every process on Linux) and reads the
-message's own header stamp from its raw CDR, so "every message, in order" is an exact comparison.
+message's own header stamp from its raw CDR, so "every message, in order" is an exact comparison; the DDS
+reader's reception time (the rmw's received_timestamp) is recorded too.
 Figures are printed (run with -s to see them).
 """
 
@@ -105,12 +106,13 @@ def subscriber_main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
     rclpy.init()
     node = rclpy.create_node("replay_test_subscriber")
-    rows: dict[str, list[tuple[int, int]]] = {}
+    rows: dict[str, list[tuple[int, int, int]]] = {}
     matched: dict[str, int] = {}  # subscription -> when its reader matched the replay's writer (the reader's side)
 
     def recorder(key: str):
         out = rows.setdefault(key, [])
-        return lambda cdr: out.append((_stamp_ns(cdr), time.monotonic_ns()))
+        # (header stamp, when the callback ran (CLOCK_MONOTONIC), when the DDS reader received it (CLOCK_REALTIME))
+        return lambda cdr, info: out.append((_stamp_ns(cdr), time.monotonic_ns(), info["received_timestamp"]))
 
     topics = {args.prefix.rstrip("/") + name: message_class(t) for name, t in STREAMS.items()}
     if args.clock:
@@ -194,9 +196,7 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
     scaled = [(t - times[0]) * 1e-9 / rate for t in times]
     # every message, in order, exactly once, on every subscription (/clock: one tick per recorded time)
     for key, got in rows.items():
-        assert [s for s, _ in got] == times, f"{key}: {len(got)} of {len(times)} or out of order"
-    # arrival times against the recorded ones scaled by the rate, up to the replay's start (one offset per run)
-    offset = statistics.median(a * 1e-9 - s for got in rows.values() for (_, a), s in zip(got, scaled))
+        assert [row[0] for row in got] == times, f"{key}: {len(got)} of {len(times)} or out of order"
     first = min(got[0][1] for got in rows.values()) * 1e-9
     last = max(got[-1][1] for got in rows.values()) * 1e-9
     startup, wall = first - t_launch * 1e-9, (t_exit - t_launch) * 1e-9
@@ -208,12 +208,19 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
           f"wind-down {wind_down:.3f} s\n  {replay.stderr.strip().splitlines()[-1]}\n  readers matched (their side) "
           f"{(first - max(data['matched'].values()) * 1e-9) * 1e3:.0f} to "
           f"{(first - min(data['matched'].values()) * 1e-9) * 1e3:.0f} ms before the first arrival")
+    # Arrival against the recorded time scaled by the rate, up to the replay's start (one offset per run and clock).
+    # Asserted: when the subscriber's DDS reader received each message (the rmw's received_timestamp). Printed too:
+    # when its Python callback ran, which adds this test's own executor latency (a loaded machine descheduling the
+    # subscriber shows there, in every subscription at once, not in the replay's timing).
     worst = (0.0, "")
-    for key, got in rows.items():
-        err = [abs(a * 1e-9 - s - offset) for (_, a), s in zip(got, scaled)]
-        worst = max(worst, (max(err), f"{key} message {err.index(max(err))}"))
-        print(f"  {key:42s} |arrival - recorded/rate| median {statistics.median(err) * 1e3:5.2f} ms, "
-              f"p95 {_percentile(err, 0.95) * 1e3:5.2f} ms, max {max(err) * 1e3:5.2f} ms")
+    for column, label in ((2, "received"), (1, "callback")):
+        offset = statistics.median(row[column] * 1e-9 - s for got in rows.values() for row, s in zip(got, scaled))
+        for key, got in rows.items():
+            err = [abs(row[column] * 1e-9 - s - offset) for row, s in zip(got, scaled)]
+            print(f"  {label} {key:42s} |arrival - recorded/rate| median {statistics.median(err) * 1e3:5.2f} ms, "
+                  f"p95 {_percentile(err, 0.95) * 1e3:5.2f} ms, max {max(err) * 1e3:5.2f} ms")
+            if label == "received":
+                worst = max(worst, (max(err), f"{key} message {err.index(max(err))}"))
     assert worst[0] <= ARRIVAL_TOLERANCE_S, f"{worst[1]}: {worst[0] * 1e3:.1f} ms off"
     assert abs((last - first) - duration_s) <= WALL_TOLERANCE * duration_s
     assert abs(played - duration_s) <= WALL_TOLERANCE * duration_s
@@ -236,7 +243,7 @@ def test_fast_gives_reliable_readers_everything_faster_than_recorded(bag, tmp_pa
     rows = json.loads(out.read_text())["rows"]
     assert len(rows) == 2 * len(STREAMS)
     for key, got in rows.items():
-        assert [s for s, _ in got] == times, f"{key}: {len(got)} of {len(times)} or out of order"
+        assert [row[0] for row in got] == times, f"{key}: {len(got)} of {len(times)} or out of order"
     played = float(re.search(r" in ([0-9.]+) s", replay.stderr).group(1))
     print(f"\n--fast: {len(times)} samples x {len(rows)} subscriptions in {played:.3f} s ({SECONDS:g} s recorded)")
     assert played < SECONDS and "all acknowledged" in replay.stderr

@@ -21,6 +21,7 @@ from .cli_args import for_field, integer, number, one_line_errors, seconds
 from .replay import (
     FAST_HEARTBEAT_PERIOD_NS,
     HEARTBEAT_PERIOD_NS,
+    MATCH_GRACE_S,
     ReplayError,
     ReplayOptions,
     fast_dds_writer_profile,
@@ -150,8 +151,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 False: f"; WARNING: not every message acknowledged within {options.ack_timeout_s:g} s"}[report.acked]
         pace = (f"{report.stalled} windows without acks in time" if options.fast
                 else f"latest {report.max_lag_s * 1e3:.1f} ms behind time")
+        readers = {None: "", True: ", readers' side confirmed",
+                   False: f", readers' side not confirmed (waited {MATCH_GRACE_S:g} s)"}[report.confirmed]
         print(f"replayed {report.messages} messages on {report.topics} topics in {report.played_s:.3f} s "
-              f"(matching {report.matching_s:.2f} s, {pace}){acks}", file=sys.stderr)
+              f"(matching {report.matching_s:.2f} s{readers}, {pace}){acks}", file=sys.stderr)
         return 0
     except KeyboardInterrupt:
         return 130

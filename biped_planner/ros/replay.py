@@ -23,6 +23,7 @@ from pathlib import Path
 
 import rclpy
 import yaml
+from rcl_interfaces.srv import ListParameters
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
@@ -55,9 +56,15 @@ FAST_HEARTBEAT_PERIOD_NS = 5_000_000  # --fast waits on acks all along: a window
 FAST_DDS_PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 FAST_DDS_PROFILE_FILES = ("DEFAULT_FASTRTPS_PROFILES.xml", "DEFAULT_FASTDDS_PROFILES.xml")
 MATCH_SETTLE_S = 0.5  # once one stream topic has its readers, how long the others get after the last new match
-# The matched event is the writer's side; the reader matches the writer on its own SEDP exchange, a few ms apart on
-# loopback (up to ~10 ms seen under load), and a volatile reader drops what arrives before. So hold a moment more.
-MATCH_GRACE_S = 0.25
+# The matched event is the writer's side. A reader matches the writer when its participant has taken in the writer's
+# announcement (SEDP), and a volatile reader drops what arrives before: seen up to > 250 ms after the writer's side
+# on a loaded machine, losing the first messages. Barrier: a service call to each subscribing node (its parameter
+# service, which rclpy and rclcpp nodes have) answers only once that node has matched our request writer, announced
+# after the stream writers on the same ordered SEDP stream, so its readers have matched those too.
+PROBE_S = 3.0  # at most, for the barrier (a node without parameter services is not asked)
+PROBE_RETRY_S = 0.2  # a request sent before the node matched our request writer is lost: send again
+MATCH_GRACE_S = 0.25  # for subscribing nodes the barrier cannot ask
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw_dds_common's name for a reader whose node the graph does not know yet
 
 
 @contextmanager
@@ -177,6 +184,7 @@ class ReplayReport:
     max_lag_s: float  # latest a message went out after its due time
     acked: bool | None  # every reliable reader acknowledged everything within ack_timeout_s (None: not waited)
     stalled: int = 0  # --fast: windows whose acknowledgements did not come within ack_timeout_s
+    confirmed: bool | None = None  # every subscribing node answered the barrier (None: no wait for matching)
 
 
 def wait_for_matching(node: Node, matched: dict[str, int], minimum: int, deadline_s: float,
@@ -196,6 +204,55 @@ def wait_for_matching(node: Node, matched: dict[str, int], minimum: int, deadlin
             return False
         rclpy.spin_once(node, timeout_sec=0.01)
     return all(n >= minimum for n in matched.values())
+
+
+def wait_for_readers_side(node: Node, topics: Sequence[str], deadline_s: float = PROBE_S) -> bool:
+    """Until every node subscribing to `topics` has answered a `list_parameters` call (see PROBE_S): then its
+    readers have matched this node's writers made before the call's. False if some node could not be asked or
+    did not answer within deadline_s (the caller then waits MATCH_GRACE_S)."""
+    me = ("/" + node.get_namespace().strip("/"), node.get_name())
+    clients: dict[str, object] = {}  # service -> client, until it answers
+    sent: dict[str, tuple] = {}  # service -> (future, when sent)
+    answered: set[str] = set()
+    unaskable: set[tuple[str, str]] = set()  # nodes without a list_parameters service
+    first_seen: dict[tuple[str, str], float] = {}  # nodes seen without a list_parameters service yet
+    request = ListParameters.Request(prefixes=["biped_planner_replay_probe"], depth=1)
+    t_end = time.monotonic() + deadline_s
+    try:
+        while (now := time.monotonic()) < t_end:
+            # the graph names a reader's node (ros_discovery_info) a moment after DDS has matched the reader
+            subscribers = {("/" + i.node_namespace.strip("/"), i.node_name)
+                           for t in topics for i in node.get_subscriptions_info_by_topic(t)}
+            unnamed = any(name == UNKNOWN_NODE for _, name in subscribers)
+            for ns, name in subscribers - {me} - unaskable:
+                if name == UNKNOWN_NODE:
+                    continue
+                service = f"{ns.rstrip('/')}/{name}/list_parameters"
+                if service in clients or service in answered:
+                    continue
+                try:
+                    services = dict(node.get_service_names_and_types_by_node(name, ns))
+                except RuntimeError:  # rclpy's RCLError: the node left the graph meanwhile
+                    services = {}
+                if service in services:
+                    clients[service] = node.create_client(ListParameters, service)
+                    first_seen.pop((ns, name), None)
+                elif now - first_seen.setdefault((ns, name), now) >= PROBE_RETRY_S:  # its services come later
+                    unaskable.add((ns, name))
+            for service, client in list(clients.items()):
+                future, when = sent.get(service, (None, 0.0))
+                if future is not None and future.done() and future.result() is not None:
+                    node.destroy_client(clients.pop(service))
+                    answered.add(service)
+                elif now - when >= PROBE_RETRY_S and client.service_is_ready():
+                    sent[service] = (client.call_async(request), now)
+            if not unnamed and not clients and set(first_seen) <= unaskable:
+                return not unaskable
+            rclpy.spin_once(node, timeout_sec=0.005)
+        return False
+    finally:
+        for client in clients.values():
+            node.destroy_client(client)
 
 
 def _sleep_until(t: float) -> None:
@@ -246,13 +303,16 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
         clock = node.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(depth=10), event_callbacks=on_match(CLOCK_TOPIC))
         reliable.append(clock)
     t_created = time.monotonic()
+    confirmed = None
     if options.wait_for_subscribers_s > 0:
         if not wait_for_matching(node, matched, options.min_subscribers, options.wait_for_subscribers_s):
             short = ", ".join(f"{t} {n}" for t, n in matched.items() if n < options.min_subscribers)
             warn(f"fewer than {options.min_subscribers} subscriber(s) matched after "
                  f"{options.wait_for_subscribers_s:g} s ({short}); playing anyway")
         if any(matched.values()):
-            _sleep_until(time.monotonic() + MATCH_GRACE_S)
+            confirmed = wait_for_readers_side(node, [t for t, n in matched.items() if n])
+            if not confirmed:
+                _sleep_until(time.monotonic() + MATCH_GRACE_S)
     at_start = dict(matched)
     if options.fast:  # a best-effort reader sends no acknowledgements: nothing tells --fast to wait for it
         names = {replay_topic(t, options.namespace, options.remaps) for t in window}
@@ -297,4 +357,4 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
     _sleep_until(time.monotonic() + options.linger_s)
     return ReplayReport(messages=len(messages), topics=sum(p is not None for p in publishers.values()),
                         matching_s=t0 - t_created, matched=at_start, played_s=played, max_lag_s=max_lag,
-                        acked=acked, stalled=stalled)
+                        acked=acked, stalled=stalled, confirmed=confirmed)
