@@ -71,13 +71,19 @@ def rig(tmp_path_factory):
         stop_node(proc)
 
 
-def send(rig, goal: PlanWalkAction.Goal, feedback: list | None = None):
-    """Send a goal; (handle, result future). Asserts that it was accepted."""
-    sent = rig["client"].send_goal_async(goal, feedback_callback=(
-        (lambda m: feedback.append((time.monotonic(), m.feedback))) if feedback is not None else None))
-    assert spin_until(rig["node"], sent.done, 10)
-    handle = sent.result()
-    assert handle.accepted
+def send(rig, goal: PlanWalkAction.Goal, feedback: list | None = None, idle_within_s: float = 30.0):
+    """Send a goal; (handle, result future). Asserts that it was accepted once the node was idle: a goal cancelled
+    just before may still hold the solve lock for a moment (its worker stops at the solver's next iteration)."""
+    deadline = time.monotonic() + idle_within_s
+    while True:
+        sent = rig["client"].send_goal_async(goal, feedback_callback=(
+            (lambda m: feedback.append((time.monotonic(), m.feedback))) if feedback is not None else None))
+        assert spin_until(rig["node"], sent.done, 10)
+        handle = sent.result()
+        if handle.accepted or time.monotonic() > deadline:
+            break
+        spin_until(rig["node"], lambda: False, 0.2)
+    assert handle.accepted, "the node stayed busy"
     return handle, handle.get_result_async()
 
 
