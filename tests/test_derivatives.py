@@ -59,7 +59,8 @@ def test_assembled_derivatives_equal_casadis_on_random_points_meshes_and_multipl
         for ph in tr.gait.phases:  # durations positive, as in any solve
             tr.layout.put(x, f"{ph.name}.duration", rng.uniform(0.05, 0.4))
         mesh = np.concatenate([rng.dirichlet(np.full(n, 3.0)) for n in counts])
-        p = np.concatenate([[rng.uniform(0.4, 1.0), rng.uniform(0.3, 0.6), rng.uniform(0.1, 0.9), 0.05, 0.6], mesh])
+        p = np.concatenate([[rng.uniform(0.4, 1.0), rng.uniform(0.3, 0.6), rng.uniform(0.1, 0.9), 0.05, 0.6,
+                             rng.uniform(0.3, 0.6)], mesh])
         lam_f, lam_g = rng.uniform(0.1, 2.0), rng.normal(size=tr.g.numel())
         for name, args in (("jac_g", (x, p)), ("grad_f", (x, p)), ("hess_lag", (x, p, lam_f, lam_g))):
             got, want = ours[name](*args), reference[name](*args)
@@ -92,7 +93,7 @@ def test_without_a_working_compiler_the_same_pieces_run_uncompiled(model, params
         ours = nlp_derivatives(tr, "compiled", tmp_path)
     assert "not compiled" in caplog.text and not list(tmp_path.glob("*.so"))
     x = np.linspace(-0.5, 0.5, tr.layout.size)
-    p = np.concatenate([[0.7, 0.45, 0.5, 0.05, 0.6], *(np.full(n, 1.0 / n) for n in tr.counts)])
+    p = np.concatenate([[0.7, 0.45, 0.5, 0.05, 0.6, 0.45], *(np.full(n, 1.0 / n) for n in tr.counts)])
     lam_g = np.linspace(-1.0, 1.0, tr.g.numel())
     _same(ours["hess_lag"](x, p, 1.0, lam_g), _reference(tr)["hess_lag"](x, p, 1.0, lam_g))
 

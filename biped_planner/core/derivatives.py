@@ -29,7 +29,7 @@ import numpy as np
 
 from .config import DERIVATIVE_MODES
 from .gaits import Phase
-from .transcription import POINT_BLOCKS, GaitTranscription
+from .transcription import POINT_BLOCKS, GaitTranscription, point_time_matrix, simpson_weight_matrix
 
 CACHE_ENV = "BIPED_PLANNER_CACHE_DIR"  # where compiled pieces are kept (default ~/.cache/biped_planner)
 COMPILE_FLAGS = ("-O2", "-shared", "-fPIC")
@@ -89,8 +89,8 @@ def point_functions(tr: GaitTranscription, phase: Phase) -> dict[str, ca.Functio
 
 
 def compiled(functions: dict[str, ca.Function], directory: Path | None = None) -> dict[str, ca.Function]:
-    """The functions compiled into one shared library, cached under `directory` by a hash of its C source, the
-    compiler, its flags and CasADi's version (a stale or foreign entry is never reused). Raises RuntimeError
+    """The functions compiled into one shared library, cached under `directory` by a hash of their expression
+    graphs, the compiler, its flags and CasADi's version (a stale or foreign entry is never reused). Raises RuntimeError
     without a C compiler, OSError or CalledProcessError when compiling fails."""
     directory = Path(directory or cache_dir())
     directory.mkdir(parents=True, exist_ok=True)
@@ -98,16 +98,19 @@ def compiled(functions: dict[str, ca.Function], directory: Path | None = None) -
     if compiler is None:
         raise RuntimeError("no C compiler (cc / gcc) to compile the NLP's derivatives with")
     stem = "_".join(sorted(f.name() for f in functions.values()))[:80]
-    with tempfile.TemporaryDirectory(dir=directory) as tmp:
-        gen = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
-        for f in functions.values():
-            gen.add(f)
-        gen.generate(f"{tmp}/")
-        source = Path(tmp) / f"{stem}.c"
-        recipe = " ".join((compiler, *COMPILE_FLAGS, ca.__version__)).encode()
-        key = hashlib.sha256(source.read_bytes() + recipe).hexdigest()[:16]
-        library = directory / f"{stem}_{key}.so"
-        if not library.exists():
+    # The key: the functions' serialized expression graphs (their C source follows from them), the compiler, its
+    # flags and CasADi's version; the C source is generated only when the library is missing.
+    recipe = " ".join((compiler, *COMPILE_FLAGS, ca.__version__)).encode()
+    graphs = "".join(functions[k].serialize() for k in sorted(functions)).encode()
+    key = hashlib.sha256(graphs + recipe).hexdigest()[:16]
+    library = directory / f"{stem}_{key}.so"
+    if not library.exists():
+        with tempfile.TemporaryDirectory(dir=directory) as tmp:
+            gen = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
+            for f in functions.values():
+                gen.add(f)
+            gen.generate(f"{tmp}/")
+            source = Path(tmp) / f"{stem}.c"
             _log.info("compiling %s (once per machine) into %s", stem, library)
             built = Path(tmp) / library.name
             subprocess.run([compiler, *COMPILE_FLAGS, str(source), "-o", str(built), "-lm"], check=True,
@@ -181,8 +184,8 @@ def nlp_derivatives(tr: GaitTranscription, mode: str = "compiled",
         v = ca.reshape(x[index.ravel(order="F").tolist()], index.shape[0], npts)
         frac = p[mesh_offset:mesh_offset + n]
         mesh_offset += n
-        tau = ca.mtimes(_point_times(n), frac).T
-        simpson = ca.mtimes(_simpson_weights(n), frac).T
+        tau = ca.mtimes(point_time_matrix(n), frac).T
+        simpson = ca.mtimes(simpson_weight_matrix(n), frac).T
         p_points = ca.repmat(p[:n_request], 1, npts)
         n_eq = fns["hess"].size1_in(1)
         n_in = fns["hess"].size1_in(2)
@@ -248,22 +251,3 @@ def nlp_derivatives(tr: GaitTranscription, mode: str = "compiled",
         "hess_lag": ca.Function(f"hess_lag_{name}", [x, p, lam_f, lam_g], [hess.summed()],
                                 ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"]),
     }
-
-
-def _point_times(n: int) -> np.ndarray:
-    """(2n + 1) x n: the points' times (fractions of the phase) from the interval fractions, as transcription
-    places them (knots at the cumulated fractions, midpoints halfway)."""
-    knots = np.vstack([np.zeros((1, n)), np.tril(np.ones((n, n)))])
-    out = np.empty((2 * n + 1, n))
-    out[0::2] = knots
-    out[1::2] = 0.5 * (knots[:-1] + knots[1:])
-    return out
-
-
-def _simpson_weights(n: int) -> np.ndarray:
-    """(2n + 1) x n: each point's Simpson weight (times the phase duration) from the interval fractions; the
-    running cost integrates to sum_j f_j T / 6 (c_k + 4 c_m + c_k+1)."""
-    out = np.zeros((2 * n + 1, n))
-    for j in range(n):
-        out[2 * j:2 * j + 3, j] += (1 / 6, 4 / 6, 1 / 6)
-    return out

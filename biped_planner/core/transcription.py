@@ -126,6 +126,25 @@ def point_fractions(fractions: np.ndarray) -> np.ndarray:
     return out
 
 
+def point_time_matrix(n: int) -> np.ndarray:
+    """(2n + 1) x n: the points' times as fractions of the phase, linear in the interval fractions (knots at the
+    cumulated fractions, midpoints halfway): times = this @ fractions (point_fractions, symbolically)."""
+    knots = np.vstack([np.zeros((1, n)), np.tril(np.ones((n, n)))])
+    out = np.empty((2 * n + 1, n))
+    out[0::2] = knots
+    out[1::2] = 0.5 * (knots[:-1] + knots[1:])
+    return out
+
+
+def simpson_weight_matrix(n: int) -> np.ndarray:
+    """(2n + 1) x n: each point's Simpson weight (times the phase duration) from the interval fractions: a running
+    cost c integrates to T sum_j f_j (c_k + 4 c_m + c_k+1) / 6 = T (this @ fractions) . c."""
+    out = np.zeros((2 * n + 1, n))
+    for j in range(n):
+        out[2 * j:2 * j + 3, j] += (1 / 6, 4 / 6, 1 / 6)
+    return out
+
+
 def clearance_curve(t: ca.SX, t_ssp: ca.SX, height: ca.SX) -> ca.SX:
     """Eq. 26: f(t) = h * (t (t - T_SSP) / ((T_SSP/2) (T_SSP/2 - T_SSP)))^2 (m)."""
     return height * (t * (t - t_ssp) / ((t_ssp / 2) * (t_ssp / 2 - t_ssp))) ** 2
@@ -370,11 +389,7 @@ class GaitTranscription:
             fn = self._path_function(ph)
             self.path_functions[ph.name] = fn
             # Point times from the mesh parameters: knots at the cumulated fractions, midpoints between.
-            knots = ca.vertcat(0, ca.cumsum(frac))
-            tau = ca.SX(1, npts)
-            tau[0, 0::2] = knots.T
-            tau[0, 1::2] = 0.5 * (knots[:-1] + knots[1:]).T
-            t_phase = dur * tau
+            t_phase = dur * ca.mtimes(point_time_matrix(n), frac).T
             t_group = group_elapsed[ph.group] + t_phase
             eq, ineq, cost, _, _ = fn.map(npts)(
                 blocks["q"], blocks["qd"], blocks["qdd"], blocks["u"], blocks["lam"], t_phase, t_group,
@@ -397,7 +412,7 @@ class GaitTranscription:
             self._add_constraint(f"{ph.name}.interpolation",
                                  x[:, km] - (x[:, k0] + x[:, k1]) / 2 - hh / 8 * (f[:, k0] - f[:, k1]), "eq")
             # Simpson quadrature of the running cost.
-            objective += ca.sum2(h / 6 * (cost[:, k0] + 4 * cost[:, km] + cost[:, k1]))
+            objective += dur * ca.mtimes(cost, ca.mtimes(simpson_weight_matrix(n), frac))
 
         # Phase durations of a group add up to the group's duration (a group of one is fixed by bounds).
         for group, total in groups.items():
