@@ -225,7 +225,7 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
     assert abs((last - first) - duration_s) <= WALL_TOLERANCE * duration_s
     assert abs(played - duration_s) <= WALL_TOLERANCE * duration_s
     assert 0 <= wind_down <= WIND_DOWN_MAX_S
-    assert "all acknowledged" in replay.stderr
+    assert "all acknowledged" in replay.stderr and "readers' side confirmed" in replay.stderr
 
 
 def test_fast_gives_reliable_readers_everything_faster_than_recorded(bag, tmp_path):

@@ -2,12 +2,13 @@
 by the clock only (recorded log times scaled by the rate, /clock on request), never waiting on readers.
 
 Matching is waited for once, before the first message: every stream topic (volatile: a late reader misses what
-went before) until the DDS-level matched events count the readers asked for. While streaming nothing waits on
-acknowledgements: on Fast DDS a reliable writer's acks follow its heartbeats (every 3 s by default), so pacing
-by acks played an 8 s, 100 Hz bag in about a minute and reliable readers of depth 10 lost most of it. At the end
-a bounded wait for acknowledgements keeps a reliable reader from being cut off by the process exiting; with
-Fast DDS the replay's writers heartbeat every 20 ms (fast_dds_writer_profile), so that wait, and the repair of a
-sample lost on the way, take tens of ms instead of up to 3 s.
+went before) until the DDS-level matched events count the readers asked for, then the readers' side of those
+matches (wait_for_readers_side). While streaming nothing waits on acknowledgements: on Fast DDS a reliable
+writer's acks follow its heartbeats (every 3 s by default), so pacing by acks played an 8 s, 100 Hz bag in about
+a minute and reliable readers of depth 10 lost most of it. At the end a bounded wait for acknowledgements keeps
+a reliable reader from being cut off by the process exiting; with Fast DDS the replay's writers heartbeat every
+20 ms (fast_dds_writer_profile), so that wait, and the repair of a sample lost on the way, take tens of ms.
+--fast is the explicit alternative: no clock, acknowledgements every few messages per reliable topic.
 """
 
 from __future__ import annotations
