@@ -126,3 +126,24 @@ def test_walk_walks_and_stands_in_mujoco(walk):
     assert result.stood, (result.final_travel_m, result.final_pitch_range_rad)
     # The robot went forward about the planned two step lengths.
     assert 1.5 * PAPER[1] < run.qpos[-1, 0] - run.qpos[0, 0] < 2.5 * PAPER[1]
+
+
+def test_a_walk_bag_simulates_from_standing_and_stands(walk, tmp_path):
+    """The recorded walk (the bag the node and `biped-planner walk --bag-dir` write), simulated as
+    `biped-planner simulate --from-bag` does: from standing still, the whole walk, then 2 s standing."""
+    pytest.importorskip("mujoco")
+    pytest.importorskip("trajectory_msgs")
+    from biped_planner.ros import conversions, recording
+    from biped_planner.sim.reference import from_walk_bag, is_walk_bag
+    from biped_planner.sim.runner import SimConfig
+    from biped_planner.sim.walking import HOLD_S, simulate_walk
+
+    samples, trajectory, zmp, metrics, resolved = conversions.walk_messages(
+        walk, RATE_HZ, JOINTS, "left", "world", 0.6)
+    bag = recording.record_walk(tmp_path, resolved, trajectory, zmp, metrics, samples, "world")
+    assert is_walk_bag(bag)
+    ref = from_walk_bag(bag, HOLD_S)
+    assert ref.num_steps == len(walk.steps) and abs(ref.t[-1] - walk.duration_s - HOLD_S) < 0.02
+    assert np.allclose(ref.positions[:, 0], samples.positions[:, 0])
+    result, _ = simulate_walk(ref, SimConfig(kp_n_m_rad=800.0))
+    assert result.walked and result.stood, result

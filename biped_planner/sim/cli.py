@@ -43,8 +43,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                          kd_inertia_kg_m2=args.kd_inertia)
     try:
         if args.from_bag:
-            from .reference import from_bag
+            from .reference import from_bag, from_walk_bag, is_walk_bag
 
+            if is_walk_bag(Path(args.from_bag)):
+                return _simulate_walk_bag(args, config, from_walk_bag(Path(args.from_bag)))
             reference = from_bag(Path(args.from_bag))
         else:
             from .reference import from_plan
@@ -83,6 +85,28 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         metrics["bag"] = str(write_run_bag(run, Path(args.bag)))
     print(json.dumps(metrics) if args.json else format_metrics(metrics))
     return 0 if not run.fell else 1
+
+
+def _simulate_walk_bag(args: argparse.Namespace, config: SimConfig, reference) -> int:
+    """A walk bag from standing still through the whole walk, then its last posture held: walked, stood?"""
+    from .figures import plot_run
+    from .walking import simulate_walk
+
+    result, run = simulate_walk(reference, config)
+    out = dataclasses.asdict(result) | {"steps": reference.num_steps, "duration_s": float(reference.t[-1]),
+                                        "hold_s": reference.hold_s}
+    if args.figure:
+        out["figure"] = str(plot_run(run, Path(args.figure), f"{reference.label}, kp {config.kp_n_m_rad:g}"))
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{reference.label}: {reference.num_steps} steps, {reference.t[-1] - reference.hold_s:.2f} s, then "
+              f"{reference.hold_s:g} s holding the last posture (kp {config.kp_n_m_rad:g})")
+        print(f"  walked the whole walk: {'yes' if result.walked else 'no'} ({result.stop_reason} at "
+              f"{result.t_stop_s:.2f} s)")
+        print(f"  stood at the end: {'yes' if result.stood else 'no'} (last second: base travel "
+              f"{result.final_travel_m * 1e3:.2f} mm, pitch change {result.final_pitch_range_rad:.4f} rad)")
+    return 0 if result.stood else 1
 
 
 def cmd_study(args: argparse.Namespace) -> int:

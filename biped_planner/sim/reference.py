@@ -147,3 +147,59 @@ def from_walk(walk, rate_hz: float, first_support_leg: str = "left", hold_s: flo
         first_support_leg=first_support_leg, speed_m_s=last.speed_m_s, step_length_m=last.step_length_m,
         heel_strikes_s=tuple(strikes))
     return with_hold(ref, hold_s, rate_hz)
+
+
+def is_walk_bag(path: Path) -> bool:
+    """Whether a bag is a walk's (it carries a ResolvedWalkRequest). Raises BagError on an unreadable bag."""
+    from ..ros.bag import read_bag
+
+    return any(m.type_name.endswith("ResolvedWalkRequest") for m in read_bag(Path(path)))
+
+
+def from_walk_bag(path: Path, hold_s: float = 2.0) -> Reference:
+    """The trajectory recorded in a walk bag (needs rclpy), then its last posture held for hold_s. Raises
+    BagError."""
+    from rclpy.serialization import deserialize_message
+
+    from ..ros.bag import BagError, read_bag
+    from ..ros.msgdefs import message_class
+
+    latched, poses = {}, []
+    for m in read_bag(Path(path)):
+        if m.type_name.endswith("JointState"):
+            continue
+        msg = deserialize_message(m.data, message_class(m.type_name))
+        if m.type_name.endswith("PoseStamped"):
+            poses.append(msg)
+        else:
+            latched.setdefault(m.type_name.rsplit("/", 1)[1], msg)
+    missing = {"ResolvedWalkRequest", "JointTrajectory", "ZmpTrajectory"} - set(latched)
+    if missing:
+        raise BagError(f"{path}: not a biped_planner walk bag (missing {sorted(missing)})")
+    walk, traj, z = latched["ResolvedWalkRequest"], latched["JointTrajectory"], latched["ZmpTrajectory"]
+    t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in traj.points])
+    if len(poses) != len(t):
+        raise BagError(f"{path}: base_pose stream has {len(poses)} samples for {len(t)} trajectory points")
+    labels = [z.phase_names[i] for i in np.frombuffer(bytes(z.phase), dtype=np.uint8)]
+    starts = list(walk.step_start_times) + [float(t[-1])]
+    strikes = []
+    for a, b in zip(starts[:-1], starts[1:]):  # each step's heel strike: where its single support ends
+        inside = [i for i in range(len(t)) if a - 1e-9 <= t[i] < b - 1e-9]
+        ends = [i for i in inside[1:] if labels[i - 1] == "SSP" and labels[i] != "SSP"]
+        strikes.append(float(t[ends[0]]) if ends else float(b))
+    forces = np.array([z.left_foot_force_x, z.left_foot_force_z, z.right_foot_force_x, z.right_foot_force_z])
+    mid = int(np.searchsorted(t, 0.5 * (starts[0] + strikes[0])))  # mid first swing: the support foot's load
+    first = "left" if forces[1, mid] > forces[3, mid] else "right"
+    seg = walk.segments[-1]
+    ref = Reference(
+        label=f"walk {walk.gait_type}", t=t, positions=np.array([p.positions for p in traj.points]).T,
+        velocities=np.array([p.velocities for p in traj.points]).T,
+        accelerations=np.array([p.accelerations for p in traj.points]).T,
+        efforts=np.array([p.effort for p in traj.points]).T,
+        hip=np.array([[p.pose.position.x, p.pose.position.z] for p in poses]).T,
+        torso_pitch=np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in poses]),
+        zmp_x=np.asarray(z.zmp_x), support_min_x=np.asarray(z.support_min_x),
+        support_max_x=np.asarray(z.support_max_x), foot_forces=forces, period_s=float(t[-1]) / len(strikes),
+        ssp_duration_s=strikes[0], num_steps=len(strikes), first_support_leg=first, speed_m_s=float(seg.speed),
+        step_length_m=float(seg.step_length), heel_strikes_s=tuple(strikes))
+    return with_hold(ref, hold_s, 1.0 / float(np.min(np.diff(t))))
