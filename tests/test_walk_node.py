@@ -221,8 +221,13 @@ def test_a_walk_from_standing_to_standing_is_at_rest_at_both_ends_and_recorded(r
     # Published once, as answered; markers with every step's footprints.
     assert spin_until(node, lambda: bool(rig["seen"]) and len(rig["seen"][-1].points) == len(traj.points), 10)
     assert spin_until(node, lambda: bool(rig["markers"]), 10)
-    feet = [m for m in rig["markers"][-1].markers if m.ns == "footprints"]
-    assert len(feet) >= 3 + 2 * 2  # one per step's single support, both feet in each standing phase
+    feet = sorted((m for m in rig["markers"][-1].markers if m.ns == "footprints"), key=lambda m: m.id)
+    # Both feet side by side at the start (the first support foot among them), each later step's support foot,
+    # and the last step's foot where it came down to stand.
+    assert len(feet) == len(r.step_kinds) + 2, [(m.pose.position.x, m.pose.position.y) for m in feet]
+    assert feet[0].pose.position.x == feet[1].pose.position.x and feet[0].pose.position.y == -feet[1].pose.position.y
+    xs = [m.pose.position.x for m in feet]
+    assert xs == sorted(xs) and xs[-1] > xs[-2] and xs[2] > xs[1]
 
     # One bag of the whole walk.
     bag = Path(r.bag_path)

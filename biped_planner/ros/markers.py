@@ -1,6 +1,6 @@
 """A plan drawn as a visualization_msgs/MarkerArray (RViz, Foxglove): the sampled values, nothing computed.
 
-Namespaces: `footprints` (each stance foot, heel to toe; both feet side by side in a walk's standing phases),
+Namespaces: `footprints` (each stance foot, heel to toe; both feet in a walk's standing phases),
 `support_polygon` (per phase of every step, at the phase's middle sample, coloured by phase), `zmp` and
 `zmp_desired` (paths on the ground), `base_path` (the pelvis, base_link), `com_path` (the centre of mass),
 `swing_toe` and `clearance_curve` (per single support: the swing toe's path and eq. 26's floor under it).
@@ -74,19 +74,32 @@ def plan_markers(samples: SteppedSamples, frame_id: str) -> MarkerArray:
     ssp = names.index("SSP") if "SSP" in names else 0
     stand = names.index(STAND_LABEL) if STAND_LABEL in names else -1
     feet = [(a, b) for a, b, phase in segments if phase == ssp]
-    prints = [(a, b, (samples.support_leg[(a + b) // 2],) if phase == ssp else LEGS)
-              for a, b, phase in segments if phase in (ssp, stand)]
-    k = 0
-    for a, b, legs in prints:
+    ssp_spans = [float(samples.support_max_x[(a + b) // 2] - samples.support_min_x[(a + b) // 2]) for a, b in feet]
+    drawn: set[tuple[str, float, float]] = set()  # a foot standing on after its single support is drawn once
+    for a, b, phase in segments:
+        if phase not in (ssp, stand):
+            continue
         mid = (a + b) // 2
         lo, hi = float(samples.support_min_x[mid]), float(samples.support_max_x[mid])
-        for leg in legs:  # standing: both feet flat side by side, over the support foot's span
-            foot = _marker(frame_id, "footprints", k, Marker.CUBE, (0.9, 0.9, 0.9), 0.0)
-            foot.pose.position.x, foot.pose.position.z = 0.5 * (lo + hi), 0.0
-            foot.pose.position.y = 0.06 if leg == "left" else -0.06
-            foot.scale.x, foot.scale.y, foot.scale.z = max(hi - lo, 1e-3), 0.05, 0.004
+        leg = samples.support_leg[mid]
+        spans = [(leg, lo, hi)]  # single support: the support foot
+        if phase == stand:
+            # Standing, both feet flat: side by side (a walk's start: the polygon is one foot long), or the last
+            # step's foot ahead (its end: the polygon runs from the support heel to that foot's toe).
+            other = LEGS[1 - LEGS.index(leg)]
+            length = float(np.median(ssp_spans)) if ssp_spans else hi - lo
+            ahead = hi - lo > length + 1e-4
+            spans = [(leg, lo, lo + length if ahead else hi), (other, hi - length if ahead else lo, hi)]
+        for side, x0, x1 in spans:
+            key = (side, round(x0, 4), round(x1, 4))
+            if key in drawn:
+                continue
+            drawn.add(key)
+            foot = _marker(frame_id, "footprints", len(drawn) - 1, Marker.CUBE, (0.9, 0.9, 0.9), 0.0)
+            foot.pose.position.x, foot.pose.position.z = 0.5 * (x0 + x1), 0.0
+            foot.pose.position.y = 0.06 if side == "left" else -0.06
+            foot.scale.x, foot.scale.y, foot.scale.z = max(x1 - x0, 1e-3), 0.05, 0.004
             out.markers.append(foot)
-            k += 1
     ground = np.full(len(samples.t), GROUND_Z)
     out.markers.append(_line(frame_id, "zmp", 0, (1.0, 0.1, 0.1), samples.zmp_x, ground))
     out.markers.append(_line(frame_id, "zmp_desired", 0, (0.1, 0.9, 0.1), samples.zmp_desired_x, ground + 0.001))
