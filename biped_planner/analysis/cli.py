@@ -52,6 +52,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
         figures = measure_node_memory(args.node_memory, progress=lambda s: print(s, file=sys.stderr, flush=True))
         print(json.dumps(figures, indent=1))
         return 0
+    if args.node_walks is not None:
+        from .walk_bench import measure_node_walks
+
+        figures = measure_node_walks(args.node_walks, tuple(args.gait or ("two_phase", "three_phase")),
+                                     progress=lambda s: print(s, file=sys.stderr, flush=True))
+        print(json.dumps({**figures, "gaits": {g: {k: v for k, v in d.items() if k != "rows"}
+                                               for g, d in figures["gaits"].items()}}, indent=1))
+        if args.json:
+            Path(args.json).write_text(json.dumps(figures, indent=1))
+        return 0
     if args.node_library is not None:
         from .latency import measure_node_library
 
@@ -98,6 +108,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="only measure what the node adds to a solve, over N calls (needs rclpy)")
     b.add_argument("--node-memory", type=int, default=None, metavar="N",
                    help="only measure the node's resident memory (gaits built, paper case, largest request, N plans)")
+    b.add_argument("--node-walks", type=int, default=None, metavar="N",
+                   help="only the node's walk round trip: N seeded two-segment walks per gait through ~/plan_walk")
     b.add_argument("--node-library", type=int, default=None, metavar="N",
                    help="only measure the node's round trip with its gait library: N random reachable requests "
                         "per gait and N grid points (needs rclpy)")
