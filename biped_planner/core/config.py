@@ -191,6 +191,9 @@ class WalkParams:
     # segments are reached and left through transition steps (from 0.62 m/s x 0.45 m a stop in one step was
     # infeasible in both gaits; from 0.55 m/s it plans).
     max_start_stop_speed_m_s: float = 0.55
+    # A transition that fails is split at a periodic state half-way, up to this many times (0.65 -> 0.5 m/s in
+    # one step was infeasible for two-phase).
+    max_transition_splits: int = 2
 
 
 @dataclass(frozen=True)

@@ -264,7 +264,7 @@ def plan_walk(planner: Any, request: WalkRequest, *,
     walk.max_start_stop_speed_m_s before a stop from (after a start into) a faster segment; an anchor without
     steps of its own is only the state where one transient step ends and the next begins. Raises what
     Planner.plan raises (a PlannerError naming the step that failed); nothing partial is returned."""
-    from .errors import PlanCancelledError
+    from .errors import PlanCancelledError, SolverFailedError, VerificationError
 
     request = validate_walk(request, planner.params)
     t_walk = time.perf_counter()
@@ -304,39 +304,18 @@ def plan_walk(planner: Any, request: WalkRequest, *,
         plans.append(plan)
         hows.append(how)
         times.append(time.perf_counter() - t0)
-    # Transient steps: (kind, segment, request, source plan, target plan, index of the anchor it leads into).
-    transients: list[tuple[str, int, PlanRequest, GaitPlan | None, GaitPlan | None, int]] = []
-    p0 = plans[0]
-    into = (p0.request.speed_m_s, p0.request.step_length_m, p0.request.step_length_m)
-    if request.start == "standing":
-        transients.append(("initiation", 0, _transient_request(base, "initiation", *into, None, toe_off_state(p0)),
-                           None, p0, 0))
-    else:
-        transients.append(("transition", 0, _transient_request(base, "transition", *into, request.start_state,
-                                                               toe_off_state(p0)), None, p0, 0))
-    for k in range(1, len(plans)):
-        src, dst = plans[k - 1], plans[k]
-        # At the destination's timing: its double support ends in its toe-off state (at the mean speed, a
-        # transition from 0.62 to 0.55 m/s x 0.45 m was infeasible; at the destination's it plans).
-        transients.append(("transition", anchors[k][1], _transient_request(
-            base, "transition", *(dst.request.speed_m_s, dst.request.step_length_m, dst.request.step_length_m),
-            toe_off_state(src), toe_off_state(dst)), src, dst, k))
-    if request.end == "standing":
-        pl = plans[-1]
-        transients.append(("termination", len(request.segments) - 1, _transient_request(
-            base, "termination", pl.request.speed_m_s, pl.request.step_length_m,
-            limits.termination_step_fraction * pl.request.step_length_m, toe_off_state(pl), None),
-            pl, None, len(plans)))
-    # Plan them.
-    solved: list[tuple[GaitPlan, float]] = []
-    for k, (kind, seg, r, src, dst, _) in enumerate(transients):
+    transient_times: list[float] = []
+
+    def transient(kind: str, seg: int, r: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> WalkStep:
+        """Plan one transient step (raises a PlannerError naming it)."""
         if cancel is not None and cancel.is_set():
             raise PlanCancelledError(0, time.perf_counter() - t_walk)
+        k = len(transient_times)
         report = None
         if progress is not None:
             def report(sp, k=k, kind=kind):
-                progress(WalkProgress(k, len(transients), kind, sp))
-            progress(WalkProgress(k, len(transients), kind))
+                progress(WalkProgress(k, k + 1, kind, sp))
+            progress(WalkProgress(k, k + 1, kind))
         t0 = time.perf_counter()
         try:
             plan = planner.plan(r, guess=transient_guess(src, dst), progress=report, cancel=cancel,
@@ -344,15 +323,48 @@ def plan_walk(planner: Any, request: WalkRequest, *,
         except PlannerError as exc:
             exc.args = (f"walk step {k} ({kind} into segment {seg}): {exc}",) + exc.args[1:]
             raise
-        solved.append((plan, time.perf_counter() - t0))
-    # Assemble: the transient step into each anchor, then the anchor's periodic steps; the termination last.
+        transient_times.append(time.perf_counter() - t0)
+        return WalkStep(kind, seg, plan, transient_times[-1], "transient")
+
+    def bridge(src: GaitPlan, dst: GaitPlan, seg: int, depth: int = 0) -> list[WalkStep]:
+        """Transition steps from one periodic plan's toe-off state to another's: one step at the destination's
+        timing, else at the source's (two-phase x 0.45 m: 0.62 -> 0.55 m/s plans only at the destination's,
+        0.65 -> 0.6 m/s only at the source's; at the mean speed neither). A transition that fails both ways is
+        split at a periodic state half-way, up to walk.max_transition_splits times."""
+        for timing in (dst, src):
+            r = _transient_request(base, "transition", timing.request.speed_m_s, timing.request.step_length_m,
+                                   dst.request.step_length_m, toe_off_state(src), toe_off_state(dst))
+            try:
+                return [transient("transition", seg, r, src, dst)]
+            except (SolverFailedError, VerificationError):
+                if timing is src and depth >= limits.max_transition_splits:
+                    raise
+        v, L = _blend(WalkSegment(src.request.speed_m_s, src.request.step_length_m, 0),
+                      WalkSegment(dst.request.speed_m_s, dst.request.step_length_m, 0), 0.5)
+        mid, _ = plan_periodic(WalkSegment(round(v, 6), round(L, 6), 0))
+        plans.append(mid)
+        return bridge(src, mid, seg, depth + 1) + bridge(mid, dst, seg, depth + 1)
+
+    anchor_plans = list(plans)
     steps: list[WalkStep] = []
-    for (kind, seg, _, _, _, target), (plan, plan_time) in zip(transients, solved):
-        steps.append(WalkStep(kind, seg, plan, plan_time, "transient"))
-        if target < len(anchors):
-            _, index, n = anchors[target]
-            steps += [WalkStep("periodic", index, plans[target], times[target] if j == 0 else 0.0, hows[target])
-                      for j in range(n)]
-    return WalkPlan(request, steps, plans, toe_off_state(plans[-1]) if request.end == "walking" else None,
-                    {"transient_s": float(sum(t for _, t in solved)), "periodic_s": float(sum(times)),
+    p0 = anchor_plans[0]
+    into = (p0.request.speed_m_s, p0.request.step_length_m, p0.request.step_length_m)
+    if request.start == "standing":
+        steps.append(transient("initiation", 0, _transient_request(base, "initiation", *into, None,
+                                                                   toe_off_state(p0)), None, p0))
+    else:
+        steps.append(transient("transition", 0, _transient_request(base, "transition", *into, request.start_state,
+                                                                   toe_off_state(p0)), None, p0))
+    for k, (_, index, n) in enumerate(anchors):
+        steps += [WalkStep("periodic", index, anchor_plans[k], times[k] if j == 0 else 0.0, hows[k])
+                  for j in range(n)]
+        if k + 1 < len(anchors):
+            steps += bridge(anchor_plans[k], anchor_plans[k + 1], anchors[k + 1][1])
+    if request.end == "standing":
+        pl = anchor_plans[-1]
+        steps.append(transient("termination", len(request.segments) - 1, _transient_request(
+            base, "termination", pl.request.speed_m_s, pl.request.step_length_m,
+            limits.termination_step_fraction * pl.request.step_length_m, toe_off_state(pl), None), pl, None))
+    return WalkPlan(request, steps, anchor_plans, toe_off_state(anchor_plans[-1]) if request.end == "walking" else None,
+                    {"transient_s": float(sum(transient_times)), "periodic_s": float(sum(times)),
                      "total_s": time.perf_counter() - t_walk})

@@ -71,7 +71,7 @@ STUDY_WALKS: tuple[tuple[str, tuple[tuple[float, float, int], ...]], ...] = (
     ("paper case, then faster", ((0.5119, 0.4095, 4), (0.62, 0.45, 4))),
     ("speeding up", ((0.45, 0.4, 3), (0.7, 0.5, 3))),
     ("slowing down", ((0.75, 0.5, 3), (0.5, 0.4, 3))),
-    ("three segments", ((0.5, 0.4, 2), (0.65, 0.45, 2), (0.5, 0.4, 2))),
+    ("three segments", ((0.5, 0.4, 2), (0.6, 0.45, 2), (0.5, 0.4, 2))),
     ("one segment", ((0.55, 0.42, 4),)),
 )
 

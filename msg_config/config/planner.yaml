@@ -130,6 +130,7 @@ walk:
   standing_knee_flexion_min_rad: 0.15   # both knees bent at least this much while standing (rad)
   termination_step_fraction: 0.5       # the last step lands this fraction of a step length ahead (0: side by side)
   max_start_stop_speed_m_s: 0.55       # start into / stop from periodic walking at most this fast (m/s)
+  max_transition_splits: 2             # a failing transition is split at a periodic state half-way, this often
 paper_case:
   step_length_m: 0.4095
   speed_m_s: 0.5119
