@@ -117,7 +117,7 @@ def test_the_warm_up_hands_the_core_lock_to_a_waiting_request():
     import threading
     import time
 
-    from biped_planner.ros.node import FifoLock
+    from biped_planner.core.locks import FifoLock
 
     lock, order = FifoLock(), []
 
@@ -141,7 +141,7 @@ def test_a_waiter_that_gives_up_does_not_block_the_core_lock():
     """A thread interrupted while it waits for its turn leaves the queue: the next one still gets the lock."""
     import threading
 
-    from biped_planner.ros.node import FifoLock
+    from biped_planner.core.locks import FifoLock
 
     class InterruptedWait(threading.Condition):
         def wait_for(self, predicate, timeout=None):  # noqa: ANN001, ANN202

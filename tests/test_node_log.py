@@ -32,11 +32,15 @@ def test_core_log_records_reach_the_node_log_until_the_node_is_destroyed(tmp_pat
         def error(self, text: str) -> None:
             heard.append(("error", text))
 
+    package_logger = logging.getLogger("biped_planner")
+    level_before = package_logger.level
     try:
         node = PlannerNode(context=context, parameter_overrides=[
             Parameter("warm_up", value=False), Parameter("record_bags", value=False),
             Parameter("library_dir", value="none"), Parameter("unique_name_check_s", value=0.0),
             Parameter("bag_dir", value=str(tmp_path))])
+        assert package_logger.level == level_before  # a node in someone's process leaves their logging alone
+        package_logger.setLevel(logging.INFO)  # what biped_planner_node's main() does for its own process
         node.core_log.ros_logger = Recorder()
         core = logging.getLogger("biped_planner.core.derivatives")
         core.info("compiling %s", "point_ssp")
@@ -47,4 +51,5 @@ def test_core_log_records_reach_the_node_log_until_the_node_is_destroyed(tmp_pat
         assert heard[-1] == ("warning", "not compiled")
         assert node.core_log not in logging.getLogger("biped_planner").handlers
     finally:
+        package_logger.setLevel(level_before)
         rclpy.shutdown(context=context)

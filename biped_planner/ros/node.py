@@ -58,6 +58,7 @@ from ..core.errors import (
     VerificationError,
 )
 from ..core.library import GaitLibrary, LibraryPlan, load_library, plan_with_library
+from ..core.locks import FifoLock
 from ..core.multistep import SteppedSamples, validate_sample_rate
 from ..core.planner import Planner, SolveProgress
 from ..core.request import PlanRequest, validate_request
@@ -159,42 +160,6 @@ class _Job:
     trim_memory: bool = True
 
 
-class FifoLock:
-    """A lock granted in the order it was asked for. threading.Lock lets the thread that releases it take it
-    straight back, so a request waited behind the whole warm-up although the warm-up releases it between
-    profiles; here the request is next."""
-
-    def __init__(self) -> None:
-        self._turn = threading.Condition()
-        self._tickets = 0  # handed out
-        self._serving = 0  # the ticket that holds the lock
-        self._abandoned: set[int] = set()  # tickets whose waiter left (an exception while waiting)
-
-    def __enter__(self) -> FifoLock:
-        with self._turn:
-            ticket = self._tickets
-            self._tickets += 1
-            try:
-                self._turn.wait_for(lambda: self._serving == ticket)
-            except BaseException:
-                self._abandoned.add(ticket)
-                self._pass_on()
-                raise
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        with self._turn:
-            self._serving += 1
-            self._pass_on()
-
-    def _pass_on(self) -> None:
-        """Skip the tickets nobody waits for any more and wake the waiters (the condition is held)."""
-        while self._serving in self._abandoned:
-            self._abandoned.discard(self._serving)
-            self._serving += 1
-        self._turn.notify_all()
-
-
 def _trim_memory() -> None:
     """Give freed heap back to the OS after a plan (large trajectories leave big free arenas behind)."""
     gc.collect()
@@ -224,8 +189,8 @@ class PlannerNode(Node):
     def __init__(self, planner: Planner | None = None, **kwargs) -> None:
         super().__init__("biped_planner", **kwargs)
         self.core_log = CoreLogBridge(self.get_logger())
+        # The handler forwards what the core logs; which levels it logs is the process's choice (main() below).
         logging.getLogger("biped_planner").addHandler(self.core_log)
-        logging.getLogger("biped_planner").setLevel(logging.INFO)
         self.declare_parameter("planner_yaml", "", ParameterDescriptor(
             description="planner.yaml to load instead of the packaged one (read at start-up)", read_only=True))
         yaml_path = str(self.get_parameter("planner_yaml").value)
@@ -745,6 +710,7 @@ def main(args: list[str] | None = None) -> None:
     # rclpy's own handlers would shut the context down under running callbacks (callers never answered), and
     # a background job of a non-interactive shell inherits SIGINT ignored: install ours, unconditionally.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    logging.getLogger("biped_planner").setLevel(logging.INFO)  # this process: the core's INFO in the node's log
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
