@@ -6,14 +6,36 @@ from __future__ import annotations
 import statistics
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import rclpy
 from biped_planner_interfaces.srv import PlanGait
 from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
 
 from ..core.config import load_planner
 from ..ros.node import PlannerNode
+
+
+@contextmanager
+def served_node(parameters: dict[str, object], client_name: str) -> Iterator[tuple[PlannerNode, Node]]:
+    """A planning node spinning in this process (ROS parameters `parameters`) and a client node; both destroyed
+    and rclpy shut down at the end."""
+    rclpy.init()
+    node = PlannerNode(parameter_overrides=[rclpy.parameter.Parameter(k, value=v) for k, v in parameters.items()])
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    client_node = rclpy.create_node(client_name)
+    try:
+        yield node, client_node
+    finally:
+        client_node.destroy_node()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()
 
 
 def measure_node_overhead(calls: int = 5, gait: str = "two_phase", record_bags: bool = True,

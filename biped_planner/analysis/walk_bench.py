@@ -4,16 +4,14 @@ library, each step's IPOPT time and the rest. Printed by `biped-planner bench --
 from __future__ import annotations
 
 import statistics
-import threading
 import time
 
 import numpy as np
 import rclpy
 from biped_planner_interfaces.msg import WalkSegment
 from biped_planner_interfaces.srv import PlanWalk
-from rclpy.executors import MultiThreadedExecutor
 
-from ..ros.node import PlannerNode
+from .latency import served_node
 
 SPEEDS_M_S = (0.42, 0.6)  # the walks' segments are drawn in this box (inside both gaits' regions)
 STEP_LENGTHS_M = (0.38, 0.47)
@@ -29,16 +27,9 @@ def random_walks(n: int, seed: int) -> list[list[tuple[float, float, int]]]:
 
 def measure_node_walks(n: int, gaits: tuple[str, ...], seed: int = 0, progress=print) -> dict:
     """Per gait: round trip of n seeded walks through the node's service (bags recorded), and its parts."""
-    rclpy.init()
-    node = PlannerNode(parameter_overrides=[
-        rclpy.parameter.Parameter("warm_up", value=False), rclpy.parameter.Parameter("record_bags", value=True),
-        rclpy.parameter.Parameter("bag_dir", value="/tmp/biped_planner_walk_bench_bags")])
-    executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
-    client_node = rclpy.create_node("walk_bench_client")
-    client = client_node.create_client(PlanWalk, "/biped_planner/plan_walk")
-    try:
+    with served_node({"warm_up": False, "record_bags": True, "bag_dir": "/tmp/biped_planner_walk_bench_bags"},
+                     "walk_bench_client") as (node, client_node):
+        client = client_node.create_client(PlanWalk, "/biped_planner/plan_walk")
         assert client.wait_for_service(timeout_sec=10)
         t0 = time.perf_counter()
         node.warm_up()
@@ -81,8 +72,3 @@ def measure_node_walks(n: int, gaits: tuple[str, ...], seed: int = 0, progress=p
                                   "ipopt_periodic_median_s": median("ipopt_periodic_s"),
                                   "rest_median_s": median("rest_s"), "rows": rows}
         return out
-    finally:
-        client_node.destroy_node()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown()

@@ -16,6 +16,7 @@ from rclpy.node import Node
 
 from ..core.request import PROFILES
 from . import conversions
+from .action_client import wait_for_result
 from .bag import BagError, read_bag
 from .cli_args import for_field, integer, number, one_line_errors, seconds
 from .replay import (
@@ -84,20 +85,9 @@ def cmd_call(args: argparse.Namespace) -> int:
             print("error: goal rejected: the node is solving another plan (BUSY); try again", file=sys.stderr)
             return 2
         result = handle.get_result_async()
-        try:
-            while not result.done():
-                rclpy.spin_once(node, timeout_sec=0.1)
-                if time.monotonic() - t0 > args.timeout:
-                    print(f"\nerror: no answer within {args.timeout:.0f} s; cancelling", file=sys.stderr)
-                    handle.cancel_goal_async()
-                    rclpy.spin_until_future_complete(node, result, timeout_sec=2.0)
-                    return 4
-        except KeyboardInterrupt:
-            print("\ncancelling ...", file=sys.stderr)
-            handle.cancel_goal_async()
-            rclpy.spin_until_future_complete(node, result, timeout_sec=2.0)
-            if not result.done():
-                return 130
+        status = wait_for_result(node, handle, result, t0, args.timeout)
+        if status is not None:
+            return status
         round_trip_s = time.monotonic() - t0
         _spin_for(node, FEEDBACK_DRAIN_S)  # feedback and result travel apart: take the feedback still queued
         if not args.json:

@@ -17,6 +17,7 @@ from typing import Any
 from ..core.config import PROFILES
 from ..core.errors import InvalidRequestError, PlannerError
 from ..core.urdf import DEFAULT_JOINT_NAMES
+from .action_client import wait_for_result
 from .cli_args import number, one_line_errors, seconds
 
 # core.walk (CasADi) is imported by the commands: `biped-planner --help` and the other commands stay fast.
@@ -256,20 +257,9 @@ def cmd_call_walk(args: argparse.Namespace) -> int:
         if handle is None or not handle.accepted:
             return _fail("goal rejected: the node is solving another plan (BUSY); try again")
         result = handle.get_result_async()
-        try:
-            while not result.done():
-                rclpy.spin_once(node, timeout_sec=0.1)
-                if time.monotonic() - t0 > args.timeout:
-                    print(f"\nerror: no answer within {args.timeout:.0f} s; cancelling", file=sys.stderr)
-                    handle.cancel_goal_async()
-                    rclpy.spin_until_future_complete(node, result, timeout_sec=2.0)
-                    return 4
-        except KeyboardInterrupt:
-            print("\ncancelling ...", file=sys.stderr)
-            handle.cancel_goal_async()
-            rclpy.spin_until_future_complete(node, result, timeout_sec=2.0)
-            if not result.done():
-                return 130
+        status = wait_for_result(node, handle, result, t0, args.timeout)
+        if status is not None:
+            return status
         round_trip_s = time.monotonic() - t0
         end = time.monotonic() + FEEDBACK_DRAIN_S
         while time.monotonic() < end:

@@ -343,21 +343,19 @@ class PlannerNode(Node):
             job.cancel.set()
         return CancelResponse.ACCEPT
 
-    def _on_goal_execute(self, goal_handle) -> PlanGaitAction.Result:
-        def feedback(job: _Job) -> None:
-            p = job.progress
-            fb = PlanGaitAction.Feedback(stage=job.stage, elapsed=time.monotonic() - job.started)
-            if p is not None:
-                fb.iteration, fb.objective = int(p.iteration), float(p.objective)
-                fb.primal_infeasibility = float(p.primal_infeasibility)
-                fb.dual_infeasibility = float(p.dual_infeasibility)
-                fb.refinement_round = int(p.refinement_round)
-                fb.intervals_per_phase = [int(n) for n in p.intervals_per_phase]
-            goal_handle.publish_feedback(fb)
+    @staticmethod
+    def _solver_feedback(fb, p: SolveProgress | None) -> None:
+        """Copy the solver's latest iteration into a PlanGait or PlanWalk feedback message."""
+        if p is not None:
+            fb.iteration, fb.objective = int(p.iteration), float(p.objective)
+            fb.primal_infeasibility = float(p.primal_infeasibility)
+            fb.dual_infeasibility = float(p.dual_infeasibility)
+            fb.refinement_round = int(p.refinement_round)
+            fb.intervals_per_phase = [int(n) for n in p.intervals_per_phase]
 
-        cancel = threading.Event()
-        outcome = self._serve(goal_handle.request, cancel, feedback, lambda: goal_handle.is_cancel_requested)
-        result = outcome.fill(PlanGaitAction.Result())
+    @staticmethod
+    def _finish_goal(goal_handle, outcome, result):
+        """End a goal as its outcome says (succeeded, canceled on a requested cancel, else aborted)."""
         if outcome.success:
             goal_handle.succeed()
         elif outcome.code == PlanningErrorCode.CANCELLED and goal_handle.is_cancel_requested:
@@ -365,6 +363,16 @@ class PlannerNode(Node):
         else:
             goal_handle.abort()
         return result
+
+    def _on_goal_execute(self, goal_handle) -> PlanGaitAction.Result:
+        def feedback(job: _Job) -> None:
+            fb = PlanGaitAction.Feedback(stage=job.stage, elapsed=time.monotonic() - job.started)
+            self._solver_feedback(fb, job.progress)
+            goal_handle.publish_feedback(fb)
+
+        cancel = threading.Event()
+        outcome = self._serve(goal_handle.request, cancel, feedback, lambda: goal_handle.is_cancel_requested)
+        return self._finish_goal(goal_handle, outcome, outcome.fill(PlanGaitAction.Result()))
 
     def _on_walk_service(self, request: PlanWalk.Request, response: PlanWalk.Response) -> PlanWalk.Response:
         if not self._solve_lock.acquire(blocking=False):
@@ -375,28 +383,16 @@ class PlannerNode(Node):
 
     def _on_walk_goal_execute(self, goal_handle) -> PlanWalkAction.Result:
         def feedback(job: _Job) -> None:
-            p, w = job.progress, job.walk
+            w = job.walk
             fb = PlanWalkAction.Feedback(stage=job.stage, elapsed=time.monotonic() - job.started)
             if w is not None:
                 fb.step, fb.total, fb.kind = int(w.step), int(w.total), str(w.kind)
-            if p is not None:
-                fb.iteration, fb.objective = int(p.iteration), float(p.objective)
-                fb.primal_infeasibility = float(p.primal_infeasibility)
-                fb.dual_infeasibility = float(p.dual_infeasibility)
-                fb.refinement_round = int(p.refinement_round)
-                fb.intervals_per_phase = [int(n) for n in p.intervals_per_phase]
+            self._solver_feedback(fb, job.progress)
             goal_handle.publish_feedback(fb)
 
         outcome = self._serve(goal_handle.request, threading.Event(), feedback,
                               lambda: goal_handle.is_cancel_requested, what="plan_walk")
-        result = outcome.fill_walk(PlanWalkAction.Result())
-        if outcome.success:
-            goal_handle.succeed()
-        elif outcome.code == PlanningErrorCode.CANCELLED and goal_handle.is_cancel_requested:
-            goal_handle.canceled()
-        else:
-            goal_handle.abort()
-        return result
+        return self._finish_goal(goal_handle, outcome, outcome.fill_walk(PlanWalkAction.Result()))
 
     def _serve(self, request, cancel: threading.Event, feedback, cancel_requested=lambda: False,
                what: str = "plan_gait") -> Outcome:
