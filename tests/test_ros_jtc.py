@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -85,7 +86,13 @@ def test_documented_controller_yamls_accept_the_node_trajectory(name):
     interfaces = tuple(p["command_interfaces"])
     assert command_interface_problem(interfaces) == "" and tuple(p["joints"]) == JOINTS
     config = JtcConfig(tuple(p["joints"]), interfaces, p["allow_nonzero_velocity_at_trajectory_end"])
-    # What the node sends with the parameters the YAML's header names: efforts only with an effort interface.
-    assert trajectory_problems(traj(end_velocity=0.4, effort="effort" in interfaces), config) == []
-    with_efforts = trajectory_problems(traj(end_velocity=0.4, effort=True), config)
+    # JTC's default end rule: a walk (ends at rest) is accepted as the node sends it with the parameters the
+    # YAML's header names (efforts only with an effort interface) ...
+    assert config.allow_nonzero_velocity_at_trajectory_end is False
+    assert trajectory_problems(traj(end_velocity=0.0, effort="effort" in interfaces), config) == []
+    with_efforts = trajectory_problems(traj(end_velocity=0.0, effort=True), config)
     assert (with_efforts == []) == ("effort" in interfaces)
+    # ... a periodic ~/plan_gait trajectory (ends moving) only with the override the YAML's comment names.
+    moving = traj(end_velocity=0.4, effort="effort" in interfaces)
+    assert any("Velocity of last trajectory point" in m for m in trajectory_problems(moving, config))
+    assert trajectory_problems(moving, replace(config, allow_nonzero_velocity_at_trajectory_end=True)) == []

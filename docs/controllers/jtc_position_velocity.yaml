@@ -14,8 +14,9 @@ biped_trajectory_controller:
     joints: [left_hip, left_knee, left_ankle, right_hip, right_knee, right_ankle]
     command_interfaces: [position, velocity]
     state_interfaces: [position, velocity]
-    # A walking step ends moving; JTC's default (false) rejects such a trajectory.
-    allow_nonzero_velocity_at_trajectory_end: true
+    # JTC's default: a walk (~/plan_walk) starts and ends at rest. A ~/plan_gait trajectory (periodic steps)
+    # ends moving; to run those, set true (else: "Velocity of last trajectory point ... is not zero").
+    allow_nonzero_velocity_at_trajectory_end: false
     interpolation_method: splines
     allow_partial_joints_goal: false
     constraints:
