@@ -50,11 +50,49 @@ def simulation_line(gait: str, bag: Path, kp: float) -> str:
             f"{'completed' if not run.fell else 'stopped: ' + run.stop_reason + f' at {run.t_stop_s:.2f} s'})")
 
 
+def walk_from_standing(node, params, args: argparse.Namespace) -> int:
+    """A walk through the node's ~/plan_walk: standing -> walk_steps at the paper case -> standing (three-phase),
+    then simulated from standing still with its last posture held 2 s."""
+    from biped_planner_interfaces.msg import WalkSegment
+    from biped_planner_interfaces.srv import PlanWalk
+
+    client = node.create_client(PlanWalk, "/biped_planner/plan_walk")
+    segment = WalkSegment(speed=params.paper_speed_m_s, step_length=params.paper_step_length_m, steps=args.walk_steps)
+    future = client.call_async(PlanWalk.Request(gait_type="three_phase", segments=[segment]))
+    t0 = time.monotonic()
+    print(f"walk: standing -> {args.walk_steps} steps at the paper case -> standing (three-phase) ...", flush=True)
+    while not future.done():
+        rclpy.spin_once(node, timeout_sec=0.5)
+        if time.monotonic() - t0 > args.timeout:
+            print(f"error: the walk did not answer in {args.timeout:.0f} s", file=sys.stderr)
+            return 1
+    r = future.result()
+    if not r.success:
+        print(f"error: walk failed (code {r.error_code.val}): {r.message}", file=sys.stderr)
+        return 1
+    print(f"walk: {len(r.step_kinds)} steps ({', '.join(r.step_kinds)}) planned in {time.monotonic() - t0:.1f} s; "
+          f"bag: {r.bag_path}")
+    try:
+        from ..sim.reference import from_walk_bag
+        from ..sim.runner import SimConfig
+        from ..sim.walking import simulate_walk
+    except ImportError as exc:  # mujoco missing
+        print(f"walk: not simulated ({exc})")
+        return 0
+    result, _ = simulate_walk(from_walk_bag(Path(r.bag_path)), SimConfig(kp_n_m_rad=args.sim_kp))
+    print(f"walk: in simulation (MuJoCo, kp {args.sim_kp:g} N m/rad, from standing still): "
+          f"{'walked it' if result.walked else 'fell: ' + result.stop_reason}, "
+          f"{'stood 2 s at the end' if result.stood else 'did not stand still at the end'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--bag-dir", default="bags")
     parser.add_argument("--timeout", type=float, default=900.0, help="s per plan")
     parser.add_argument("--sim-steps", type=int, default=10, help="steps per plan, re-simulated in MuJoCo (0: no)")
+    parser.add_argument("--walk-steps", type=int, default=2,
+                        help="then a walk from standing with this many periodic steps (0: no walk)")
     parser.add_argument("--sim-kp", type=float, default=800.0,
                         help="joint PD gain of the simulation (N m/rad; docs/robustness.md: below ~800 joint PD "
                              "alone does not hold every plan)")
@@ -107,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
             print()
             for gait, b in zip(("two_phase", "three_phase"), bags):
                 print(simulation_line(gait, Path(b), args.sim_kp), flush=True)
+        if args.walk_steps > 0:
+            print()
+            return walk_from_standing(node, params, args)
         return 0
     finally:
         node.destroy_node()
