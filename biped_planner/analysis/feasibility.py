@@ -4,6 +4,7 @@ written as JSON, a Markdown table and a figure, and the reachable region for pla
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import sys
@@ -231,6 +232,7 @@ class ContinuationCell:
     time_s: float
     min_margin_m: float | None
     binding: str = ""  # the binding constraint line (continuation.binding) of a refused point
+    edge: bool = False  # an edge probe between grid speeds (library.run_edges), not a grid point
 
     @property
     def family(self) -> str:
@@ -243,14 +245,18 @@ def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
     """Every grid point of a continuation map folder (library.run_map), attempted or not, in grid order."""
     from ..core.config import load_robot
     from ..core.continuation import FOOT_OVERLAP, geometric_binding
-    from ..core.library import POINTS_DIR, GridPoint, LibraryEntry
+    from ..core.library import POINTS_DIR, GridPoint, LibraryEntry, edge_points
 
     foot_length_m = load_robot().foot.length_m
     cells = []
+    edges = {(p.gait, p.profile, p.step_length_m): [] for p in edge_points(folder, grid)}
+    for p in edge_points(folder, grid):
+        edges[(p.gait, p.profile, p.step_length_m)].append(p.speed_m_s)
     for gait in grid.gaits:
         for profile in grid.profiles:
             for step in grid.step_lengths_m:
-                for speed in grid.speeds_m_s:
+                extra = edges.get((gait, profile, step), [])
+                for speed in sorted((*grid.speeds_m_s, *extra)):
                     point = GridPoint(gait, profile, speed, step)
                     file = folder / POINTS_DIR / f"{point.key}.npz"
                     if not file.is_file():
@@ -264,7 +270,7 @@ def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
                         why = f"{geometric}; {why}"  # a map stored before the check (same rule as map_point)
                     cells.append(ContinuationCell(gait, profile, step, speed, e.verified, e.status, e.source,
                                                   max(e.counts, default=0), e.solve_time_s,
-                                                  e.metrics.get("min_margin_m"), why))
+                                                  e.metrics.get("min_margin_m"), why, speed in extra))
     return cells
 
 
@@ -299,15 +305,19 @@ def draw_continuation_map(cells: list[ContinuationCell], columns: dict[str, list
     gaits = sorted({c.gait for c in cells}, key=GAIT_TYPES.index)
     fig, axes = plt.subplots(1, len(gaits), figsize=(6.6 * len(gaits), 5.6), squeeze=False)
     families = sorted({c.family for c in cells if not c.verified})
-    markers = dict(zip(families, "xv^<>sPD*hp"))
+    markers = dict(zip(families, itertools.cycle("xv^<>sPD*hpX8d")))
     for ax, gait in zip(axes[0], gaits):
         mine = [c for c in cells if c.gait == gait]
-        seeded = [c for c in mine if c.verified and not c.how.startswith("continuation")]
-        continued = [c for c in mine if c.verified and c.how.startswith("continuation")]
+        seeded = [c for c in mine if c.verified and not c.edge and not c.how.startswith("continuation")]
+        continued = [c for c in mine if c.verified and not c.edge and c.how.startswith("continuation")]
         ax.scatter([c.step_length_m for c in seeded], [c.speed_m_s for c in seeded], c="tab:green", marker="o",
                    s=50, label=f"verified from a library entry / cold ({len(seeded)})")
         ax.scatter([c.step_length_m for c in continued], [c.speed_m_s for c in continued], c="tab:blue",
                    marker="o", s=50, label=f"verified by continuation ({len(continued)})")
+        probes = [c for c in mine if c.edge and c.verified]
+        if probes:
+            ax.scatter([c.step_length_m for c in probes], [c.speed_m_s for c in probes], c="tab:blue", marker=".",
+                       s=30, label=f"verified edge probe ({len(probes)})")
         for family in families:
             sel = [c for c in mine if not c.verified and c.family == family]
             if sel:
@@ -319,7 +329,9 @@ def draw_continuation_map(cells: list[ContinuationCell], columns: dict[str, list
         ax.set_xlabel("step length (m)")
         ax.set_ylabel("speed (m/s)")
         profile = mine[0].profile
-        ax.set_title(f"{gait}, {profile} profile: {sum(c.verified for c in mine)} of {len(mine)} verified")
+        grid_cells = [c for c in cells if c.gait == gait and not c.edge]
+        ax.set_title(f"{gait}, {profile} profile: {sum(c.verified for c in grid_cells)} of {len(grid_cells)} "
+                     "grid points verified")
         ax.legend(fontsize=7, loc="upper left")
         ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -352,13 +364,17 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
              "refused, the **binding constraint**: the gate figure furthest over its threshold when its own plan "
              "converged, else the constraint family carrying the largest share of the multipliers (each row's "
              "|multiplier| x the gate's tolerance of that family) in the last plan that converged on the way.", "",
+             "`--edges`: from each row's slowest (and fastest) verified speed, up to two probes 15 % further "
+             "toward the refused grid point beyond it, each by continuation from the last verified one; the region "
+             "rows end at the last verified probe. Coverage counts grid points only. "
              "Cells: `V n` verified, at most n intervals in a phase, `L` from a library entry / `C k` by continuation "
              "in k solves, then the smallest ZMP margin (mm); `R` refused, with its binding family; `-` never "
              "attempted (no verified neighbour).", ""]
     lines += [f"![continuation map]({f})" for f in figures] + [""]
     for gait in sorted({c.gait for c in cells}, key=GAIT_TYPES.index):
         for profile in profiles:
-            mine = [c for c in cells if c.gait == gait and c.profile == profile]
+            mine = [c for c in cells if c.gait == gait and c.profile == profile and not c.edge]
+            probes = [c for c in cells if c.gait == gait and c.profile == profile and c.edge]
             if not mine:
                 continue
             steps = sorted({c.step_length_m for c in mine})
@@ -384,7 +400,12 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
             lines += ["", f"Region rows (planner.yaml `reachable.region_by_profile.{profile}.{gait}`, per step length "
                           "the longest run of verified speeds): " + ", ".join(
                               f"{r[0]:.4g} m: {r[1]:.4g}-{r[2]:.4g} m/s" for r in columns.get(gait, [])) + ".", ""]
-            refused = [c for c in mine if not c.verified]
+            if probes:
+                lines += ["Edge probes (between grid speeds, from the row's last verified speed, 15 % per probe): "
+                          + ", ".join(f"{c.speed_m_s:.4g} m/s x {c.step_length_m:.4g} m "
+                                      f"{'verified' if c.verified else 'refused: ' + c.family}" for c in probes)
+                          + ".", ""]
+            refused = [c for c in mine + probes if not c.verified and c.how != "not attempted"]
             if refused:
                 lines += ["| refused point | code | binding constraint |", "|---|---|---|"]
                 lines += [f"| {c.speed_m_s:.4g} m/s x {c.step_length_m:.4g} m | {c.code or '-'} | "

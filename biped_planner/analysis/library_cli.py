@@ -184,6 +184,16 @@ def cmd_map(args: argparse.Namespace) -> int:
         finally:
             shutdown()
         print(summary.line())
+        if args.edges:
+            from ..core.library import run_edges
+
+            try:
+                solved = run_edges(args.out, grid, spec=spec, workers=args.workers, address=args.address,
+                                   max_path_s=args.max_path_time, sides=tuple(args.edges), log=lambda s: print(
+                                       f"[{time.perf_counter() - t0:7.0f} s] {s}", file=sys.stderr, flush=True))
+            finally:
+                shutdown()
+            print(f"{solved} edge probes solved ({time.perf_counter() - t0:.0f} s in all)")
     if args.doc:
         from .feasibility import update_planner_yaml, write_continuation_docs
 
@@ -249,6 +259,8 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
     m.add_argument("--max-time", type=float, default=40.0, help="IPOPT wall-time limit per plan (s)")
     m.add_argument("--max-path-time", type=float, default=90.0, help="time limit of one continuation path (s)")
+    m.add_argument("--edges", nargs="*", choices=("low", "high"), default=(),
+                   help="then probe each row's slowest / fastest verified speed 15 %% further (up to 2 probes)")
     m.add_argument("--doc", default=None, help="write feasibility.md / .json / figures there from the map")
     m.add_argument("--render-only", action="store_true", help="no solving: only --doc from what is stored")
     m.add_argument("--planner-yaml", default=None,

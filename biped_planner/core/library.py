@@ -614,8 +614,87 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
                 for g in grid.gaits for pr in grid.profiles}
     summary = MapSummary(per_gait, n_jobs, rounds, time.perf_counter() - t0)
     _write_manifest(path, grid, digest, params, {e.key: e for e in mine}, {"map": asdict(summary)})
-    (path / "map_summary.json").write_text(json.dumps(asdict(summary), indent=1))
+    if n_jobs or not (path / "map_summary.json").is_file():  # a rerun with nothing to do keeps the last run's
+        (path / "map_summary.json").write_text(json.dumps(asdict(summary), indent=1))
     return summary
+
+
+EDGE_FACTOR = 1.15  # edge probes: a row's slowest / fastest verified speed divided / multiplied by this, per probe
+EDGE_PROBES = 2  # probes per edge at most (each from the previous one, stopped at the first refusal)
+
+
+def edge_points(path: str | Path, grid: LibraryGrid) -> list[GridPoint]:
+    """The edge probes stored in a map folder: its point files that are not grid points (library.run_edges)."""
+    keys = {p.key for g in grid.gaits for pr in grid.profiles for p in _grid_points(grid, g, pr)}
+    out = []
+    for file in sorted((Path(path) / POINTS_DIR).glob("*.npz")):
+        if file.stem not in keys:
+            e = LibraryEntry.read(file)
+            r = e.request
+            if r.gait_type in grid.gaits and r.profile in grid.profiles and r.step_length_m in grid.step_lengths_m:
+                out.append(GridPoint(r.gait_type, r.profile, r.speed_m_s, r.step_length_m))
+    return out
+
+
+def run_edges(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | None = None, workers: int | None = 1,
+              address: str | None = None, max_path_s: float = MAP_PATH_TIME_S, sides: tuple[str, ...] = ("low",),
+              probes: int = EDGE_PROBES, log: Callable[[str], None] | None = None) -> int:
+    """Measure the edges of a finished map more finely than its grid: per gait, profile and step length, from the
+    slowest ("low") / fastest ("high") verified speed of the longest verified run, continue toward the refused
+    grid neighbour beyond it in steps of EDGE_FACTOR (at most `probes`, each from the last verified one, none at
+    or beyond that neighbour). Each probe is stored like a grid point (resumable); the region rows then end at
+    the last verified probe. Returns the number of probes solved."""
+    spec = spec or PlannerSpec()
+    robot, params = spec.robot or load_robot(), spec.params or load_planner()
+    spec = replace(spec, robot=robot, params=params)
+    points_dir = Path(path) / POINTS_DIR
+    say = log or (lambda _s: None)
+
+    def stored(point: GridPoint) -> LibraryEntry | None:
+        file = points_dir / f"{point.key}.npz"
+        return LibraryEntry.read(file) if file.is_file() else None
+
+    frontier: list[tuple[GridPoint, float, str]] = []  # (last verified point, limit speed, side)
+    for gait in grid.gaits:
+        for profile in grid.profiles:
+            for step in grid.step_lengths_m:
+                column = [(v, stored(GridPoint(gait, profile, v, step))) for v in grid.speeds_m_s]
+                runs, current = [], []
+                for i, (_v, e) in enumerate(column):
+                    if e is not None and e.verified:
+                        current.append(i)
+                    elif current:
+                        runs.append(current)
+                        current = []
+                if current:
+                    runs.append(current)
+                if not runs:
+                    continue
+                best = max(runs, key=len)
+                for side, i, j in (("low", best[0], best[0] - 1), ("high", best[-1], best[-1] + 1)):
+                    if side in sides and 0 <= j < len(column):
+                        frontier.append((GridPoint(gait, profile, column[i][0], step), column[j][0], side))
+    solved = 0
+    for _ in range(probes):
+        jobs, limits = [], []
+        for point, limit, side in frontier:
+            speed = round(point.speed_m_s / EDGE_FACTOR if side == "low" else point.speed_m_s * EDGE_FACTOR, 4)
+            if (side == "low" and speed <= limit) or (side == "high" and speed >= limit):
+                continue
+            probe = replace(point, speed_m_s=speed)
+            done = stored(probe)
+            if done is not None:  # resumed: follow it without solving
+                if done.verified:
+                    limits.append((probe, limit, side))
+                continue
+            jobs.append(MapJob(probe, None, (stored(point).load_arrays(),), max_path_s=max_path_s))
+            limits.append((probe, limit, side))
+        for _, entry in imap_unordered(map_point, jobs, workers=workers, address=address, spec=spec):
+            entry.write(points_dir)
+            solved += 1
+            say(f"edge {entry.key}: {entry.status} ({entry.solve_time_s:.1f} s) {entry.source} {entry.binding}")
+        frontier = [(p, lim, side) for p, lim, side in limits if (stored(p) or LibraryEntry("", None, "")).verified]
+    return solved
 
 
 def _validated(point: GridPoint, params: PlannerParams) -> PlanRequest:

@@ -69,15 +69,20 @@ bounds:
   angular_rate_rad_s: 15.0
   angular_acceleration_rad_s2: 400.0
   contact_force_body_weights: 4.0      # |contact force component| / (total mass * g)
-# Requests outside the reachable region are refused before any solve (UNREACHABLE). The region is measured:
-# `biped-planner feasibility` (docs/feasibility.md) plans an 8 x 8 grid of step length x speed per gait through
-# the verification gate; per gait and measured step length, `region` holds the longest run of verified speeds
-# as [step length (m), slowest, fastest speed (m/s)], linear between the measured step lengths. The box below
-# is the grid's extent (and the step period the grid spans); the region is what decides.
+# Requests outside the reachable region are refused before any solve (UNREACHABLE). The region is measured.
+# The robust profile's rows (region_by_profile.robust) come from the continuation map, `biped-planner library map
+# --doc docs` (docs/feasibility.md: a 10 x 10 grid, each point from a library entry or by continuation from
+# its verified neighbours, judged by the verification gate); per gait and grid step length, the longest run
+# of verified speeds as [step length (m), slowest, fastest speed (m/s)], linear between the step lengths.
+# `region` (the paper profile and any profile without rows of its own) is the earlier cold 8 x 8 map's.
+# The box covers every row (its step periods: those of the verified points inside the rows); the rows
+# decide. refused_by_profile: the map's refused points [step length (m), speed (m/s), binding constraint],
+# cited by an UNREACHABLE message (the refused point nearest the request). Written by
+# biped_planner/analysis/feasibility.py (reachable_section); do not edit by hand.
 reachable:
-  step_length_m: [0.2214, 0.65]
-  speed_m_s: [0.2714, 1.3]
-  step_period_s: [0.17, 2.0]
+  step_length_m: [0.2056, 0.65]
+  speed_m_s: [0.1, 1.3]
+  step_period_s: [0.17, 2.11]
   clearance_height_m: [0.0, 0.5]    # coarse: the solver is the judge of what the leg can lift
   region:
     two_phase:
@@ -96,30 +101,96 @@ reachable:
       - [0.5071, 0.4429, 0.7857]
       - [0.5786, 0.4429, 1.3]
       - [0.65, 0.4429, 0.4429]
-  # A profile that reaches less: its own rows, used for its requests instead of `region`. robust: from the
-  # shipped gait library (`biped-planner library info library`, region_by_profile: per grid step length the
-  # robust entries' verified speeds, widened to `region` where they verified every point the paper ones did;
-  # docs/library.md). It loses the fastest speeds: the landing cone cannot be held there.
   region_by_profile:
     robust:
       two_phase:
-        - [0.2214, 0.2714, 0.878739]
-        - [0.253305, 0.2714, 0.9175]
-        - [0.289809, 0.2714, 0.48]
-        - [0.331573, 0.3643, 0.9071]
-        - [0.379355, 0.4429, 0.878739]
-        - [0.434023, 0.4429, 0.9652]
-        - [0.496569, 0.589, 1.2494]
-        - [0.568128, 1.140903, 1.1537]
+        - [0.2056, 0.1, 1.0333]
+        - [0.2611, 0.1764, 1.1667]
+        - [0.3167, 0.2333, 1.1667]
+        - [0.3722, 0.2773, 1.0333]
+        - [0.4278, 0.2773, 1.0333]
+        - [0.4833, 0.3667, 1.1667]
+        - [0.5389, 0.3189, 1.1667]
+        - [0.5944, 0.3667, 0.7283]
       three_phase:
-        - [0.2214, 0.2714, 1.001277]
-        - [0.253305, 0.4244, 1.140903]
-        - [0.289809, 0.5995, 1.140903]
-        - [0.331573, 0.5215, 1.2072]
-        - [0.379355, 0.4429, 1.0563]
-        - [0.434023, 0.4429, 0.7938]
-        - [0.496569, 0.4429, 0.7857]
-        - [0.568128, 0.4429, 1.2247]
+        - [0.2056, 0.1, 1.0333]
+        - [0.2611, 0.1764, 1.0333]
+        - [0.3167, 0.1764, 1.1667]
+        - [0.3722, 0.1764, 1.1667]
+        - [0.4278, 0.2029, 1.0333]
+        - [0.4833, 0.2333, 1.0333]
+        - [0.5389, 0.3189, 1.1667]
+        - [0.5944, 0.3189, 0.7283]
+        - [0.65, 0.4348, 1.3]
+  refused_by_profile:
+    robust:
+      two_phase:
+        - [0.15, 0.1, "foot length"]
+        - [0.15, 0.2333, "foot length"]
+        - [0.15, 0.3667, "foot length"]
+        - [0.15, 0.5, "foot length"]
+        - [0.15, 0.6333, "foot length"]
+        - [0.15, 0.7667, "foot length"]
+        - [0.15, 0.9, "foot length"]
+        - [0.15, 1.0333, "foot length"]
+        - [0.2056, 1.1667, "landing cone"]
+        - [0.2611, 0.1, "landing cone"]
+        - [0.2611, 1.3, "landing cone"]
+        - [0.3167, 0.1, "unilateral contact / minimum normal load"]
+        - [0.3167, 0.2029, "unilateral contact / minimum normal load"]
+        - [0.3167, 1.3, "friction cone"]
+        - [0.3722, 0.2333, "unilateral contact / minimum normal load"]
+        - [0.3722, 1.1667, "unilateral contact / minimum normal load"]
+        - [0.4278, 0.2333, "unilateral contact / minimum normal load"]
+        - [0.4278, 1.1667, "unilateral contact / minimum normal load"]
+        - [0.4833, 0.2333, "unilateral contact / minimum normal load"]
+        - [0.4833, 0.3189, "unilateral contact / minimum normal load"]
+        - [0.4833, 1.3, "joint velocity limit"]
+        - [0.5389, 0.2333, "segment angle bounds / hip height"]
+        - [0.5389, 0.2773, "dynamics residual / mesh"]
+        - [0.5389, 1.3, "joint velocity limit"]
+        - [0.5944, 0.2333, "segment angle bounds / hip height"]
+        - [0.5944, 0.3189, "contact drift"]
+        - [0.5944, 0.7667, "joint velocity limit"]
+        - [0.5944, 0.9, "friction cone"]
+        - [0.5944, 1.0333, "friction cone"]
+        - [0.65, 0.3667, "dynamics residual / mesh"]
+        - [0.65, 0.5, "ZMP in the support polygon"]
+        - [0.65, 0.6333, "ZMP in the support polygon"]
+        - [0.65, 1.1667, "unilateral contact / minimum normal load"]
+        - [0.65, 1.3, "ZMP in the support polygon"]
+      three_phase:
+        - [0.15, 0.1, "foot length"]
+        - [0.15, 0.2333, "foot length"]
+        - [0.15, 0.3667, "foot length"]
+        - [0.15, 0.5, "foot length"]
+        - [0.15, 0.6333, "foot length"]
+        - [0.15, 0.7667, "foot length"]
+        - [0.15, 0.9, "foot length"]
+        - [0.15, 1.0333, "foot length"]
+        - [0.2056, 1.1667, "swing clearance"]
+        - [0.2611, 0.1, "swing clearance"]
+        - [0.2611, 1.1667, "friction cone"]
+        - [0.3167, 0.1, "swing clearance"]
+        - [0.3167, 1.3, "friction cone"]
+        - [0.3722, 0.1, "contact drift"]
+        - [0.3722, 1.3, "landing cone"]
+        - [0.4278, 0.1, "joint position limit"]
+        - [0.4278, 0.1764, "joint position limit"]
+        - [0.4278, 1.1667, "landing cone"]
+        - [0.4833, 0.1, "contact drift"]
+        - [0.4833, 0.2029, "joint position limit"]
+        - [0.4833, 1.1667, "joint velocity limit"]
+        - [0.5389, 0.2333, "joint position limit"]
+        - [0.5389, 0.2773, "joint position limit"]
+        - [0.5389, 1.3, "joint velocity limit"]
+        - [0.5944, 0.2333, "segment angle bounds / hip height"]
+        - [0.5944, 0.2773, "contact drift"]
+        - [0.5944, 0.7667, "joint velocity limit"]
+        - [0.5944, 0.9, "joint velocity limit"]
+        - [0.5944, 1.3, "joint velocity limit"]
+        - [0.65, 0.3667, "segment angle bounds / hip height"]
+        - [0.65, 0.3781, "ZMP in the support polygon"]
 # Walks (biped-planner walk, ~/plan_walk): standing phases of a walk's first and last step, request limits.
 walk:
   stand_duration_s: [0.3, 1.2]      # a standing phase (both feet flat side by side) lasts this long (s)
