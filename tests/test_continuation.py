@@ -147,3 +147,25 @@ def test_intermediate_requests_are_geometric(seeded_map):
     continue_to(Recorder(), start, PlanRequest("three_phase", 0.2, 0.4))
     logs = np.log([(0.6, 0.3)] + seen)
     assert seen[-1] == (0.2, 0.4) and np.all(np.abs(np.diff(logs, axis=0)) <= MAX_STEP_LOG + 1e-12)
+
+
+def test_edges_are_probed_beyond_the_last_verified_speed(tmp_path, seeded_map):
+    """run_edges: from a row's slowest verified speed toward a refused grid point below it, probes 15 % apart by
+    continuation; the rendered region row ends at the last verified probe (grid coverage unchanged)."""
+    from biped_planner.analysis.feasibility import continuation_cells, region_columns
+    from biped_planner.core.library import EDGE_FACTOR, edge_points, run_edges
+
+    grid = LibraryGrid((0.3, SEEDED.speed_m_s), (STEP_M,), ("three_phase",), ("robust",))
+    (tmp_path / POINTS_DIR).mkdir()
+    shutil.copy(seeded_map / POINTS_DIR / f"{SEEDED.key}.npz", tmp_path / POINTS_DIR)
+    slow = GridPoint("three_phase", "robust", 0.3, STEP_M)  # stands for a refused grid point
+    refused = LibraryEntry(slow.key, validate_request(slow.request(), load_planner(), False), "solver_failed",
+                           binding="landing cone (test)", source="refused")
+    refused.write(tmp_path / POINTS_DIR)
+    assert run_edges(tmp_path, grid, workers=1, probes=2) == 2
+    probes = sorted(p.speed_m_s for p in edge_points(tmp_path, grid))
+    assert probes == [round(round(0.6 / EDGE_FACTOR, 4) / EDGE_FACTOR, 4), round(0.6 / EDGE_FACTOR, 4)]
+    cells = continuation_cells(tmp_path, grid)
+    assert [c.edge for c in cells] == [False, True, True, False] and all(c.verified for c in cells[1:])
+    assert region_columns(cells, "three_phase") == [[STEP_M, probes[0], 0.6]]
+    assert run_edges(tmp_path, grid, workers=1, probes=2) == 0  # resumed: nothing left
