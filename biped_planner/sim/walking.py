@@ -158,6 +158,7 @@ def run_study(out: Path, gaits: tuple[str, ...] = ("two_phase", "three_phase"), 
             except Exception as exc:  # a PlannerError: reported in the table, the study goes on
                 rows.append({"gait": gait, "label": label, "segments": segments, "error": f"{type(exc).__name__}: "
                              f"{str(exc)[:300]}", "plan_time_s": time.perf_counter() - t0})
+                (out / "walking" / "study.json").write_text(json.dumps(rows, indent=1, default=float))
                 continue
             plan_time = time.perf_counter() - t0
             figures = _figures(walk, out / "walking", stem, rate_hz)
