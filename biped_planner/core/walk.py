@@ -225,6 +225,23 @@ def transient_guess(source: GaitPlan | None, target: GaitPlan | None) -> Callabl
     return build
 
 
+def transient_mesh(planner: Any, gait_key: str, source: GaitPlan | None, target: GaitPlan | None) -> Mesh:
+    """A transient step's first mesh: its swing on the source plan's single-support mesh, its double support on
+    the target's (the boundary states come from those plans, refined where they needed it: on the uniform first
+    mesh a transition between two neighbouring plans, or a plan to itself, could be infeasible), a standing phase
+    uniform."""
+    from .gaits import make_gait
+
+    counts = planner.base_counts(gait_key)
+    out = []
+    for i, ph in enumerate(make_gait(gait_key, planner.params.dsp1_fraction_bounds).phases):
+        ref = (source or target) if ph.group == "ssp" else (target or source)
+        old = None if ph.group == "stand" or ref is None else next(
+            (p for p in ref.phases if p.phase.name == ph.name), None)
+        out.append(np.asarray(old.fractions, float) if old is not None else np.full(counts[i], 1.0 / counts[i]))
+    return Mesh(tuple(out))
+
+
 def _transient_request(base: PlanRequest, kind: str, speed: float, step: float, landing: float,
                        start: tuple[float, ...] | None, end: tuple[float, ...] | None) -> PlanRequest:
     return replace(base, gait_type=f"{base.base_gait}/{kind}", speed_m_s=speed, step_length_m=step,
@@ -319,7 +336,7 @@ def plan_walk(planner: Any, request: WalkRequest, *,
         t0 = time.perf_counter()
         try:
             plan = planner.plan(r, guess=transient_guess(src, dst), progress=report, cancel=cancel,
-                                check_reachable=False)
+                                check_reachable=False, mesh=transient_mesh(planner, r.gait_type, src, dst))
         except PlannerError as exc:
             exc.args = (f"walk step {k} ({kind} into segment {seg}): {exc}",) + exc.args[1:]
             raise
