@@ -184,15 +184,13 @@ class WalkParams:
     # torques and accelerations; transcription._smoothing).
     smoothing_weight: float = 10.0
     standing_knee_flexion_min_rad: float = 0.15  # both knees at least this bent while standing (rad)
-    # The last step lands this fraction of its segment's step length ahead (0: feet side by side). Stopping
-    # needs the support ahead of the centre of mass: from 0.62 m/s x 0.45 m a landing beside was infeasible.
+    # The last step lands this fraction of its segment's step length ahead (0: feet side by side): the support
+    # ahead of the centre of mass to stop on, a staggered stance at the end.
     termination_step_fraction: float = 0.5
-    # A walk starts from standing into, and stops from, periodic walking at most this fast (m/s): faster
-    # segments are reached and left through transition steps (from 0.62 m/s x 0.45 m a stop in one step was
-    # infeasible in both gaits; from 0.55 m/s it plans).
+    # A walk starts from standing into, and stops from, periodic walking at most this fast (m/s): a faster
+    # segment is reached and left through transition steps (a gentler start and stop; docs/model.md, Walks).
     max_start_stop_speed_m_s: float = 0.55
-    # A transition that fails is split at a periodic state half-way, up to this many times (0.65 -> 0.5 m/s in
-    # one step was infeasible for two-phase).
+    # A transition that fails at both timings is split at a periodic state half-way, up to this many times.
     max_transition_splits: int = 2
 
 

@@ -345,9 +345,8 @@ def plan_walk(planner: Any, request: WalkRequest, *,
 
     def bridge(src: GaitPlan, dst: GaitPlan, seg: int, depth: int = 0) -> list[WalkStep]:
         """Transition steps from one periodic plan's toe-off state to another's: one step at the destination's
-        timing, else at the source's (two-phase x 0.45 m: 0.62 -> 0.55 m/s plans only at the destination's,
-        0.65 -> 0.6 m/s only at the source's; at the mean speed neither). A transition that fails both ways is
-        split at a periodic state half-way, up to walk.max_transition_splits times."""
+        timing, else at the source's; one that fails both ways is split at a periodic state half-way, up to
+        walk.max_transition_splits times."""
         for timing in (dst, src):
             r = _transient_request(base, "transition", timing.request.speed_m_s, timing.request.step_length_m,
                                    dst.request.step_length_m, toe_off_state(src), toe_off_state(dst))
