@@ -35,8 +35,9 @@ POINT_BLOCKS = ("q", "qd", "qdd", "u", "lam")
 # Typical magnitudes (rad, rad/s, rad/s^2, N m, body weights): the NLP sees value / scale. Measured on the
 # paper case: three-phase 105 -> 85 iterations, two-phase unchanged (docs/benchmark.md).
 VARIABLE_SCALES = {"q": 1.0, "qd": 5.0, "qdd": 50.0, "u": 20.0, "lam": 1.0}
-# A standing end's remaining acceleration (free coordinates, scaled), relative to the smoothing term's changes.
-STANDING_END_ACCELERATION_WEIGHT = 100.0
+# A standing end's remaining acceleration (free coordinates, scaled), relative to the smoothing term's changes:
+# three-phase stop from 0.62 m/s x 0.45 m, 100 left 3.6 rad/s^2 (the torso swayed at Kp 800), 1e4 0.44 rad/s^2.
+STANDING_END_ACCELERATION_WEIGHT = 1.0e4
 
 
 class Layout:

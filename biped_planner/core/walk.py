@@ -334,12 +334,20 @@ def plan_walk(planner: Any, request: WalkRequest, *,
                 progress(WalkProgress(k, k + 1, kind, sp))
             progress(WalkProgress(k, k + 1, kind))
         t0 = time.perf_counter()
-        try:
-            plan = planner.plan(r, guess=transient_guess(src, dst), progress=report, cancel=cancel,
-                                check_reachable=False, mesh=transient_mesh(planner, r.gait_type, src, dst))
-        except PlannerError as exc:
-            exc.args = (f"walk step {k} ({kind} into segment {seg}): {exc}",) + exc.args[1:]
-            raise
+        # First on the neighbours' meshes, else on the uniform first mesh (each plans steps the other did not).
+        meshes = (transient_mesh(planner, r.gait_type, src, dst), Mesh.uniform(planner.base_counts(r.gait_type)))
+        for attempt, mesh in enumerate(meshes):
+            try:
+                plan = planner.plan(r, guess=transient_guess(src, dst), progress=report, cancel=cancel,
+                                    check_reachable=False, mesh=mesh)
+                break
+            except (SolverFailedError, VerificationError) as exc:
+                if attempt == len(meshes) - 1:
+                    exc.args = (f"walk step {k} ({kind} into segment {seg}): {exc}",) + exc.args[1:]
+                    raise
+            except PlannerError as exc:
+                exc.args = (f"walk step {k} ({kind} into segment {seg}): {exc}",) + exc.args[1:]
+                raise
         transient_times.append(time.perf_counter() - t0)
         return WalkStep(kind, seg, plan, transient_times[-1], "transient")
 
