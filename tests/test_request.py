@@ -89,7 +89,7 @@ def test_a_profile_that_reaches_less_has_its_own_region(params, tmp_path):
 
     from biped_planner.core.config import ConfigError, default_config_dir, load_planner
 
-    fast = PlanRequest("two_phase", 1.0, 0.2214)  # inside reachable.region, beyond the robust entries' speeds
+    fast = PlanRequest("two_phase", 1.2, 0.2214)  # inside reachable.region, beyond the robust entries' speeds
     assert validate_request(replace_profile(fast, "paper"), params).profile == "paper"
     with pytest.raises(UnreachableRequestError, match="robust profile's region") as exc:
         validate_request(replace_profile(fast, "robust"), params)

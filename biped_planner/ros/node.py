@@ -690,9 +690,7 @@ def _source_text(found: LibraryPlan) -> str:
     """Where a plan came from, for the answer's message."""
     if found.source == "restored":
         return f"answered from library entry {found.entry_key} (verified by this node's gate, no solve)"
-    if found.source == "library_start":
-        return f"started from library entry {found.entry_key} ({found.distance:.2f} grid steps away)"
-    return "cold start" + (f" (library start failed: {found.fallback_reason[:120]})" if found.fallback_reason else "")
+    return found.describe()  # a library start, a continuation from an entry, or the cold path
 
 
 def _exit_now(code: int) -> None:
