@@ -37,6 +37,18 @@ def _stream(samples: SteppedSamples, start_ns: int, names: dict[str, str], frame
         yield BagMessage(names["base_pose"], t_ns, serialize_message(conversions.base_pose(samples, i, t_ns, frame_id)))
 
 
+def _topic_specs(names: dict[str, str], request_key: str, request_type: str) -> list[TopicSpec]:
+    """A plan's or a walk's topics: its request (latched), trajectory, ZMP, metrics, then the two streams."""
+    return [
+        TopicSpec(names[request_key], f"biped_planner_interfaces/msg/{request_type}", LATCHED_SPEC),
+        TopicSpec(names["trajectory"], "trajectory_msgs/msg/JointTrajectory", LATCHED_SPEC),
+        TopicSpec(names["zmp"], "biped_planner_interfaces/msg/ZmpTrajectory", LATCHED_SPEC),
+        TopicSpec(names["metrics"], "biped_planner_interfaces/msg/GaitMetrics", LATCHED_SPEC),
+        TopicSpec(names["joint_states"], "sensor_msgs/msg/JointState", STREAM_SPEC),
+        TopicSpec(names["base_pose"], "geometry_msgs/msg/PoseStamped", STREAM_SPEC),
+    ]
+
+
 def _bag_name(kind: str, gait_type: str) -> str:
     when = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
     return f"{kind}_{when}_{os.getpid()}_{next(_sequence):04d}_{gait_type.split('/')[0]}"
@@ -51,14 +63,7 @@ def record_plan(bag_dir: Path, request, trajectory, zmp, metrics, samples: Stepp
     """
     names = {**DEFAULT_TOPICS, **(topics or {})}
     start_ns = time.time_ns()
-    specs = [
-        TopicSpec(names["request"], "biped_planner_interfaces/msg/ResolvedPlanRequest", LATCHED_SPEC),
-        TopicSpec(names["trajectory"], "trajectory_msgs/msg/JointTrajectory", LATCHED_SPEC),
-        TopicSpec(names["zmp"], "biped_planner_interfaces/msg/ZmpTrajectory", LATCHED_SPEC),
-        TopicSpec(names["metrics"], "biped_planner_interfaces/msg/GaitMetrics", LATCHED_SPEC),
-        TopicSpec(names["joint_states"], "sensor_msgs/msg/JointState", STREAM_SPEC),
-        TopicSpec(names["base_pose"], "geometry_msgs/msg/PoseStamped", STREAM_SPEC),
-    ]
+    specs = _topic_specs(names, "request", "ResolvedPlanRequest")
 
     def messages() -> Iterator[BagMessage]:
         for spec, m in zip(specs, (request, trajectory, zmp, metrics)):
@@ -80,14 +85,7 @@ def record_walk(bag_dir: Path, request, trajectory, zmp, metrics: list, samples:
     """
     names = {**DEFAULT_TOPICS, **(topics or {})}
     start_ns = time.time_ns()
-    specs = [
-        TopicSpec(names["walk_request"], "biped_planner_interfaces/msg/ResolvedWalkRequest", LATCHED_SPEC),
-        TopicSpec(names["trajectory"], "trajectory_msgs/msg/JointTrajectory", LATCHED_SPEC),
-        TopicSpec(names["zmp"], "biped_planner_interfaces/msg/ZmpTrajectory", LATCHED_SPEC),
-        TopicSpec(names["metrics"], "biped_planner_interfaces/msg/GaitMetrics", LATCHED_SPEC),
-        TopicSpec(names["joint_states"], "sensor_msgs/msg/JointState", STREAM_SPEC),
-        TopicSpec(names["base_pose"], "geometry_msgs/msg/PoseStamped", STREAM_SPEC),
-    ]
+    specs = _topic_specs(names, "walk_request", "ResolvedWalkRequest")
     steps = np.asarray(samples.step_index)
     n_steps = int(steps.max()) + 1 if steps.size else 0
     if len(metrics) != n_steps:
