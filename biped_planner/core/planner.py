@@ -41,20 +41,15 @@ TRANSIENT_OPTIONS = {"ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acc
                      "ipopt.acceptable_constr_viol_tol": 1e-9}
 TIMEOUT_STATUSES = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
 # IPOPT warm start from a neighbouring solution (time-scaled to the new period): keep the point and the
-# multipliers, start with a small barrier. Two-phase neighbours (+-5/10 %): mu_init 1e-6 median 3.1 s,
-# 1e-4 1.7 s (fewest iterations), 1e-2 1.65 s.
+# multipliers, start with a small barrier (docs/benchmark.md, "What was tried").
 WARM_START_OPTIONS = {
     "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4, "ipopt.warm_start_bound_push": 1e-9,
     "ipopt.warm_start_bound_frac": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
     "ipopt.warm_start_slack_bound_frac": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
 }
 # A start from a plan (a gait library entry time-scaled to the request, or a refinement round's resampled
-# plan), primal point only. Measured on the shipped library, robust profile, 10 seeded random requests per
-# gait (median iterations through the gate): mu_init 1e-6 with bound_push/frac 1e-6: 59 two-phase / 67
-# three-phase; mu_init 1e-4: 38 / 46.5; mu_init 1e-4 with bound_push/frac 1e-3: 35.5 / 34.5, the same
-# optima to 1e-6 but for three three-phase points that reached lower ones; mu_init 1e-3 fails one. Cold solves
-# (their refinement rounds start so) take as many iterations either way: paper case and 0.7 m/s x 0.45 m,
-# two-phase 139 + 136 before, 144 + 126 after; three-phase 168 + 125, 168 + 122.
+# plan), primal point only: a small barrier, the point pushed 1e-3 inside its bounds (fewest iterations through
+# the gate on the shipped library; docs/benchmark.md).
 RESUME_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.bound_push": 1e-3, "ipopt.bound_frac": 1e-3}
 PROGRESS_PERIOD_S = 0.1  # progress callbacks at most 10 Hz
 RESTORE_NLPS = 2  # NLPs kept apart for judging stored solutions on meshes no request solves on
