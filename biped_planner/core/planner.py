@@ -307,7 +307,7 @@ class Planner:
              solver_options: dict | None = None, progress: Callable[[SolveProgress], None] | None = None,
              cancel: threading.Event | None = None, refine_mesh: bool = True,
              check_reachable: bool = True, mesh: Mesh | None = None,
-             guess: Callable[[GaitTranscription, Mesh, np.ndarray, np.ndarray], np.ndarray] | None = None
+             guess: Callable[[GuessBuilder, Mesh, np.ndarray, np.ndarray], np.ndarray] | None = None
              ) -> GaitPlan:
         """Validate, solve, verify (refining the mesh as needed) one periodic step.
 
@@ -320,7 +320,7 @@ class Planner:
         solver variants). progress: called from the solving thread at most every 0.1 s. check_reachable:
         False lets studies (the feasibility map) solve outside the reachable region. mesh: the first mesh
         (default: the start's, else uniform on the configured counts); a start plan is resampled onto it.
-        guess: builds the cold start instead of the default guess, (transcription, mesh, lbx, ubx) -> x0 (a
+        guess: builds the cold start instead of the default guess, (the NLP's GuessBuilder, mesh, lbx, ubx) -> x0 (a
         walk's transient steps start from their neighbouring periodic plans so).
         """
         request = validate_request(request, self.params, check_reachable)
@@ -353,7 +353,7 @@ class Planner:
             else:
                 kind = "cold"
                 if guess is not None:
-                    x0 = np.clip(guess(tr, mesh, lbx, ubx), lbx, ubx)
+                    x0 = np.clip(guess(gs.guesses, mesh, lbx, ubx), lbx, ubx)
                 elif request.guess == "random":
                     x0 = gs.guesses.random(request, lbx, ubx)
                 else:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from .config import PlannerParams
-from .errors import InvalidRequestError, PlannerError
+from .errors import InvalidRequestError, PlannerError, UnreachableRequestError
 from .gaits import GAIT_TYPES
 from .guess import GuessBuilder, standing_posture
 from .multistep import SteppedSamples, concatenate_steps
@@ -66,8 +66,6 @@ class WalkRequest:
 
 
 def _segment_error(i: int, name: str, reason: str, unreachable: bool = False) -> InvalidRequestError:
-    from .errors import UnreachableRequestError
-
     cls = UnreachableRequestError if unreachable else InvalidRequestError
     return cls(f"segments[{i}].{name}", reason)
 
@@ -190,9 +188,9 @@ def transient_guess(source: GaitPlan | None, target: GaitPlan | None) -> Callabl
     target plan's (standing where there is none: an initiation starts from the standing posture, a termination
     ends in it), its standing phase at the standing posture with static forces."""
 
-    def build(tr: GaitTranscription, mesh: Mesh, lbx: np.ndarray, ubx: np.ndarray) -> np.ndarray:
+    def build(guesses: GuessBuilder, mesh: Mesh, lbx: np.ndarray, ubx: np.ndarray) -> np.ndarray:
+        tr = guesses.tr
         x0 = np.zeros(tr.layout.size)
-        guesses = GuessBuilder(tr)
         stand_q = standing_posture(tr.model)
         step_phases = [ph for ph in tr.gait.phases if ph.group != "stand"]
         ref = target if target is not None else source
@@ -366,12 +364,10 @@ def plan_walk(planner: Any, request: WalkRequest, *,
         v, L = _blend(WalkSegment(src.request.speed_m_s, src.request.step_length_m, 0),
                       WalkSegment(dst.request.speed_m_s, dst.request.step_length_m, 0), 0.5)
         mid, _ = plan_periodic(WalkSegment(round(v, 6), round(L, 6), 0))
-        plans.append(mid)
         return bridge(src, mid, seg, depth + 1) + bridge(mid, dst, seg, depth + 1)
 
-    anchor_plans = list(plans)
     steps: list[WalkStep] = []
-    p0 = anchor_plans[0]
+    p0 = plans[0]
     into = (p0.request.speed_m_s, p0.request.step_length_m, p0.request.step_length_m)
     if request.start == "standing":
         steps.append(transient("initiation", 0, _transient_request(base, "initiation", *into, None,
@@ -380,15 +376,15 @@ def plan_walk(planner: Any, request: WalkRequest, *,
         steps.append(transient("transition", 0, _transient_request(base, "transition", *into, request.start_state,
                                                                    toe_off_state(p0)), None, p0))
     for k, (_, index, n) in enumerate(anchors):
-        steps += [WalkStep("periodic", index, anchor_plans[k], times[k] if j == 0 else 0.0, hows[k])
+        steps += [WalkStep("periodic", index, plans[k], times[k] if j == 0 else 0.0, hows[k])
                   for j in range(n)]
         if k + 1 < len(anchors):
-            steps += bridge(anchor_plans[k], anchor_plans[k + 1], anchors[k + 1][1])
+            steps += bridge(plans[k], plans[k + 1], anchors[k + 1][1])
     if request.end == "standing":
-        pl = anchor_plans[-1]
+        pl = plans[-1]
         steps.append(transient("termination", len(request.segments) - 1, _transient_request(
             base, "termination", pl.request.speed_m_s, pl.request.step_length_m,
             limits.termination_step_fraction * pl.request.step_length_m, toe_off_state(pl), None), pl, None))
-    return WalkPlan(request, steps, anchor_plans, toe_off_state(anchor_plans[-1]) if request.end == "walking" else None,
+    return WalkPlan(request, steps, plans, toe_off_state(plans[-1]) if request.end == "walking" else None,
                     {"transient_s": float(sum(transient_times)), "periodic_s": float(sum(times)),
                      "total_s": time.perf_counter() - t_walk})
