@@ -134,8 +134,12 @@ def concatenate_steps(plans: list[GaitPlan], rate_hz: float, joint_names: list[s
     parts: list[SteppedSamples] = []
     t0, x0, leg = 0.0, 0.0, first_support_leg
     phase_names: list[str] = []
+    sampled: dict[tuple[int, str], SteppedSamples] = {}  # a segment's periodic step repeats: sample it once per leg
     for k, plan in enumerate(plans):
-        part = sample_steps(plan, 1, rate_hz, joint_names, leg)
+        key = (id(plan), leg)
+        if key not in sampled:
+            sampled[key] = sample_steps(plan, 1, rate_hz, joint_names, leg)
+        part = _copied(sampled[key])
         names = part.phase_names
         remap = np.array([_index_of(phase_names, n) for n in names])
         part.phase_index = remap[part.phase_index]
@@ -168,3 +172,9 @@ def _without_last(s: SteppedSamples) -> SteppedSamples:
         v = getattr(s, f)
         out[f] = v if f in ("joint_names", "phase_names") else v[:-1] if f == "support_leg" else v[..., :-1]
     return SteppedSamples(**out)
+
+
+def _copied(s: SteppedSamples) -> SteppedSamples:
+    """A copy whose arrays can be shifted in place."""
+    return SteppedSamples(**{f: (list(v) if isinstance(v, list) else np.array(v, copy=True))
+                             for f, v in ((f, getattr(s, f)) for f in SteppedSamples.__dataclass_fields__)})
