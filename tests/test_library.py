@@ -8,8 +8,10 @@ import pytest
 
 from biped_planner.core.config import load_planner
 from biped_planner.core.library import (
+    FORMAT_VERSION,
     MANIFEST,
     GaitLibrary,
+    LibraryEntry,
     LibraryError,
     LibraryGrid,
     build_library,
@@ -66,7 +68,12 @@ def test_build_stores_every_point_verified(built, params):
     path, summary, _ = built
     assert summary.total == summary.verified == 2 and summary.cold_solved == 2 and summary.neighbour_solved == 2
     manifest = json.loads((path / MANIFEST).read_text())
-    assert manifest["format_version"] == 1 and manifest["config_hash"] == config_hash(*_config(), GRID.profiles)
+    assert manifest["format_version"] == FORMAT_VERSION == 2
+    assert manifest["config_hash"] == config_hash(*_config(), GRID.profiles)
+    for row in manifest["entries"]:  # format 2: multipliers and sensitivities with every verified entry
+        entry = LibraryEntry.read(path / row["file"]).load_arrays()
+        assert entry.raw_multipliers is not None and entry.sensitivity is not None
+        assert entry.sensitivity.dx.shape == (entry.raw_solution.size, 2)
     assert {e["status"] for e in manifest["entries"]} == {"verified"}
     assert all((path / e["file"]).is_file() for e in manifest["entries"])
     # One mesh per gait (a library start never builds another NLP), unless the re-solve on it failed.
@@ -108,7 +115,9 @@ def test_nearby_request_starts_from_the_nearest_entry(built, planner):
     assert entry.request.speed_m_s == 0.52 and 0 < distance < 1
     answer = plan_with_library(planner, library, NEARBY)
     cold = planner.plan(NEARBY)
-    assert answer.source == "library_start" and not answer.plan.verification_failures
+    # from the entry: its prediction corrected by IPOPT, or the plain start when the prediction is no better
+    assert answer.source in ("predictor_corrector", "library_start"), answer.describe()
+    assert not answer.plan.verification_failures
     assert answer.plan.solver.iterations < cold.solver.iterations
     # Local optima lie within a few 1e-4 of each other: measured here, the start from the 0.52 m/s entry ends
     # 3.9e-4 above the cold solve (1.6e-4 when both are re-solved on the same mesh: another local optimum,
@@ -218,11 +227,13 @@ def test_region_audit_probes_between_rows_and_plans_as_the_node_does(built, plan
     library = GaitLibrary.load(built[0])
     profile = GRID.profiles[0]
     near = audit_point(planner, library, AuditJob("two_phase", profile, NEARBY.step_length_m, NEARBY.speed_m_s, 0.5))
-    assert near.planned and near.source == "library_start" and near.code == "success" and near.iterations > 0
+    assert near.planned and near.source in ("predictor_corrector", "library_start")
+    assert near.code == "success" and near.iterations > 0
     far = audit_point(planner, library, AuditJob("two_phase", profile, 0.40, 5.0, 1.5))
     assert not far.planned and far.code == "unreachable" and far.iterations == -1
     lines = summary_lines([near, far])
-    assert lines[0].startswith(f"two_phase/{profile}: 1 of 2 points inside the region planned (1 from a library")
+    assert lines[0].startswith(f"two_phase/{profile}: 1 of 2 points inside the region planned (")
+    assert "1 from a library entry's prediction" in lines[0] or "1 from a library start" in lines[0], lines[0]
     assert lines[1].startswith("  no plan at 5 m/s x 0.4 m (150% of the span): unreachable")
 
 

@@ -62,6 +62,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if args.json:
             Path(args.json).write_text(json.dumps(figures, indent=1))
         return 0
+    if args.predictor is not None:
+        return cmd_predictor_bench(args)
     if args.node_library is not None:
         from .latency import measure_node_library
 
@@ -77,6 +79,25 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import main_bench
 
     return main_bench(args)
+
+
+def cmd_predictor_bench(args: argparse.Namespace) -> int:
+    """Issue 24's figures: the predictor's radius and the node's round trip with / without it."""
+    from .predictor_bench import load, markdown, measure_node_predictor, radius_study, summarize, write_section
+
+    def say(s: str) -> None:
+        print(s, file=sys.stderr, flush=True)
+
+    gaits = tuple(args.gait or ("two_phase", "three_phase"))
+    radius = radius_study(load(args.node_library_dir), gaits, progress=say)
+    figures = measure_node_predictor(args.predictor, gaits, library_dir=args.node_library_dir, progress=say)
+    figures["radius"] = radius
+    print(json.dumps(summarize(figures), indent=1, default=str))
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=1, default=str))
+    if args.markdown:
+        write_section(Path(args.markdown), markdown(figures, radius, "biped-planner " + " ".join(sys.argv[1:])))
+    return 0
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -113,6 +134,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--node-library", type=int, default=None, metavar="N",
                    help="only measure the node's round trip with its gait library: N random reachable requests "
                         "per gait and N grid points (needs rclpy)")
+    b.add_argument("--predictor", type=int, default=None, metavar="N",
+                   help="only issue 24's figures: the predictor's radius, then N random requests per gait through "
+                        "the node with and without the predictor, against cold solves (--markdown: its section)")
     b.add_argument("--node-library-dir", default="default", help="the library of --node-library (default: shipped)")
     b.add_argument("--profile", choices=PROFILES, default=None,
                    help="the --node-library requests' profile (default: planner.yaml's default)")

@@ -16,6 +16,8 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
 from ..core.config import load_planner
+from ..core.library import LIBRARY_SOURCES as SOURCES
+from ..core.library import source_of_message as source_of
 from ..ros.node import PlannerNode
 
 
@@ -140,8 +142,7 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
             draw = params.with_overrides(default_profile=profile)  # inside that profile's region
             for r in random_requests(draw, gait, requests_per_gait, (lo_v, hi_v), (lo_s, hi_s), seed):
                 wall, resp = call(r)
-                source = ("restored" if "answered from library" in resp.message else
-                          "library_start" if "started from library" in resp.message else "cold")
+                source = source_of(resp.message)
                 rows.append({"speed_m_s": r.speed_m_s, "step_length_m": r.step_length_m, "success": resp.success,
                              "round_trip_s": wall, "source": source, "ipopt_s": resp.metrics.solve_time,
                              "iterations": resp.metrics.iterations, "objective": resp.metrics.objective})
@@ -160,7 +161,7 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
             out["gaits"][gait] = {
                 "random_requests": len(rows), "succeeded": len(ok),
                 "round_trip_median_s": statistics.median(ok) if ok else None,
-                "sources": {s: sum(row["source"] == s for row in rows) for s in ("restored", "library_start", "cold")},
+                "sources": {s: sum(row["source"] == s for row in rows) for s in SOURCES},
                 "library_start_median_s": statistics.median(
                     [row["round_trip_s"] for row in rows if row["success"] and row["source"] == "library_start"]
                     or [float("nan")]),

@@ -16,6 +16,7 @@ from ..core.library import (
     GaitLibrary,
     LibraryError,
     LibraryGrid,
+    add_sensitivities,
     build_library,
     config_hash,
     geometric_values,
@@ -42,7 +43,7 @@ def cmd_build(args: argparse.Namespace) -> int:
           "reachable ones) -> " + args.out, file=sys.stderr)
     try:
         summary = build_library(args.out, grid, spec=spec, workers=args.workers, address=args.address,
-                                neighbour_passes=args.neighbour_passes, multipliers=args.multipliers,
+                                neighbour_passes=args.neighbour_passes, multipliers=not args.no_sensitivities,
                                 progress=lambda label: progress_bar(label + " "))
     except LibraryError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -51,6 +52,17 @@ def cmd_build(args: argparse.Namespace) -> int:
         shutdown()
     print(summary.line())
     return 0 if summary.verified else 1
+
+
+def cmd_sensitivities(args: argparse.Namespace) -> int:
+    try:
+        done, missing, wall = add_sensitivities(args.path, workers=args.workers, address=args.address,
+                                                progress=progress_bar("sensitivities "))
+    finally:
+        shutdown()
+    print(f"{args.path}: {done} entries given multipliers and sensitivities in {wall:.0f} s; "
+          f"{missing} verified entries without them (their self re-solve failed: plain library starts)")
+    return 0 if missing == 0 else 1
 
 
 def verified_regions(manifest: dict) -> dict[str, dict[str, list[list[float]]]]:
@@ -224,12 +236,19 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
     b.add_argument("--neighbour-passes", type=int, default=1,
                    help="re-solve points from their neighbours' optima, keep the lowest (0: none)")
-    b.add_argument("--multipliers", action="store_true", help="also store the multipliers (x2.5 the size)")
+    b.add_argument("--no-sensitivities", action="store_true",
+                   help="store neither multipliers nor sensitivities (no predictor starts; ~1/4 the size)")
     b.add_argument("--max-time", type=float, default=60.0, help="IPOPT wall-time limit per plan (s)")
     b.set_defaults(func=cmd_build)
     i = lsub.add_parser("info", help="describe a library folder: grid, points verified, size, config match")
     i.add_argument("path", nargs="?", default="library")
     i.set_defaults(func=cmd_info)
+    sens = lsub.add_parser("sensitivities", help="give every verified entry of a library its multipliers and "
+                                                 "parametric sensitivities (in place, resumable; format 2)")
+    sens.add_argument("path", nargs="?", default="library")
+    sens.add_argument("--workers", type=int, default=1, help="Ray actors (1: this process, no Ray)")
+    sens.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
+    sens.set_defaults(func=cmd_sensitivities)
     a = lsub.add_parser("audit", help="plan points between the reachable region's rows as the node does; list "
                                       "those inside the region that get no plan (exit status 1 if any)")
     a.add_argument("--profile", choices=PROFILES, default=None, help="default: planner.yaml's default profile")

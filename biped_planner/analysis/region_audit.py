@@ -35,7 +35,7 @@ class AuditPoint:
     """How one probe went: planned (and how) or refused (and why)."""
 
     job: AuditJob
-    source: str  # plan_with_library's: "restored", "library_start", "continuation", "cold"; "" when refused
+    source: str  # plan_with_library's source ("restored", "predictor", ..., "cold"); "" when refused
     code: str  # "success" or the PlannerError code
     iterations: int
     time_s: float
@@ -103,14 +103,16 @@ def run_audit(jobs: list[AuditJob], *, workers: int | None = None, address: str 
 
 def summary_lines(points: list[AuditPoint]) -> list[str]:
     """Per gait and profile: points planned of those probed (and how), then each refused one."""
+    from ..core.library import LIBRARY_SOURCES
+
     lines = []
     for key in sorted({(p.job.gait, p.job.profile) for p in points}):
         mine = [p for p in points if (p.job.gait, p.job.profile) == key]
         planned = [p for p in mine if p.planned]
-        sources = {s: sum(p.source == s for p in planned)
-                   for s in ("library_start", "restored", "continuation", "cold")}
+        sources = {s: sum(p.source == s for p in planned) for s in LIBRARY_SOURCES}
         lines.append(f"{key[0]}/{key[1]}: {len(planned)} of {len(mine)} points inside the region planned "
-                     f"({sources['library_start']} from a library start, {sources['restored']} grid points, "
+                     f"({sources['predictor'] + sources['predictor_corrector']} from a library entry's prediction, "
+                     f"{sources['library_start']} from a library start, {sources['restored']} grid points, "
                      f"{sources['continuation']} by continuation, {sources['cold']} cold)")
         for p in mine:
             if not p.planned:

@@ -6,10 +6,16 @@ start_from) and falls back to the cold path if that fails. The build solves ever
 re-solves each point from its verified neighbours and keeps the lowest verified objective (local optima
 lie within 2e-4 of each other). Format and sizes: docs/library.md.
 
-Layout of a library folder (format version 1):
+Every entry also holds its optimum's multipliers and parametric sensitivities (core.sensitivity): a request
+near an entry starts from the entry's predicted optimum (entry + sensitivity x parameter change), which is the
+answer when it passes the gate, else a warm start with the smallest barrier (plan_with_library).
+
+Layout of a library folder (format version 2):
     manifest.json         format_version, config_hash, grid, defaults, one index row per point, summary
     points/<key>.npz      one file per grid point, written atomically: meta (JSON), raw_solution,
-                          mesh_<phase index> (interval fractions), lam_x / lam_g (optional)
+                          mesh_<phase index> (interval fractions), lam_x / lam_g, and sens_x / sens_lam_g /
+                          sens_lam_x (d/d(speed, step length), float32; `library sensitivities` adds them to a
+                          library that lacks them)
 """
 
 from __future__ import annotations
@@ -36,9 +42,10 @@ from .errors import PlannerError, SolverFailedError, SolverTimeoutError, Verific
 from .gaits import GAIT_TYPES
 from .pool import PlannerSpec, ProgressFn, imap_unordered
 from .request import PlanRequest, validate_request
+from .sensitivity import PrimalDual, Sensitivity, SensitivityError, check_active_set, predict
 from .transcription import Mesh
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: multipliers and sensitivities in every verified entry
 MANIFEST = "manifest.json"
 POINTS_DIR = "points"
 DEFAULT_SPACING = 0.04  # relative grid spacing: every request within ~2 % of an entry (issue 12)
@@ -51,6 +58,9 @@ UNHASHED_PARAMS = ("reachable_step_length_m", "reachable_speed_m_s", "reachable_
 SAME_VALUE_REL = 1e-9  # a request is "on" a grid point when speed and step length agree to this
 PREFER_COMMON_MESH_WITHIN = 1.0  # grid steps: a start from the common mesh rather than build another NLP
 RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
+# A predicted optimum is IPOPT's start when its constraint violation is below this many times the entry's own
+# at the request (measured: 1.2x still cut 22 iterations to 6, 3.4x saved nothing, 23x cost more; benchmark.md)
+PREDICTION_START_RATIO = 2.0
 SEED_WITHIN_STEPS = 1.0  # continuation map seeds: a point this many library grid steps from an entry starts from it
 MAP_PATH_TIME_S = 90.0  # continuation map: time limit of one continuation path (s)
 
@@ -194,6 +204,7 @@ class LibraryEntry:
     mesh: Mesh | None = field(default=None, repr=False)
     raw_solution: np.ndarray | None = field(default=None, repr=False)
     raw_multipliers: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    sensitivity: Sensitivity | None = field(default=None, repr=False)
     path: Path | None = field(default=None, repr=False)  # its point file (arrays loaded on first use)
 
     @property
@@ -221,7 +232,15 @@ class LibraryEntry:
                 self.raw_solution = z["raw_solution"]
                 self.mesh = Mesh(tuple(z[f"mesh_{i}"] for i in range(len(self.counts))))
                 self.raw_multipliers = {k: z[k] for k in ("lam_x", "lam_g") if k in z} or None
+                self.sensitivity = Sensitivity.from_arrays(z)
         return self
+
+    def primal_dual(self) -> PrimalDual | None:
+        """The stored optimum with its multipliers (None when they are not stored)."""
+        self.load_arrays()
+        if not self.raw_multipliers or "lam_g" not in self.raw_multipliers:
+            return None
+        return PrimalDual(self.raw_solution, self.raw_multipliers["lam_g"], self.raw_multipliers["lam_x"])
 
     def write(self, folder: Path) -> Path:
         """Write the point file atomically (temporary file, fsync, rename)."""
@@ -230,6 +249,7 @@ class LibraryEntry:
             arrays["raw_solution"] = self.raw_solution
             arrays.update({f"mesh_{i}": f for i, f in enumerate(self.mesh.fractions)})
             arrays.update(self.raw_multipliers or {})
+            arrays.update(self.sensitivity.arrays() if self.sensitivity is not None else {})
         buffer = io.BytesIO()
         np.savez_compressed(buffer, **arrays)
         path = folder / f"{self.key}.npz"
@@ -249,12 +269,20 @@ class LibraryEntry:
         return LibraryEntry.from_meta(meta, path)
 
 
-def _entry_from_plan(point: GridPoint, plan: Any, source: str, solve_time_s: float, multipliers: bool) -> LibraryEntry:
+def _entry_from_plan(point: GridPoint, plan: Any, source: str, solve_time_s: float, multipliers: bool,
+                     planner: Any = None) -> LibraryEntry:
+    """An entry of a verified plan; with multipliers (and a planner) also its sensitivities."""
+    sensitivity = None
+    if multipliers and planner is not None:
+        try:
+            sensitivity = planner.sensitivity(plan)
+        except SensitivityError:
+            pass  # a singular KKT matrix: this entry is a plain library start
     return LibraryEntry(key=point.key, request=plan.request, status="verified", objective=float(plan.solver.objective),
                         source=source, solve_time_s=solve_time_s, iterations=plan.solver.iterations,
                         counts=tuple(plan.intervals_per_phase), mesh=plan.mesh, raw_solution=plan.raw_solution,
                         metrics={k: float(v) for k, v in plan.metrics.items() if isinstance(v, (int, float))},
-                        raw_multipliers=dict(plan.raw_multipliers) if multipliers else None)
+                        raw_multipliers=dict(plan.raw_multipliers) if multipliers else None, sensitivity=sensitivity)
 
 
 def _restore(planner: Any, entry: LibraryEntry) -> Any:
@@ -270,7 +298,7 @@ class _PointJob:
     point: GridPoint
     current: LibraryEntry | None  # None: solve cold
     neighbours: tuple[LibraryEntry, ...] = ()  # verified, arrays loaded
-    multipliers: bool = False
+    multipliers: bool = True
     pass_index: int = 0  # 0: cold; k: the k-th neighbour pass
     counts: tuple[int, ...] | None = None  # re-solve `current` on these interval counts (the gait's common mesh)
 
@@ -281,7 +309,7 @@ def solve_point(planner: Any, job: _PointJob) -> LibraryEntry:
     if job.current is None:
         try:
             plan = planner.plan(job.point.request(), check_reachable=False)
-            return _entry_from_plan(job.point, plan, "cold", time.perf_counter() - t0, job.multipliers)
+            return _entry_from_plan(job.point, plan, "cold", time.perf_counter() - t0, job.multipliers, planner)
         except PlannerError as exc:
             request = validate_request(job.point.request(), planner.params, check_reachable=False)
             return LibraryEntry(job.point.key, request, exc.code, solve_time_s=time.perf_counter() - t0,
@@ -294,7 +322,7 @@ def solve_point(planner: Any, job: _PointJob) -> LibraryEntry:
         except PlannerError as exc:
             return replace(current, solve_time_s=current.solve_time_s + time.perf_counter() - t0,
                            own_mesh_reason=f"on {job.counts}: {exc}"[:300])
-        moved = _entry_from_plan(job.point, plan, current.source, 0.0, job.multipliers)
+        moved = _entry_from_plan(job.point, plan, current.source, 0.0, job.multipliers, planner)
         return replace(moved, neighbour_pass=current.neighbour_pass, found_in_pass=current.found_in_pass,
                        solve_time_s=current.solve_time_s + time.perf_counter() - t0)
     best = job.current
@@ -304,7 +332,7 @@ def solve_point(planner: Any, job: _PointJob) -> LibraryEntry:
         except PlannerError:
             continue
         if best.objective is None or plan.solver.objective < best.objective - SAME_VALUE_REL * abs(best.objective):
-            best = replace(_entry_from_plan(job.point, plan, f"from {neighbour.key}", 0.0, job.multipliers),
+            best = replace(_entry_from_plan(job.point, plan, f"from {neighbour.key}", 0.0, job.multipliers, planner),
                            found_in_pass=job.pass_index)
     return replace(best, neighbour_pass=job.pass_index,
                    solve_time_s=job.current.solve_time_s + time.perf_counter() - t0)
@@ -356,7 +384,7 @@ def _check_folder(path: Path, grid: LibraryGrid, robot: RobotParams, params: Pla
 
 
 def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | None = None, workers: int | None = 1,
-                  address: str | None = None, neighbour_passes: int = 1, multipliers: bool = False,
+                  address: str | None = None, neighbour_passes: int = 1, multipliers: bool = True,
                   progress: Callable[[str], ProgressFn] | None = None) -> BuildSummary:
     """Solve, verify and store every grid point not stored yet (resumable: finished points are kept).
 
@@ -706,6 +734,55 @@ def _grid_points(grid: Any, gait: str, profile: str) -> list[Any]:
     return [GridPoint(gait, profile, v, s) for s in grid.step_lengths_m for v in grid.speeds_m_s]
 
 
+# --- sensitivities (format 2) -----------------------------------------------------------------------------
+def sensitivity_job(planner: Any, entry: LibraryEntry) -> LibraryEntry:
+    """A pool job: an entry re-solved from its own optimum (no refinement: its mesh) for the multipliers, then
+    its sensitivities. The re-solve must pass the gate; the lower objective of the two is kept as the entry's."""
+    t0 = time.perf_counter()
+    try:
+        plan = planner.plan(entry.request, start_from=_restore(planner, entry), mesh=entry.mesh, refine_mesh=False,
+                            check_reachable=False)
+        sensitivity = planner.sensitivity(plan)
+    except (PlannerError, SensitivityError) as exc:
+        return replace(entry, message=f"no sensitivities: {exc}"[:300])
+    return replace(entry, raw_solution=plan.raw_solution, raw_multipliers=dict(plan.raw_multipliers),
+                   sensitivity=sensitivity, objective=float(plan.solver.objective),
+                   solve_time_s=entry.solve_time_s + time.perf_counter() - t0)
+
+
+def add_sensitivities(path: str | Path, *, spec: PlannerSpec | None = None, workers: int | None = 1,
+                      address: str | None = None, progress: ProgressFn | None = None) -> tuple[int, int, float]:
+    """Give every verified entry of a library folder (format 1 or 2) its multipliers and sensitivities, in
+    place (resumable: entries that have them are skipped); the manifest becomes format 2. Returns (entries
+    given sensitivities, verified entries without them after the run, wall time s)."""
+    path = Path(path)
+    t0 = time.perf_counter()
+    manifest = json.loads((path / MANIFEST).read_text())
+    entries = [LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
+               for row in manifest["entries"]]
+    todo = []
+    for entry in entries:
+        if entry.verified:
+            entry.load_arrays()
+            if entry.sensitivity is None:
+                todo.append(entry)
+    done = {}
+    for _, entry in imap_unordered(sensitivity_job, todo, progress=progress, workers=workers, address=address,
+                                   spec=spec or PlannerSpec()):
+        if entry.sensitivity is not None:
+            entry.write(path / POINTS_DIR)
+            done[entry.key] = entry
+    rows = {row["key"]: row for row in manifest["entries"]}
+    for key, entry in done.items():
+        rows[key].update({k: v for k, v in entry.meta().items() if k in ("objective", "solve_time_s")})
+    missing = sum(e.verified and e.sensitivity is None and e.key not in done for e in entries)
+    manifest["format_version"] = FORMAT_VERSION  # an entry without sensitivities is a plain library start
+    tmp = path / f".{MANIFEST}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, path / MANIFEST)
+    return len(done), missing, time.perf_counter() - t0
+
+
 # --- use ---------------------------------------------------------------------------------------------
 class GaitLibrary:
     """A loaded library: its verified entries, nearest-entry look-up, restored start plans (cached)."""
@@ -875,48 +952,127 @@ def load_library(setting: str, robot: RobotParams, params: PlannerParams) -> Lib
     return LibraryLoad(library, f"gait library {path}: {len(library)} verified plans")
 
 
+LIBRARY_SOURCES = ("restored", "predictor", "predictor_corrector", "library_start", "continuation", "cold")
+
+
+def source_of_message(message: str) -> str:
+    """The LIBRARY_SOURCES name of the path a response message (LibraryPlan.describe) names."""
+    for phrase, source in (("answered from library entry", "restored"), ("by its sensitivities, no solve", "predictor"),
+                           ("then corrected by IPOPT", "predictor_corrector"),
+                           ("started from library entry", "library_start"),
+                           ("continuation from library entry", "continuation")):
+        if phrase in message:
+            return source
+    return "cold"
+
+
 @dataclass
 class LibraryPlan:
     """plan_with_library's answer: the plan and how it was found."""
 
     plan: Any  # GaitPlan
-    # "restored" (grid point, no solve) | "library_start" (from the nearest entry) | "continuation" (from the
-    # nearest entry in steps, after the direct start failed) | "cold"
+    # "restored" (grid point, no solve) | "predictor" (the entry's predicted optimum passed the gate, no solve)
+    # | "predictor_corrector" (IPOPT from the predicted optimum) | "library_start" (from the nearest entry)
+    # | "continuation" (from the nearest entry in steps, after the direct start failed) | "cold"
     source: str
     entry_key: str | None = None
     distance: float | None = None  # grid steps from the entry used
     fallback_reason: str = ""  # why the library start was not used, when source is "continuation" or "cold"
     solves: int = 1  # planner.plan calls of the path that answered (continuation: its steps; restored: 0)
+    prediction: str = ""  # the predictor's figures when it was tried (violation, active set, why not used)
 
     def describe(self) -> str:
         """How the plan was found, in one phrase (for a response message or a log)."""
         if self.source == "restored":
             return f"answered from library entry {self.entry_key} (no solve)"
+        if self.source == "predictor":
+            return (f"predicted from library entry {self.entry_key} ({self.distance:.2f} grid steps away) by its "
+                    f"sensitivities, no solve ({self.prediction})")
+        if self.source == "predictor_corrector":
+            return (f"predicted from library entry {self.entry_key} ({self.distance:.2f} grid steps away) by its "
+                    f"sensitivities, then corrected by IPOPT ({self.prediction})")
         if self.source == "library_start":
-            return f"started from library entry {self.entry_key} ({self.distance:.2f} grid steps away)"
+            return (f"started from library entry {self.entry_key} ({self.distance:.2f} grid steps away)"
+                    + (f"; predictor not used: {self.prediction}" if self.prediction else ""))
         if self.source == "continuation":
             return (f"continuation from library entry {self.entry_key} ({self.distance:.2f} grid steps away) in "
                     f"{self.solves} steps, after the direct start failed ({self.fallback_reason[:120]})")
         return "cold start" + (f" (library start failed: {self.fallback_reason[:120]})" if self.fallback_reason else "")
 
 
+@dataclass(frozen=True)
+class Prediction:
+    """The predicted optimum of a request from an entry, and whether to start from it."""
+
+    point: PrimalDual
+    objective: float
+    violation: float  # largest NLP constraint or bound violation at the collocation points
+    entry_violation: float  # the same of the entry's own optimum at the request (what a library start begins at)
+    active_set: str
+
+    @property
+    def worth_starting(self) -> bool:
+        return self.violation < PREDICTION_START_RATIO * self.entry_violation
+
+    def phrase(self) -> str:
+        return f"predicted violation {self.violation:.1e}, the entry's {self.entry_violation:.1e}; {self.active_set}"
+
+
+def predict_from_entry(planner: Any, entry: LibraryEntry, request: PlanRequest) -> Prediction | None:
+    """The entry's tangential prediction at a validated request on the entry's mesh (None: the entry holds no
+    sensitivities, or its NLP is not built: the answer path never builds one)."""
+    point = entry.primal_dual()
+    if point is None or entry.sensitivity is None:
+        return None
+    predicted = predict(point, entry.sensitivity, entry.request, request)
+    try:
+        _, entry_violation, _, (lbg, ubg, lbx, ubx) = planner.evaluate(request, entry.mesh, point.x)
+        # inside the box bounds: a fixed variable (a two-phase step's phase durations) is then exactly its bound
+        inside = replace(predicted, x=np.clip(predicted.x, lbx, ubx))
+        objective, violation, g, _ = planner.evaluate(request, entry.mesh, inside.x)
+    except KeyError:
+        return None
+    check = check_active_set(point, predicted, g, lbg, ubg, lbx, ubx, planner.params.verification.collocation_violation)
+    return Prediction(inside, objective, violation, entry_violation, check.phrase())
+
+
 def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRequest, *,
-                      continuation: bool = True, **plan_kwargs: Any) -> LibraryPlan:
-    """Answer from the library: a grid point restored (no solve), else a start from the nearest entry, else
-    (continuation, issue 23) from that entry in small steps toward the request (continuation.continue_to),
-    else the cold path. plan_kwargs go to Planner.plan (progress, cancel, check_reachable, ...); a request the
-    planner refuses (invalid, unreachable) or a cancel raises as from plan()."""
+                      continuation: bool = True, predictor: bool = True, **plan_kwargs: Any) -> LibraryPlan:
+    """Answer from the library: a grid point restored (no solve); else the nearest entry's predicted optimum
+    (predictor: entry + sensitivities x parameter change), the answer when it passes the gate, else IPOPT's start
+    when it is not far less feasible than the entry itself; else a start from the nearest entry; else (continuation,
+    issue 23) from that entry in small steps toward the request (continuation.continue_to); else the cold path.
+    plan_kwargs go to Planner.plan (progress, cancel, check_reachable, ...); a request the planner refuses
+    (invalid, unreachable) or a cancel raises as from plan()."""
     validated = validate_request(request, planner.params, plan_kwargs.get("check_reachable", True))
     found = library.nearest(validated) if library is not None else None
     reason = "no library entry of this gait and profile" if found is None else ""
     if found is not None:
         entry, distance = found
+        prediction = None
         try:
             if library.exact(validated, found) is entry:  # judged by this process's gate once (kept), no solve
                 return LibraryPlan(library.start_plan(planner, entry), "restored", entry.key, distance, solves=0)
             entry, distance = library.nearest(validated, on_common_mesh_within=PREFER_COMMON_MESH_WITHIN)
+            prediction = predict_from_entry(planner, entry, validated) if predictor else None
+            if prediction is not None and prediction.violation <= planner.params.verification.collocation_violation:
+                try:
+                    plan = planner.restore(validated, entry.mesh, prediction.point.x, prediction.objective,
+                                           {"lam_x": prediction.point.lam_x, "lam_g": prediction.point.lam_g})
+                    return LibraryPlan(plan, "predictor", entry.key, distance, solves=0,
+                                       prediction=prediction.phrase())
+                except VerificationError:
+                    pass  # the dense check failed: correct it
+            if prediction is not None and prediction.worth_starting:
+                try:
+                    plan = planner.plan(request, initial_point=prediction.point, mesh=entry.mesh, **plan_kwargs)
+                    return LibraryPlan(plan, "predictor_corrector", entry.key, distance,
+                                       prediction=prediction.phrase())
+                except (SolverFailedError, SolverTimeoutError, VerificationError):
+                    pass  # the plain library start below
             plan = planner.plan(request, start_from=library.start_plan(planner, entry), **plan_kwargs)
-            return LibraryPlan(plan, "library_start", entry.key, distance)
+            return LibraryPlan(plan, "library_start", entry.key, distance,
+                               prediction=prediction.phrase() if prediction is not None else "")
         except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
             reason = f"{type(exc).__name__}: {exc}"[:300]
         if continuation:

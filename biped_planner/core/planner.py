@@ -26,6 +26,7 @@ from .guess import GuessBuilder
 from .mesh import refine
 from .model import BipedModel
 from .request import PlanRequest, validate_request
+from .sensitivity import KKTSystem, PrimalDual, Sensitivity
 from .solution import METRIC_NAMES, GaitPlan, PhaseTrajectory, SolverStats, compute_metrics, verify
 from .transcription import GaitTranscription, Mesh
 
@@ -51,6 +52,13 @@ WARM_START_OPTIONS = {
 # plan), primal point only: a small barrier, the point pushed 1e-3 inside its bounds (fewest iterations through
 # the gate on the shipped library; docs/benchmark.md).
 RESUME_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.bound_push": 1e-3, "ipopt.bound_frac": 1e-3}
+# A start from a predicted optimum (core.sensitivity: a library entry + its sensitivities x the parameter change):
+# point and multipliers kept, the barrier at the entry's own final value (its complementarity, ~1e-9), so the
+# solve is a few Newton steps (docs/benchmark.md, "Predictor-corrector").
+# At most PREDICTED_MAX_ITER iterations: a prediction that needs more is no better than the plain library start,
+# which follows (measured: one took 127 where the library start took 30).
+PREDICTED_MAX_ITER = 20
+PREDICTED_OPTIONS = {**WARM_START_OPTIONS, "ipopt.mu_init": 1e-9, "ipopt.max_iter": PREDICTED_MAX_ITER}
 PROGRESS_PERIOD_S = 0.1  # progress callbacks at most 10 Hz
 RESTORE_NLPS = 2  # NLPs kept apart for judging stored solutions on meshes no request solves on
 
@@ -116,10 +124,13 @@ class _GaitSolver:
     # Solvers (each holds its own derivative functions: ~100-400 MB), built on first use only: a refined
     # mesh is only ever solved from a resampled plan ("resume"), the first mesh from a guess ("cold").
     variants: dict[str, ca.Function] = field(default_factory=dict)
+    objective_fn: ca.Function | None = None
+    kkt: KKTSystem | None = None  # built on first use (a library's sensitivities)
 
     def variant(self, kind: str) -> ca.Function:
-        """The solver for a kind of start: 'cold', 'warm' (point + multipliers) or 'resume' (point only)."""
-        extra = {"cold": {}, "warm": WARM_START_OPTIONS, "resume": RESUME_OPTIONS}[kind]
+        """The solver for a kind of start: 'cold', 'warm' (point + multipliers), 'resume' (point only) or
+        'predicted' (a predicted optimum: point + multipliers, the smallest barrier)."""
+        extra = {"cold": {}, "warm": WARM_START_OPTIONS, "resume": RESUME_OPTIONS, "predicted": PREDICTED_OPTIONS}[kind]
         with self.build_lock:
             if kind not in self.variants:
                 t0 = time.perf_counter()
@@ -276,7 +287,9 @@ class Planner:
             opts.update(nlp_derivatives(tr, s.derivatives))
         opts.update(self._ipopt_options)
         constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
-        return _GaitSolver(tr, GuessBuilder(tr), constraint_fn, time.perf_counter() - t0, opts, hook)
+        objective_fn = ca.Function("f", [tr.x, tr.p], [tr.nlp["f"]])
+        return _GaitSolver(tr, GuessBuilder(tr), constraint_fn, time.perf_counter() - t0, opts, hook,
+                           objective_fn=objective_fn)
 
     def _evict(self, keep: tuple) -> None:
         """Keep at most mesh_refinement.max_cached_nlps NLPs (least recently used go; first meshes and `keep`,
@@ -291,7 +304,8 @@ class Planner:
     def warm_up(self, gait_types: tuple[str, ...] = ("two_phase", "three_phase"),
                 start_meshes: dict[str, tuple[int, ...]] | None = None, profiles: tuple[str, ...] = ()) -> None:
         """Build the first-mesh NLPs and their cold-start solvers ahead of the first request, and the
-        start-from-a-plan solvers of start_meshes (per gait: interval counts, e.g. a gait library's), for each
+        start-from-a-plan and start-from-a-prediction solvers of start_meshes (per gait: interval counts, e.g. a
+        gait library's), for each
         of `profiles` in turn (default: the default profile only). The start meshes' NLPs are kept from then on
         like the first meshes, so requests on other meshes never evict them."""
         for profile in profiles or (self.params.default_profile,):
@@ -300,15 +314,17 @@ class Planner:
             for g, counts in (start_meshes or {}).items():
                 with self._locks_guard:
                     self._pinned.add((g, tuple(counts), profile))
-                self.solver_for(g, counts, profile).variant("resume")
+                gs = self.solver_for(g, counts, profile)
+                gs.variant("resume")
+                gs.variant("predicted")
 
     @_serialized
     def plan(self, request: PlanRequest, *, warm_start: GaitPlan | None = None, start_from: GaitPlan | None = None,
              solver_options: dict | None = None, progress: Callable[[SolveProgress], None] | None = None,
              cancel: threading.Event | None = None, refine_mesh: bool = True,
              check_reachable: bool = True, mesh: Mesh | None = None,
-             guess: Callable[[GuessBuilder, Mesh, np.ndarray, np.ndarray], np.ndarray] | None = None
-             ) -> GaitPlan:
+             guess: Callable[[GuessBuilder, Mesh, np.ndarray, np.ndarray], np.ndarray] | None = None,
+             initial_point: PrimalDual | None = None) -> GaitPlan:
         """Validate, solve, verify (refining the mesh as needed) one periodic step.
 
         Raises a PlannerError subclass: InvalidRequestError / UnreachableRequestError before any solve,
@@ -321,7 +337,8 @@ class Planner:
         False lets studies (the feasibility map) solve outside the reachable region. mesh: the first mesh
         (default: the start's, else uniform on the configured counts); a start plan is resampled onto it.
         guess: builds the cold start instead of the default guess, (the NLP's GuessBuilder, mesh, lbx, ubx) -> x0 (a
-        walk's transient steps start from their neighbouring periodic plans so).
+        walk's transient steps start from their neighbouring periodic plans so). initial_point: a predicted
+        optimum on `mesh` (point and multipliers, core.sensitivity.predict) to start from with the smallest barrier.
         """
         request = validate_request(request, self.params, check_reachable)
         run = _Run(progress, cancel, self.max_wall_time_s)
@@ -329,6 +346,8 @@ class Planner:
             if start is not None and (start.gait.name != request.gait_type or start.raw_solution is None):
                 raise ValueError("warm_start / start_from must be a plan of the same gait")
         seed_plan = warm_start or start_from
+        if initial_point is not None and (seed_plan is not None or mesh is None):
+            raise ValueError("initial_point goes with its mesh and no other start")
         if mesh is None:
             mesh = seed_plan.mesh if seed_plan is not None else Mesh.uniform(self.base_counts(request.gait_type))
         elif warm_start is not None and mesh.counts != warm_start.mesh.counts:
@@ -346,6 +365,9 @@ class Planner:
             extra: dict = {}
             if previous is not None:
                 kind, x0 = "resume", gs.guesses.from_plan(previous, request, mesh, lbx, ubx)
+            elif initial_point is not None:
+                kind, x0 = "predicted", np.clip(initial_point.x, lbx, ubx)
+                extra = {"lam_x0": initial_point.lam_x, "lam_g0": initial_point.lam_g}
             elif warm_start is not None:
                 kind = "warm"
                 x0 = np.clip(self._time_scaled(tr, warm_start, request), lbx, ubx)
@@ -409,6 +431,38 @@ class Planner:
             raise VerificationError(f"{request.gait_type}: stored plan fails the verification gate: "
                                     + "; ".join(check.failures), check.failures, check.figures, mesh.counts)
         return plan
+
+    @_serialized
+    def evaluate(self, request: PlanRequest, mesh: Mesh, x: np.ndarray
+                 ) -> tuple[float, float, np.ndarray, tuple[np.ndarray, ...]]:
+        """A point on a mesh whose NLP is built (KeyError otherwise: no build): its objective, the largest
+        violation of an NLP constraint or bound at the collocation points, g, and (lbg, ubg, lbx, ubx)."""
+        request = validate_request(request, self.params, check_reachable=False)
+        gs = self._built(request.gait_type, mesh.counts, request.profile)
+        tr = gs.transcription
+        p = tr.nlp_parameters(request, mesh)
+        lbx, ubx = tr.bounds(request)
+        g = np.asarray(gs.constraint_fn(x, p)).ravel()
+        return (float(gs.objective_fn(x, p)), self._violation(gs, x, p, lbx, ubx), g, (tr.lbg, tr.ubg, lbx, ubx))
+
+    def _built(self, gait_type: str, counts: tuple[int, ...], profile: str) -> _GaitSolver:
+        key = (gait_type, tuple(counts), profile)
+        with self._locks_guard:
+            found = self._solvers.get(key) or self._checkers.get(key)
+        if found is None:
+            raise KeyError(f"no NLP built for {key}")
+        return found
+
+    @_serialized
+    def sensitivity(self, plan: GaitPlan) -> Sensitivity:
+        """d(optimum)/d(speed, step length) of a converged plan with its multipliers (core.sensitivity)."""
+        if not plan.raw_multipliers or "lam_g" not in plan.raw_multipliers:
+            raise ValueError("a sensitivity needs the plan's multipliers (a solved plan)")
+        gs = self.solver_for(plan.request.gait_type, plan.mesh.counts, plan.request.profile)
+        if gs.kkt is None:
+            gs.kkt = KKTSystem(gs.transcription, gs.variant("resume"))
+        point = PrimalDual(plan.raw_solution, plan.raw_multipliers["lam_g"], plan.raw_multipliers["lam_x"])
+        return gs.kkt.sensitivity(plan.request, plan.mesh, point)
 
     def _gate(self, plan: GaitPlan, tr: GaitTranscription, p: np.ndarray, stored_metrics: dict | None = None):
         """Verify a plan in place (figures, failures; metrics when it passes); returns the Verification."""

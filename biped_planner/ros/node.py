@@ -543,7 +543,8 @@ class PlannerNode(Node):
                                f"{walk_request.start}, {segments}, {walk_request.end}")
 
         def periodic(r: PlanRequest) -> tuple[GaitPlan, str]:
-            found = plan_with_library(self.planner, self.library, r, progress=self._progress(job), cancel=job.cancel)
+            found = plan_with_library(self.planner, self.library, r, progress=self._progress(job), cancel=job.cancel,
+                                      predictor=bool(self._param("library_predictor")))
             return found.plan, found.describe()
 
         walk = plan_walk(self.planner, walk_request, periodic=periodic, progress=self._walk_progress(job),
@@ -598,7 +599,7 @@ class PlannerNode(Node):
         self.get_logger().info(f"planning {plan_request.gait_type} at {plan_request.speed_m_s:g} m/s, step "
                                f"{plan_request.step_length_m:g} m ({plan_request.profile} profile), {steps} steps")
         found = plan_with_library(self.planner, self.library, plan_request, progress=self._progress(job),
-                                  cancel=job.cancel)
+                                  cancel=job.cancel, predictor=bool(self._param("library_predictor")))
         plan = found.plan
         job.trim_memory = found.source != "restored"
         job.stage = "verifying"

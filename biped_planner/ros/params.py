@@ -85,6 +85,9 @@ def specs(defaults: PlannerParams) -> list[Spec]:
              "(verified by the node's gate once, no solve), any other starts from the nearest entry; "
              "'default': the shipped one, 'none': none",
              read_only=True),
+        Spec("library_predictor", True, "start a request near a library entry from the entry's predicted optimum "
+             "(its stored sensitivities x the parameter change): the answer when it passes the gate, else IPOPT's "
+             "warm start; false: the plain nearest-entry start"),
         Spec("trajectory_velocities", True, "put joint velocities into the trajectory points"),
         Spec("trajectory_accelerations", True, "put joint accelerations into the trajectory points"),
         Spec("trajectory_efforts", True, "put the feed-forward torques into the trajectory points "
