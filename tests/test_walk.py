@@ -97,9 +97,11 @@ def test_walk_samples_rest_at_both_ends_and_are_continuous(walk):
         assert step[3] <= 2.0 * max(step[2], step[4]) + 1e-6
     # ZMP inside the support polygon at every sample.
     assert np.all(s.zmp_x >= s.support_min_x - 1e-3) and np.all(s.zmp_x <= s.support_max_x + 1e-3)
-    # The initiation and the periodic step land one step length ahead each, the termination beside: the walk
-    # ends standing two step lengths ahead, the hips over the feet.
-    assert abs(s.hip_position[0, -1] - 2 * PAPER[1]) < 0.15
+    # The initiation and the periodic step land one step length ahead each, the termination
+    # walk.termination_step_fraction of one: the walk ends standing, the rear heel two step lengths ahead, the hips
+    # over the middle of the support polygon (the centre of mass settled over the support).
+    assert abs(s.support_min_x[-1] - 2 * PAPER[1]) < 0.03
+    assert abs(s.hip_position[0, -1] - 0.5 * (s.support_min_x[-1] + s.support_max_x[-1])) < 0.05
 
 
 def test_walk_trajectory_passes_jtc_default_checks(walk):

@@ -190,6 +190,12 @@ class WalkParams:
     # A walk starts from standing into, and stops from, periodic walking at most this fast (m/s): a faster
     # segment is reached and left through transition steps (a gentler start and stop; docs/model.md, Walks).
     max_start_stop_speed_m_s: float = 0.55
+    # ... and stops from periodic steps at most this long (m): a longer last segment is left through a
+    # transition to a stop anchor at this step length (two-phase stops from 0.55 m/s x 0.5 m were infeasible).
+    max_stop_step_length_m: float = 0.45
+    # The standing phase that ends a walk lasts this long (s): the centre of mass settles over the support within
+    # the plan (at 0.3 s, three-phase walks swayed 0.013-0.018 rad in the hold at Kp 800; docs/model.md, Walks).
+    termination_stand_duration_s: tuple[float, float] = (1.2, 1.5)
     # A transition that fails at both timings is split at a periodic state half-way, up to this many times.
     max_transition_splits: int = 2
 
@@ -378,10 +384,12 @@ def _solver_options(d: dict) -> SolverOptions:
 def _walk_params(d: dict) -> WalkParams:
     """planner.yaml's walk section (defaults for what it leaves out)."""
     d = dict(d)
-    if "stand_duration_s" in d:
-        d["stand_duration_s"] = _interval("walk.stand_duration_s", d["stand_duration_s"])
+    for key in ("stand_duration_s", "termination_stand_duration_s"):
+        if key in d:
+            d[key] = _interval(f"walk.{key}", d[key])
     walk = WalkParams(**d)
-    if walk.stand_duration_s[0] <= 0 or walk.max_segments < 1 or walk.max_steps_per_segment < 1 \
+    if walk.stand_duration_s[0] <= 0 or walk.termination_stand_duration_s[0] <= 0 or walk.max_stop_step_length_m <= 0 \
+            or walk.max_segments < 1 or walk.max_steps_per_segment < 1 \
             or not 0 < walk.max_change_per_transition <= 1:
         raise ConfigError(f"walk: invalid values {walk}")
     return walk

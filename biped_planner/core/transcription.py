@@ -146,6 +146,14 @@ def simpson_weight_matrix(n: int) -> np.ndarray:
     return out
 
 
+def stand_duration_bounds(gait: Gait, phase: Phase, params: PlannerParams) -> tuple[float, float]:
+    """A standing phase's duration bounds (s): walk.termination_stand_duration_s for the one that ends a walk,
+    else walk.stand_duration_s."""
+    walk = params.walk
+    return walk.termination_stand_duration_s if gait.ends_standing and phase is gait.phases[-1] \
+        else walk.stand_duration_s
+
+
 def clearance_curve(t: ca.SX, t_ssp: ca.SX, height: ca.SX) -> ca.SX:
     """Eq. 26: f(t) = h * (t (t - T_SSP) / ((T_SSP/2) (T_SSP/2 - T_SSP)))^2 (m)."""
     return height * (t * (t - t_ssp) / ((t_ssp / 2) * (t_ssp / 2 - t_ssp))) ** 2
@@ -191,7 +199,7 @@ class GaitTranscription:
         out = {}
         for ph in self.gait.phases:
             if ph.group == "stand":
-                out[ph.name] = self.params.walk.stand_duration_s
+                out[ph.name] = stand_duration_bounds(self.gait, ph, self.params)
                 continue
             lo, hi = ph.duration_fraction_bounds or (1.0, 1.0)
             out[ph.name] = (lo * float(groups[ph.group]), hi * float(groups[ph.group]))

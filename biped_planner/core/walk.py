@@ -30,7 +30,7 @@ from .guess import GuessBuilder, standing_posture
 from .multistep import SteppedSamples, concatenate_steps
 from .request import PlanRequest, validate_request
 from .solution import GaitPlan
-from .transcription import GaitTranscription, Mesh
+from .transcription import GaitTranscription, Mesh, stand_duration_bounds
 
 STARTS = ("standing", "walking")
 ENDS = ("standing", "walking")
@@ -205,7 +205,7 @@ def transient_guess(source: GaitPlan | None, target: GaitPlan | None) -> Callabl
         for i, ph in enumerate(tr.gait.phases):
             if ph.group == "stand":
                 parts = standing(i, ph.name)
-                duration = float(np.mean(tr.params.walk.stand_duration_s))
+                duration = float(np.mean(stand_duration_bounds(tr.gait, ph, tr.params)))
             else:
                 j = step_phases.index(ph)
                 a = _resampled(source, tr, mesh, ph.name, i) if source is not None else None
@@ -251,22 +251,28 @@ def _blend(a: WalkSegment, b: WalkSegment, s: float) -> tuple[float, float]:
     return (a.speed_m_s ** (1 - s) * b.speed_m_s ** s, a.step_length_m ** (1 - s) * b.step_length_m ** s)
 
 
-def _standing_anchor(params: PlannerParams, gait: str, seg: WalkSegment, profile: str | None) -> WalkSegment | None:
-    """The periodic gait a walk starts from standing or stops into standing when `seg` is faster than
-    walk.max_start_stop_speed_m_s: that speed at the step length nearest seg's inside the reachable region (None:
-    seg itself is slow enough)."""
+def _standing_anchor(params: PlannerParams, gait: str, seg: WalkSegment, profile: str | None,
+                     stop: bool = False) -> WalkSegment | None:
+    """The periodic gait a walk starts from standing into (stop: stops into standing from) when `seg` is faster
+    than walk.max_start_stop_speed_m_s (a stop: or its steps longer than walk.max_stop_step_length_m): the slower
+    speed at the step length nearest seg's (a stop: at most that long) inside the reachable region (None: seg
+    itself is slow and short enough, or no such step length is in the region)."""
     from .request import region_speed_span
 
     vmax = params.walk.max_start_stop_speed_m_s
-    if seg.speed_m_s <= vmax:
+    lmax = params.walk.max_stop_step_length_m if stop else math.inf
+    if seg.speed_m_s <= vmax and seg.step_length_m <= lmax:
         return None
+    speed = min(seg.speed_m_s, vmax)
     lengths = np.linspace(params.reachable_step_length_m[0], params.reachable_step_length_m[1], 101)
-    spans = [(float(s), region_speed_span(params, gait, float(s), profile)) for s in (seg.step_length_m, *lengths)]
-    inside = [s for s, span in spans if span is not None and span[0] <= vmax <= span[1]]
+    wanted = min(seg.step_length_m, lmax)
+    spans = [(float(s), region_speed_span(params, gait, float(s), profile)) for s in (wanted, *lengths)
+             if s <= lmax + 1e-12]
+    inside = [s for s, span in spans if span is not None and span[0] <= speed <= span[1]]
     if not inside:
         return None
-    step = min(inside, key=lambda s: abs(s - seg.step_length_m))
-    return WalkSegment(vmax, round(float(step), 4), 0)
+    step = min(inside, key=lambda s: abs(s - wanted))
+    return WalkSegment(speed, round(float(step), 4), 0)
 
 
 def plan_walk(planner: Any, request: WalkRequest, *,
@@ -276,7 +282,8 @@ def plan_walk(planner: Any, request: WalkRequest, *,
     """Plan a walk: the periodic steps (through `periodic`, e.g. the gait library; default a cold Planner.plan),
     then every transient step between them. The periodic plans are the walk's anchors: each segment's, one
     half-way between two segments that differ by more than walk.max_change_per_transition, and one at
-    walk.max_start_stop_speed_m_s before a stop from (after a start into) a faster segment; an anchor without
+    walk.max_start_stop_speed_m_s before a stop from (after a start into) a faster segment, and at most
+    walk.max_stop_step_length_m before a stop from longer steps; an anchor without
     steps of its own is only the state where one transient step ends and the next begins. Raises what
     Planner.plan raises (a PlannerError naming the step that failed); nothing partial is returned."""
     from .errors import PlanCancelledError, SolverFailedError, VerificationError
@@ -306,7 +313,7 @@ def plan_walk(planner: Any, request: WalkRequest, *,
                 v, L = _blend(a, seg, 0.5)
                 anchors.append((WalkSegment(round(v, 6), round(L, 6), 0), i, 0))
         anchors.append((seg, i, seg.steps))
-    last = _standing_anchor(params, request.gait_type, request.segments[-1], request.profile)
+    last = _standing_anchor(params, request.gait_type, request.segments[-1], request.profile, stop=True)
     if request.end == "standing" and last is not None:
         anchors.append((last, len(request.segments) - 1, 0))
     # Their periodic plans.

@@ -216,6 +216,8 @@ walk:
   standing_knee_flexion_min_rad: 0.15   # both knees bent at least this much while standing (rad)
   termination_step_fraction: 0.5       # the last step lands this fraction of a step length ahead (0: side by side)
   max_start_stop_speed_m_s: 0.55       # start into / stop from periodic walking at most this fast (m/s)
+  max_stop_step_length_m: 0.45         # stop from periodic steps at most this long (m)
+  termination_stand_duration_s: [1.2, 1.5]  # the standing phase that ends a walk (s): the CoM settles
   max_transition_splits: 2             # a failing transition is split at a periodic state half-way, this often
 paper_case:
   step_length_m: 0.4095
