@@ -195,7 +195,12 @@ def markdown(report: dict[str, Any], command: str) -> str:
         "first segment's periodic state at toe-off), each segment's periodic step repeated, a **transition** "
         "step between segments (two, through a periodic state half-way, when speed or step length change by more "
         "than planner.yaml `walk.max_change_per_transition`), and a **termination** step (the last periodic state "
-        "-> the swing foot down flat beside the support foot, at rest). Every step is its own NLP with the "
+        "-> the swing foot down flat `walk.termination_step_fraction` of a step length ahead of the support foot, "
+        "then a standing phase of `walk.termination_stand_duration_s` in which the centre of mass settles over the "
+        "feet, at rest). A walk starts into and stops from periodic walking at most "
+        "`walk.max_start_stop_speed_m_s` fast, and stops from steps at most `walk.max_stop_step_length_m` long: "
+        "a faster or longer-stepped end segment is left through a transition to such a stop anchor. Every step is "
+        "its own NLP with the "
         "periodic step's model, contacts, ZMP, friction, clearance, joint limits and landing cone, boundary states "
         "in place of periodicity, and passes the same verification gate with mesh refinement. See "
         "docs/model.md (Walks) for the boundary conditions.",
