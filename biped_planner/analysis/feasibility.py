@@ -266,8 +266,11 @@ def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
                     e = LibraryEntry.read(file)
                     why = e.binding
                     geometric = geometric_binding(foot_length_m, step)
-                    if not e.verified and geometric and not why.startswith(FOOT_OVERLAP):
-                        why = f"{geometric}; {why}"  # a map stored before the check (same rule as map_point)
+                    if not e.verified and geometric:  # today's wording (same rule as map_point), also for a
+                        #                                   point stored before the check or with older wording
+                        rest = why.split("; ", 1)[1] if why.startswith(FOOT_OVERLAP) and "; " in why else (
+                            "" if why.startswith(FOOT_OVERLAP) else why)
+                        why = "; ".join(filter(None, (geometric, rest)))
                     cells.append(ContinuationCell(gait, profile, step, speed, e.verified, e.status, e.source,
                                                   max(e.counts, default=0), e.solve_time_s,
                                                   e.metrics.get("min_margin_m"), why, speed in extra))

@@ -179,7 +179,7 @@ def cmd_map(args: argparse.Namespace) -> int:
         try:
             summary = run_map(args.out, grid, library=None if args.cold_seeds else loaded.library, spec=spec,
                               workers=args.workers, address=args.address, max_path_s=args.max_path_time,
-                              cold_seeds=args.cold_seeds, log=lambda s: print(
+                              cold_seeds=args.cold_seeds, far=args.far, log=lambda s: print(
                                   f"[{time.perf_counter() - t0:7.0f} s] {s}", file=sys.stderr, flush=True))
         finally:
             shutdown()
@@ -259,6 +259,9 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
     m.add_argument("--max-time", type=float, default=40.0, help="IPOPT wall-time limit per plan (s)")
     m.add_argument("--max-path-time", type=float, default=90.0, help="time limit of one continuation path (s)")
+    m.add_argument("--far", action="store_true",
+                   help="then try each refused point no verified grid neighbour reaches once from the nearest "
+                        "verified point (diagonals, points only tried cold), and continue the rounds from it")
     m.add_argument("--edges", nargs="*", choices=("low", "high"), default=(),
                    help="then probe each row's slowest / fastest verified speed 15 %% further (up to 2 probes)")
     m.add_argument("--doc", default=None, help="write feasibility.md / .json / figures there from the map")

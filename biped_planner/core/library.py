@@ -546,7 +546,8 @@ class MapSummary:
 
 def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = None, workers: int | None = 1,
             address: str | None = None, max_path_s: float = MAP_PATH_TIME_S, cold_seeds: bool = False,
-            progress: Callable[[str], Any] | None = None, log: Callable[[str], None] | None = None) -> MapSummary:
+            far: bool = False, progress: Callable[[str], Any] | None = None,
+            log: Callable[[str], None] | None = None) -> MapSummary:
     """The continuation map over `grid` (library.LibraryGrid, every point, the reachable region ignored), stored
     in `path` as a gait library (points/<key>.npz with multipliers, manifest.json): resumable, each result
     written as it comes; a rerun solves only what is left.
@@ -554,7 +555,10 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
     Seeds: each point within SEED_WITHIN_STEPS library grid steps of an entry of `library` starts from it
     (cold when no library is given, or for every point with cold_seeds). Then rounds until nothing changes:
     every point not verified is re-solved by continuation from each verified grid neighbour it has not been
-    tried from (both directions along both axes). A refused point keeps its binding constraint."""
+    tried from (both directions along both axes). far: then each refused point that no verified grid neighbour
+    reaches (diagonals, the slow corner, points only ever tried cold) is tried once from the nearest verified
+    point of its gait and profile (far_starts), and the rounds go on from what verifies. A refused point keeps
+    its binding constraint."""
     spec = spec or PlannerSpec()
     robot, params = spec.robot or load_robot(), spec.params or load_planner()
     spec = replace(spec, robot=robot, params=params)
@@ -591,7 +595,8 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
             seeds.append(MapJob(p, None, (found[0].load_arrays(),), seed=True, max_path_s=max_path_s))
     n_jobs += len(seeds)
     run("seeds     ", seeds)
-    # Continuation rounds until no point has a verified neighbour it was not tried from.
+    # Continuation rounds until no point has a verified neighbour it was not tried from (then, with far, one
+    # round from the nearest verified points, and the neighbour rounds again while it verifies any).
     while True:
         jobs = []
         for p in points:
@@ -603,11 +608,17 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
                     if n.key in entries and entries[n.key].verified and n.key not in tried]
             if near:
                 jobs.append(MapJob(p, e, tuple(n.load_arrays() for n in near), max_path_s=max_path_s))
+        label = f"round {rounds + 1:<3d} "
+        if not jobs and far:
+            jobs = [MapJob(p, entries.get(p.key), (start.load_arrays(),), max_path_s=max_path_s)
+                    for p, start in far_starts(grid, points, entries, spec.robot.foot.length_m)]
+            label = f"far {rounds + 1:<5d} "
+            far = False  # once per run: what it verifies is followed by the neighbour rounds
         if not jobs:
             break
         rounds += 1
         n_jobs += len(jobs)
-        run(f"round {rounds:<3d} ", jobs)
+        run(label, jobs)
     mine = [entries[p.key] for p in points if p.key in entries]
     per_gait = {f"{g}/{pr}": f"{sum(e.verified for e in mine if (e.request.gait_type, e.request.profile) == (g, pr))}"
                              f"/{sum(1 for p in points if (p.gait, p.profile) == (g, pr))}"
@@ -617,6 +628,31 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
     if n_jobs or not (path / "map_summary.json").is_file():  # a rerun with nothing to do keeps the last run's
         (path / "map_summary.json").write_text(json.dumps(asdict(summary), indent=1))
     return summary
+
+
+def far_starts(grid: Any, points: list[Any], entries: dict[str, Any], foot_length_m: float) -> list[tuple[Any, Any]]:
+    """run_map's far round: (point, start) for each refused point without a verified grid neighbour, from the
+    verified point of its gait and profile nearest in grid steps (log speed, log step length), unless tried from
+    it already. Steps shorter than the foot are left out (continuation.geometric_binding: no plan of the
+    transcription can pass there, whatever the start)."""
+    unit = np.array(grid.log_steps())
+    verified = [entries[p.key] for p in points if p.key in entries and entries[p.key].verified]
+    out = []
+    for p in points:
+        e = entries.get(p.key)
+        if e is None or e.verified or geometric_binding(foot_length_m, p.step_length_m):
+            continue
+        if any(n.key in entries and entries[n.key].verified for n in grid.neighbours(p)):
+            continue  # the neighbour rounds have tried it from those
+        mine = [v for v in verified if (v.request.gait_type, v.request.profile) == (p.gait, p.profile)]
+        if not mine:
+            continue
+        here = np.log([p.speed_m_s, p.step_length_m])
+        start = min(mine, key=lambda v: float(np.hypot(*((np.log([v.request.speed_m_s, v.request.step_length_m])
+                                                           - here) / unit))))
+        if start.key not in e.tried:
+            out.append((p, start))
+    return out
 
 
 EDGE_FACTOR = 1.15  # edge probes: a row's slowest / fastest verified speed divided / multiplied by this, per probe

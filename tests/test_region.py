@@ -1,0 +1,128 @@
+"""The reachable region from the continuation map (issue 23): every point the map refuses is refused before any
+solve, citing its own binding constraint; requests drawn inside the region are answered as the node answers them
+(the shipped gait library's entry restored, or a start from the nearest entry, or continuation), and every
+SUCCESS is within the gate's thresholds on an independent dense check (tests/test_gate.py)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from biped_planner.core.config import load_planner
+from biped_planner.core.errors import PlannerError, UnreachableRequestError
+from biped_planner.core.gaits import GAIT_TYPES
+from biped_planner.core.library import GaitLibrary, default_library_dir, plan_with_library
+from biped_planner.core.request import PlanRequest, refused_points, region_speed_span, validate_request
+from tests.test_gate import assert_within_thresholds
+
+PARAMS = load_planner()
+PROFILE = PARAMS.default_profile
+REFUSED = [(gait, *r) for gait in GAIT_TYPES for r in refused_points(PARAMS, gait, PROFILE)]
+REQUESTS_PER_GAIT = 2  # the property's sample: a handful of requests, library starts (seconds each)
+LIBRARY_STEPS = 1.0  # drawn requests lie within this many library grid steps of an entry (the node's start)
+
+
+def _region_rows(gait: str) -> tuple:
+    return PARAMS.region(gait, PROFILE)
+
+
+@pytest.mark.skipif(not REFUSED, reason="planner.yaml names no refused point of the continuation map")
+@pytest.mark.parametrize("gait,step,speed,family", REFUSED, ids=[f"{g}-{v:g}x{s:g}" for g, s, v, _ in REFUSED])
+def test_every_refused_map_point_is_refused_at_once_with_its_binding(gait, step, speed, family):
+    """Each point the map refuses (planner.yaml reachable.refused_by_profile) lies outside the region rows, and a
+    request there is refused before any solve, naming that point and its binding constraint family."""
+    t0 = time.perf_counter()
+    with pytest.raises(UnreachableRequestError) as info:
+        validate_request(PlanRequest(gait, speed, step, profile=PROFILE), PARAMS)
+    assert time.perf_counter() - t0 < 0.5  # no solve
+    message = str(info.value)
+    assert f"{speed:g} m/s x {step:g} m, is bound by the {family}" in message, message
+
+
+def test_region_rows_hold_no_refused_point():
+    """The region is the map's verified runs: no refused map point lies inside a row's speed span."""
+    for gait, step, speed, family in REFUSED:
+        span = region_speed_span(PARAMS, gait, step, PROFILE)
+        assert span is None or not span[0] - 1e-9 <= speed <= span[1] + 1e-9, (gait, step, speed, family)
+
+
+def _draw(library: GaitLibrary, gait: str, rng: np.random.Generator, n: int) -> list[PlanRequest]:
+    """n requests uniform over the gait's region rows (step length, then speed within the span there), kept when
+    the shipped library holds an entry within LIBRARY_STEPS grid steps (the node's library start)."""
+    rows = _region_rows(gait)
+    out: list[PlanRequest] = []
+    for _ in range(1000):
+        if len(out) == n:
+            break
+        step = float(rng.uniform(rows[0][0], rows[-1][0]))
+        span = region_speed_span(PARAMS, gait, step, PROFILE)
+        if span is None or span[1] <= span[0]:
+            continue
+        request = validate_request(PlanRequest(gait, round(float(rng.uniform(*span)), 4), round(step, 4),
+                                               profile=PROFILE), PARAMS)
+        found = library.nearest(request)
+        if found is not None and found[1] <= LIBRARY_STEPS:
+            out.append(request)
+    return out
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    path = default_library_dir()
+    if path is None:
+        pytest.skip("no shipped gait library")
+    return GaitLibrary.load(path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("gait", GAIT_TYPES)
+def test_random_requests_inside_the_region_succeed_within_the_thresholds(planner, shipped, gait):
+    """Property: a request drawn inside the region and planned as the node plans it (plan_with_library) is either a
+    SUCCESS that passes an independent dense check of the gate's thresholds, or a typed refusal (no plan)."""
+    rng = np.random.default_rng(23 + GAIT_TYPES.index(gait))
+    requests = _draw(shipped, gait, rng, REQUESTS_PER_GAIT)
+    assert len(requests) == REQUESTS_PER_GAIT, "the region and the shipped library do not overlap"
+    answered = 0
+    for request in requests:
+        try:
+            found = plan_with_library(planner, shipped, request)
+        except PlannerError as exc:  # a typed refusal: the property holds (the audit lists such requests)
+            assert exc.code and str(exc)
+            continue
+        plan = found.plan
+        assert plan.verification_failures == () and found.source in ("restored", "library_start", "continuation",
+                                                                       "cold")
+        assert math.isclose(plan.request.speed_m_s, request.speed_m_s)
+        assert math.isclose(plan.request.step_length_m, request.step_length_m)
+        assert_within_thresholds(plan, PARAMS)
+        answered += 1
+    assert answered, "no request inside the region was planned"
+
+
+def test_far_round_starts_from_the_nearest_verified_point():
+    """run_map --far: a refused point without a verified grid neighbour starts once from the verified point nearest
+    in grid steps (here a diagonal one); points with a verified neighbour, points tried from it already and steps
+    shorter than the foot get no far start."""
+    from biped_planner.core.library import GridPoint, LibraryEntry, LibraryGrid, far_starts
+
+    grid = LibraryGrid((0.2, 0.4, 0.6), (0.15, 0.3, 0.45), ("two_phase",), ("robust",))
+    points = [GridPoint("two_phase", "robust", v, s) for s in grid.step_lengths_m for v in grid.speeds_m_s]
+    verified = {(0.6, 0.45), (0.6, 0.3)}
+
+    def entry(p: GridPoint, tried: tuple[str, ...] = ()) -> LibraryEntry:
+        request = validate_request(p.request(), PARAMS, check_reachable=False)
+        return LibraryEntry(p.key, request, "verified" if (p.speed_m_s, p.step_length_m) in verified else "timeout",
+                            tried=tried)
+
+    entries = {p.key: entry(p) for p in points}
+    starts = {(p.speed_m_s, p.step_length_m): (s.request.speed_m_s, s.request.step_length_m)
+              for p, s in far_starts(grid, points, entries, foot_length_m=0.16)}
+    # (0.2, 0.45) and (0.2, 0.3): no verified neighbour; the nearest verified is (0.6, ...) two speed steps away
+    # (0.4, 0.45) and (0.4, 0.3) have a verified neighbour; the 0.15 m row is shorter than the foot.
+    assert starts == {(0.2, 0.45): (0.6, 0.45), (0.2, 0.3): (0.6, 0.3)}
+    slow = GridPoint("two_phase", "robust", 0.2, 0.45)
+    entries[slow.key] = entry(slow, tried=(GridPoint("two_phase", "robust", 0.6, 0.45).key,))
+    assert (0.2, 0.45) not in {(p.speed_m_s, p.step_length_m) for p, _ in far_starts(grid, points, entries, 0.16)}
