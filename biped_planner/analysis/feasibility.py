@@ -344,6 +344,43 @@ def draw_continuation_map(cells: list[ContinuationCell], columns: dict[str, list
     return path
 
 
+# What the refused points are, measured beside the map (issue 23; the commands are given). Kept with the renderer
+# so that a regenerated feasibility.md keeps them; edit when a measurement is repeated.
+MEASURED_NOTES = """## Why points stay refused (measured beside the map)
+
+**The 0.15 m column ("foot length") is a limit of the transcription, not of the robot.** In double support the
+rear toe is pinned at x = l_f - L and the front heel at 0 (support-heel frame, L the step length, l_f = 0.16 m the
+foot length); the ZMP row of DSP1 is `rear toe <= ZMP <= front heel` by point names (`core/transcription.py`,
+path inequalities; the gate evaluates the same rows), which for L < l_f asks for l_f - L <= ZMP <= 0: no ZMP
+satisfies it. The planar model is the sagittal view of legs side by side (the swing leg passes through the stance
+leg in every step and no collision is modelled), so feet overlapping in x are no collision either; the physical
+condition is the ZMP inside the hull of the two contacts. Measured with a scratch copy of this tree in which that
+row is the hull of its two contact points (`rear, front = fmin(a, b), fmax(a, b)`; the same NLP wherever L >= l_f;
+the gate unchanged otherwise): `library map` over this map with the 0.15 m column removed (cold starts, then the
+rounds, `--max-path-time 150 --max-time 60`) verified two_phase at 0.1-0.7667 and 0.9 m/s x 0.15 m (0.1-0.5 m/s
+cold in 5-13 s each) and three_phase at 0.2333-0.9 m/s x 0.15 m, each at the gate's thresholds;
+1.0333-1.3 m/s timed out (60 s) as at 0.2056 m. Continuation from the 0.2056 m plans verified two_phase 0.2333 /
+0.5 / 0.9 m/s x 0.15 m (8 / 3 / 3 solves, 200 / 18 / 109 s) and three_phase 0.2333 / 0.9 m/s x 0.15 m; three_phase
+0.5 m/s x 0.15 m converged and was refused by the gate (unilateral force 3.7 x its threshold). These points are
+not counted here (the committed transcription refuses them); the change is the transcription's (and the support
+polygon of `core/solution.py`'s samples), not the map's.
+
+**Slow, long steps converge by continuation and fail the gate; neither a longer time limit nor a finer mesh cap
+changes that.** The 0.1 m/s points at 0.3722-0.65 m had only been tried cold (30 s, no verified neighbour). Tried
+by continuation with `--far` (from the nearest verified point, 150 s per path, 60 s per solve) they reached
+0.101 m/s and either timed out on the last step or converged and failed the gate (two_phase 0.1 m/s x 0.3722 m:
+contact drift 168 x its threshold; from 0.1 m/s x 0.2056 m in 5 solves, 80 s: dynamics residual 0.32, contact
+drift 34 mm, ZMP 57 mm outside its polygon). The same failure at 0.2333 m/s x 0.3722 m (two_phase) with the count
+ladder raised to 5 x 20 = 100 intervals per phase: unilateral force 0.088 body weights below zero (0.084 at 60
+intervals). In each such plan the flat support foot's toe load drops from 0.8-1.0 to 0.02 body weights within one
+interval 20-45 ms into the single support, where refinement has shrunk the intervals to 0.1-1 ms, and the force
+interpolant overshoots below zero: the optimum asks for a force step inside a phase that the transcription's
+interpolants cannot hold between collocation points. Not a time limit and not the interval count; whether a
+smooth plan exists at these points these runs do not settle. The same signature (a normal force step of ~1.4
+body weights inside DSP2) refused three_phase 0.7667 m/s x 0.5944 m with 80 intervals (friction cone 19.7 x).
+""".splitlines()
+
+
 def continuation_markdown(cells: list[ContinuationCell], figures: list[str], command: str, summary: dict | None,
                           columns: dict[str, list[list[float]]], box: dict[str, list[float]]) -> str:
     """The continuation map as tables, one per gait and profile, then every refused point with its binding."""
@@ -374,6 +411,7 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
              "in k solves, then the smallest ZMP margin (mm); `R` refused, with its binding family; `-` never "
              "attempted (no verified neighbour).", ""]
     lines += [f"![continuation map]({f})" for f in figures] + [""]
+    lines += MEASURED_NOTES + [""]
     for gait in sorted({c.gait for c in cells}, key=GAIT_TYPES.index):
         for profile in profiles:
             mine = [c for c in cells if c.gait == gait and c.profile == profile and not c.edge]
