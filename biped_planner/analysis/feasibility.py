@@ -357,13 +357,16 @@ leg in every step and no collision is modelled), so feet overlapping in x are no
 condition is the ZMP inside the hull of the two contacts. Measured with a scratch copy of this tree in which that
 row is the hull of its two contact points (`rear, front = fmin(a, b), fmax(a, b)`; the same NLP wherever L >= l_f;
 the gate unchanged otherwise): `library map` over this map with the 0.15 m column removed (cold starts, then the
-rounds, `--max-path-time 150 --max-time 60`) verified two_phase at 0.1-0.7667 and 0.9 m/s x 0.15 m (0.1-0.5 m/s
-cold in 5-13 s each) and three_phase at 0.2333-0.9 m/s x 0.15 m, each at the gate's thresholds;
-1.0333-1.3 m/s timed out (60 s) as at 0.2056 m. Continuation from the 0.2056 m plans verified two_phase 0.2333 /
-0.5 / 0.9 m/s x 0.15 m (8 / 3 / 3 solves, 200 / 18 / 109 s) and three_phase 0.2333 / 0.9 m/s x 0.15 m; three_phase
-0.5 m/s x 0.15 m converged and was refused by the gate (unilateral force 3.7 x its threshold). These points are
-not counted here (the committed transcription refuses them); the change is the transcription's (and the support
-polygon of `core/solution.py`'s samples), not the map's.
+rounds, `--max-path-time 150 --max-time 60`) verified 7 of the 10 points per gait, at the gate's thresholds:
+two_phase 0.1-0.9 m/s x 0.15 m (0.1-0.6333 and 0.9 m/s cold, 5-24 s each; 0.7667 by continuation from 0.6333 in
+2 solves), three_phase 0.1-0.9 m/s x 0.15 m (0.2333-0.9 cold, 11-39 s; 0.1 by continuation in 7 solves);
+1.0333-1.3 m/s timed out cold (60 s; two_phase 1.0333 m/s also by continuation from 1.0333 m/s x 0.2056 m,
+430 s), and the run was stopped before the rounds had tried the others from their neighbours. Single paths from
+the 0.2056 m plans (`continue_to`, 300 s) verified two_phase 0.2333 / 0.5 / 0.9 m/s x 0.15 m (8 / 3 / 3 solves,
+200 / 18 / 109 s) and three_phase 0.2333 / 0.9 m/s x 0.15 m; three_phase 0.5 m/s x 0.15 m converged and was
+refused by the gate (unilateral force 3.7 x its threshold). These points are not counted here (the committed
+transcription refuses them); the change is the transcription's (and the support polygon of `core/solution.py`'s
+samples), not the map's.
 
 **Slow, long steps converge by continuation and fail the gate; neither a longer time limit nor a finer mesh cap
 changes that.** The 0.1 m/s points at 0.3722-0.65 m had only been tried cold (30 s, no verified neighbour). Tried
@@ -375,9 +378,17 @@ ladder raised to 5 x 20 = 100 intervals per phase: unilateral force 0.088 body w
 intervals). In each such plan the flat support foot's toe load drops from 0.8-1.0 to 0.02 body weights within one
 interval 20-45 ms into the single support, where refinement has shrunk the intervals to 0.1-1 ms, and the force
 interpolant overshoots below zero: the optimum asks for a force step inside a phase that the transcription's
-interpolants cannot hold between collocation points. Not a time limit and not the interval count; whether a
-smooth plan exists at these points these runs do not settle. The same signature (a normal force step of ~1.4
-body weights inside DSP2) refused three_phase 0.7667 m/s x 0.5944 m with 80 intervals (friction cone 19.7 x).
+interpolants cannot hold between collocation points. A stricter NLP does not move it: with the minimum normal
+load of the collocation points raised from 0.002 to 0.02 body weights (the gate unchanged) the toe load at
+0.2333 m/s x 0.3722 m still steps from 0.99 to 0.031 within a 1 ms interval 20 ms into the single support and the
+interpolant reaches -0.085. Not a time limit and not the interval count; whether a smooth plan exists at these
+points these runs do not settle. The same signature refuses points inside the box: two_phase 0.7667 m/s x
+0.5944 m (the hole that splits the 0.5944 m row; one direct step from 0.7667 m/s x 0.5389 m, 90 s per solve,
+converged: friction cone 85 x its threshold, the rear toe load 0.69 -> 0.019 body weights within 0.1 ms at 97 %
+of DSP1), three_phase 0.7667 m/s x 0.5944 m with the count ladder raised to 80 intervals (friction cone 19.7 x,
+a normal force step of ~1.4 body weights inside DSP2). Longer limits alone do not reach the other time-outs:
+three_phase 0.2333 m/s x 0.5944 m from 0.3667 m/s (420 s per path, 90 s per solve) reached 0.2411 m/s, then
+three time-outs of the last step.
 """.splitlines()
 
 
