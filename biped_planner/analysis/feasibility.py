@@ -417,7 +417,10 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
              "|multiplier| x the gate's tolerance of that family) in the last plan that converged on the way.", "",
              "`--edges`: from each row's slowest (and fastest) verified speed, up to two probes 15 % further "
              "toward the refused grid point beyond it, each by continuation from the last verified one; the region "
-             "rows end at the last verified probe. Coverage counts grid points only. "
+             "rows end at the last verified probe. `--far`: each refused point that no verified grid neighbour "
+             "reaches (the slow corner, diagonals, points only ever tried cold) is tried once by continuation from "
+             "the verified point nearest in grid steps (log speed, log step length), and the rounds go on from what "
+             "verifies. Coverage counts grid points only. "
              "Cells: `V n` verified, at most n intervals in a phase, `L` from a library entry / `C k` by continuation "
              "in k solves, then the smallest ZMP margin (mm); `R` refused, with its binding family; `-` never "
              "attempted (no verified neighbour).", ""]
