@@ -348,47 +348,62 @@ def draw_continuation_map(cells: list[ContinuationCell], columns: dict[str, list
 # so that a regenerated feasibility.md keeps them; edit when a measurement is repeated.
 MEASURED_NOTES = """## Why points stay refused (measured beside the map)
 
-**The 0.15 m column ("foot length") is a limit of the transcription, not of the robot.** In double support the
-rear toe is pinned at x = l_f - L and the front heel at 0 (support-heel frame, L the step length, l_f = 0.16 m the
-foot length); the ZMP row of DSP1 is `rear toe <= ZMP <= front heel` by point names (`core/transcription.py`,
-path inequalities; the gate evaluates the same rows), which for L < l_f asks for l_f - L <= ZMP <= 0: no ZMP
-satisfies it. The planar model is the sagittal view of legs side by side (the swing leg passes through the stance
-leg in every step and no collision is modelled), so feet overlapping in x are no collision either; the physical
-condition is the ZMP inside the hull of the two contacts. Measured with a scratch copy of this tree in which that
-row is the hull of its two contact points (`rear, front = fmin(a, b), fmax(a, b)`; the same NLP wherever L >= l_f;
-the gate unchanged otherwise): `library map` over this map with the 0.15 m column removed (cold starts, then the
-rounds, `--max-path-time 150 --max-time 60`) verified 7 of the 10 points per gait, at the gate's thresholds:
-two_phase 0.1-0.9 m/s x 0.15 m (0.1-0.6333 and 0.9 m/s cold, 5-24 s each; 0.7667 by continuation from 0.6333 in
-2 solves), three_phase 0.1-0.9 m/s x 0.15 m (0.2333-0.9 cold, 11-39 s; 0.1 by continuation in 7 solves);
-1.0333-1.3 m/s timed out cold (60 s; two_phase 1.0333 m/s also by continuation from 1.0333 m/s x 0.2056 m,
-430 s), and the run was stopped before the rounds had tried the others from their neighbours. Single paths from
-the 0.2056 m plans (`continue_to`, 300 s) verified two_phase 0.2333 / 0.5 / 0.9 m/s x 0.15 m (8 / 3 / 3 solves,
-200 / 18 / 109 s) and three_phase 0.2333 / 0.9 m/s x 0.15 m; three_phase 0.5 m/s x 0.15 m converged and was
-refused by the gate (unilateral force 3.7 x its threshold). These points are not counted here (the committed
-transcription refuses them); the change is the transcription's (and the support polygon of `core/solution.py`'s
-samples), not the map's.
+**The 0.15 m column ("foot length") is a limit of the transcription, not of the robot.** In double support the rear
+toe is pinned at x = l_f - L and the front heel at 0 (support-heel frame, L the step length, l_f = 0.16 m the foot
+length); the ZMP row of DSP1 is `rear toe <= ZMP <= front heel` by point names (`core/transcription.py`, path
+inequalities; the gate evaluates the same rows), which for L < l_f asks for l_f - L <= ZMP <= 0: no ZMP satisfies
+it. The planar model is the sagittal view of legs side by side (the swing leg passes through the stance leg in every
+step and no collision is modelled), so feet overlapping in x are no collision either; the physical condition is the
+ZMP inside the hull of the two contacts. Measured with a scratch copy of this tree in which that row is the hull of
+its two contact points (`rear, front = fmin(a, b), fmax(a, b)`; the same NLP wherever L >= l_f; the gate unchanged
+otherwise): `library map` over this map with the 0.15 m column removed (cold starts, then the rounds,
+`--max-path-time 150 --max-time 60`) verified 7 of the 10 points per gait, at the gate's thresholds: two_phase
+0.1-0.9 m/s x 0.15 m (0.1-0.6333 and 0.9 m/s cold, 5-24 s each; 0.7667 by continuation from 0.6333 in 2 solves),
+three_phase 0.1-0.9 m/s x 0.15 m (0.2333-0.9 cold, 11-39 s; 0.1 by continuation in 7 solves); 1.0333-1.3 m/s timed
+out cold (60 s; two_phase 1.0333 m/s also by continuation from 1.0333 m/s x 0.2056 m, 430 s), and the run was
+stopped before the rounds had tried the others from their neighbours. Single paths from the 0.2056 m plans
+(`continue_to`, 300 s) verified two_phase 0.2333 / 0.5 / 0.9 m/s x 0.15 m (8 / 3 / 3 solves, 200 / 18 / 109 s) and
+three_phase 0.2333 / 0.9 m/s x 0.15 m; three_phase 0.5 m/s x 0.15 m converged and was refused by the gate
+(unilateral force 3.7 x its threshold). These points are not counted here (the committed transcription refuses
+them); the change is the transcription's (and the support polygon of `core/solution.py`'s samples), not the map's.
 
 **Slow, long steps converge by continuation and fail the gate; neither a longer time limit nor a finer mesh cap
-changes that.** The 0.1 m/s points at 0.3722-0.65 m had only been tried cold (30 s, no verified neighbour). Tried
-by continuation with `--far` (from the nearest verified point, 150 s per path, 60 s per solve) they reached
-0.101 m/s and either timed out on the last step or converged and failed the gate (two_phase 0.1 m/s x 0.3722 m:
-contact drift 168 x its threshold; from 0.1 m/s x 0.2056 m in 5 solves, 80 s: dynamics residual 0.32, contact
-drift 34 mm, ZMP 57 mm outside its polygon). The same failure at 0.2333 m/s x 0.3722 m (two_phase) with the count
-ladder raised to 5 x 20 = 100 intervals per phase: unilateral force 0.088 body weights below zero (0.084 at 60
-intervals). In each such plan the flat support foot's toe load drops from 0.8-1.0 to 0.02 body weights within one
-interval 20-45 ms into the single support, where refinement has shrunk the intervals to 0.1-1 ms, and the force
-interpolant overshoots below zero: the optimum asks for a force step inside a phase that the transcription's
-interpolants cannot hold between collocation points. A stricter NLP does not move it: with the minimum normal
-load of the collocation points raised from 0.002 to 0.02 body weights (the gate unchanged) the toe load at
-0.2333 m/s x 0.3722 m still steps from 0.99 to 0.031 within a 1 ms interval 20 ms into the single support and the
-interpolant reaches -0.085. Not a time limit and not the interval count; whether a smooth plan exists at these
-points these runs do not settle. The same signature refuses points inside the box: two_phase 0.7667 m/s x
-0.5944 m (the hole that splits the 0.5944 m row; one direct step from 0.7667 m/s x 0.5389 m, 90 s per solve,
-converged: friction cone 85 x its threshold, the rear toe load 0.69 -> 0.019 body weights within 0.1 ms at 97 %
-of DSP1), three_phase 0.7667 m/s x 0.5944 m with the count ladder raised to 80 intervals (friction cone 19.7 x,
-a normal force step of ~1.4 body weights inside DSP2). Longer limits alone do not reach the other time-outs:
-three_phase 0.2333 m/s x 0.5944 m from 0.3667 m/s (420 s per path, 90 s per solve) reached 0.2411 m/s, then
-three time-outs of the last step.
+changes that.** The 0.1 m/s points at 0.3722-0.65 m had only been tried cold (30 s, no verified neighbour). Tried by
+continuation with `--far` (from the nearest verified point, 150 s per path, 60 s per solve) they reached 0.101 m/s
+and either timed out on the last step or converged and failed the gate (two_phase 0.1 m/s x 0.3722 m: contact drift
+168 x its threshold; from 0.1 m/s x 0.2056 m in 5 solves, 80 s: dynamics residual 0.32, contact drift 34 mm, ZMP 57
+mm outside its polygon). The same failure at 0.2333 m/s x 0.3722 m (two_phase) with the count ladder raised to 5 x
+20 = 100 intervals per phase: unilateral force 0.088 body weights below zero (0.084 at 60 intervals). In each such
+plan the flat support foot's toe load drops from 0.8-1.0 to 0.02 body weights within one interval 20-45 ms into the
+single support, where refinement has shrunk the intervals to 0.1-1 ms, and the force interpolant overshoots below
+zero: the optimum asks for a force step inside a phase that the transcription's interpolants cannot hold between
+collocation points. A stricter NLP does not move it: with the minimum normal load of the collocation points raised
+from 0.002 to 0.02 body weights (the gate unchanged) the toe load at 0.2333 m/s x 0.3722 m still steps from 0.99 to
+0.031 within a 1 ms interval 20 ms into the single support and the interpolant reaches -0.085. Not a time limit and
+not the interval count (at several of these points a plan that passes exists under another objective: next
+paragraph). The same signature refuses points inside the box: two_phase 0.7667 m/s x 0.5944 m (the hole that splits
+the 0.5944 m row; one direct step from 0.7667 m/s x 0.5389 m, 90 s per solve, converged: friction cone 85 x its
+threshold, the rear toe load 0.69 -> 0.019 body weights within 0.1 ms at 97 % of DSP1), three_phase 0.7667 m/s x
+0.5944 m with the count ladder raised to 80 intervals (friction cone 19.7 x, a normal force step of ~1.4 body
+weights inside DSP2). Longer limits alone do not reach the other time-outs: three_phase 0.2333 m/s x 0.5944 m from
+0.3667 m/s (420 s per path, 90 s per solve) reached 0.2411 m/s, then three time-outs of the last step.
+
+**Several of these gate refusals are the objective's, not the robot's.** With less weight on ZMP tracking (eq. 32's
+ZMP term: `objective.k_zmp` = 1e4, request weight w = 0.5 by default) the same paths verify: with only the request's
+weight raised to w = 0.9 (less ZMP tracking, more effort; the NLP's constraints and the gate unchanged;
+`continue_to` from the same neighbour, 60 s per solve) these verified, with ZMP margins of 26-45 mm (7 of the 15
+points tried): two_phase 0.1 m/s x 0.2611 m (2 solves, 18 s), two_phase 0.2333 m/s x 0.3722 m (4 solves, 7 s),
+two_phase 0.2333 m/s x 0.4278 m (4 solves, 34 s), two_phase 0.7667 m/s x 0.5944 m (1 solve, 10 s: the hole of the
+0.5944 m row), three_phase 0.7667 and 0.9 m/s x 0.5944 m (1 solve each, 5 and 10 s; at w = 0.5 refused by the joint
+velocity figure, 1.01 and 2.7 x its threshold: the velocity limit is not what binds there), three_phase 1.1667 m/s x
+0.4278 m (1 solve, 9 s). With w = 0.5 and `objective.k_zmp` lowered to 1e3 instead, two_phase 0.2333 m/s x 0.3722 m
+verified as well (4 solves, 18 s). At w = 0.9 these stayed refused: three_phase 0.2333 m/s x 0.5389 m (joint
+position limit 4.05 x), three_phase 0.1 m/s x 0.3722 m (contact drift 52 x), two_phase 0.1 m/s x 0.3722 m (landing
+cone 17.8 x), two_phase 0.2333 m/s x 0.4833 m (swing clearance 1.38 x), two_phase 0.3667 m/s x 0.65 m (contact drift
+7.96 x, 500 x at w = 0.5), two_phase 1.1667 m/s x 0.4278 m (joint velocity limit 5.22 x), three_phase 1.1667 m/s x
+0.4833 m (landing cone 2.98 x) and two_phase 1.3 m/s x 0.4833 m (landing cone 1.62 x). The map counts requests at
+the default weight (what the node is asked), so these points stay refused here: a plan exists there, but not the one
+the default objective asks for.
 """.splitlines()
 
 

@@ -225,7 +225,7 @@ def geometric_binding(foot_length_m: float, step_length_m: float) -> str:
     same row) then asks for a ZMP behind the front heel and ahead of the rear toe, which no ZMP is. The planar
     model is the sagittal view of legs side by side, where the feet may overlap in x (the swing leg already passes
     the stance leg); with the row as the hull of the two contacts (min / max) two_phase 0.5 m/s x 0.15 m verified
-    (docs/feasibility.md, "Why the 0.15 m column is refused"). No ";" in the line (binding_family splits on it)."""
+    (docs/feasibility.md, "Why points stay refused"). No ";" in the line (binding_family splits on it)."""
     if step_length_m >= foot_length_m:
         return ""
     return (f"{FOOT_OVERLAP} (step {step_length_m:g} m < the foot's {foot_length_m:g} m: the rear toe is ahead of "
