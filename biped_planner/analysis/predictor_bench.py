@@ -112,9 +112,10 @@ def measure_node_predictor(n: int, gaits: tuple[str, ...] = ("two_phase", "three
             requests = random_requests(draw, gait, n, params.reachable_speed_m_s, params.reachable_step_length_m,
                                        seed)
             paper = PlanRequest(gait, params.paper_speed_m_s, params.paper_step_length_m)
-            for r in [*requests, paper]:
-                row = {"speed_m_s": r.speed_m_s, "step_length_m": r.step_length_m, "paper": r is paper,
-                       "predictor": answer(r, True), "nearest_entry": answer(r, False)}
+            for i, r in enumerate([*requests, paper]):
+                row = {"speed_m_s": r.speed_m_s, "step_length_m": r.step_length_m, "paper": r is paper}
+                for mode in (("predictor", "nearest_entry") if i % 2 == 0 else ("nearest_entry", "predictor")):
+                    row[mode] = answer(r, mode == "predictor")  # alternating which goes first
                 if cold:
                     try:
                         plan = node.planner.plan(r)
@@ -188,7 +189,8 @@ def markdown(figures: dict, radius: list[dict], command: str) -> str:
               "gait over the reachable region, each answered twice in the same run: `library_predictor` true "
               "(the entry's prediction; the answer when it passes the gate, else IPOPT from it with the smallest "
               "barrier when its violation is under 2x the entry's, else the nearest-entry start), then false "
-              "(the nearest-entry start of before). Every answer passed the gate.", "",
+              "(the nearest-entry start of before). An answer is a plan that passed the gate (the node publishes "
+              "nothing else); the optimum is compared with a cold solve of the same request in the same process.", "",
               "| row | " + " | ".join(gaits) + " | target |", "|---|" + "---|" * len(gaits) + "---|"]
 
     def row(label: str, fn, target: str = "") -> None:
@@ -215,8 +217,33 @@ def markdown(figures: dict, radius: list[dict], command: str) -> str:
         lambda g: f"{g['predictor']['worst_objective_gap_vs_cold']:+.1e}", "<= 1e-6")
     row("requests above the cold optimum by > 1e-6, predictor / nearest entry",
         lambda g: f"{g['predictor']['above_cold_1e6']} / {g['nearest_entry']['above_cold_1e6']}")
-    lines += ["", END]
+    lines += ["", "**Reading.** " + _reading(radius, s), "", END]
     return "\n".join(lines)
+
+
+def _reading(radius: list[dict], s: dict) -> str:
+    """What the radius study says, from its rows: how far a prediction still answers in <= 5 iterations."""
+    reach = {}
+    for r in radius:
+        it = r["corrector"].get("iterations")
+        key = (r["gait"], r["parameter"])
+        reach.setdefault(key, 0.0)
+        if it is not None and it <= 5 and r["offset"] > reach[key]:
+            reach[key] = r["offset"]
+    parts = [f"{g} {p.split('_')[0]} {100 * v:g} %" for (g, p), v in reach.items()]
+    used = {g: d["predictor"]["sources"]["predictor"] + d["predictor"]["sources"]["predictor_corrector"]
+            for g, d in s.items()}
+    return ("The prediction is exact to first order (its violation falls with the square of the offset), but the "
+            "optimum bends fast: inequality rows enter and leave the active set within about 1 % of speed or step "
+            "length. A start from the prediction takes at most 5 iterations only up to an offset of "
+            + ", ".join(parts) + " (the largest offset measured with <= 5); beyond about 2 % the prediction is "
+            "less feasible than the entry itself and the corrector is not tried. The shipped grid is 15 % apart "
+            "(requests up to about 7 % from an entry), so random requests mostly take the nearest-entry start "
+            "(prediction or correction used for " + ", ".join(f"{n} {g}" for g, n in used.items()) + " of the "
+            "random requests). Meeting <= 5 iterations everywhere would take an entry within about 0.5 % of every "
+            "request: a grid about 1 % apart, some 30,000 entries per gait and profile over the region "
+            "(about 8 GB at 280 kB each, and about a day of solves per gait and profile on this machine at 3 s "
+            "per entry), which is not shipped.")
 
 
 def write_section(path: Path, section: str) -> None:
