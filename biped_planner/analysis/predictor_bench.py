@@ -157,7 +157,8 @@ def summarize(figures: dict) -> dict:
                        "median_iterations": _median([a["iterations"] for a in ok]),
                        "sources": {s: sum(a["source"] == s for a in ok) for s in SOURCES},
                        "worst_objective_gap_vs_cold": max(gaps) if gaps else float("nan"),
-                       "above_cold_1e6": sum(x > 1e-6 for x in gaps)}
+                       "above_cold_1e6": sum(x > 1e-6 for x in gaps), "below_cold_1e6": sum(x < -1e-6 for x in gaps),
+                       "cold_refused": sum("error" in r.get("cold", {}) for r in rows)}
         paper = next(r for r in d["rows"] if r["paper"])
         g["paper"] = {m: paper[m] for m in ("predictor", "nearest_entry")}
         g["cold_ipopt_median_s"] = _median([r["cold"]["ipopt_s"] for r in rows if "ipopt_s" in r.get("cold", {})])
@@ -188,9 +189,10 @@ def markdown(figures: dict, radius: list[dict], command: str) -> str:
     lines += ["", f"**Through the node**: {len(figures['gaits'][gaits[0]]['rows']) - 1} seeded random requests per "
               "gait over the reachable region, each answered twice in the same run: `library_predictor` true "
               "(the entry's prediction; the answer when it passes the gate, else IPOPT from it with the smallest "
-              "barrier when its violation is under 2x the entry's, else the nearest-entry start), then false "
-              "(the nearest-entry start of before). An answer is a plan that passed the gate (the node publishes "
-              "nothing else); the optimum is compared with a cold solve of the same request in the same process.", "",
+              "barrier when its violation is under 2x the entry's, else the nearest-entry start) and false "
+              "(the nearest-entry start of before), alternating which goes first. An answer is a plan that "
+              "passed the gate (the node publishes nothing else); the optimum is compared with a cold solve of the "
+              "same request in the same process.", "",
               "| row | " + " | ".join(gaits) + " | target |", "|---|" + "---|" * len(gaits) + "---|"]
 
     def row(label: str, fn, target: str = "") -> None:
@@ -217,6 +219,9 @@ def markdown(figures: dict, radius: list[dict], command: str) -> str:
         lambda g: f"{g['predictor']['worst_objective_gap_vs_cold']:+.1e}", "<= 1e-6")
     row("requests above the cold optimum by > 1e-6, predictor / nearest entry",
         lambda g: f"{g['predictor']['above_cold_1e6']} / {g['nearest_entry']['above_cold_1e6']}")
+    row("requests below the cold optimum by > 1e-6 (another local optimum), predictor",
+        lambda g: f"{g['predictor']['below_cold_1e6']}")
+    row("requests the cold path refuses (answered from the library)", lambda g: f"{g['predictor']['cold_refused']}")
     lines += ["", "**Reading.** " + _reading(radius, s), "", END]
     return "\n".join(lines)
 
