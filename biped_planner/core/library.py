@@ -1112,16 +1112,15 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
                                        prediction=prediction.phrase())
                 except VerificationError:
                     pass  # the dense check failed: correct it
+            phrase = prediction.phrase() if prediction is not None else ""
             if prediction is not None and prediction.worth_starting:
                 try:
                     plan = planner.plan(request, initial_point=prediction.point, mesh=entry.mesh, **plan_kwargs)
-                    return LibraryPlan(plan, "predictor_corrector", entry.key, distance,
-                                       prediction=prediction.phrase())
-                except (SolverFailedError, SolverTimeoutError, VerificationError):
-                    pass  # the plain library start below
+                    return LibraryPlan(plan, "predictor_corrector", entry.key, distance, prediction=phrase)
+                except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
+                    phrase += f"; the corrector stopped: {type(exc).__name__}: {exc}"[:200]  # the plain start below
             plan = planner.plan(request, start_from=library.start_plan(planner, entry), **plan_kwargs)
-            return LibraryPlan(plan, "library_start", entry.key, distance,
-                               prediction=prediction.phrase() if prediction is not None else "")
+            return LibraryPlan(plan, "library_start", entry.key, distance, prediction=phrase)
         except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
             reason = f"{type(exc).__name__}: {exc}"[:300]
         if continuation:

@@ -53,10 +53,10 @@ WARM_START_OPTIONS = {
 # the gate on the shipped library; docs/benchmark.md).
 RESUME_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.bound_push": 1e-3, "ipopt.bound_frac": 1e-3}
 # A start from a predicted optimum (core.sensitivity: a library entry + its sensitivities x the parameter change):
-# point and multipliers kept, the barrier at the entry's own final value (its complementarity, ~1e-9), so the
-# solve is a few Newton steps (docs/benchmark.md, "Predictor-corrector").
-# At most PREDICTED_MAX_ITER iterations: a prediction that needs more is no better than the plain library start,
-# which follows (measured: one took 127 where the library start took 30).
+# point and multipliers kept, the barrier at the entry's own final value (its complementarity, ~1e-9), so that
+# near the entry the solve is a few Newton steps (docs/benchmark.md, "Predictor-corrector starts"). At most
+# PREDICTED_MAX_ITER iterations: a prediction that needs more is no better than the plain library start that
+# follows (measured: one took 127 iterations where the library start took 30).
 PREDICTED_MAX_ITER = 20
 PREDICTED_OPTIONS = {**WARM_START_OPTIONS, "ipopt.mu_init": 1e-9, "ipopt.max_iter": PREDICTED_MAX_ITER}
 PROGRESS_PERIOD_S = 0.1  # progress callbacks at most 10 Hz
@@ -305,9 +305,8 @@ class Planner:
                 start_meshes: dict[str, tuple[int, ...]] | None = None, profiles: tuple[str, ...] = ()) -> None:
         """Build the first-mesh NLPs and their cold-start solvers ahead of the first request, and the
         start-from-a-plan and start-from-a-prediction solvers of start_meshes (per gait: interval counts, e.g. a
-        gait library's), for each
-        of `profiles` in turn (default: the default profile only). The start meshes' NLPs are kept from then on
-        like the first meshes, so requests on other meshes never evict them."""
+        gait library's), for each of `profiles` in turn (default: the default profile only). The start meshes'
+        NLPs are kept from then on like the first meshes, so requests on other meshes never evict them."""
         for profile in profiles or (self.params.default_profile,):
             for g in gait_types:
                 self.solver_for(g, profile=profile).variant("cold")

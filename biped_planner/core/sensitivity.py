@@ -32,6 +32,7 @@ FD_REL_STEP = 1e-6  # central differences in p: relative step
 # Sigma_g^-1 of an equality row: IPOPT's own regularization of the constraint block (delta_c), so that dependent
 # constraint rows (a coarse mesh's) leave the multipliers' change determined and dx unchanged.
 EQUALITY_REGULARIZATION = 1e-10
+ACTIVE_MULTIPLIER = 1e-6  # a bound or row whose multiplier exceeds this is taken as active (active-set check)
 MAX_SOLVE_RESIDUAL = 1e-6  # |K s - r| / |r| of the KKT solve: above it the matrix is singular, no sensitivities
 
 
@@ -100,14 +101,14 @@ class ActiveSetCheck:
 
 def check_active_set(source: PrimalDual, predicted: PrimalDual, g_predicted: np.ndarray, lbg: np.ndarray,
                      ubg: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, tolerance: float) -> ActiveSetCheck:
-    """Compare the predicted point's active set with the source's: rows it pushes through a bound by more than
-    `tolerance`, and multipliers that flip sign (a bound or row that would let go)."""
-    entering = int(np.sum((predicted.x < lbx - tolerance) | (predicted.x > ubx + tolerance)))
-    entering += int(np.sum(((g_predicted < lbg - tolerance) | (g_predicted > ubg + tolerance)) & (lbg != ubg)))
-    strong = 1e-6  # multipliers this large are taken as active at the source
+    """Compare the predicted point's active set with the source's: inactive bounds and rows it pushes through by
+    more than `tolerance` (entering), and active ones whose multiplier flips sign (leaving)."""
+    weak_x, weak_g = np.abs(source.lam_x) <= ACTIVE_MULTIPLIER, np.abs(source.lam_g) <= ACTIVE_MULTIPLIER
+    entering = int(np.sum(weak_x & ((predicted.x < lbx - tolerance) | (predicted.x > ubx + tolerance))))
+    entering += int(np.sum(weak_g & (lbg != ubg) & ((g_predicted < lbg - tolerance) | (g_predicted > ubg + tolerance))))
 
     def flips(before: np.ndarray, after: np.ndarray, keep: np.ndarray) -> int:
-        return int(np.sum(keep & (np.abs(before) > strong) & (np.sign(before) != np.sign(after))))
+        return int(np.sum(keep & (np.abs(before) > ACTIVE_MULTIPLIER) & (np.sign(before) != np.sign(after))))
 
     leaving = flips(source.lam_x, predicted.lam_x, lbx != ubx) + flips(source.lam_g, predicted.lam_g, lbg != ubg)
     return ActiveSetCheck(entering, leaving)
