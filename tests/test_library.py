@@ -54,17 +54,6 @@ def test_geometric_grid_is_within_spacing_and_reachable(params):
         assert lo <= point.step_length_m / point.speed_m_s <= hi
 
 
-def test_extra_points_are_stored_besides_the_grid(params):
-    grid = LibraryGrid(speeds_m_s=(0.48, 0.52), step_lengths_m=(0.40,), gaits=("two_phase",), profiles=("paper",),
-                       extra_points=((params.paper_speed_m_s, params.paper_step_length_m),))
-    points = grid.points(params)
-    assert [(p.speed_m_s, p.step_length_m) for p in points] == [
-        (0.48, 0.40), (0.52, 0.40), (params.paper_speed_m_s, params.paper_step_length_m)]
-    assert grid.neighbours(points[2]) == [] and grid.neighbours(points[0]) == [points[1]]
-    assert LibraryGrid.from_json(json.loads(json.dumps(grid.to_json()))) == grid
-    assert "extra_points" not in GRID.to_json()  # a library without them keeps its manifest's shape
-
-
 def test_pool_sequential_and_ray_agree(built):
     expected = [(n, load_planner().default_profile) for n in (1, 2, 3)]
     assert run_all(_default_profile, [1, 2, 3], workers=1) == built[2] == expected

@@ -193,8 +193,8 @@ def test_a_walk_from_standing_to_standing_is_at_rest_at_both_ends_and_recorded(r
         assert "max_dynamics_residual" in names and m.iterations >= 0 and m.period > 0
     assert "boundary_error" in list(r.metrics[0].verification_names)
     assert not list(r.end_state)
-    # Feedback: per step, with the solver's iterations of the transient steps (the periodic paper-case step is a
-    # library entry, answered between two feedback messages).
+    # Feedback: per step, with the solver's iterations of the transient steps (a periodic step answered from the
+    # library may fall between two feedback messages).
     kinds = {f.kind for _, f in feedback}
     assert {"initiation", "termination"} <= kinds <= {"periodic", "initiation", "termination"}, kinds
     solving = [f for _, f in feedback if f.stage == "solving" and f.kind == "termination"]

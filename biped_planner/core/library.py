@@ -133,9 +133,6 @@ class LibraryGrid:
     step_lengths_m: tuple[float, ...]
     gaits: tuple[str, ...] = GAIT_TYPES
     profiles: tuple[str, ...] = ("paper",)
-    # (speed, step length) pairs stored besides the grid, per gait and profile (e.g. the paper case: a request
-    # there is then answered from its entry); no grid neighbours
-    extra_points: tuple[tuple[float, float], ...] = ()
 
     @staticmethod
     def spaced(params: PlannerParams, spacing: float = DEFAULT_SPACING, gaits: tuple[str, ...] = GAIT_TYPES,
@@ -145,26 +142,22 @@ class LibraryGrid:
                            geometric_values(*params.reachable_step_length_m, spacing), tuple(gaits), tuple(profiles))
 
     def points(self, params: PlannerParams) -> list[GridPoint]:
-        """The grid points (and extra points) inside the reachable box, step-period range and measured region of
-        each gait."""
+        """The grid points inside the reachable box, step-period range and measured region of each gait."""
         out = []
-        pairs = [(speed, step) for step in self.step_lengths_m for speed in self.speeds_m_s]
-        pairs += [p for p in self.extra_points if p not in pairs]
         for gait in self.gaits:
             for profile in self.profiles:
-                for speed, step in pairs:
-                    point = GridPoint(gait, profile, speed, step)
-                    try:
-                        validate_request(point.request(), params)
-                    except PlannerError:
-                        continue
-                    out.append(point)
+                for step in self.step_lengths_m:
+                    for speed in self.speeds_m_s:
+                        point = GridPoint(gait, profile, speed, step)
+                        try:
+                            validate_request(point.request(), params)
+                        except PlannerError:
+                            continue
+                        out.append(point)
         return out
 
     def neighbours(self, point: GridPoint) -> list[GridPoint]:
         """The grid points one step away in speed or step length (same gait and profile)."""
-        if point.speed_m_s not in self.speeds_m_s or point.step_length_m not in self.step_lengths_m:
-            return []  # an extra point
         i, j = self.speeds_m_s.index(point.speed_m_s), self.step_lengths_m.index(point.step_length_m)
         out = []
         for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
@@ -182,17 +175,11 @@ class LibraryGrid:
         return step(self.speeds_m_s), step(self.step_lengths_m)
 
     def to_json(self) -> dict:
-        out = {k: list(v) for k, v in asdict(self).items()}
-        if not self.extra_points:
-            del out["extra_points"]
-        else:
-            out["extra_points"] = [list(p) for p in self.extra_points]
-        return out
+        return {k: list(v) for k, v in asdict(self).items()}
 
     @staticmethod
     def from_json(d: dict) -> LibraryGrid:
-        return LibraryGrid(**{k: tuple(tuple(p) for p in v) if k == "extra_points" else tuple(v)
-                              for k, v in d.items()})
+        return LibraryGrid(**{k: tuple(v) for k, v in d.items()})
 
 
 @dataclass
