@@ -129,7 +129,8 @@ class KKTSystem:
         self.tr = tr
         n, m, n_p = tr.layout.size, int(tr.g.numel()), int(tr.p.numel())
         x, p, lam_g = ca.MX.sym("x", n), ca.MX.sym("p", n_p), ca.MX.sym("lam_g", m)
-        sigma_x, compliance_g, rhs = ca.MX.sym("sigma_x", n), ca.MX.sym("compliance_g", m), ca.MX.sym("rhs", n + m, 2)
+        sigma_x, compliance_g = ca.MX.sym("sigma_x", n), ca.MX.sym("compliance_g", m)
+        rhs = ca.MX.sym("rhs", n + m, len(SENSITIVITY_PARAMS))
         hessian = ca.triu2symm(solver.get_function("nlp_hess_l")(x, p, 1.0, lam_g))
         g, jac = solver.get_function("nlp_jac_g")(x, p)
         _, grad = solver.get_function("nlp_grad_f")(x, p)
