@@ -41,3 +41,14 @@ def paper_plans(planner, params):
         gait: planner.plan(PlanRequest(gait, params.paper_speed_m_s, params.paper_step_length_m, profile="paper"))
         for gait in ("two_phase", "three_phase")
     }
+
+
+@pytest.fixture(scope="session")
+def shipped_library():
+    """The gait library shipped with the package (skips when there is none)."""
+    from biped_planner.core.library import GaitLibrary, default_library_dir
+
+    path = default_library_dir()
+    if path is None:
+        pytest.skip("no shipped gait library")
+    return GaitLibrary.load(path)

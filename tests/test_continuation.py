@@ -25,7 +25,6 @@ from biped_planner.core.library import (
     GridPoint,
     LibraryEntry,
     LibraryGrid,
-    default_library_dir,
     plan_with_library,
     run_map,
 )
@@ -43,33 +42,26 @@ ROWS = {"three_phase": ((0.25, 0.3, 1.2), (0.35, 0.3, 1.2))}
 
 
 @pytest.fixture(scope="module")
-def shipped():
-    path = default_library_dir()
-    if path is None:
-        pytest.skip("no shipped gait library")
-    return GaitLibrary.load(path)
-
-
-@pytest.fixture(scope="module")
-def seeded_map(tmp_path_factory, shipped):
+def seeded_map(tmp_path_factory, shipped_library):
     """A one-point map (0.6 m/s x 0.2898 m, seeded from the shipped library): a gait library of one entry."""
     path = tmp_path_factory.mktemp("map1")
-    summary = run_map(path, LibraryGrid((0.6,), (STEP_M,), ("three_phase",), ("robust",)), library=shipped, workers=1)
+    grid = LibraryGrid((0.6,), (STEP_M,), ("three_phase",), ("robust",))
+    summary = run_map(path, grid, library=shipped_library, workers=1)
     assert summary.per_gait == {"three_phase/robust": "1/1"}
     return path
 
 
-def test_map_converges_and_resumes(tmp_path, seeded_map, shipped):
+def test_map_converges_and_resumes(tmp_path, seeded_map, shipped_library):
     grid = LibraryGrid((CONTINUED.speed_m_s, SEEDED.speed_m_s), (STEP_M,), ("three_phase",), ("robust",))
     (tmp_path / POINTS_DIR).mkdir()
     shutil.copy(seeded_map / POINTS_DIR / f"{SEEDED.key}.npz", tmp_path / POINTS_DIR)  # as if stopped after it
     t0 = time.perf_counter()
-    summary = run_map(tmp_path, grid, library=shipped, workers=1)
+    summary = run_map(tmp_path, grid, library=shipped_library, workers=1)
     assert summary.per_gait == {"three_phase/robust": "2/2"} and summary.jobs == 1  # only the point left
     continued = LibraryEntry.read(tmp_path / POINTS_DIR / f"{CONTINUED.key}.npz")
     assert continued.verified and continued.source.startswith(f"continuation from {SEEDED.key}")
     assert continued.tried == (SEEDED.key,)
-    again = run_map(tmp_path, grid, library=shipped, workers=1)  # nothing changes: nothing solved
+    again = run_map(tmp_path, grid, library=shipped_library, workers=1)  # nothing changes: nothing solved
     assert again.jobs == 0 and again.per_gait == summary.per_gait
     assert len(GaitLibrary.load(tmp_path)) == 2  # the map folder is a gait library
     assert time.perf_counter() - t0 < 120

@@ -14,7 +14,7 @@ import pytest
 from biped_planner.core.config import load_planner
 from biped_planner.core.errors import PlannerError, UnreachableRequestError
 from biped_planner.core.gaits import GAIT_TYPES
-from biped_planner.core.library import GaitLibrary, default_library_dir, plan_with_library
+from biped_planner.core.library import GaitLibrary, plan_with_library
 from biped_planner.core.request import PlanRequest, refused_points, region_speed_span, validate_request
 from tests.test_gate import assert_within_thresholds
 
@@ -69,26 +69,18 @@ def _draw(library: GaitLibrary, gait: str, rng: np.random.Generator, n: int) -> 
     return out
 
 
-@pytest.fixture(scope="module")
-def shipped():
-    path = default_library_dir()
-    if path is None:
-        pytest.skip("no shipped gait library")
-    return GaitLibrary.load(path)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("gait", GAIT_TYPES)
-def test_random_requests_inside_the_region_succeed_within_the_thresholds(planner, shipped, gait):
+def test_random_requests_inside_the_region_succeed_within_the_thresholds(planner, shipped_library, gait):
     """Property: a request drawn inside the region and planned as the node plans it (plan_with_library) is either a
     SUCCESS that passes an independent dense check of the gate's thresholds, or a typed refusal (no plan)."""
     rng = np.random.default_rng(23 + GAIT_TYPES.index(gait))
-    requests = _draw(shipped, gait, rng, REQUESTS_PER_GAIT)
+    requests = _draw(shipped_library, gait, rng, REQUESTS_PER_GAIT)
     assert len(requests) == REQUESTS_PER_GAIT, "the region and the shipped library do not overlap"
     answered = 0
     for request in requests:
         try:
-            found = plan_with_library(planner, shipped, request)
+            found = plan_with_library(planner, shipped_library, request)
         except PlannerError as exc:  # a typed refusal: the property holds (the audit lists such requests)
             assert exc.code and str(exc)
             continue

@@ -90,21 +90,14 @@ def feasibility_map(step_lengths: tuple[float, ...] = DEFAULT_STEP_LENGTHS_M,
 def region_columns(points: list[MapPoint], gait: str) -> list[list[float]]:
     """The verified region of a gait as columns [step length, slowest, fastest verified speed]: per step
     length, the contiguous run of verified speeds that holds the most points (planner.yaml's format)."""
+    from ..core.library import longest_run
+
     columns = []
     for step in sorted({p.step_length_m for p in points if p.gait == gait}):
         column = sorted((p for p in points if p.gait == gait and p.step_length_m == step), key=lambda p: p.speed_m_s)
-        runs, current = [], []
-        for p in column:
-            if p.verified:
-                current.append(p)
-            elif current:
-                runs.append(current)
-                current = []
-        if current:
-            runs.append(current)
-        if runs:
-            best = max(runs, key=len)
-            columns.append([step, best[0].speed_m_s, best[-1].speed_m_s])
+        best = longest_run([p.verified for p in column])
+        if best:
+            columns.append([step, column[best[0]].speed_m_s, column[best[-1]].speed_m_s])
     return columns
 
 

@@ -687,6 +687,20 @@ EDGE_FACTOR = 1.15  # edge probes: a row's slowest / fastest verified speed divi
 EDGE_PROBES = 2  # probes per edge at most (each from the previous one, stopped at the first refusal)
 
 
+def longest_run(flags: list[bool]) -> list[int]:
+    """The indices of the longest run of consecutive True values (the first of equal ones; [] when none)."""
+    runs, current = [], []
+    for i, flag in enumerate(flags):
+        if flag:
+            current.append(i)
+        elif current:
+            runs.append(current)
+            current = []
+    if current:
+        runs.append(current)
+    return max(runs, key=len) if runs else []
+
+
 def edge_points(path: str | Path, grid: LibraryGrid) -> list[GridPoint]:
     """The edge probes stored in a map folder: its point files that are not grid points (library.run_edges)."""
     keys = {p.key for g in grid.gaits for pr in grid.profiles for p in _grid_points(grid, g, pr)}
@@ -723,18 +737,9 @@ def run_edges(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | None =
         for profile in grid.profiles:
             for step in grid.step_lengths_m:
                 column = [(v, stored(GridPoint(gait, profile, v, step))) for v in grid.speeds_m_s]
-                runs, current = [], []
-                for i, (_v, e) in enumerate(column):
-                    if e is not None and e.verified:
-                        current.append(i)
-                    elif current:
-                        runs.append(current)
-                        current = []
-                if current:
-                    runs.append(current)
-                if not runs:
+                best = longest_run([e is not None and e.verified for _, e in column])
+                if not best:
                     continue
-                best = max(runs, key=len)
                 for side, i, j in (("low", best[0], best[0] - 1), ("high", best[-1], best[-1] + 1)):
                     if side in sides and 0 <= j < len(column):
                         frontier.append((GridPoint(gait, profile, column[i][0], step), column[j][0], side))
