@@ -96,8 +96,8 @@ def test_random_requests_inside_the_region_succeed_within_the_thresholds(planner
 
 def test_far_round_starts_from_the_nearest_verified_point():
     """run_map --far: a refused point without a verified grid neighbour starts once from the verified point nearest
-    in grid steps (here a diagonal one); points with a verified neighbour, points tried from it already and steps
-    shorter than the foot get no far start."""
+    in grid steps (here a diagonal one); points with a verified neighbour and points tried from it already get no far
+    start."""
     from biped_planner.core.library import GridPoint, LibraryEntry, LibraryGrid, far_starts
 
     grid = LibraryGrid((0.2, 0.4, 0.6), (0.15, 0.3, 0.45), ("two_phase",), ("robust",))
@@ -111,10 +111,12 @@ def test_far_round_starts_from_the_nearest_verified_point():
 
     entries = {p.key: entry(p) for p in points}
     starts = {(p.speed_m_s, p.step_length_m): (s.request.speed_m_s, s.request.step_length_m)
-              for p, s in far_starts(grid, points, entries, foot_length_m=0.16)}
-    # (0.2, 0.45) and (0.2, 0.3): no verified neighbour; the nearest verified is (0.6, ...) two speed steps away
-    # (0.4, 0.45) and (0.4, 0.3) have a verified neighbour; the 0.15 m row is shorter than the foot.
-    assert starts == {(0.2, 0.45): (0.6, 0.45), (0.2, 0.3): (0.6, 0.3)}
+              for p, s in far_starts(grid, points, entries)}
+    # (0.2, 0.45), (0.2, 0.3), (0.2, 0.15) and (0.4, 0.15): no verified neighbour; the nearest verified is (0.6, 0.3)
+    # or (0.6, 0.45) (one grid step in log speed and in log step length weigh alike); (0.4, 0.45), (0.4, 0.3) and
+    # (0.6, 0.15) have a verified neighbour.
+    assert starts == {(0.2, 0.45): (0.6, 0.45), (0.2, 0.3): (0.6, 0.3), (0.2, 0.15): (0.6, 0.3),
+                      (0.4, 0.15): (0.6, 0.3)}
     slow = GridPoint("two_phase", "robust", 0.2, 0.45)
     entries[slow.key] = entry(slow, tried=(GridPoint("two_phase", "robust", 0.6, 0.45).key,))
-    assert (0.2, 0.45) not in {(p.speed_m_s, p.step_length_m) for p, _ in far_starts(grid, points, entries, 0.16)}
+    assert (0.2, 0.45) not in {(p.speed_m_s, p.step_length_m) for p, _ in far_starts(grid, points, entries)}

@@ -236,11 +236,8 @@ class ContinuationCell:
 
 def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
     """Every grid point of a continuation map folder (library.run_map), attempted or not, in grid order."""
-    from ..core.config import load_robot
-    from ..core.continuation import FOOT_OVERLAP, geometric_binding
     from ..core.library import POINTS_DIR, GridPoint, LibraryEntry, edge_points
 
-    foot_length_m = load_robot().foot.length_m
     cells = []
     edges = {(p.gait, p.profile, p.step_length_m): [] for p in edge_points(folder, grid)}
     for p in edge_points(folder, grid):
@@ -257,16 +254,9 @@ def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
                                                       0.0, None, "no verified neighbour to continue from"))
                         continue
                     e = LibraryEntry.read(file)
-                    why = e.binding
-                    geometric = geometric_binding(foot_length_m, step)
-                    if not e.verified and geometric:  # today's wording (same rule as map_point), also for a
-                        #                                   point stored before the check or with older wording
-                        rest = why.split("; ", 1)[1] if why.startswith(FOOT_OVERLAP) and "; " in why else (
-                            "" if why.startswith(FOOT_OVERLAP) else why)
-                        why = "; ".join(filter(None, (geometric, rest)))
                     cells.append(ContinuationCell(gait, profile, step, speed, e.verified, e.status, e.source,
                                                   max(e.counts, default=0), e.solve_time_s,
-                                                  e.metrics.get("min_margin_m"), why, speed in extra))
+                                                  e.metrics.get("min_margin_m"), e.binding, speed in extra))
     return cells
 
 
@@ -481,10 +471,29 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
     return "\n".join(lines) + "\n"
 
 
-def write_continuation_docs(folder: Path, grid, out: Path, command: str) -> dict:
+def merged_cells(cells: list[ContinuationCell], earlier: Path) -> list[ContinuationCell]:
+    """`cells` (a map folder's), with each point the folder never attempted, and each edge probe of a row the folder
+    holds no probe of, taken from an earlier render's feasibility.json (e.g. a map re-run over one column only)."""
+    old = [ContinuationCell(**c) for c in json.loads(Path(earlier).read_text())["cells"]]
+    mine = {(c.gait, c.profile, c.step_length_m, c.speed_m_s): c for c in cells if c.how != "not attempted"}
+    probed_rows = {(c.gait, c.profile, c.step_length_m) for c in mine.values() if c.edge}
+    out = dict(mine)
+    for c in old:
+        key = (c.gait, c.profile, c.step_length_m, c.speed_m_s)
+        if key not in mine and not (c.edge and key[:3] in probed_rows):
+            out[key] = c
+    for c in cells:  # never attempted anywhere
+        out.setdefault((c.gait, c.profile, c.step_length_m, c.speed_m_s), c)
+    return sorted(out.values(), key=lambda c: (GAIT_TYPES.index(c.gait), c.profile, c.step_length_m, c.speed_m_s))
+
+
+def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier: Path | None = None) -> dict:
     """Render a continuation map folder: out/feasibility.md, feasibility.json, figures/feasibility.png; returns
-    what planner.yaml's reachable section takes (box, region rows, refused points with their binding)."""
+    what planner.yaml's reachable section takes (box, region rows, refused points with their binding). earlier: an
+    earlier render's feasibility.json filling the points the folder does not hold (merged_cells)."""
     cells = continuation_cells(folder, grid)
+    if earlier is not None:
+        cells = merged_cells(cells, earlier)
     columns = {g: region_columns(cells, g) for g in sorted({c.gait for c in cells}, key=GAIT_TYPES.index)}
     box = box_of(cells, columns)
     figure = draw_continuation_map(cells, columns, out / "figures" / "feasibility.png")

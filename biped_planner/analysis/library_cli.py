@@ -209,7 +209,9 @@ def cmd_map(args: argparse.Namespace) -> int:
     if args.doc:
         from .feasibility import update_planner_yaml, write_continuation_docs
 
-        reachable = write_continuation_docs(Path(args.out), grid, Path(args.doc), args.command or _command_line())
+        earlier = Path(args.earlier) if args.earlier else None
+        reachable = write_continuation_docs(Path(args.out), grid, Path(args.doc), args.command or _command_line(),
+                                            earlier)
         if args.planner_yaml:
             update_planner_yaml(Path(args.planner_yaml), reachable)
         print(json.dumps(reachable))
@@ -289,4 +291,7 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
                    help="with --doc: rewrite this planner.yaml's reachable section from the map (its profile's rows, "
                         "the box, the refused points with their binding constraint)")
     m.add_argument("--command", default=None, help="with --doc: the command line to cite (default: this one)")
+    m.add_argument("--earlier", default=None, metavar="FEASIBILITY_JSON",
+                   help="with --doc: the points the map folder does not hold are taken from this earlier render "
+                        "(e.g. after re-running one column into its own folder)")
     m.set_defaults(func=cmd_map)

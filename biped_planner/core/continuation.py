@@ -215,24 +215,6 @@ def gate_family(figures: dict[str, float], thresholds: Any) -> tuple[str, float]
     return worst
 
 
-FOOT_OVERLAP = "foot length"  # family of a step shorter than the foot (the DSP's ZMP row has no room)
-
-
-def geometric_binding(foot_length_m: float, step_length_m: float) -> str:
-    """The limit a step shorter than the foot meets ("" otherwise). It is the transcription's, not the robot's:
-    heel to heel less than heel to toe puts the rear toe ahead of the front heel, and the double-support ZMP row
-    (transcription: rear <= ZMP <= front, by point names, the rear toe to the front heel; the gate checks the
-    same row) then asks for a ZMP behind the front heel and ahead of the rear toe, which no ZMP is. The planar
-    model is the sagittal view of legs side by side, where the feet may overlap in x (the swing leg already passes
-    the stance leg); with the row as the hull of the two contacts (min / max) two_phase 0.5 m/s x 0.15 m verified
-    (docs/feasibility.md, "Why points stay refused"). No ";" in the line (binding_family splits on it)."""
-    if step_length_m >= foot_length_m:
-        return ""
-    return (f"{FOOT_OVERLAP} (step {step_length_m:g} m < the foot's {foot_length_m:g} m: the rear toe is ahead of "
-            "the front heel and the double-support ZMP row, rear toe to front heel, is empty: a limit of the "
-            "transcription, not of the robot)")
-
-
 def binding(planner: Any, error: PlannerError, fallback_plan: Any = None) -> str:
     """One line naming the constraint that binds where a request stays refused (see the module docstring):
     the worst gate figure when the request's own plan converged, else the largest multiplier family of the

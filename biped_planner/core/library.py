@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from .config import PAPER_PROFILE, PlannerParams, ProfileParams, RobotParams, load_planner, load_robot
-from .continuation import RUNTIME_MIN_STEPS, ContinuationError, binding, continue_to, geometric_binding
+from .continuation import RUNTIME_MIN_STEPS, ContinuationError, binding, continue_to
 from .errors import PlannerError, SolverFailedError, SolverTimeoutError, VerificationError
 from .gaits import GAIT_TYPES
 from .pool import PlannerSpec, ProgressFn, imap_unordered
@@ -552,8 +552,7 @@ def map_point(planner: Any, job: MapJob) -> Any:
     # Refused: why, from the attempt that got closest (a ContinuationError's fraction of the way).
     exc, start_plan = max(errors, key=lambda e: getattr(e[0], "fraction", -1.0))
     validated = validate_request(request, planner.params, check_reachable=False)
-    why = "; ".join(filter(None, (geometric_binding(planner.robot.foot.length_m, job.point.step_length_m),
-                                  binding(planner, exc, start_plan))))
+    why = binding(planner, exc, start_plan)
     return LibraryEntry(job.point.key, validated, exc.code, solve_time_s=spent + time.perf_counter() - t0,
                         message=str(exc)[:400], tried=tried, binding=why[:300], source="refused")
 
@@ -639,7 +638,7 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
         label = f"round {rounds + 1:<3d} "
         if not jobs and far:
             jobs = [MapJob(p, entries.get(p.key), (start.load_arrays(),), max_path_s=max_path_s)
-                    for p, start in far_starts(grid, points, entries, spec.robot.foot.length_m)]
+                    for p, start in far_starts(grid, points, entries)]
             label = f"far {rounds + 1:<5d} "
             far = False  # once per run: what it verifies is followed by the neighbour rounds
         if not jobs:
@@ -658,17 +657,16 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
     return summary
 
 
-def far_starts(grid: Any, points: list[Any], entries: dict[str, Any], foot_length_m: float) -> list[tuple[Any, Any]]:
+def far_starts(grid: Any, points: list[Any], entries: dict[str, Any]) -> list[tuple[Any, Any]]:
     """run_map's far round: (point, start) for each refused point without a verified grid neighbour, from the
     verified point of its gait and profile nearest in grid steps (log speed, log step length), unless tried from
-    it already. Steps shorter than the foot are left out (continuation.geometric_binding: no plan of the
-    transcription can pass there, whatever the start)."""
+    it already."""
     unit = np.array(grid.log_steps())
     verified = [entries[p.key] for p in points if p.key in entries and entries[p.key].verified]
     out = []
     for p in points:
         e = entries.get(p.key)
-        if e is None or e.verified or geometric_binding(foot_length_m, p.step_length_m):
+        if e is None or e.verified:
             continue
         if any(n.key in entries and entries[n.key].verified for n in grid.neighbours(p)):
             continue  # the neighbour rounds have tried it from those

@@ -193,8 +193,9 @@ class GaitPlan:
             zmp = np.asarray(mapped(m.zmp, k)(v["q"], v["qd"], v["qdd"])[0]).ravel()
             pts = np.asarray(mapped(m.points, k)(v["q"])).reshape(2, k, 10).transpose(0, 2, 1)
             names = list(POINT_NAMES)
-            lo = pts[0, names.index(ph.phase.support_polygon[0])]
-            hi = pts[0, names.index(ph.phase.support_polygon[1])]
+            a = pts[0, names.index(ph.phase.support_polygon[0])]
+            b = pts[0, names.index(ph.phase.support_polygon[1])]
+            lo, hi = np.minimum(a, b), np.maximum(a, b)  # the hull (feet overlap in x for steps shorter than the foot)
             out["zmp_des"][sel] = ph.zmp_desired(t_local) + ph.frame_offset_x
             relabel = RELABEL if ph.swapped else np.eye(7)
             q_a = relabel @ v["q"]

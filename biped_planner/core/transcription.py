@@ -336,9 +336,11 @@ class GaitTranscription:
                 normal = sum(fy)
                 ineqs += [mu * normal - fx[0], mu * normal + fx[0]]
                 ineq_names += ["friction_cone"] * 2
-        # ZMP (eq. 21) inside the support polygon.
-        rear = m.point_expr(phase.support_polygon[0])[0]
-        front = m.point_expr(phase.support_polygon[1])[0]
+        # ZMP (eq. 21) inside the support polygon: the hull of its two contact points. A step shorter than the foot
+        # puts the rear toe ahead of the front heel (the sagittal view of feet side by side overlaps in x).
+        a = m.point_expr(phase.support_polygon[0])[0]
+        b = m.point_expr(phase.support_polygon[1])[0]
+        rear, front = ca.fmin(a, b), ca.fmax(a, b)
         ineqs += [zmp - rear, front - zmp]
         ineq_names += ["zmp_in_support_polygon"] * 2
         # Feet never below the ground; in SSP the swing toe and heel stay above f(t) (eq. 26).

@@ -174,9 +174,24 @@ def run_study(out: Path, gaits: tuple[str, ...] = ("two_phase", "three_phase"), 
                 sims.append(dataclasses.asdict(simulate_walk(ref, cfg)[0]) | {"required": False})
             rows.append({"gait": gait, "label": label, "segments": segments, "plan_time_s": plan_time,
                          "summary": walk.summary(), "figures": figures, "sims": sims,
-                         "duration_s": walk.duration_s})
+                         "duration_s": walk.duration_s, "anchors": anchor_stability(walk, rate_hz)})
             (out / "walking" / "study.json").write_text(json.dumps(rows, indent=1, default=float))
     return {"rows": rows, "rate_hz": rate_hz}
+
+
+def anchor_stability(walk: WalkPlan, rate_hz: float) -> list[dict[str, Any]]:
+    """Per periodic plan of the walk (its anchors), the spectral radius of the step-to-step map at each required
+    gain (sim.returnmap, torso mass nominal): above 1, an error the transient steps leave grows step by step."""
+    from .returnmap import plan_return_map
+
+    out = []
+    for plan in walk.periodic_plans:
+        radii = {f"{kp:g}": plan_return_map(plan, SimConfig(kp_n_m_rad=kp, kd_inertia_kg_m2=KD_INERTIA_KG_M2,
+                                                             rate_hz=rate_hz)).spectral_radius
+                 for kp in REQUIRED_GAINS}
+        out.append({"speed_m_s": plan.request.speed_m_s, "step_length_m": plan.request.step_length_m,
+                     "spectral_radius": radii})
+    return out
 
 
 def _fmt(v: float | None, f: str = "{:.2g}") -> str:
@@ -262,7 +277,20 @@ def markdown(report: dict[str, Any], command: str) -> str:
                          f"{sim['final_travel_m'] * 1e3:.2f}, {sim['final_base_speed_m_s']:.3g} |")
     required = [s for r in rows for s in r.get("sims", []) if s["required"]]
     stood = sum(s["stood"] for s in required)
-    lines += ["", f"Required runs standing at the end: {stood} / {len(required)}.", "", "## Figures", ""]
+    lines += ["", f"Required runs standing at the end: {stood} / {len(required)}.", "",
+              "### The periodic steps' own stability", "",
+              "Each periodic plan of a walk (its segments' and its anchors'), repeated alone: the spectral radius of "
+              "its linearised step-to-step map under the same joint PD + feed-forward, torso mass nominal "
+              "(`biped-planner simulate --gait G --speed V --step-length L --kp KP --return-map 2`; "
+              "docs/robustness.md). Above 1, an error the transient steps leave grows from step to step; a plan "
+              "that walks alone from its own periodic state (no error to grow) can still fall inside a walk.", "",
+              "| gait | walk | periodic plan (m/s x m) | spectral radius, Kp " + " / ".join(
+                  f"{kp:g}" for kp in REQUIRED_GAINS) + " |", "|---|---|---|---|"]
+    for r in rows:
+        for a in r.get("anchors", []):
+            radii = " / ".join(f"{a['spectral_radius'][f'{kp:g}']:.3f}" for kp in REQUIRED_GAINS)
+            lines.append(f"| {r['gait']} | {r['label']} | {a['speed_m_s']:g} x {a['step_length_m']:g} | {radii} |")
+    lines += ["", "## Figures", ""]
     for r in rows:
         for f in r.get("figures", []):
             lines.append(f"- {r['gait']}, {r['label']}: ![{f}](walking/{f})")
