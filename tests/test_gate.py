@@ -48,8 +48,9 @@ def independent_check(plan, params, samples_per_interval: int = 37) -> dict[str,
             v["q"], v["qd"], v["qdd"], v["u"])).max()))
         zmp = np.asarray(m.zmp.map(k)(v["q"], v["qd"], v["qdd"])[0]).ravel()
         pts = np.asarray(m.points.map(k)(v["q"])).reshape(2, k, 10)
-        rear = pts[0, :, POINT_NAMES.index(ph.phase.support_polygon[0])]
-        front = pts[0, :, POINT_NAMES.index(ph.phase.support_polygon[1])]
+        a = pts[0, :, POINT_NAMES.index(ph.phase.support_polygon[0])]
+        b = pts[0, :, POINT_NAMES.index(ph.phase.support_polygon[1])]
+        rear, front = np.minimum(a, b), np.maximum(a, b)  # the hull: feet overlap in x for steps under the foot
         worst["zmp_out"] = max(worst["zmp_out"], float(np.max(np.maximum(rear - zmp, zmp - front))))
         names = ph.phase.force_names
         for side in ("support", "swing"):

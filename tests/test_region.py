@@ -120,3 +120,20 @@ def test_far_round_starts_from_the_nearest_verified_point():
     slow = GridPoint("two_phase", "robust", 0.2, 0.45)
     entries[slow.key] = entry(slow, tried=(GridPoint("two_phase", "robust", 0.6, 0.45).key,))
     assert (0.2, 0.45) not in {(p.speed_m_s, p.step_length_m) for p, _ in far_starts(grid, points, entries)}
+
+
+def test_a_step_shorter_than_the_foot_plans_with_the_zmp_inside_the_hull(planner):
+    """0.5 m/s x 0.15 m (the foot is 0.16 m long): in double support the rear toe is ahead of the front heel, the
+    support polygon is the hull of the two, and the plan passes the gate and the independent dense check."""
+    from biped_planner.core.model import POINT_NAMES
+
+    request = PlanRequest("two_phase", 0.5, 0.15, profile=PROFILE)
+    assert planner.robot.foot.length_m > request.step_length_m
+    plan = planner.plan(request)  # inside the region: no check_reachable override
+    assert plan.verification_failures == ()
+    assert_within_thresholds(plan, PARAMS)
+    dsp1 = next(ph for ph in plan.phases if ph.phase.support_polygon == ("swing_toe", "support_heel"))
+    pts = np.asarray(plan.model.points(dsp1.interpolate(np.array([0.5 * dsp1.duration]))["q"])).reshape(2, 10)
+    rear_toe, front_heel = pts[0, POINT_NAMES.index("swing_toe")], pts[0, POINT_NAMES.index("support_heel")]
+    assert rear_toe > front_heel + 0.005  # the feet overlap in x by 1 cm
+

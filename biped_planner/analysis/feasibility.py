@@ -331,24 +331,20 @@ def draw_continuation_map(cells: list[ContinuationCell], columns: dict[str, list
 # so that a regenerated feasibility.md keeps them; edit when a measurement is repeated.
 MEASURED_NOTES = """## Why points stay refused (measured beside the map)
 
-**The 0.15 m column ("foot length") is a limit of the transcription, not of the robot.** In double support the rear
-toe is pinned at x = l_f - L and the front heel at 0 (support-heel frame, L the step length, l_f = 0.16 m the foot
-length); the ZMP row of DSP1 is `rear toe <= ZMP <= front heel` by point names (`core/transcription.py`, path
-inequalities; the gate evaluates the same rows), which for L < l_f asks for l_f - L <= ZMP <= 0: no ZMP satisfies
-it. The planar model is the sagittal view of legs side by side (the swing leg passes through the stance leg in every
-step and no collision is modelled), so feet overlapping in x are no collision either; the physical condition is the
-ZMP inside the hull of the two contacts. Measured with a scratch copy of this tree in which that row is the hull of
-its two contact points (`rear, front = fmin(a, b), fmax(a, b)`; the same NLP wherever L >= l_f; the gate unchanged
-otherwise): `library map` over this map with the 0.15 m column removed (cold starts, then the rounds,
-`--max-path-time 150 --max-time 60`) verified 7 of the 10 points per gait, at the gate's thresholds: two_phase
-0.1-0.9 m/s x 0.15 m (0.1-0.6333 and 0.9 m/s cold, 5-24 s each; 0.7667 by continuation from 0.6333 in 2 solves),
-three_phase 0.1-0.9 m/s x 0.15 m (0.2333-0.9 cold, 11-39 s; 0.1 by continuation in 7 solves); 1.0333-1.3 m/s timed
-out cold (60 s; two_phase 1.0333 m/s also by continuation from 1.0333 m/s x 0.2056 m, 430 s), and the run was
-stopped before the rounds had tried the others from their neighbours. Single paths from the 0.2056 m plans
-(`continue_to`, 300 s) verified two_phase 0.2333 / 0.5 / 0.9 m/s x 0.15 m (8 / 3 / 3 solves, 200 / 18 / 109 s) and
-three_phase 0.2333 / 0.9 m/s x 0.15 m; three_phase 0.5 m/s x 0.15 m converged and was refused by the gate
-(unilateral force 3.7 x its threshold). These points are not counted here (the committed transcription refuses
-them); the change is the transcription's (and the support polygon of `core/solution.py`'s samples), not the map's.
+**Steps shorter than the foot (the 0.15 m column).** In double support the rear toe sits at x = l_f - L and the
+front heel at 0 (support-heel frame, L the step length, l_f = 0.16 m the foot length), so for L < l_f the rear toe
+is ahead of the front heel. The planar model is the sagittal view of legs side by side (the swing leg passes the
+stance leg in every step; no collision is modelled), so overlapping feet are no collision, and the physical condition
+is the ZMP inside the hull of the two contacts. The ZMP row of every support polygon is that hull
+(`core/transcription.py`, `fmin` / `fmax` of its two points; the gate's samples, `core/solution.py`, the same), the
+same rows as before wherever L >= l_f. Until then the row read `rear toe <= ZMP <= front heel` by point name, which
+is empty for L < l_f, and the whole column was refused. The column was re-run with the hull into its own map folder
+(the command above: cold seeds, then the rounds along the column) and merged into the earlier map of the other
+columns with `library map --render-only --earlier docs/feasibility.json` (their NLPs are unchanged). It verified 7
+of 10 points per gait, 0.1-0.9 m/s, 3-20 s each cold (three_phase 0.1 m/s: refused cold, unilateral force 10 x its
+threshold, then verified by continuation from 0.2333 m/s in 7 solves); 1.0333-1.3 m/s stay refused (infeasible or
+60 s time-outs cold, and by continuation from 0.9 m/s swing clearance binds, as in the 0.2056 m column above 1.03
+m/s).
 
 **Slow, long steps converge by continuation and fail the gate; neither a longer time limit nor a finer mesh cap
 changes that.** The 0.1 m/s points at 0.3722-0.65 m had only been tried cold (30 s, no verified neighbour). Tried by

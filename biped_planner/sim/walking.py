@@ -282,8 +282,11 @@ def markdown(report: dict[str, Any], command: str) -> str:
               "Each periodic plan of a walk (its segments' and its anchors'), repeated alone: the spectral radius of "
               "its linearised step-to-step map under the same joint PD + feed-forward, torso mass nominal "
               "(`biped-planner simulate --gait G --speed V --step-length L --kp KP --return-map 2`; "
-              "docs/robustness.md). Above 1, an error the transient steps leave grows from step to step; a plan "
-              "that walks alone from its own periodic state (no error to grow) can still fall inside a walk.", "",
+              "docs/robustness.md; perturbations of 2 mrad and 20 mrad/s). Below 1, a small error the transient steps "
+              "leave dies out from step to step; above 1 it grows, and a plan that walks alone from its own "
+              "periodic state (no error to grow) can still fall inside a walk. It is a linearisation: where a "
+              "perturbation moves a contact event the figure can be large although the walk stands (compare the "
+              "closed-loop table above), so it explains a fall rather than predicts one.", "",
               "| gait | walk | periodic plan (m/s x m) | spectral radius, Kp " + " / ".join(
                   f"{kp:g}" for kp in REQUIRED_GAINS) + " |", "|---|---|---|---|"]
     for r in rows:

@@ -80,9 +80,9 @@ bounds:
 # cited by an UNREACHABLE message (the refused point nearest the request). Written by
 # biped_planner/analysis/feasibility.py (reachable_section); do not edit by hand.
 reachable:
-  step_length_m: [0.2056, 0.65]
+  step_length_m: [0.15, 0.65]
   speed_m_s: [0.1, 1.3]
-  step_period_s: [0.17, 2.11]
+  step_period_s: [0.167, 2.11]
   clearance_height_m: [0.0, 0.5]    # coarse: the solver is the judge of what the leg can lift
   region:
     two_phase:
@@ -104,6 +104,7 @@ reachable:
   region_by_profile:
     robust:
       two_phase:
+        - [0.15, 0.1, 0.9]
         - [0.2056, 0.1, 1.0333]
         - [0.2611, 0.1764, 1.1667]
         - [0.3167, 0.2333, 1.3]
@@ -114,6 +115,7 @@ reachable:
         - [0.5944, 0.3667, 0.7283]
         - [0.65, 0.4348, 1.1667]
       three_phase:
+        - [0.15, 0.1, 0.9]
         - [0.2056, 0.1, 1.0333]
         - [0.2611, 0.1764, 1.0333]
         - [0.3167, 0.1764, 1.1667]
@@ -126,16 +128,9 @@ reachable:
   refused_by_profile:
     robust:
       two_phase:
-        - [0.15, 0.1, "foot length"]
-        - [0.15, 0.2333, "foot length"]
-        - [0.15, 0.3667, "foot length"]
-        - [0.15, 0.5, "foot length"]
-        - [0.15, 0.6333, "foot length"]
-        - [0.15, 0.7667, "foot length"]
-        - [0.15, 0.9, "foot length"]
-        - [0.15, 1.0333, "foot length"]
-        - [0.15, 1.1667, "foot length"]
-        - [0.15, 1.3, "foot length"]
+        - [0.15, 1.0333, "swing clearance"]
+        - [0.15, 1.1667, "swing clearance"]
+        - [0.15, 1.3, "swing clearance"]
         - [0.2056, 1.1667, "landing cone"]
         - [0.2056, 1.3, "swing clearance"]
         - [0.2611, 0.1, "landing cone"]
@@ -166,16 +161,9 @@ reachable:
         - [0.65, 0.3781, "contact drift"]
         - [0.65, 1.3, "ZMP in the support polygon"]
       three_phase:
-        - [0.15, 0.1, "foot length"]
-        - [0.15, 0.2333, "foot length"]
-        - [0.15, 0.3667, "foot length"]
-        - [0.15, 0.5, "foot length"]
-        - [0.15, 0.6333, "foot length"]
-        - [0.15, 0.7667, "foot length"]
-        - [0.15, 0.9, "foot length"]
-        - [0.15, 1.0333, "foot length"]
-        - [0.15, 1.1667, "foot length"]
-        - [0.15, 1.3, "foot length"]
+        - [0.15, 1.0333, "swing clearance"]
+        - [0.15, 1.1667, "swing clearance"]
+        - [0.15, 1.3, "swing clearance"]
         - [0.2056, 1.1667, "swing clearance"]
         - [0.2056, 1.3, "swing clearance"]
         - [0.2611, 0.1, "swing clearance"]
