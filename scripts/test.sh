@@ -22,4 +22,9 @@ done
 if [ "$quick" = 1 ]; then
   exec .venv/bin/python -m pytest -ra -n 2 --dist loadfile "${QUICK[@]}" ${args[@]+"${args[@]}"}
 fi
-exec .venv/bin/python -m pytest -ra -n 2 --dist loadfile --durations=15 ${args[@]+"${args[@]}"}
+# The timed replay tests run alone afterwards: a depth-10 reliable reader at 400 Hz has 25 ms of slack, and the
+# other worker's solves descheduling the test's subscriber would be measured as the replay's loss.
+status=0
+.venv/bin/python -m pytest -ra -n 2 --dist loadfile --durations=15 -m "not timed" ${args[@]+"${args[@]}"} || status=$?
+.venv/bin/python -m pytest -ra -m timed ${args[@]+"${args[@]}"} || { s=$?; [ "$s" = 5 ] || status=$s; }
+exit "$status"

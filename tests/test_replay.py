@@ -170,6 +170,7 @@ def _percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1)]
 
 
+@pytest.mark.timed
 @pytest.mark.parametrize(("rate", "namespace", "clock"), [(1.0, "", False), (4.0, "", False), (4.0, "/r", True)],
                          ids=["rate1", "rate4", "rate4-namespace-clock"])
 def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clock):
@@ -228,6 +229,7 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
     assert "all acknowledged" in replay.stderr and "readers' side confirmed" in replay.stderr
 
 
+@pytest.mark.timed
 def test_fast_gives_reliable_readers_everything_faster_than_recorded(bag, tmp_path):
     path, times = bag
     out = tmp_path / "arrivals.json"

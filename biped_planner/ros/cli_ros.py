@@ -183,8 +183,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     pace.add_argument("--fast", action="store_true",
                       help="as fast as the readers allow: no clock; on each reliable topic, every --fast-window "
                            "messages wait for every reader's acknowledgement (best-effort topics: no wait)")
-    r.add_argument("--fast-window", type=integer(1, 2**31 - 1, what="a count"), default=10, metavar="N",
-                   help="--fast: messages in flight per topic (default 10: lossless for reader depths >= 10)")
+    r.add_argument("--fast-window", type=integer(1, 2**31 - 1, what="a count"), default=5, metavar="N",
+                   help="--fast: messages per topic between waits for acknowledgements (default 5: half the usual "
+                        "reader depth of 10; acknowledged means received, not yet taken by the callback)")
     r.add_argument("--wait-for-subscribers", type=seconds(), default=10.0, metavar="S",
                    help="wait up to S s for subscribers on the stream topics before playing (0: start at once)")
     r.add_argument("--subscribers", type=integer(1, 2**31 - 1, what="a count"), default=1, metavar="N",

@@ -8,7 +8,12 @@ writer's acks follow its heartbeats (every 3 s by default), so pacing by acks pl
 a minute and reliable readers of depth 10 lost most of it. At the end a bounded wait for acknowledgements keeps
 a reliable reader from being cut off by the process exiting; with Fast DDS the replay's writers heartbeat every
 20 ms (fast_dds_writer_profile), so that wait, and the repair of a sample lost on the way, take tens of ms.
---fast is the explicit alternative: no clock, acknowledgements every few messages per reliable topic.
+--fast is the explicit alternative: no clock, acknowledgements every few messages per reliable topic. A reliable
+reader acknowledges a sample once it is in its history, not once its callback took it, so a window as deep as a
+KEEP_LAST reader's history lets the next window replace samples still waiting for the callback: with 10, a depth-10
+reader lost 4-41 of 801 samples in 4 of 4 runs here; with 5 (one window received, one in flight) none in 6 runs, 3
+of them with both cores busy. A reader that falls further behind than that still loses samples: --fast paces by
+acknowledgements, and nothing in DDS reports a KEEP_LAST reader's callbacks.
 """
 
 from __future__ import annotations
@@ -164,7 +169,7 @@ def parse_remaps(items: Sequence[str]) -> dict[str, str]:
 class ReplayOptions:
     rate: float = 1.0  # playback speed factor (> 0)
     fast: bool = False  # as fast as the readers allow: no clock; acks every fast_window messages per reliable topic
-    fast_window: int = 10  # rclpy's default reader depth
+    fast_window: int = 5  # half rclpy's default reader depth (module docstring: acknowledged is not taken)
     namespace: str = ""
     remaps: dict[str, str] = field(default_factory=dict)
     clock: bool = False  # publish /clock with the recorded times
