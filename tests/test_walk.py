@@ -149,3 +149,18 @@ def test_a_walk_bag_simulates_from_standing_and_stands(walk, tmp_path):
     assert np.allclose(ref.positions[:, 0], samples.positions[:, 0])
     result, _ = simulate_walk(ref, SimConfig(kp_n_m_rad=800.0))
     assert result.walked and result.stood, result
+
+
+def test_a_failing_periodic_step_names_its_segment(planner):
+    """A segment whose periodic step fails (here: its planner raises the gate's refusal) is named by index and
+    speed x step length in the error, before any transient step is solved."""
+    from biped_planner.core.errors import VerificationError
+
+    def periodic(r):
+        if r.speed_m_s == 0.52:
+            raise VerificationError("two_phase: the plan fails the verification gate")
+        return object(), "stub plan: stored, never read before the transient steps"
+
+    request = WalkRequest("two_phase", (WalkSegment(0.5, 0.4, 2), WalkSegment(0.52, 0.41, 2)))
+    with pytest.raises(VerificationError, match=r"^walk segment 1 \(periodic step 0.52 m/s x 0.41 m\): two_phase"):
+        plan_walk(planner, request, periodic=periodic)

@@ -318,11 +318,16 @@ def plan_walk(planner: Any, request: WalkRequest, *,
         anchors.append((last, len(request.segments) - 1, 0))
     # Their periodic plans.
     plans, hows, times = [], [], []
-    for k, (seg, _, _) in enumerate(anchors):
+    for k, (seg, index, _) in enumerate(anchors):
         if progress is not None:
             progress(WalkProgress(k, len(anchors), "periodic"))
         t0 = time.perf_counter()
-        plan, how = plan_periodic(seg)
+        try:
+            plan, how = plan_periodic(seg)
+        except PlannerError as exc:  # name the segment whose periodic step (or anchor) failed
+            exc.args = (f"walk segment {index} (periodic step {seg.speed_m_s:g} m/s x {seg.step_length_m:g} m): "
+                        f"{exc}",) + exc.args[1:]
+            raise
         plans.append(plan)
         hows.append(how)
         times.append(time.perf_counter() - t0)
