@@ -184,14 +184,16 @@ def anchor_stability(walk: WalkPlan, rate_hz: float) -> list[dict[str, Any]]:
     gain (sim.returnmap, torso mass nominal): above 1, an error the transient steps leave grows step by step."""
     from .returnmap import plan_return_map
 
-    out = []
+    out = {}
     for plan in walk.periodic_plans:
+        key = (plan.request.speed_m_s, plan.request.step_length_m)
+        if key in out:  # a segment that comes back (e.g. 0.5 -> 0.6 -> 0.5 m/s) plans the same step
+            continue
         radii = {f"{kp:g}": plan_return_map(plan, SimConfig(kp_n_m_rad=kp, kd_inertia_kg_m2=KD_INERTIA_KG_M2,
                                                              rate_hz=rate_hz)).spectral_radius
                  for kp in REQUIRED_GAINS}
-        out.append({"speed_m_s": plan.request.speed_m_s, "step_length_m": plan.request.step_length_m,
-                     "spectral_radius": radii})
-    return out
+        out[key] = {"speed_m_s": key[0], "step_length_m": key[1], "spectral_radius": radii}
+    return list(out.values())
 
 
 def _fmt(v: float | None, f: str = "{:.2g}") -> str:
