@@ -85,8 +85,9 @@ def test_random_requests_inside_the_region_succeed_within_the_thresholds(planner
             assert exc.code and str(exc)
             continue
         plan = found.plan
-        assert plan.verification_failures == () and found.source in ("restored", "library_start", "continuation",
-                                                                       "cold")
+        assert plan.verification_failures == () and found.source in (
+            "restored", "predictor", "predictor_corrector", "library_start", "continuation", "objective_fallback",
+            "cold")
         assert math.isclose(plan.request.speed_m_s, request.speed_m_s)
         assert math.isclose(plan.request.step_length_m, request.step_length_m)
         assert_within_thresholds(plan, PARAMS)
@@ -137,3 +138,104 @@ def test_a_step_shorter_than_the_foot_plans_with_the_zmp_inside_the_hull(planner
     rear_toe, front_heel = pts[0, POINT_NAMES.index("swing_toe")], pts[0, POINT_NAMES.index("support_heel")]
     assert rear_toe > front_heel + 0.005  # the feet overlap in x by 1 cm
 
+
+
+def test_fallback_weights_apply_only_to_a_request_without_a_weight_and_differ_from_the_default():
+    """objective.fallback_weights: tried after the configured weight fails, only when the request names none (a
+    request's own weight is planned at that weight or refused); a fallback equal to the default is a ConfigError."""
+    from dataclasses import replace
+
+    from biped_planner.core.config import _validate_planner
+    from biped_planner.core.errors import ConfigError
+    from biped_planner.core.library import fallback_weights
+
+    assert PARAMS.fallback_weights and PARAMS.weight not in PARAMS.fallback_weights
+    assert fallback_weights(PlanRequest("two_phase", 0.3, 0.4), PARAMS) == PARAMS.fallback_weights
+    assert fallback_weights(PlanRequest("two_phase", 0.3, 0.4, weight=PARAMS.weight), PARAMS) == ()
+    with pytest.raises(ConfigError, match="fallback_weights"):
+        _validate_planner(replace(PARAMS, fallback_weights=(PARAMS.weight,)))
+    with pytest.raises(ConfigError, match="fallback_weights"):
+        _validate_planner(replace(PARAMS, fallback_weights=(1.5,)))
+
+
+def test_retry_points_start_from_the_earlier_renders_verified_neighbours(tmp_path):
+    """library map --retry-refused: each refused grid point of the earlier render, with its binding, starts from its
+    verified grid neighbours there (nearest first, at most RETRY_STARTS), else from the nearest verified point;
+    verified, never-attempted and edge cells are not retried."""
+    import json
+
+    from biped_planner.analysis.feasibility import RETRY_STARTS, retry_points
+    from biped_planner.core.library import LibraryGrid
+
+    grid = LibraryGrid((0.2, 0.4, 0.6), (0.15, 0.3, 0.45), ("two_phase",), ("robust",))
+    verified = {(0.6, 0.45), (0.6, 0.3), (0.4, 0.3), (0.2, 0.3)}
+
+    def cell(v: float, s: float, how: str = "", edge: bool = False) -> dict:
+        ok = (v, s) in verified
+        return {"gait": "two_phase", "profile": "robust", "step_length_m": s, "speed_m_s": v, "verified": ok,
+                "code": "verified" if ok else "timeout", "how": how or ("cold" if ok else "refused"),
+                "max_intervals": 20, "time_s": 1.0, "min_margin_m": None, "binding": "" if ok else f"b{v}x{s}",
+                "edge": edge}
+
+    cells = [cell(v, s) for v in grid.speeds_m_s for s in grid.step_lengths_m if (v, s) != (0.6, 0.15)]
+    cells += [cell(0.6, 0.15, how="not attempted"), cell(0.5, 0.45, edge=True)]
+    (tmp_path / "feasibility.json").write_text(json.dumps({"cells": cells}))
+    retry = {(p.speed_m_s, p.step_length_m): ([(q.speed_m_s, q.step_length_m) for q in starts], why)
+             for p, starts, why in retry_points(tmp_path / "feasibility.json", grid)}
+    assert set(retry) == {(0.2, 0.15), (0.4, 0.15), (0.2, 0.45), (0.4, 0.45)}
+    assert retry[(0.4, 0.45)] == ([(0.6, 0.45), (0.4, 0.3)], "b0.4x0.45")  # both neighbours (equidistant: grid order)
+    assert retry[(0.2, 0.15)] == ([(0.2, 0.3)], "b0.2x0.15")
+    assert retry[(0.4, 0.15)] == ([(0.4, 0.3)], "b0.4x0.15")
+    assert all(len(starts) <= RETRY_STARTS for starts, _ in retry.values())
+
+
+def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_weight_fails(monkeypatch):
+    """The run-time path (plan_with_library): the library start and the continuation at the configured weight fail,
+    then continuation at each fallback weight answers (source objective_fallback, the plan's request at that
+    weight); a request with a weight of its own goes to the cold path instead. Fakes stand in for the solves."""
+    from types import SimpleNamespace
+
+    import biped_planner.core.library as lib
+    from biped_planner.core.continuation import ContinuationError
+    from biped_planner.core.errors import VerificationError
+
+    calls: list[tuple[str, float]] = []
+
+    class FakePlanner:
+        params = PARAMS
+
+        def plan(self, request, **_kwargs):
+            calls.append(("plan", request.weight))
+            raise VerificationError("fails the gate")
+
+    class FakeLibrary:
+        entry = SimpleNamespace(key="e", mesh=None)
+
+        def nearest(self, request, **_kwargs):
+            return self.entry, 0.5
+
+        def exact(self, request, found):
+            return None
+
+        def start_plan(self, planner, entry):
+            return "start"
+
+    def fake_continue_to(planner, start, request, **_kwargs):
+        calls.append(("continue", request.weight))
+        if request.weight == PARAMS.weight:
+            raise ContinuationError("stopped", None, start, (0.0, 0.0), 1, 0.5)
+        return SimpleNamespace(plan=SimpleNamespace(request=request), solves=3)
+
+    monkeypatch.setattr(lib, "continue_to", fake_continue_to)
+    request = PlanRequest("two_phase", 0.3, 0.4, profile=PROFILE)
+    found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
+    first = PARAMS.fallback_weights[0]
+    assert found.source == "objective_fallback" and found.plan.request.weight == first and found.solves == 3
+    assert calls == [("plan", None), ("continue", PARAMS.weight), ("continue", first)]  # plan() fills the default
+    assert f"objective weight {first:g}" in found.describe()
+    calls.clear()
+    with pytest.raises(VerificationError):  # its own weight: no fallback, the cold path's refusal
+        plan_with_library(FakePlanner(), FakeLibrary(), PlanRequest("two_phase", 0.3, 0.4, weight=PARAMS.weight,
+                                                                    profile=PROFILE),
+                          predictor=False, check_reachable=False)
+    assert calls == [("plan", PARAMS.weight), ("continue", PARAMS.weight), ("plan", PARAMS.weight)]

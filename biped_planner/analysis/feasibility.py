@@ -416,7 +416,9 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
              "the verified point nearest in grid steps (log speed, log step length), and the rounds go on from what "
              "verifies. Coverage counts grid points only. "
              "Cells: `V n` verified, at most n intervals in a phase, `L` from a library entry / `C k` by continuation "
-             "in k solves, then the smallest ZMP margin (mm); `R` refused, with its binding family; `-` never "
+             "in k solves, `w x` at objective weight x (planner.yaml objective.fallback_weights: no plan at the "
+             "default weight passed the gate), then the smallest ZMP margin (mm); `R` refused, with its binding "
+             "family; `-` never "
              "attempted (no verified neighbour).", ""]
     lines += [f"![continuation map]({f})" for f in figures] + [""]
     lines += MEASURED_NOTES + [""]
@@ -439,6 +441,8 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
                     if c.verified:
                         how = c.how.split(" in ")[-1].split(" ")[0] if c.how.startswith("continuation") else ""
                         tag = f"C {how}" if how else ("cold" if c.how == "cold" else "L")
+                        if "objective weight " in c.how:
+                            tag += f" w {c.how.rsplit('objective weight ', 1)[1].split()[0]}"
                         margin = "" if c.min_margin_m is None else f", {1e3 * c.min_margin_m:.0f}"
                         row.append(f"V {c.max_intervals} {tag}{margin}")
                     elif c.how == "not attempted":
@@ -481,6 +485,40 @@ def merged_cells(cells: list[ContinuationCell], earlier: Path) -> list[Continuat
     for c in cells:  # never attempted anywhere
         out.setdefault((c.gait, c.profile, c.step_length_m, c.speed_m_s), c)
     return sorted(out.values(), key=lambda c: (GAIT_TYPES.index(c.gait), c.profile, c.step_length_m, c.speed_m_s))
+
+
+RETRY_STARTS = 2  # retry_points: verified points each refused point starts from, nearest first
+
+
+def retry_points(earlier: Path, grid) -> list[tuple]:
+    """`library map --retry-refused`: (GridPoint, start GridPoints, binding) for each grid point of `grid` that an
+    earlier render refused. Starts: its verified grid neighbours there, else the verified point nearest in grid
+    steps (log speed, log step length); at most RETRY_STARTS, nearest first."""
+    from ..core.library import GridPoint
+
+    cells = [ContinuationCell(**c) for c in json.loads(Path(earlier).read_text())["cells"]]
+    unit = np.array(grid.log_steps())
+    out = []
+    for gait in grid.gaits:
+        for profile in grid.profiles:
+            mine = {(c.speed_m_s, c.step_length_m): c for c in cells
+                    if (c.gait, c.profile) == (gait, profile) and not c.edge}
+            verified = [GridPoint(gait, profile, v, s) for (v, s), c in mine.items() if c.verified]
+            for step in grid.step_lengths_m:
+                for speed in grid.speeds_m_s:
+                    c = mine.get((speed, step))
+                    if c is None or c.verified or c.how == "not attempted":
+                        continue
+                    point = GridPoint(gait, profile, speed, step)
+                    near = [n for n in grid.neighbours(point) if n in verified]
+
+                    def distance(q: GridPoint, here: GridPoint = point) -> float:
+                        return float(np.hypot(*(np.log([q.speed_m_s / here.speed_m_s,
+                                                        q.step_length_m / here.step_length_m]) / unit)))
+
+                    starts = sorted(near or verified, key=distance)[:RETRY_STARTS]
+                    out.append((point, tuple(starts), c.binding or c.code))
+    return out
 
 
 def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier: Path | None = None) -> dict:

@@ -188,10 +188,17 @@ def cmd_map(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         print(f"continuation map: {len(grid.speeds_m_s)} x {len(grid.step_lengths_m)} x {len(grid.gaits)} gaits, "
               f"profile {grid.profiles[0]} -> {args.out}", file=sys.stderr, flush=True)
+        retry = None
+        if args.retry_refused:
+            from .feasibility import retry_points
+
+            retry = retry_points(Path(args.retry_refused), grid)
+            print(f"retrying {len(retry)} refused points of {args.retry_refused} at objective weights "
+                  f"{list(load_planner().fallback_weights)}", file=sys.stderr, flush=True)
         try:
             summary = run_map(args.out, grid, library=None if args.cold_seeds else loaded.library, spec=spec,
                               workers=args.workers, address=args.address, max_path_s=args.max_path_time,
-                              cold_seeds=args.cold_seeds, far=args.far, log=lambda s: print(
+                              cold_seeds=args.cold_seeds, far=args.far, retry=retry, log=lambda s: print(
                                   f"[{time.perf_counter() - t0:7.0f} s] {s}", file=sys.stderr, flush=True))
         finally:
             shutdown()
@@ -283,6 +290,9 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--far", action="store_true",
                    help="then try each refused point no verified grid neighbour reaches once from the nearest "
                         "verified point (diagonals, points only tried cold), and continue the rounds from it")
+    m.add_argument("--retry-refused", default=None, metavar="FEASIBILITY_JSON",
+                   help="map only the points this earlier render refused, at planner.yaml objective.fallback_weights, "
+                        "from the points verified there (render with --earlier the same file)")
     m.add_argument("--edges", nargs="*", choices=("low", "high"), default=(),
                    help="then probe each row's slowest / fastest verified speed 15 %% further (up to 2 probes)")
     m.add_argument("--doc", default=None, help="write feasibility.md / .json / figures there from the map")

@@ -239,6 +239,9 @@ class PlannerParams:
     mesh: MeshRefinement = field(default_factory=MeshRefinement)
     verification: VerificationThresholds = field(default_factory=VerificationThresholds)
     walk: WalkParams = field(default_factory=WalkParams)
+    # Objective weights tried, in order, when a request names no weight and no plan at `weight` passes the gate
+    # (planner.yaml objective.fallback_weights; the answer's request carries the weight it was planned at).
+    fallback_weights: tuple[float, ...] = ()
 
     def interval_counts(self) -> tuple[int, ...]:
         """The ladder of interval counts a phase may take (count_factors x intervals_per_phase)."""
@@ -349,6 +352,9 @@ def _validate_planner(p: PlannerParams) -> None:
         if prof.landing_cone_rate_1_s < 0 or not 0.0 <= prof.landing_cone_from_ssp_fraction < 1.0:
             raise ConfigError(f"profiles.{name}: landing_cone_rate_1_s >= 0 and landing_cone_from_ssp_fraction "
                               "in [0, 1) required")
+    if not all(0.0 <= w <= 1.0 and w != p.weight for w in p.fallback_weights):
+        raise ConfigError(f"objective.fallback_weights must lie in [0, 1], each unlike weight {p.weight:g}; got "
+                          f"{list(p.fallback_weights)}")
     for name in ("k_zmp", "tanh_alpha_m", "friction_coefficient", "angular_rate_bound_rad_s",
                  "angular_acceleration_bound_rad_s2", "contact_force_bound_body_weights"):
         _positive(name, getattr(p, name))
@@ -436,6 +442,7 @@ def load_planner(path: str | Path | None = None) -> PlannerParams:
             mesh=_mesh_refinement(d.get("mesh_refinement", {})),
             verification=VerificationThresholds(**d.get("verification", {})),
             walk=_walk_params(d.get("walk", {})),
+            fallback_weights=tuple(float(w) for w in d["objective"].get("fallback_weights") or ()),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: invalid planner parameters: {exc!r}") from exc

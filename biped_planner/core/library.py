@@ -54,7 +54,7 @@ DEFAULT_SPACING = 0.04  # relative grid spacing: every request within ~2 % of an
 UNHASHED_PARAMS = ("reachable_step_length_m", "reachable_speed_m_s", "reachable_step_period_s",
                    "reachable_clearance_height_m", "reachable_region", "reachable_profile_regions",
                    "paper_step_length_m", "paper_speed_m_s", "intervals_per_phase", "mesh", "solver",
-                   "default_profile", "profiles", "walk", "reachable_refused")
+                   "default_profile", "profiles", "walk", "reachable_refused", "fallback_weights")
 SAME_VALUE_REL = 1e-9  # a request is "on" a grid point when speed and step length agree to this
 PREFER_COMMON_MESH_WITHIN = 1.0  # grid steps: a start from the common mesh rather than build another NLP
 RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
@@ -518,43 +518,94 @@ class MapJob:
     starts: tuple[Any, ...] = ()  # verified LibraryEntry (arrays loaded): neighbours, or a library seed
     seed: bool = False  # the starts are library entries (not grid neighbours: not recorded as tried)
     max_path_s: float = MAP_PATH_TIME_S  # time limit of one continuation path (s)
+    # Points verified in an earlier render (GridPoint): planned here through the shipped library, then starts.
+    start_points: tuple[Any, ...] = ()
+    # The default weight was refused already (an earlier render, with this binding): only the fallback weights.
+    earlier_binding: str = ""
+
+
+_WORKER_LIBRARY: dict[str, Any] = {}  # the shipped library, loaded once per process (map jobs of start_points)
+
+
+def _shipped_library(planner: Any) -> Any:
+    if "default" not in _WORKER_LIBRARY:
+        _WORKER_LIBRARY["default"] = load_library("default", planner.robot, planner.params).library
+    return _WORKER_LIBRARY["default"]
 
 
 def map_point(planner: Any, job: MapJob) -> Any:
     """A pool job: plan the point from each start in turn by continuation (cold when there is none) until one
-    verifies; record the starts tried and, when it stays refused, the binding constraint."""
+    verifies, at the configured objective weight, then at each of objective.fallback_weights (from the same
+    starts); record the starts tried and, when it stays refused, the binding constraint."""
     t0 = time.perf_counter()
     request = job.point.request()
     prior = job.current
     tried = tuple(prior.tried) if prior is not None else ()
     spent = prior.solve_time_s if prior is not None else 0.0
-    errors: list[tuple[PlannerError, Any]] = []
-    if not job.starts:
+    errors: list[tuple[PlannerError, Any, float | None]] = []  # (error, the start it came from, its weight)
+    fallback_only = bool(job.earlier_binding)
+    if not job.starts and not job.start_points and not fallback_only:
         try:
             plan = planner.plan(request, check_reachable=False)
             return replace(_entry_from_plan(job.point, plan, "cold", spent + time.perf_counter() - t0, True),
                            tried=tried)
         except PlannerError as exc:
-            errors.append((exc, None))
-    for start in job.starts:
-        start_plan = _restore(planner, start)
-        try:
-            found = continue_to(planner, start_plan, request, deadline_s=job.max_path_s)
-        except PlannerError as exc:
-            errors.append((exc, start_plan))
-            if not job.seed:
-                tried += (start.key,)
-            continue
-        source = (f"{'library entry' if job.seed else 'continuation from'} {start.key} in {found.solves} "
-                  f"solve{'s' if found.solves > 1 else ''}")
-        entry = _entry_from_plan(job.point, found.plan, source, spent + time.perf_counter() - t0, True)
-        return replace(entry, tried=tried + (() if job.seed else (start.key,)))
-    # Refused: why, from the attempt that got closest (a ContinuationError's fraction of the way).
-    exc, start_plan = max(errors, key=lambda e: getattr(e[0], "fraction", -1.0))
+            errors.append((exc, None, None))
+    restored: dict[str, Any] = {}
+
+    def starts(weight: float | None):
+        """(key, plan) of each start in turn: the entries restored, then the earlier render's points, each planned
+        through the shipped library at this weight when its turn comes."""
+        for start in job.starts:
+            if start.key not in restored:
+                restored[start.key] = _restore(planner, start)
+            yield start.key, restored[start.key]
+        for point in job.start_points:
+            r = point.request() if weight is None else replace(point.request(), weight=weight)
+            try:
+                yield point.key, plan_with_library(planner, _shipped_library(planner), r, check_reachable=False).plan
+            except PlannerError as exc:
+                errors.append((exc, None, weight))
+
+    weights = (() if fallback_only else (None,)) + fallback_weights(request, planner.params)
+    for weight in weights:
+        target = request if weight is None else replace(request, weight=weight)
+        for key, start_plan in starts(weight):
+            try:
+                found = continue_to(planner, start_plan, target, deadline_s=job.max_path_s)
+            except PlannerError as exc:
+                errors.append((exc, start_plan, weight))
+                if not job.seed and key not in tried:
+                    tried += (key,)
+                continue
+            source = (f"{'library entry' if job.seed else 'continuation from'} {key} in {found.solves} "
+                      f"solve{'s' if found.solves > 1 else ''}" + ("" if weight is None else
+                                                                     f" at objective weight {weight:g}"))
+            entry = _entry_from_plan(job.point, found.plan, source, spent + time.perf_counter() - t0, True)
+            return replace(entry, tried=tried + (() if job.seed or key in tried else (key,)))
+    # Refused: why, from the attempt that got closest (a ContinuationError's fraction of the way): at the default
+    # weight (what the node is asked), then at the fallback weights.
     validated = validate_request(request, planner.params, check_reachable=False)
-    why = binding(planner, exc, start_plan)
-    return LibraryEntry(job.point.key, validated, exc.code, solve_time_s=spent + time.perf_counter() - t0,
-                        message=str(exc)[:400], tried=tried, binding=why[:300], source="refused")
+
+    def closest(weight_errors: list) -> tuple[PlannerError, str] | None:
+        if not weight_errors:
+            return None
+        exc, start_plan, _ = max(weight_errors, key=lambda e: getattr(e[0], "fraction", -1.0))
+        return exc, binding(planner, exc, start_plan)
+
+    default = closest([e for e in errors if e[2] is None])
+    fallback = closest([e for e in errors if e[2] is not None])
+    first = default or fallback
+    if first is None:
+        return LibraryEntry(job.point.key, validated, "solver_failed", solve_time_s=spent + time.perf_counter() - t0,
+                            message="no start to continue from", tried=tried, binding=job.earlier_binding,
+                            source="refused")
+    why = job.earlier_binding or (default[1] if default else "")
+    if fallback is not None:
+        why = (f"{why}; " if why else "") + f"at objective weight {'/'.join(f'{w:g}' for w in weights if w)}: " \
+              f"{fallback[1]}"
+    return LibraryEntry(job.point.key, validated, first[0].code, solve_time_s=spent + time.perf_counter() - t0,
+                        message=str(first[0])[:400], tried=tried, binding=why[:400], source="refused")
 
 
 @dataclass
@@ -574,7 +625,8 @@ class MapSummary:
 def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = None, workers: int | None = 1,
             address: str | None = None, max_path_s: float = MAP_PATH_TIME_S, cold_seeds: bool = False,
             far: bool = False, progress: Callable[[str], Any] | None = None,
-            log: Callable[[str], None] | None = None) -> MapSummary:
+            log: Callable[[str], None] | None = None, retry: list[tuple[Any, tuple[Any, ...], str]] | None = None
+            ) -> MapSummary:
     """The continuation map over `grid` (library.LibraryGrid, every point, the reachable region ignored), stored
     in `path` as a gait library (points/<key>.npz with multipliers, manifest.json): resumable, each result
     written as it comes; a rerun solves only what is left.
@@ -585,7 +637,11 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
     tried from (both directions along both axes). far: then each refused point that no verified grid neighbour
     reaches (diagonals, the slow corner, points only ever tried cold) is tried once from the nearest verified
     point of its gait and profile (far_starts), and the rounds go on from what verifies. A refused point keeps
-    its binding constraint."""
+    its binding constraint.
+
+    retry: (point, start points, binding) of points an earlier map refused at the default weight (analysis.
+    feasibility.retry_points): only they are mapped, each at objective.fallback_weights from those start points
+    (verified there, planned here through the shipped library), then from each other as they verify."""
     spec = spec or PlannerSpec()
     robot, params = spec.robot or load_robot(), spec.params or load_planner()
     spec = replace(spec, robot=robot, params=params)
@@ -594,6 +650,9 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
     points_dir.mkdir(parents=True, exist_ok=True)
     digest = config_hash(robot, params, grid.profiles)
     points = [p for g in grid.gaits for pr in grid.profiles for p in _grid_points(grid, g, pr)]
+    earlier = {p.key: (starts, why) for p, starts, why in retry or ()}
+    if retry is not None:
+        points, far = [p for p, _, _ in retry], False
     entries = {p.key: LibraryEntry.read(points_dir / f"{p.key}.npz") for p in points
                if (points_dir / f"{p.key}.npz").is_file()}
     t0, n_jobs, rounds = time.perf_counter(), 0, 0
@@ -616,7 +675,10 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
         if p.key in entries:
             continue
         found = library.nearest(_validated(p, params)) if library is not None else None
-        if cold_seeds or library is None:
+        if p.key in earlier:
+            seeds.append(MapJob(p, None, start_points=earlier[p.key][0], earlier_binding=earlier[p.key][1],
+                                max_path_s=max_path_s))
+        elif cold_seeds or library is None:
             seeds.append(MapJob(p, None, max_path_s=max_path_s))
         elif found is not None and found[1] <= SEED_WITHIN_STEPS:
             seeds.append(MapJob(p, None, (found[0].load_arrays(),), seed=True, max_path_s=max_path_s))
@@ -634,7 +696,8 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
             near = [entries[n.key] for n in grid.neighbours(p)
                     if n.key in entries and entries[n.key].verified and n.key not in tried]
             if near:
-                jobs.append(MapJob(p, e, tuple(n.load_arrays() for n in near), max_path_s=max_path_s))
+                jobs.append(MapJob(p, e, tuple(n.load_arrays() for n in near), max_path_s=max_path_s,
+                                   earlier_binding=earlier.get(p.key, ((), ""))[1]))
         label = f"round {rounds + 1:<3d} "
         if not jobs and far:
             jobs = [MapJob(p, entries.get(p.key), (start.load_arrays(),), max_path_s=max_path_s)
@@ -1012,7 +1075,8 @@ class LibraryPlan:
     plan: Any  # GaitPlan
     # "restored" (grid point, no solve) | "predictor" (the entry's predicted optimum passed the gate, no solve)
     # | "predictor_corrector" (IPOPT from the predicted optimum) | "library_start" (from the nearest entry)
-    # | "continuation" (from the nearest entry in steps, after the direct start failed) | "cold"
+    # | "continuation" (from the nearest entry in steps, after the direct start failed) | "objective_fallback"
+    # (continuation at objective.fallback_weights, after the default weight failed: the plan's request has it) | "cold"
     source: str
     entry_key: str | None = None
     distance: float | None = None  # grid steps from the entry used
@@ -1036,6 +1100,10 @@ class LibraryPlan:
         if self.source == "continuation":
             return (f"continuation from library entry {self.entry_key} ({self.distance:.2f} grid steps away) in "
                     f"{self.solves} steps, after the direct start failed ({self.fallback_reason[:120]})")
+        if self.source == "objective_fallback":
+            return (f"planned at objective weight {self.plan.request.weight:g} by continuation from library entry "
+                    f"{self.entry_key} in {self.solves} steps: no plan at the default weight passed the gate "
+                    f"({self.fallback_reason[:120]})")
         return "cold start" + (f" (library start failed: {self.fallback_reason[:120]})" if self.fallback_reason else "")
 
 
@@ -1120,4 +1188,17 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
                 return LibraryPlan(path.plan, "continuation", entry.key, distance, reason, path.solves)
             except (SolverFailedError, SolverTimeoutError, VerificationError, ContinuationError) as exc:
                 reason = f"{reason}; continuation: {exc}"[:600]
+            for weight in fallback_weights(request, planner.params):
+                try:
+                    path = continue_to(planner, library.start_plan(planner, entry), replace(validated, weight=weight),
+                                       min_steps=RUNTIME_MIN_STEPS, **plan_kwargs)
+                    return LibraryPlan(path.plan, "objective_fallback", entry.key, distance, reason, path.solves)
+                except (SolverFailedError, SolverTimeoutError, VerificationError, ContinuationError) as exc:
+                    reason = f"{reason}; at weight {weight:g}: {exc}"[:900]
     return LibraryPlan(planner.plan(request, **plan_kwargs), "cold", fallback_reason=reason)
+
+
+def fallback_weights(request: PlanRequest, params: PlannerParams) -> tuple[float, ...]:
+    """The objective weights to try after the configured one fails (planner.yaml objective.fallback_weights):
+    only for a request that names no weight of its own."""
+    return params.fallback_weights if request.weight is None else ()

@@ -463,6 +463,12 @@ class PlannerNode(Node):
             raise InvalidRequestError("sample_rate", f"must lie in (0, {MAX_SAMPLE_RATE_HZ:g}] Hz, got {rate:g}")
         return rate
 
+    def _default_weight(self) -> float | None:
+        """A request without a weight of its own: the node's `weight` parameter, or None while that is the
+        planner's default (planner.yaml objective.fallback_weights then apply where the default has no plan)."""
+        weight = float(self._param("weight"))
+        return None if weight == self.planner.params.weight else weight
+
     def _knobs(self, request) -> tuple[PlanRequest, int, float]:
         """The core request with the node's defaults filled in, checked before any solve."""
         rate = self._rate(request)
@@ -471,7 +477,7 @@ class PlannerNode(Node):
             raise InvalidRequestError("num_steps", f"must lie in [1, {MAX_STEPS}], got {steps}")
         plan_request = PlanRequest(
             gait_type=request.gait_type, speed_m_s=request.speed, step_length_m=request.step_length,
-            weight=request.weight if request.use_weight else float(self._param("weight")),
+            weight=request.weight if request.use_weight else self._default_weight(),
             clearance_height_m=(request.clearance if request.clearance != 0.0
                                 else float(self._param("clearance_height_m"))),
             guess=request.initial_guess or "default", seed=int(request.seed),

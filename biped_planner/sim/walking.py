@@ -45,6 +45,26 @@ class WalkSimResult:
     final_pitch_range_rad: float
 
 
+FALL_NOTES = """### Why three-phase 'speeding up' falls at Kp 800 (measured beside the study)
+
+The walk's 0.7 m/s x 0.5 m periodic plan alone walks 12 steps at Kp 800 with the torso mass 0.95, 1 and 1.05 x
+nominal, torso pitch error 0.005-0.006 rad rms (`biped-planner simulate --gait three_phase --speed 0.7 --step-length
+0.5 --kp 800 --steps 12 --torso-mass-scale S`). In the walk (its bag re-simulated at Kp 800, torso nominal; worst
+torso pitch error per step) the error is 0.005-0.011 rad over the 0.45 m/s steps, 0.025 and 0.056 rad over the two
+transitions, 0.19 and 0.20 rad over the first two 0.7 m/s steps (the first step after the transitions triples it),
+and the robot leaves the track in the termination. The spectral radius of the table below (1.22 at Kp 800) does not
+explain it on its own: for the same plan it is 2.22, 1.22 and 0.55 with perturbations 0.3, 1 and 3 x the default
+from step 2, and 0.49, 0.37 and 0.51 from step 3; a cold plan of the same request (the same metrics to 1e-3, on
+mesh (60, 20, 20) instead of (60, 30, 20)) gives 0.74, 0.57, 0.50 and 0.75, 0.47, 0.42. Variants of the walk,
+each re-planned and run at Kp 800 with the three torso masses (throw-away scripts over `plan_walk` and
+`simulate_walk`): periodic steps planned cold instead of from the library, falls at 1.05 only (7.27 s); a 20 mm
+ZMP margin inside the support foot over every single support of every step, falls at 0.95 only (9.73 s); stopping
+through a 0.45 m/s anchor instead of 0.55 (`walk.max_start_stop_speed_m_s`), the same two falls as the study (8.82 s
+and 9.77 s). Each of these falls in one or two of the three Kp 800 runs and stands in all three at Kp 1600 (as did,
+earlier, smoothing weights 1 and 100, three transition pieces and an extra periodic step half-way, at Kp 800): this
+walk's 0.45 -> 0.7 m/s change sits at the edge of what a uniform joint PD of 800 N m/rad holds."""
+
+
 def standing_at_end(run: SimRun) -> tuple[float, float, float]:
     """Over the last REST_WINDOW_S of a run: largest base speed (m/s), base travel (larger of the x and z ranges,
     m) and torso pitch range (rad)."""
@@ -279,16 +299,17 @@ def markdown(report: dict[str, Any], command: str) -> str:
                          f"{sim['final_travel_m'] * 1e3:.2f}, {sim['final_base_speed_m_s']:.3g} |")
     required = [s for r in rows for s in r.get("sims", []) if s["required"]]
     stood = sum(s["stood"] for s in required)
-    lines += ["", f"Required runs standing at the end: {stood} / {len(required)}.", "",
+    lines += ["", f"Required runs standing at the end: {stood} / {len(required)}.", "", FALL_NOTES, "",
               "### The periodic steps' own stability", "",
               "Each periodic plan of a walk (its segments' and its anchors'), repeated alone: the spectral radius of "
               "its linearised step-to-step map under the same joint PD + feed-forward, torso mass nominal "
               "(`biped-planner simulate --gait G --speed V --step-length L --kp KP --return-map 2`; "
               "docs/robustness.md; perturbations of 2 mrad and 20 mrad/s). Below 1, a small error the transient steps "
               "leave dies out from step to step; above 1 it grows, and a plan that walks alone from its own "
-              "periodic state (no error to grow) can still fall inside a walk. It is a linearisation: where a "
-              "perturbation moves a contact event the figure can be large although the walk stands (compare the "
-              "closed-loop table above), so it explains a fall rather than predicts one.", "",
+              "periodic state (no error to grow) can still fall inside a walk. It is a linearisation, and a rough "
+              "one: where a perturbation moves a contact event the figure can be large although the walk stands "
+              "(compare the closed-loop table above), and it moves with the perturbation's size and the step it "
+              "starts from (section above), so it is an indication, not a prediction.", "",
               "| gait | walk | periodic plan (m/s x m) | spectral radius, Kp " + " / ".join(
                   f"{kp:g}" for kp in REQUIRED_GAINS) + " |", "|---|---|---|---|"]
     for r in rows:

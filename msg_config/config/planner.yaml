@@ -35,6 +35,10 @@ timing:
   dsp1_fraction_bounds: [0.5, 0.8]  # T_DSP1 / T_DSP: Table 2, [0.1, 0.16] s of 0.2 s
 objective:
   weight: 0.5                    # w of eq. 32; 0.5 gives eq. 23's balance
+  # A request that names no weight, where no plan at `weight` passes the gate, is planned at these weights in
+  # order (by continuation from the nearest library entry; the answer's request says which). Less ZMP tracking
+  # lets slow and long steps pass: docs/feasibility.md, "Several of these gate refusals are the objective's".
+  fallback_weights: [0.9]
   k_zmp: 1.0e4                   # k_zmp of eq. 23 / 32
   tanh_alpha_m: 0.01             # alpha of eq. 22
 zmp_reference:
