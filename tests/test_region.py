@@ -239,3 +239,23 @@ def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_
                                                                     profile=PROFILE),
                           predictor=False, check_reachable=False)
     assert calls == [("plan", PARAMS.weight), ("continue", PARAMS.weight), ("plan", PARAMS.weight)]
+
+
+@pytest.mark.slow
+def test_a_point_refused_at_the_default_weight_verifies_at_the_fallback_weight(planner):
+    """The map's fallback (map_point, as `library map --retry-refused` runs it): two_phase 0.2333 m/s x 0.3722 m,
+    refused by the continuation map at w = 0.5 (a contact force step inside a phase; docs/feasibility.md), planned
+    from a shipped library entry (restored, no solve) at the fallback weight; the stored plan is at that weight and
+    passes the independent dense check of the gate's thresholds."""
+    from biped_planner.core.library import GridPoint, MapJob, _restore, map_point
+
+    target = GridPoint("two_phase", PROFILE, 0.2333, 0.3722)
+    start = GridPoint("two_phase", PROFILE, 0.2714, 0.289809)  # a shipped library entry
+    entry = map_point(planner, MapJob(target, None, start_points=(start,), earlier_binding="refused at w = 0.5",
+                                      max_path_s=120.0))
+    assert entry.verified, entry.binding
+    assert entry.request.weight == PARAMS.fallback_weights[0]
+    assert f"objective weight {PARAMS.fallback_weights[0]:g}" in entry.source
+    plan = _restore(planner, entry)
+    assert plan.verification_failures == ()
+    assert_within_thresholds(plan, PARAMS)

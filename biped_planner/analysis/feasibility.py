@@ -405,6 +405,10 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
              "verified grid neighbour (both directions along both axes): steps of at most 15 % in speed and step "
              "length, each from the previous step's plan, halved down to 2 % when a step does not converge; only "
              "the point itself must pass the verification gate (with mesh refinement; the gate is unchanged). "
+             "A point refused at the default objective weight is tried again from the same starts at each of "
+             "planner.yaml `objective.fallback_weights` (what the node does for a request without a weight of its "
+             "own); `--retry-refused` does only that, for the points an earlier render refused, starting from their "
+             "verified neighbours there. "
              "Rounds repeat until no point has a verified neighbour it was not tried from. For a point that stays "
              "refused, the **binding constraint**: the gate figure furthest over its threshold when its own plan "
              "converged, else the constraint family carrying the largest share of the multipliers (each row's "
@@ -493,7 +497,7 @@ RETRY_STARTS = 2  # retry_points: verified points each refused point starts from
 def retry_points(earlier: Path, grid) -> list[tuple]:
     """`library map --retry-refused`: (GridPoint, start GridPoints, binding) for each grid point of `grid` that an
     earlier render refused. Starts: its verified grid neighbours there, else the verified point nearest in grid
-    steps (log speed, log step length); at most RETRY_STARTS, nearest first."""
+    steps (log speed, log step length); at most RETRY_STARTS, nearest first. Slowest points first."""
     from ..core.library import GridPoint
 
     cells = [ContinuationCell(**c) for c in json.loads(Path(earlier).read_text())["cells"]]
@@ -518,7 +522,7 @@ def retry_points(earlier: Path, grid) -> list[tuple]:
 
                     starts = sorted(near or verified, key=distance)[:RETRY_STARTS]
                     out.append((point, tuple(starts), c.binding or c.code))
-    return out
+    return sorted(out, key=lambda r: (r[0].speed_m_s, r[0].step_length_m))  # slowest first: most verify there
 
 
 def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier: Path | None = None) -> dict:

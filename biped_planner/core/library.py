@@ -602,8 +602,8 @@ def map_point(planner: Any, job: MapJob) -> Any:
                             source="refused")
     why = job.earlier_binding or (default[1] if default else "")
     if fallback is not None:
-        why = (f"{why}; " if why else "") + f"at objective weight {'/'.join(f'{w:g}' for w in weights if w)}: " \
-              f"{fallback[1]}"
+        tried_weights = "/".join(f"{w:g}" for w in weights if w is not None)
+        why = (f"{why}; " if why else "") + f"at objective weight {tried_weights}: {fallback[1]}"
     return LibraryEntry(job.point.key, validated, first[0].code, solve_time_s=spent + time.perf_counter() - t0,
                         message=str(first[0])[:400], tried=tried, binding=why[:400], source="refused")
 
