@@ -367,22 +367,24 @@ threshold, the rear toe load 0.69 -> 0.019 body weights within 0.1 ms at 97 % of
 weights inside DSP2). Longer limits alone do not reach the other time-outs: three_phase 0.2333 m/s x 0.5944 m from
 0.3667 m/s (420 s per path, 90 s per solve) reached 0.2411 m/s, then three time-outs of the last step.
 
-**Several of these gate refusals are the objective's, not the robot's.** With less weight on ZMP tracking (eq. 32's
-ZMP term: `objective.k_zmp` = 1e4, request weight w = 0.5 by default) the same paths verify: with only the request's
-weight raised to w = 0.9 (less ZMP tracking, more effort; the NLP's constraints and the gate unchanged;
-`continue_to` from the same neighbour, 60 s per solve) these verified, with ZMP margins of 26-45 mm (7 of the 15
-points tried): two_phase 0.1 m/s x 0.2611 m (2 solves, 18 s), two_phase 0.2333 m/s x 0.3722 m (4 solves, 7 s),
-two_phase 0.2333 m/s x 0.4278 m (4 solves, 34 s), two_phase 0.7667 m/s x 0.5944 m (1 solve, 10 s: the hole of the
-0.5944 m row), three_phase 0.7667 and 0.9 m/s x 0.5944 m (1 solve each, 5 and 10 s; at w = 0.5 refused by the joint
-velocity figure, 1.01 and 2.7 x its threshold: the velocity limit is not what binds there), three_phase 1.1667 m/s x
-0.4278 m (1 solve, 9 s). With w = 0.5 and `objective.k_zmp` lowered to 1e3 instead, two_phase 0.2333 m/s x 0.3722 m
-verified as well (4 solves, 18 s). At w = 0.9 these stayed refused: three_phase 0.2333 m/s x 0.5389 m (joint
-position limit 4.05 x), three_phase 0.1 m/s x 0.3722 m (contact drift 52 x), two_phase 0.1 m/s x 0.3722 m (landing
-cone 17.8 x), two_phase 0.2333 m/s x 0.4833 m (swing clearance 1.38 x), two_phase 0.3667 m/s x 0.65 m (contact drift
-7.96 x, 500 x at w = 0.5), two_phase 1.1667 m/s x 0.4278 m (joint velocity limit 5.22 x), three_phase 1.1667 m/s x
-0.4833 m (landing cone 2.98 x) and two_phase 1.3 m/s x 0.4833 m (landing cone 1.62 x). The map counts requests at
-the default weight (what the node is asked), so these points stay refused here: a plan exists there, but not the one
-the default objective asks for.
+**Several of these gate refusals are the objective's, not the robot's, and the node now plans them.** With less
+weight on ZMP tracking (eq. 32: request weight w = 0.5 by default, `objective.k_zmp` = 1e4) the same paths verify.
+First measured by hand (w = 0.9, `continue_to` from the same neighbour, the NLP's constraints and the gate
+unchanged): 7 of the 15 points tried verified, and two_phase 0.2333 m/s x 0.3722 m also with w = 0.5 and k_zmp = 1e3.
+planner.yaml `objective.fallback_weights: [0.9]` makes it the planner's rule: a request that names no weight, where
+no plan at w = 0.5 passes the gate, is planned by continuation at w = 0.9 (`plan_with_library`, after the library
+start and the continuation at w = 0.5; the answer's request carries w = 0.9), and the map counts such a point as
+verified (cells `w 0.9`). This map's cells `w 0.9` come from `library map --retry-refused` over the earlier render:
+each of its 26 two-phase and 28 three-phase refused grid points was tried at w = 0.9 from its verified neighbours
+there (at most two, planned through the shipped library), slowest first, then the neighbour rounds among them (both
+runs stopped in those rounds after 73 min each, with 2 and 5 round jobs done, none verified). Verified: 7
+two-phase points (0.1 m/s x 0.2611 and 0.3167 m, 0.2333 m/s x 0.3722 and 0.4278 m, 0.3667 m/s x 0.65 m, 0.7667
+m/s x 0.5944 m, 1.1667 m/s x 0.4278 m) and 10 three-phase points (0.1 m/s x 0.2611 and 0.3167 m, 0.3667 m/s x 0.65
+m, 0.7667 and 0.9 m/s x 0.5944 m, 1.1667 m/s x 0.2611, 0.4278 and 0.4833 m, 1.3 m/s x 0.4833 and 0.5944 m), in
+11-102 s each, ZMP margins 0-46 mm. The slow long steps (0.1 m/s from 0.3722 m, 0.2333 m/s from 0.4833 m two-phase
+and 0.5389 m three-phase), the fast short ones (1.03-1.3 m/s at 0.15 and 0.2056 m, 1.3 m/s x 0.2611 m) and a few
+at 1.3 m/s (joint velocity, landing cone, friction, ZMP) stay refused at w = 0.9 as well, each cell's binding
+naming the default weight's constraint first, then w = 0.9's.
 """.splitlines()
 
 
