@@ -26,7 +26,7 @@ GOOD = {"gait_type": "three_phase", "speed_m_s": 0.5119, "step_length_m": 0.4095
     ({"step_length_m": 0.0}, "step_length_m", InvalidRequestError),
     ({"step_length_m": 3.0}, "step_length_m", UnreachableRequestError),
     ({"step_length_m": 0.05}, "step_length_m", UnreachableRequestError),
-    ({"speed_m_s": 0.3, "step_length_m": 0.65}, "step_period_s (step_length / speed)", UnreachableRequestError),
+    ({"speed_m_s": 0.15, "step_length_m": 0.65}, "step_period_s (step_length / speed)", UnreachableRequestError),
     ({"gait_type": "running"}, "gait_type", InvalidRequestError),
     ({"gait_type": ""}, "gait_type", InvalidRequestError),
     ({"gait_type": "two_phase\x00"}, "gait_type", InvalidRequestError),
