@@ -289,7 +289,7 @@ def draw_continuation_map(cells: list[ContinuationCell], columns: dict[str, list
     import matplotlib.pyplot as plt
 
     gaits = sorted({c.gait for c in cells}, key=GAIT_TYPES.index)
-    fig, axes = plt.subplots(1, len(gaits), figsize=(6.6 * len(gaits), 5.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(gaits), figsize=(6.6 * len(gaits), 7.4), squeeze=False)
     families = sorted({c.family for c in cells if not c.verified})
     markers = dict(zip(families, itertools.cycle("xv^<>sPD*hpX8d")))
     for ax, gait in zip(axes[0], gaits):
@@ -318,7 +318,7 @@ def draw_continuation_map(cells: list[ContinuationCell], columns: dict[str, list
         grid_cells = [c for c in cells if c.gait == gait and not c.edge]
         ax.set_title(f"{gait}, {profile} profile: {sum(c.verified for c in grid_cells)} of {len(grid_cells)} "
                      "grid points verified")
-        ax.legend(fontsize=7, loc="upper left")
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)  # below: the map stays visible
         ax.grid(alpha=0.3)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
