@@ -113,7 +113,8 @@ def summary_lines(points: list[AuditPoint]) -> list[str]:
         lines.append(f"{key[0]}/{key[1]}: {len(planned)} of {len(mine)} points inside the region planned "
                      f"({sources['predictor'] + sources['predictor_corrector']} from a library entry's prediction, "
                      f"{sources['library_start']} from a library start, {sources['restored']} grid points, "
-                     f"{sources['continuation']} by continuation, {sources['cold']} cold)")
+                     f"{sources['continuation']} by continuation, {sources['objective_fallback']} at the fallback "
+                     f"weight, {sources['cold']} cold)")
         for p in mine:
             if not p.planned:
                 lines.append(f"  no plan at {p.job.speed_m_s:g} m/s x {p.job.step_length_m:g} m "

@@ -1054,12 +1054,14 @@ def load_library(setting: str, robot: RobotParams, params: PlannerParams) -> Lib
     return LibraryLoad(library, f"gait library {path}: {len(library)} verified plans")
 
 
-LIBRARY_SOURCES = ("restored", "predictor", "predictor_corrector", "library_start", "continuation", "cold")
+LIBRARY_SOURCES = ("restored", "predictor", "predictor_corrector", "library_start", "continuation",
+                   "objective_fallback", "cold")
 
 
 def source_of_message(message: str) -> str:
     """The LIBRARY_SOURCES name of the path a response message (LibraryPlan.describe) names."""
-    for phrase, source in (("answered from library entry", "restored"), ("by its sensitivities, no solve", "predictor"),
+    for phrase, source in (("planned at objective weight", "objective_fallback"),  # before "continuation from ..."
+                           ("answered from library entry", "restored"), ("by its sensitivities, no solve", "predictor"),
                            ("then corrected by IPOPT", "predictor_corrector"),
                            ("started from library entry", "library_start"),
                            ("continuation from library entry", "continuation")):
