@@ -234,3 +234,52 @@ def test_two_sided_limits_are_one_nlp_row_each_bounding_what_the_gate_checks(pla
                     assert pair in dropped
                     np.testing.assert_allclose(width - nlp[row], gate[pair, :], atol=1e-9)
         assert np.all(tr.ubg[offsets[k]:offsets[k + 1]] == np.tile(widths, gate.shape[1]))
+
+
+@pytest.mark.parametrize("gait", GAITS)
+def test_a_joint_limit_back_off_moves_exactly_its_rows_inward(planner, gait):
+    """GaitTranscription.g_bounds: the joint position and velocity rows of every phase's path block move inward
+    by their back-off on both sides (a range row's lower bound up, its upper bound down, its width less twice the
+    back-off); no other row moves; without a back-off the NLP's own bounds come back."""
+    tr = planner.solver_for(gait).transcription
+    assert tr.g_bounds({})[0] is tr.lbg and tr.g_bounds(None)[1] is tr.ubg
+    backoff = {"joint_limit": 0.01, "joint_velocity_limit": 0.3}
+    lbg, ubg = tr.g_bounds(backoff)
+    offsets = np.cumsum([0] + [b.size for b in tr.constraint_blocks])
+    moved = 0
+    for k, block in enumerate(tr.constraint_blocks):
+        sl = slice(offsets[k], offsets[k + 1])
+        if not block.name.endswith(".path_ineq"):
+            assert np.array_equal(lbg[sl], tr.lbg[sl]) and np.array_equal(ubg[sl], tr.ubg[sl])
+            continue
+        fn = tr.path_functions[block.name.split(".")[0]]
+        names = np.tile([fn.ineq_names[i] for i in fn.nlp_ineq_rows], block.size // len(fn.nlp_ineq_rows))
+        shift = np.array([backoff.get(n, 0.0) for n in names])
+        np.testing.assert_allclose(lbg[sl] - tr.lbg[sl], shift, atol=1e-15)
+        ranged = np.isfinite(tr.ubg[sl])
+        np.testing.assert_allclose(tr.ubg[sl][ranged] - ubg[sl][ranged], shift[ranged], atol=1e-12)
+        assert np.all(ubg[sl][~ranged] == np.inf)
+        assert np.all(ubg[sl] - lbg[sl] >= 0)
+        moved += int(np.count_nonzero(shift))
+    points = sum(b.size // len(tr.path_functions[b.name.split(".")[0]].nlp_ineq_rows)
+                 for b in tr.constraint_blocks if b.name.endswith(".path_ineq"))
+    assert moved == 12 * points  # 6 joint position + 6 joint velocity range rows at every collocation point
+
+
+def test_an_overshot_joint_limit_is_tightened_by_the_factor_up_to_its_cap(planner, params):
+    """Planner._tightened: a family whose dense samples overshoot the gate's tolerance is backed off by
+    backoff_factor x the overshoot more each round, never past its cap; one within tolerance is left alone."""
+    m, th = params.mesh, params.verification
+    over = 3 * th.joint_position_tolerance_rad
+    figures = {"max_joint_position_violation_rad": over,
+               "max_joint_velocity_violation_rad_s": th.joint_velocity_tolerance_rad_s}  # at tolerance: passes
+    first = planner._tightened({}, figures)
+    assert first == {"joint_limit": pytest.approx(m.backoff_factor * over)}
+    second = planner._tightened(first, figures)
+    assert second["joint_limit"] == pytest.approx(2 * m.backoff_factor * over) and first["joint_limit"] < second[
+        "joint_limit"]
+    assert planner._tightened(first, {**figures, "max_joint_position_violation_rad": 1.0}) == {
+        "joint_limit": m.max_joint_position_backoff_rad}
+    assert planner._tightened(first, {"max_joint_velocity_violation_rad_s": 10.0}) == {
+        "joint_limit": first["joint_limit"], "joint_velocity_limit": m.max_joint_velocity_backoff_rad_s}
+    assert planner._tightened(first, {}) == first

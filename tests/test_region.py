@@ -187,6 +187,16 @@ def test_retry_points_start_from_the_earlier_renders_verified_neighbours(tmp_pat
     assert retry[(0.2, 0.15)] == ([(0.2, 0.3)], "b0.2x0.15")
     assert retry[(0.4, 0.15)] == ([(0.4, 0.3)], "b0.4x0.15")
     assert all(len(starts) <= RETRY_STARTS for starts, _ in retry.values())
+    # --retry-all-weights: the default weight again (no binding carried), a joint limit's gate refusal first, then
+    # fastest first, longest step first.
+    for c in cells:
+        if (c["speed_m_s"], c["step_length_m"]) == (0.2, 0.45):
+            c["binding"] = "joint velocity limit (gate figure 3.84 x its threshold); landing cone (28% of ...)"
+    (tmp_path / "feasibility.json").write_text(json.dumps({"cells": cells}))
+    again = retry_points(tmp_path / "feasibility.json", grid, all_weights=True)
+    assert [(p.speed_m_s, p.step_length_m) for p, _, _ in again] == [(0.2, 0.45), (0.4, 0.45), (0.4, 0.15),
+                                                                      (0.2, 0.15)]
+    assert {why for _, _, why in again} == {""}
 
 
 def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_weight_fails(monkeypatch):
@@ -259,3 +269,27 @@ def test_a_point_refused_at_the_default_weight_verifies_at_the_fallback_weight(p
     plan = _restore(planner, entry)
     assert plan.verification_failures == ()
     assert_within_thresholds(plan, PARAMS)
+
+
+@pytest.mark.slow
+def test_a_joint_velocity_limit_overshot_between_points_is_backed_off_until_the_plan_passes(planner,
+                                                                                            shipped_library):
+    """The joint-limit back-off (docs/model.md): three_phase 1.3 m/s x 0.5389 m at the default weight, refused by
+    the map before it (dense samples 0.2 rad/s past the joint velocity limit between collocation points), planned by
+    continuation from the nearest shipped library entry: a refinement round tightens the velocity rows at the
+    collocation points, the answer passes the independent dense check, and at its collocation points every joint
+    rate stays the back-off inside the limit."""
+    from biped_planner.core.continuation import continue_to
+    from biped_planner.core.library import _restore
+    from biped_planner.core.model import JOINT_MATRIX
+
+    target = validate_request(PlanRequest("three_phase", 1.3, 0.5389, profile=PROFILE), PARAMS, check_reachable=False)
+    entry, _ = shipped_library.nearest(target)
+    plan = continue_to(planner, _restore(planner, entry), target, deadline_s=150.0).plan
+    assert plan.request.weight == PARAMS.weight
+    backoff = plan.bound_backoff.get("joint_velocity_limit", 0.0)
+    assert 0.0 < backoff <= PARAMS.mesh.max_joint_velocity_backoff_rad_s, plan.bound_backoff
+    assert_within_thresholds(plan, PARAMS)
+    vmax, tol = planner.robot.joint_limits.velocity_rad_s, PARAMS.verification.collocation_violation
+    fastest = max(float(np.abs(JOINT_MATRIX @ ph.qd).max()) for ph in plan.phases)
+    assert fastest <= vmax - backoff + tol

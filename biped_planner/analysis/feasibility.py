@@ -226,6 +226,7 @@ class ContinuationCell:
     min_margin_m: float | None
     binding: str = ""  # the binding constraint line (continuation.binding) of a refused point
     edge: bool = False  # an edge probe between grid speeds (library.run_edges), not a grid point
+    backoff: bool = False  # its plan was solved with joint limits backed off (GaitPlan.bound_backoff)
 
     @property
     def family(self) -> str:
@@ -256,7 +257,8 @@ def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
                     e = LibraryEntry.read(file)
                     cells.append(ContinuationCell(gait, profile, step, speed, e.verified, e.status, e.source,
                                                   max(e.counts, default=0), e.solve_time_s,
-                                                  e.metrics.get("min_margin_m"), e.binding, speed in extra))
+                                                  e.metrics.get("min_margin_m"), e.binding, speed in extra,
+                                                  bool(e.bound_backoff)))
     return cells
 
 
@@ -406,11 +408,14 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
              "node's library start); every point not verified then is re-solved by **continuation** from each "
              "verified grid neighbour (both directions along both axes): steps of at most 15 % in speed and step "
              "length, each from the previous step's plan, halved down to 2 % when a step does not converge; only "
-             "the point itself must pass the verification gate (with mesh refinement; the gate is unchanged). "
+             "the point itself must pass the verification gate (with mesh refinement, and where the dense samples "
+             "overshoot a joint position or velocity limit between the collocation points, those rows tightened at "
+             "the points: docs/model.md, joint-limit back-off; the gate is unchanged). "
              "A point refused at the default objective weight is tried again from the same starts at each of "
              "planner.yaml `objective.fallback_weights` (what the node does for a request without a weight of its "
              "own); `--retry-refused` does only that, for the points an earlier render refused, starting from their "
-             "verified neighbours there. "
+             "verified neighbours there (with `--retry-all-weights`, the default weight too, after a change of the "
+             "planner). "
              "Rounds repeat until no point has a verified neighbour it was not tried from. For a point that stays "
              "refused, the **binding constraint**: the gate figure furthest over its threshold when its own plan "
              "converged, else the constraint family carrying the largest share of the multipliers (each row's "
@@ -423,7 +428,8 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
              "verifies. Coverage counts grid points only. "
              "Cells: `V n` verified, at most n intervals in a phase, `L` from a library entry / `C k` by continuation "
              "in k solves, `w x` at objective weight x (planner.yaml objective.fallback_weights: no plan at the "
-             "default weight passed the gate), then the smallest ZMP margin (mm); `R` refused, with its binding "
+             "default weight passed the gate), `b` solved with joint limits backed off, then the smallest ZMP "
+             "margin (mm); `R` refused, with its binding "
              "family; `-` never "
              "attempted (no verified neighbour).", ""]
     lines += [f"![continuation map]({f})" for f in figures] + [""]
@@ -449,6 +455,8 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
                         tag = f"C {how}" if how else ("cold" if c.how == "cold" else "L")
                         if "objective weight " in c.how:
                             tag += f" w {c.how.rsplit('objective weight ', 1)[1].split()[0]}"
+                        if c.backoff:
+                            tag += " b"
                         margin = "" if c.min_margin_m is None else f", {1e3 * c.min_margin_m:.0f}"
                         row.append(f"V {c.max_intervals} {tag}{margin}")
                     elif c.how == "not attempted":
@@ -496,10 +504,19 @@ def merged_cells(cells: list[ContinuationCell], earlier: Path) -> list[Continuat
 RETRY_STARTS = 2  # retry_points: verified points each refused point starts from, nearest first
 
 
-def retry_points(earlier: Path, grid) -> list[tuple]:
+# A refusal whose gate figure is a joint limit's (the binding text the map writes).
+JOINT_GATE_TEXTS = ("joint position limit (gate figure", "joint velocity limit (gate figure")
+
+
+def retry_points(earlier: Path, grid, all_weights: bool = False) -> list[tuple]:
     """`library map --retry-refused`: (GridPoint, start GridPoints, binding) for each grid point of `grid` that an
     earlier render refused. Starts: its verified grid neighbours there, else the verified point nearest in grid
-    steps (log speed, log step length); at most RETRY_STARTS, nearest first. Slowest points first."""
+    steps (log speed, log step length); at most RETRY_STARTS, nearest first. Slowest points first.
+
+    all_weights (`--retry-all-weights`, after a change of the planner itself): the default weight is tried again
+    too (binding ""), and the order is the points refused by a joint limit's gate figure first (what the joint-limit
+    back-off acts on), then fastest first, longest step first (the fast rows' gate figures were 1.5-30 x their
+    thresholds, the slow rows' 20-3000 x)."""
     from ..core.library import GridPoint
 
     cells = [ContinuationCell(**c) for c in json.loads(Path(earlier).read_text())["cells"]]
@@ -524,7 +541,11 @@ def retry_points(earlier: Path, grid) -> list[tuple]:
 
                     starts = sorted(near or verified, key=distance)[:RETRY_STARTS]
                     out.append((point, tuple(starts), c.binding or c.code))
-    return sorted(out, key=lambda r: (r[0].speed_m_s, r[0].step_length_m))  # slowest first: most verify there
+    if not all_weights:
+        return sorted(out, key=lambda r: (r[0].speed_m_s, r[0].step_length_m))  # slowest first: most verify there
+    joint = [any(t in why for t in JOINT_GATE_TEXTS) for _, _, why in out]
+    order = sorted(range(len(out)), key=lambda i: (not joint[i], -out[i][0].speed_m_s, -out[i][0].step_length_m))
+    return [(out[i][0], out[i][1], "") for i in order]
 
 
 def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier: Path | None = None) -> dict:

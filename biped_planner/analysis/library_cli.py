@@ -192,9 +192,10 @@ def cmd_map(args: argparse.Namespace) -> int:
         if args.retry_refused:
             from .feasibility import retry_points
 
-            retry = retry_points(Path(args.retry_refused), grid)
+            retry = retry_points(Path(args.retry_refused), grid, args.retry_all_weights)
+            weights = load_planner().fallback_weights
             print(f"retrying {len(retry)} refused points of {args.retry_refused} at objective weights "
-                  f"{list(load_planner().fallback_weights)}", file=sys.stderr, flush=True)
+                  f"{(['default'] if args.retry_all_weights else []) + list(weights)}", file=sys.stderr, flush=True)
         try:
             summary = run_map(args.out, grid, library=None if args.cold_seeds else loaded.library, spec=spec,
                               workers=args.workers, address=args.address, max_path_s=args.max_path_time,
@@ -293,6 +294,9 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--retry-refused", default=None, metavar="FEASIBILITY_JSON",
                    help="map only the points this earlier render refused, at planner.yaml objective.fallback_weights, "
                         "from the points verified there (render with --earlier the same file)")
+    m.add_argument("--retry-all-weights", action="store_true",
+                   help="with --retry-refused: the default weight too (after a change of the planner), joint-limit "
+                        "refusals first, then fastest first")
     m.add_argument("--edges", nargs="*", choices=("low", "high"), default=(),
                    help="then probe each row's slowest / fastest verified speed 15 %% further (up to 2 probes)")
     m.add_argument("--doc", default=None, help="write feasibility.md / .json / figures there from the map")

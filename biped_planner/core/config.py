@@ -133,6 +133,9 @@ class MeshRefinement:
     max_interval_growth: float = 2.0
     min_improvement: float = 1.25
     max_cached_nlps: int = 4
+    backoff_factor: float = 2.0  # a joint limit overshot between collocation points: tighten by this x the overshoot
+    max_joint_position_backoff_rad: float = 0.05
+    max_joint_velocity_backoff_rad_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -336,6 +339,10 @@ def _validate_planner(p: PlannerParams) -> None:
         raise ConfigError("mesh_refinement: max_rounds >= 0 and count_factors >= 1 required")
     if not (m.error_order > 0 and 0 < m.target_fraction <= 1 and m.max_interval_growth > 1):
         raise ConfigError("mesh_refinement: error_order > 0, target_fraction in (0, 1], max_interval_growth > 1")
+    if not (m.backoff_factor >= 1.0 and 0.0 <= m.max_joint_position_backoff_rad < 0.5
+            and 0.0 <= m.max_joint_velocity_backoff_rad_s < 5.0):
+        raise ConfigError("mesh_refinement: backoff_factor >= 1, max_joint_position_backoff_rad in [0, 0.5) and "
+                          "max_joint_velocity_backoff_rad_s in [0, 5) required")
     if p.verification.dense_samples_per_interval < 2:
         raise ConfigError("verification.dense_samples_per_interval must be at least 2")
     for name, value in vars(p.verification).items():

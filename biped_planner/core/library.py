@@ -201,6 +201,7 @@ class LibraryEntry:
     tried: tuple[str, ...] = ()  # continuation map: the neighbour keys this point was continued from
     binding: str = ""  # continuation map: the constraint that binds where the point stays refused
     metrics: dict[str, float] = field(default_factory=dict)  # the plan's metrics (what the gate's pass computes)
+    bound_backoff: dict[str, float] = field(default_factory=dict)  # the NLP rows its solve tightened (GaitPlan's)
     mesh: Mesh | None = field(default=None, repr=False)
     raw_solution: np.ndarray | None = field(default=None, repr=False)
     raw_multipliers: dict[str, np.ndarray] | None = field(default=None, repr=False)
@@ -218,7 +219,7 @@ class LibraryEntry:
                 "solve_time_s": self.solve_time_s,
                 "iterations": self.iterations, "counts": list(self.counts), "message": self.message,
                 "own_mesh_reason": self.own_mesh_reason, "metrics": self.metrics, "tried": list(self.tried),
-                "binding": self.binding}
+                "binding": self.binding, **({"bound_backoff": self.bound_backoff} if self.bound_backoff else {})}
 
     @staticmethod
     def from_meta(meta: dict, path: Path | None = None) -> LibraryEntry:
@@ -282,14 +283,15 @@ def _entry_from_plan(point: GridPoint, plan: Any, source: str, solve_time_s: flo
                         source=source, solve_time_s=solve_time_s, iterations=plan.solver.iterations,
                         counts=tuple(plan.intervals_per_phase), mesh=plan.mesh, raw_solution=plan.raw_solution,
                         metrics={k: float(v) for k, v in plan.metrics.items() if isinstance(v, (int, float))},
-                        raw_multipliers=dict(plan.raw_multipliers) if multipliers else None, sensitivity=sensitivity)
+                        raw_multipliers=dict(plan.raw_multipliers) if multipliers else None, sensitivity=sensitivity,
+                        bound_backoff=dict(plan.bound_backoff))
 
 
 def _restore(planner: Any, entry: LibraryEntry) -> Any:
     """An entry as a GaitPlan (one gate check, no solve)."""
     entry.load_arrays()
     return planner.restore(entry.request, entry.mesh, entry.raw_solution, entry.objective, entry.raw_multipliers,
-                           metrics=entry.metrics)
+                           metrics=entry.metrics, bound_backoff=entry.bound_backoff)
 
 
 # --- build (worker side) ----------------------------------------------------------------------------

@@ -28,7 +28,7 @@ from .model import BipedModel
 from .request import PlanRequest, validate_request
 from .sensitivity import KKTSystem, PrimalDual, Sensitivity
 from .solution import METRIC_NAMES, GaitPlan, PhaseTrajectory, SolverStats, compute_metrics, verify
-from .transcription import GaitTranscription, Mesh
+from .transcription import BACKOFF_FIGURES, GaitTranscription, Mesh
 
 SUCCESS_STATUSES = ("Solve_Succeeded",)
 # A walk's transient step may also end at IPOPT's acceptable level (planner.yaml solver.acceptable_tol): its
@@ -352,6 +352,7 @@ class Planner:
         elif warm_start is not None and mesh.counts != warm_start.mesh.counts:
             raise ValueError("warm_start needs its own interval counts (its multipliers); use start_from")
         previous: GaitPlan | None = start_from
+        backoff: dict[str, float] = {}
         best_worst, stalled = np.inf, 0
         stats: list[SolverStats] = []
         max_rounds = self.params.mesh.max_rounds if refine_mesh else 0
@@ -381,21 +382,25 @@ class Planner:
                     x0 = gs.guesses.default(request, lbx, ubx, mesh)
             solver = (ca.nlpsol("plan_custom", "ipopt", tr.nlp, {**gs.options, **solver_options})
                       if solver_options else gs.variant(kind))
-            plan = self._solve(gs, solver, run, request, mesh, x0, lbx, ubx, p, extra)
+            plan = self._solve(gs, solver, run, request, mesh, x0, lbx, ubx, p, extra, tr.g_bounds(backoff))
+            plan.bound_backoff = dict(backoff)
             stats.append(plan.solver)
             plan.solver = _combined(stats)
             check = self._gate(plan, tr, p)
             if check.passed:
                 return plan
+            tightened = self._tightened(backoff, check.figures)
             worst = float(max(e.max() for e in check.interval_errors))
             stalled = stalled + 1 if worst > best_worst / self.params.mesh.min_improvement else 0
             best_worst = min(best_worst, worst)
-            if stalled >= 2:
+            if stalled >= 2 and tightened == backoff:
                 break  # two rounds without progress: the error is not one of the mesh
             next_mesh = refine(mesh, check.interval_errors, self.params.interval_counts(), self.params.mesh)
+            if next_mesh is None and tightened != backoff:
+                next_mesh = mesh  # the same mesh, its overshot joint limits tightened
             if next_mesh is None or round_index == max_rounds:
                 break
-            previous, mesh = plan, next_mesh
+            previous, mesh, backoff = plan, next_mesh, tightened
         raise VerificationError(
             f"{request.gait_type}: the plan fails the verification gate after {len(stats)} mesh(es) "
             f"(intervals per phase {mesh.counts}): " + "; ".join(check.failures),
@@ -404,12 +409,12 @@ class Planner:
     @_serialized
     def restore(self, request: PlanRequest, mesh: Mesh, raw_solution: np.ndarray, objective: float = float("nan"),
                 raw_multipliers: dict[str, np.ndarray] | None = None,
-                metrics: dict[str, float] | None = None) -> GaitPlan:
+                metrics: dict[str, float] | None = None, bound_backoff: dict[str, float] | None = None) -> GaitPlan:
         """A stored solution (e.g. a gait library entry) as a plan, judged by the gate without solving.
 
         metrics: the figures stored with it (compute_metrics of this solution), reused when they have exactly
         today's keys (a changed metric set recomputes them). Raises VerificationError when it fails the gate
-        (e.g. a library built with other thresholds)."""
+        (e.g. a library built with other thresholds). bound_backoff: the NLP rows its solve tightened."""
         request = validate_request(request, self.params, check_reachable=False)
         gs = self._checker_for(request.gait_type, mesh.counts, request.profile)
         tr = gs.transcription
@@ -424,7 +429,7 @@ class Planner:
                                n_variables=tr.layout.size, n_constraints=int(tr.g.numel()), objective=objective,
                                rounds=0),
             verification={"max_constraint_violation": self._violation(gs, x, p, lbx, ubx)},
-            raw_solution=x, raw_multipliers=dict(raw_multipliers or {}))
+            raw_solution=x, raw_multipliers=dict(raw_multipliers or {}), bound_backoff=dict(bound_backoff or {}))
         check = self._gate(plan, tr, p, metrics)
         if not check.passed:
             raise VerificationError(f"{request.gait_type}: stored plan fails the verification gate: "
@@ -461,7 +466,7 @@ class Planner:
         if gs.kkt is None:
             gs.kkt = KKTSystem(gs.transcription, gs.variant("resume"))
         point = PrimalDual(plan.raw_solution, plan.raw_multipliers["lam_g"], plan.raw_multipliers["lam_x"])
-        return gs.kkt.sensitivity(plan.request, plan.mesh, point)
+        return gs.kkt.sensitivity(plan.request, plan.mesh, point, plan.bound_backoff)
 
     def _gate(self, plan: GaitPlan, tr: GaitTranscription, p: np.ndarray, stored_metrics: dict | None = None):
         """Verify a plan in place (figures, failures; metrics when it passes); returns the Verification."""
@@ -475,6 +480,21 @@ class Planner:
                 plan.metrics = compute_metrics(plan, self.params.verification)
         return check
 
+    def _tightened(self, backoff: dict[str, float], figures: dict[str, float]) -> dict[str, float]:
+        """The next round's back-off: each joint-limit family whose dense samples overshoot the gate's tolerance
+        tightened by mesh_refinement.backoff_factor x the overshoot, up to its cap (a new dict; equal to
+        `backoff` when nothing changes)."""
+        m, th = self.params.mesh, self.params.verification
+        caps = {"joint_limit": (m.max_joint_position_backoff_rad, th.joint_position_tolerance_rad),
+                "joint_velocity_limit": (m.max_joint_velocity_backoff_rad_s, th.joint_velocity_tolerance_rad_s)}
+        out = dict(backoff)
+        for family, key in BACKOFF_FIGURES.items():
+            cap, tolerance = caps[family]
+            over = float(figures.get(key, 0.0))
+            if over > tolerance:
+                out[family] = min(cap, backoff.get(family, 0.0) + m.backoff_factor * over)
+        return {k: v for k, v in out.items() if v > 0.0}
+
     @staticmethod
     def _violation(gs: _GaitSolver, x: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> float:
         """Largest violation of an NLP constraint or bound at the collocation points."""
@@ -484,17 +504,20 @@ class Planner:
         return max(violation, float(np.max(np.maximum(lbx - x, 0) + np.maximum(x - ubx, 0))))
 
     def _solve(self, gs: _GaitSolver, solver: ca.Function, run: _Run, request: PlanRequest, mesh: Mesh,
-               x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, p: np.ndarray, extra: dict) -> GaitPlan:
-        """One IPOPT solve on one mesh -> an unverified GaitPlan (raises on failure, cancel, timeout)."""
+               x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, p: np.ndarray, extra: dict,
+               g_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> GaitPlan:
+        """One IPOPT solve on one mesh -> an unverified GaitPlan (raises on failure, cancel, timeout). g_bounds:
+        (lbg, ubg) to solve with (default the NLP's own; the plan's collocation violation is the NLP's own)."""
         tr = gs.transcription
-        run.lbg, run.ubg, run.lbx, run.ubx, run.p, run.iteration = tr.lbg, tr.ubg, lbx, ubx, p, 0
+        lbg, ubg = g_bounds if g_bounds is not None else (tr.lbg, tr.ubg)
+        run.lbg, run.ubg, run.lbx, run.ubx, run.p, run.iteration = lbg, ubg, lbx, ubx, p, 0
         if run.progress is not None:
             run.grad = solver.get_function("nlp_grad")  # for the dual infeasibility
         with gs.lock:
             gs.hook.handler = run.on_iteration
             t0 = run.solve_start = time.perf_counter()
             try:
-                sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg, p=p, **extra)
+                sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=p, **extra)
             finally:
                 gs.hook.handler = None
             solve_time = time.perf_counter() - t0

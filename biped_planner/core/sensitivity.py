@@ -140,9 +140,12 @@ class KKTSystem:
                                  [solution, ca.mtimes(kkt, solution) - rhs])
         self.residuals = ca.Function("kkt_residuals", [x, p, lam_g], [grad + ca.mtimes(jac.T, lam_g), g])
 
-    def sensitivity(self, request: PlanRequest, mesh: Mesh, point: PrimalDual) -> Sensitivity:
-        """d(point)/d(SENSITIVITY_PARAMS) at an optimum `point` of `request` on `mesh`."""
+    def sensitivity(self, request: PlanRequest, mesh: Mesh, point: PrimalDual,
+                    bound_backoff: dict[str, float] | None = None) -> Sensitivity:
+        """d(point)/d(SENSITIVITY_PARAMS) at an optimum `point` of `request` on `mesh` (solved with the NLP rows
+        in `bound_backoff` tightened: GaitPlan.bound_backoff)."""
         tr = self.tr
+        lbg, ubg = tr.g_bounds(bound_backoff)
         n = tr.layout.size
         p = tr.nlp_parameters(request, mesh)
         lbx, ubx = tr.bounds(request)
@@ -150,8 +153,8 @@ class KKTSystem:
         fixed = lbx == ubx
         sig_lo, sig_hi = _sigma(point.x, lbx, ubx, point.lam_x)
         sigma_x = np.where(fixed, FIXED_STIFFNESS, sig_lo + sig_hi)
-        g_lo, g_hi = _sigma(g, tr.lbg, tr.ubg, point.lam_g)
-        compliance = np.where(tr.lbg == tr.ubg, EQUALITY_REGULARIZATION,
+        g_lo, g_hi = _sigma(g, lbg, ubg, point.lam_g)
+        compliance = np.where(lbg == ubg, EQUALITY_REGULARIZATION,
                               1.0 / np.maximum(g_lo + g_hi, 1.0 / MAX_INACTIVE_COMPLIANCE))
         columns = []
         for name in SENSITIVITY_PARAMS:

@@ -145,6 +145,8 @@ class GaitPlan:
     raw_solution: np.ndarray | None = field(default=None, repr=False)
     raw_multipliers: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     verification_failures: tuple[str, ...] = ()
+    # NLP rows tightened at the collocation points while it was solved (family -> rad or rad/s; Planner.plan)
+    bound_backoff: dict[str, float] = field(default_factory=dict)
 
     @property
     def mesh(self) -> Mesh:

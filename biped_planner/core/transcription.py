@@ -38,6 +38,10 @@ VARIABLE_SCALES = {"q": 1.0, "qd": 5.0, "qdd": 50.0, "u": 20.0, "lam": 1.0}
 # A standing end's remaining acceleration (free coordinates, scaled), relative to the smoothing term's changes:
 # three-phase stop from 0.62 m/s x 0.45 m, 100 left 3.6 rad/s^2 (the torso swayed at Kp 800), 1e4 0.44 rad/s^2.
 STANDING_END_ACCELERATION_WEIGHT = 1.0e4
+# Path-row families whose NLP rows Planner.plan may tighten at the collocation points (GaitTranscription.g_bounds),
+# with the gate figure that measures their overshoot between the points.
+BACKOFF_FIGURES = {"joint_limit": "max_joint_position_violation_rad",
+                   "joint_velocity_limit": "max_joint_velocity_violation_rad_s"}
 
 
 class Layout:
@@ -479,6 +483,23 @@ class GaitTranscription:
                                    (np.full(b.size, np.inf) if b.upper is None else b.upper)
                                    for b in self.constraint_blocks])
         self.nlp = {"x": self.x, "p": self.p, "f": self.objective, "g": self.g}
+
+    def g_bounds(self, backoff: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(lbg, ubg) with the path rows of each family in `backoff` (BACKOFF_FIGURES' keys) tightened at the
+        collocation points by its amount (rad, rad/s), on both sides of a range row; the NLP's own without."""
+        if not backoff:
+            return self.lbg, self.ubg
+        lbg, ubg = self.lbg.copy(), self.ubg.copy()
+        row = 0
+        for block in self.constraint_blocks:
+            if block.name.endswith(".path_ineq"):
+                fn = self.path_functions[block.name.split(".")[0]]
+                per_point = np.array([backoff.get(fn.ineq_names[i], 0.0) for i in fn.nlp_ineq_rows])
+                amounts = np.tile(per_point, block.size // per_point.size)
+                lbg[row:row + block.size] += amounts
+                ubg[row:row + block.size] -= amounts  # +inf stays +inf
+            row += block.size
+        return lbg, ubg
 
     def _smoothing(self, sym: dict[str, dict[str, ca.SX]]) -> ca.SX:
         """A transient step's regularisation: walk.smoothing_weight x the sum of squared changes between

@@ -15,6 +15,12 @@ mesh_refinement:
   min_improvement: 1.25          # stop after two rounds that do not divide the worst error by this (not the mesh)
   max_cached_nlps: 10            # NLPs kept per process, each ~0.2-0.5 GB; first meshes and the library's common
                                  # meshes (2 gaits x 2 profiles each) are never dropped, so 2 more are refined ones
+  # A joint position or velocity limit the dense samples overshoot between collocation points (the interpolants
+  # bulge past a bound held at the points): the next round tightens that family's NLP rows at the points by
+  # backoff_factor x the overshoot (cumulative, at most the caps); the gate's limits are unchanged.
+  backoff_factor: 2.0
+  max_joint_position_backoff_rad: 0.05
+  max_joint_velocity_backoff_rad_s: 0.5
 # The verification gate: every answered plan meets these on the dense resampling of what is published
 # (the Hermite-Simpson interpolants); a plan that fails them after refinement is VERIFICATION_FAILED.
 verification:
@@ -38,7 +44,7 @@ objective:
   # A request that names no weight, where no plan at `weight` passes the gate, is planned at these weights in
   # order (by continuation from the nearest library entry; the answer's request says which). Less ZMP tracking
   # lets slow and long steps pass: docs/feasibility.md, "Several of these gate refusals are the objective's".
-  fallback_weights: [0.9]
+  fallback_weights: [0.9, 1.0]
   k_zmp: 1.0e4                   # k_zmp of eq. 23 / 32
   tanh_alpha_m: 0.01             # alpha of eq. 22
 zmp_reference:
