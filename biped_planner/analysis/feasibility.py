@@ -514,9 +514,10 @@ def retry_points(earlier: Path, grid, all_weights: bool = False) -> list[tuple]:
     steps (log speed, log step length); at most RETRY_STARTS, nearest first. Slowest points first.
 
     all_weights (`--retry-all-weights`, after a change of the planner itself): the default weight is tried again
-    too (binding ""), and the order is the points refused by a joint limit's gate figure first (what the joint-limit
-    back-off acts on), then fastest first, longest step first (the fast rows' gate figures were 1.5-30 x their
-    thresholds, the slow rows' 20-3000 x)."""
+    too (binding ""), the refused edge probes that lie between two verified grid points of their row (holes in a
+    region row) are retried as well, from those two, and the order is those holes first, then the points refused by
+    a joint limit's gate figure (what the joint-limit back-off acts on), then fastest first, longest step first (the
+    fast rows' gate figures were 1.5-30 x their thresholds, the slow rows' 20-3000 x)."""
     from ..core.library import GridPoint
 
     cells = [ContinuationCell(**c) for c in json.loads(Path(earlier).read_text())["cells"]]
@@ -543,9 +544,20 @@ def retry_points(earlier: Path, grid, all_weights: bool = False) -> list[tuple]:
                     out.append((point, tuple(starts), c.binding or c.code))
     if not all_weights:
         return sorted(out, key=lambda r: (r[0].speed_m_s, r[0].step_length_m))  # slowest first: most verify there
+    holes = []
+    for c in cells:
+        if not c.edge or c.verified or c.gait not in grid.gaits or c.profile not in grid.profiles:
+            continue
+        row = sorted((q for q in cells if not q.edge and (q.gait, q.profile, q.step_length_m) == (
+            c.gait, c.profile, c.step_length_m)), key=lambda q: q.speed_m_s)
+        below = [q for q in row if q.speed_m_s < c.speed_m_s][-1:]
+        above = [q for q in row if q.speed_m_s > c.speed_m_s][:1]
+        if below and above and below[0].verified and above[0].verified:  # both grid points beside it verified
+            starts = tuple(GridPoint(c.gait, c.profile, q.speed_m_s, q.step_length_m) for q in below + above)
+            holes.append((GridPoint(c.gait, c.profile, c.speed_m_s, c.step_length_m), starts, ""))
     joint = [any(t in why for t in JOINT_GATE_TEXTS) for _, _, why in out]
     order = sorted(range(len(out)), key=lambda i: (not joint[i], -out[i][0].speed_m_s, -out[i][0].step_length_m))
-    return [(out[i][0], out[i][1], "") for i in order]
+    return holes + [(out[i][0], out[i][1], "") for i in order]
 
 
 def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier: Path | None = None) -> dict:

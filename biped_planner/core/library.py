@@ -692,8 +692,8 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
         jobs = []
         for p in points:
             e = entries.get(p.key)
-            if e is not None and e.verified:
-                continue
+            if (e is not None and e.verified) or p.speed_m_s not in grid.speeds_m_s:
+                continue  # verified, or an edge probe (retried once from its row's grid points, not in the rounds)
             tried = set(e.tried) if e is not None else set()
             near = [entries[n.key] for n in grid.neighbours(p)
                     if n.key in entries and entries[n.key].verified and n.key not in tried]
