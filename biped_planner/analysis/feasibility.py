@@ -387,6 +387,25 @@ m, 0.7667 and 0.9 m/s x 0.5944 m, 1.1667 m/s x 0.2611, 0.4278 and 0.4833 m, 1.3 
 and 0.5389 m three-phase), the fast short ones (1.03-1.3 m/s at 0.15 and 0.2056 m, 1.3 m/s x 0.2611 m) and a few
 at 1.3 m/s (joint velocity, landing cone, friction, ZMP) stay refused at w = 0.9 as well, each cell's binding
 naming the default weight's constraint first, then w = 0.9's.
+
+**Joint limits overshot between collocation points.** Several refusals were a joint position limit 1.4-5.4 mrad or a
+joint velocity limit 0.015-0.3 rad/s past its tolerance on the dense samples, with every collocation point inside:
+the interpolants bulge past a bound the optimum rides (a straight knee, a joint at 20 rad/s), and a finer mesh does
+not remove the bulge. Mesh refinement now also backs such rows off at the collocation points (docs/model.md,
+joint-limit back-off; the gate unchanged). `library map --retry-refused docs/feasibility.json --retry-all-weights`
+then re-tried the refused grid points at w = 0.5, 0.9 and also 1.0 (no ZMP tracking: before the back-off, a hand
+measurement had verified two_phase 1.3 m/s x 0.65 m and three_phase 1.3 m/s x 0.3722 m at w = 1.0 only), the
+joint-limit refusals first, then fastest first; both runs were stopped in the fast short steps, which time out at
+every weight (while on two_phase 1.3 m/s x 0.2611 m and three_phase 1.3 m/s x 0.2056 m), with 4 two-phase and 6
+three-phase grid points tried.
+Verified, each with the back-off: two_phase 1.3 m/s x 0.4833 m and 0.65 m at w = 0.5 (velocity back-off 0.13 and
+0.5 rad/s), 1.3 m/s x 0.5389 m and 0.2333 m/s x 0.4833 m at w = 0.9; three_phase 1.3 m/s x 0.3722 and 0.5389 m
+(velocity back-off 0.07 and 0.24 rad/s) and 0.2333 m/s x 0.5389 m (position back-off 4.9 mrad), all at w = 0.5;
+29-397 s each, ZMP margins 0.5-31 mm. The holes the edge probes had left in region rows (a refused probe between two
+verified grid points: retried first, from those two) all verified: two_phase 0.2029 m/s x 0.3167 m, 0.3189 m/s x
+0.4833 m, 0.7826 m/s x 0.5944 m, 0.3781 m/s x 0.65 m, three_phase 0.2773 m/s x 0.5389 m and 0.3781 m/s x 0.65 m
+(68-479 s, four of them at w = 0.9, two with the back-off). No point needed w = 1.0, so `objective.fallback_weights`
+stays [0.9] (each weight tried is one more failing path for a request nothing plans).
 """.splitlines()
 
 

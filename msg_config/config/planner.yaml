@@ -44,7 +44,7 @@ objective:
   # A request that names no weight, where no plan at `weight` passes the gate, is planned at these weights in
   # order (by continuation from the nearest library entry; the answer's request says which). Less ZMP tracking
   # lets slow and long steps pass: docs/feasibility.md, "Several of these gate refusals are the objective's".
-  fallback_weights: [0.9, 1.0]
+  fallback_weights: [0.9]
   k_zmp: 1.0e4                   # k_zmp of eq. 23 / 32
   tanh_alpha_m: 0.01             # alpha of eq. 22
 zmp_reference:
@@ -117,13 +117,13 @@ reachable:
         - [0.15, 0.1, 0.9]
         - [0.2056, 0.1, 1.0333]
         - [0.2611, 0.1, 1.1667]
-        - [0.3167, 0.2333, 1.3]
+        - [0.3167, 0.1, 1.3]
         - [0.3722, 0.2333, 1.3]
         - [0.4278, 0.2333, 1.3]
-        - [0.4833, 0.3667, 1.3]
+        - [0.4833, 0.2333, 1.3]
         - [0.5389, 0.3189, 1.3]
-        - [0.5944, 0.3667, 0.7667]
-        - [0.65, 0.4348, 1.3]
+        - [0.5944, 0.3667, 1.3]
+        - [0.65, 0.3667, 1.3]
       three_phase:
         - [0.15, 0.1, 0.9]
         - [0.2056, 0.1, 1.0333]
@@ -132,9 +132,9 @@ reachable:
         - [0.3722, 0.1764, 1.3]
         - [0.4278, 0.2029, 1.3]
         - [0.4833, 0.2333, 1.3]
-        - [0.5389, 0.3189, 1.3]
+        - [0.5389, 0.2333, 1.3]
         - [0.5944, 0.3189, 1.3]
-        - [0.65, 0.4348, 1.3]
+        - [0.65, 0.3667, 1.3]
   refused_by_profile:
     robust:
       two_phase:
@@ -144,21 +144,16 @@ reachable:
         - [0.2056, 1.1667, "landing cone"]
         - [0.2056, 1.3, "swing clearance"]
         - [0.2611, 1.3, "swing clearance"]
-        - [0.3167, 0.2029, "unilateral contact / minimum normal load"]
         - [0.3722, 0.1, "contact drift"]
         - [0.4278, 0.1, "joint position limit"]
         - [0.4833, 0.1, "contact drift"]
-        - [0.4833, 0.3189, "unilateral contact / minimum normal load"]
         - [0.5389, 0.1, "joint position limit"]
         - [0.5389, 0.2333, "segment angle bounds / hip height"]
         - [0.5389, 0.2773, "dynamics residual / mesh"]
         - [0.5944, 0.1, "segment angle bounds / hip height"]
         - [0.5944, 0.2333, "segment angle bounds / hip height"]
-        - [0.5944, 0.3189, "contact drift"]
-        - [0.5944, 0.7826, "friction cone"]
         - [0.65, 0.1, "contact drift"]
         - [0.65, 0.2333, "segment angle bounds / hip height"]
-        - [0.65, 0.3781, "contact drift"]
       three_phase:
         - [0.15, 1.0333, "swing clearance"]
         - [0.15, 1.1667, "swing clearance"]
@@ -173,13 +168,11 @@ reachable:
         - [0.4833, 0.1, "contact drift"]
         - [0.4833, 0.2029, "joint position limit"]
         - [0.5389, 0.1, "segment angle bounds / hip height"]
-        - [0.5389, 0.2773, "joint position limit"]
         - [0.5944, 0.1, "segment angle bounds / hip height"]
         - [0.5944, 0.2333, "segment angle bounds / hip height"]
         - [0.5944, 0.2773, "contact drift"]
         - [0.65, 0.1, "joint position limit"]
         - [0.65, 0.2333, "contact drift"]
-        - [0.65, 0.3781, "ZMP in the support polygon"]
 # Walks (biped-planner walk, ~/plan_walk): standing phases of a walk's first and last step, request limits.
 walk:
   stand_duration_s: [0.3, 1.2]      # a standing phase (both feet flat side by side) lasts this long (s)
