@@ -389,7 +389,9 @@ class Planner:
             check = self._gate(plan, tr, p)
             if check.passed:
                 return plan
-            tightened = self._tightened(backoff, check.figures)
+            # A transient step's boundary states are its neighbours' (equalities), which may sit on a joint limit: its
+            # rows are never backed off.
+            tightened = self._tightened(backoff, check.figures) if tr.gait.kind == "periodic" else backoff
             worst = float(max(e.max() for e in check.interval_errors))
             stalled = stalled + 1 if worst > best_worst / self.params.mesh.min_improvement else 0
             best_worst = min(best_worst, worst)
