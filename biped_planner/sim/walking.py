@@ -47,6 +47,12 @@ class WalkSimResult:
 
 FALL_NOTES = """### Why three-phase 'speeding up' falls at Kp 800 (measured beside the study)
 
+In this study it falls at Kp 800 with the torso mass nominal (9.01 s) and stands with +-5 %. The study before the
+joint-limit back-off (docs/model.md; periodic steps only) also lost the +5 % run (9.40 s): its plans were slightly
+different (the 0.7 m/s periodic step converged from its library start in 48 iterations there, 49 here; the last
+transition in 72 there, 194 here; not traced further), which shows how close to the edge this walk is. The measurements
+below were made on that earlier plan.
+
 The walk's 0.7 m/s x 0.5 m periodic plan alone walks 12 steps at Kp 800 with the torso mass 0.95, 1 and 1.05 x
 nominal, torso pitch error 0.005-0.006 rad rms (`biped-planner simulate --gait three_phase --speed 0.7 --step-length
 0.5 --kp 800 --steps 12 --torso-mass-scale S`). In the walk (its bag re-simulated at Kp 800, torso nominal; worst
