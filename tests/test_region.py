@@ -272,23 +272,25 @@ def test_a_point_refused_at_the_default_weight_verifies_at_the_fallback_weight(p
 
 
 @pytest.mark.slow
-def test_a_joint_velocity_limit_overshot_between_points_is_backed_off_until_the_plan_passes(planner,
-                                                                                            shipped_library):
-    """The joint-limit back-off (docs/model.md): three_phase 1.3 m/s x 0.5389 m at the default weight, refused by
-    the map before it (dense samples 0.2 rad/s past the joint velocity limit between collocation points), planned by
-    continuation from the nearest shipped library entry: a refinement round tightens the velocity rows at the
-    collocation points, the answer passes the independent dense check, and at its collocation points every joint
-    rate stays the back-off inside the limit."""
-    from biped_planner.core.continuation import continue_to
-    from biped_planner.core.library import _restore
+def test_a_joint_velocity_limit_overshot_between_points_is_backed_off_until_the_plan_passes(planner):
+    """The joint-limit back-off (docs/model.md), as the map found it (map_point, `library map --retry-refused
+    --retry-all-weights`): three_phase 1.3 m/s x 0.5389 m at the default weight, refused before the back-off (dense
+    samples 0.2 rad/s past the joint velocity limit between collocation points), by continuation from its verified
+    grid neighbour 1.1667 m/s x 0.5389 m (planned through the shipped library): a refinement round tightens the
+    velocity rows at the collocation points, the answer passes the independent dense check, and at its collocation
+    points every joint rate stays the back-off inside the limit."""
+    from biped_planner.core.library import GridPoint, MapJob, _restore, map_point
     from biped_planner.core.model import JOINT_MATRIX
 
-    target = validate_request(PlanRequest("three_phase", 1.3, 0.5389, profile=PROFILE), PARAMS, check_reachable=False)
-    entry, _ = shipped_library.nearest(target)
-    plan = continue_to(planner, _restore(planner, entry), target, deadline_s=150.0).plan
-    assert plan.request.weight == PARAMS.weight
-    backoff = plan.bound_backoff.get("joint_velocity_limit", 0.0)
-    assert 0.0 < backoff <= PARAMS.mesh.max_joint_velocity_backoff_rad_s, plan.bound_backoff
+    target = GridPoint("three_phase", PROFILE, 1.3, 0.5389)
+    entry = map_point(planner, MapJob(target, None, start_points=(GridPoint("three_phase", PROFILE, 1.1667, 0.5389),),
+                                      max_path_s=120.0))
+    assert entry.verified, entry.binding
+    assert entry.request.weight == PARAMS.weight and "objective weight" not in entry.source
+    backoff = entry.bound_backoff.get("joint_velocity_limit", 0.0)
+    assert 0.0 < backoff <= PARAMS.mesh.max_joint_velocity_backoff_rad_s, entry.bound_backoff
+    plan = _restore(planner, entry)
+    assert plan.bound_backoff == entry.bound_backoff and plan.verification_failures == ()
     assert_within_thresholds(plan, PARAMS)
     vmax, tol = planner.robot.joint_limits.velocity_rad_s, PARAMS.verification.collocation_violation
     fastest = max(float(np.abs(JOINT_MATRIX @ ph.qd).max()) for ph in plan.phases)
