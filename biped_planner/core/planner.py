@@ -27,8 +27,17 @@ from .mesh import refine
 from .model import BipedModel
 from .request import PlanRequest, validate_request
 from .sensitivity import KKTSystem, PrimalDual, Sensitivity
-from .solution import METRIC_NAMES, GaitPlan, PhaseTrajectory, SolverStats, compute_metrics, verify
-from .transcription import BACKOFF_FIGURES, GaitTranscription, Mesh
+from .solution import (
+    INEQUALITY_FIGURES,
+    INEQUALITY_TOLERANCES,
+    METRIC_NAMES,
+    GaitPlan,
+    PhaseTrajectory,
+    SolverStats,
+    compute_metrics,
+    verify,
+)
+from .transcription import GaitTranscription, Mesh
 
 SUCCESS_STATUSES = ("Solve_Succeeded",)
 # A walk's transient step may also end at IPOPT's acceptable level (planner.yaml solver.acceptable_tol): its
@@ -487,13 +496,12 @@ class Planner:
         tightened by mesh_refinement.backoff_factor x the overshoot, up to its cap (a new dict; equal to
         `backoff` when nothing changes)."""
         m, th = self.params.mesh, self.params.verification
-        caps = {"joint_limit": (m.max_joint_position_backoff_rad, th.joint_position_tolerance_rad),
-                "joint_velocity_limit": (m.max_joint_velocity_backoff_rad_s, th.joint_velocity_tolerance_rad_s)}
+        caps = {"joint_limit": m.max_joint_position_backoff_rad,
+                "joint_velocity_limit": m.max_joint_velocity_backoff_rad_s}
         out = dict(backoff)
-        for family, key in BACKOFF_FIGURES.items():
-            cap, tolerance = caps[family]
-            over = float(figures.get(key, 0.0))
-            if over > tolerance:
+        for family, cap in caps.items():
+            over = float(figures.get(INEQUALITY_FIGURES[family], 0.0))
+            if over > getattr(th, INEQUALITY_TOLERANCES[family]):
                 out[family] = min(cap, backoff.get(family, 0.0) + m.backoff_factor * over)
         return {k: v for k, v in out.items() if v > 0.0}
 

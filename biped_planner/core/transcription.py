@@ -14,6 +14,7 @@ flat side by side) or a fixed state (q, qd of the neighbouring periodic plan at 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -38,10 +39,6 @@ VARIABLE_SCALES = {"q": 1.0, "qd": 5.0, "qdd": 50.0, "u": 20.0, "lam": 1.0}
 # A standing end's remaining acceleration (free coordinates, scaled), relative to the smoothing term's changes:
 # three-phase stop from 0.62 m/s x 0.45 m, 100 left 3.6 rad/s^2 (the torso swayed at Kp 800), 1e4 0.44 rad/s^2.
 STANDING_END_ACCELERATION_WEIGHT = 1.0e4
-# Path-row families whose NLP rows Planner.plan may tighten at the collocation points (GaitTranscription.g_bounds),
-# with the gate figure that measures their overshoot between the points.
-BACKOFF_FIGURES = {"joint_limit": "max_joint_position_violation_rad",
-                   "joint_velocity_limit": "max_joint_velocity_violation_rad_s"}
 
 
 class Layout:
@@ -484,22 +481,29 @@ class GaitTranscription:
                                    for b in self.constraint_blocks])
         self.nlp = {"x": self.x, "p": self.p, "f": self.objective, "g": self.g}
 
-    def g_bounds(self, backoff: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(lbg, ubg) with the path rows of each family in `backoff` (BACKOFF_FIGURES' keys) tightened at the
-        collocation points by its amount (rad, rad/s), on both sides of a range row; the NLP's own without."""
-        if not backoff:
-            return self.lbg, self.ubg
-        lbg, ubg = self.lbg.copy(), self.ubg.copy()
-        row = 0
+    @functools.cached_property
+    def g_row_families(self) -> np.ndarray:
+        """Per NLP constraint row, its path-inequality family (the path function's ineq name, e.g. "joint_limit";
+        "" for every other row)."""
+        names = []
         for block in self.constraint_blocks:
             if block.name.endswith(".path_ineq"):
                 fn = self.path_functions[block.name.split(".")[0]]
-                per_point = np.array([backoff.get(fn.ineq_names[i], 0.0) for i in fn.nlp_ineq_rows])
-                amounts = np.tile(per_point, block.size // per_point.size)
-                lbg[row:row + block.size] += amounts
-                ubg[row:row + block.size] -= amounts  # +inf stays +inf
-            row += block.size
-        return lbg, ubg
+                per_point = [fn.ineq_names[i] for i in fn.nlp_ineq_rows]
+                names += per_point * (block.size // len(per_point))
+            else:
+                names += [""] * block.size
+        return np.array(names)
+
+    def g_bounds(self, backoff: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(lbg, ubg) with the path rows of each family in `backoff` (g_row_families' names) tightened at the
+        collocation points by its amount (rad, rad/s), on both sides of a range row; the NLP's own without."""
+        if not backoff:
+            return self.lbg, self.ubg
+        amounts = np.zeros(self.lbg.size)
+        for family, amount in backoff.items():
+            amounts[self.g_row_families == family] = amount
+        return self.lbg + amounts, self.ubg - amounts  # +inf stays +inf
 
     def _smoothing(self, sym: dict[str, dict[str, ca.SX]]) -> ca.SX:
         """A transient step's regularisation: walk.smoothing_weight x the sum of squared changes between
