@@ -2,11 +2,13 @@
 
 The bag is synthetic (no planning solve): 8 s of 100 Hz JointState and PoseStamped, 801 of each, plus a latched
 trajectory, written by the product's bag writer with the node's recording QoS (reliable, keep_last 100). One
-subscriber process (`python -m tests.test_replay subscribe ...`) holds the reader QoS the issue names, reliable
-depth 10, reliable depth 1000 and best effort depth 10, on every stream topic, on one SingleThreadedExecutor spinning
-in a thread; it stamps each arrival with CLOCK_MONOTONIC (one clock for every process on Linux) and reads the
-message's own header stamp from its raw CDR, so "every message, in order" is an exact comparison; the DDS
-reader's reception time (the rmw's received_timestamp) is recorded too.
+subscriber process (`python -m tests.test_replay subscribe ...`) per reader QoS the issue names, reliable depth 10,
+reliable depth 1000 and best effort depth 10, subscribes every stream topic on one SingleThreadedExecutor spinning
+in a thread (one process for all three could not keep up at 4x on a noisy 2-core machine: about a core of rclpy
+executor work for 2400 messages/s, so its depth-10 readers lost samples while the depth-1000 ones got all); it
+stamps each arrival with CLOCK_MONOTONIC (one clock for every process on Linux) and reads the message's own header
+stamp from its raw CDR, so "every message, in order" is an exact comparison; the DDS reader's reception time (the
+rmw's received_timestamp) is recorded too.
 Figures are printed (run with -s to see them).
 """
 
@@ -88,7 +90,6 @@ def _stamp_ns(cdr: bytes) -> int:
 
 def subscriber_main(argv: list[str]) -> int:
     """Subscribe, print "ready", record (stamp, arrival) per subscription until every one has --expect, dump JSON."""
-    from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
@@ -105,9 +106,8 @@ def subscriber_main(argv: list[str]) -> int:
     ap.add_argument("--timeout", type=float, default=60.0)
     args = ap.parse_args(argv)
     rclpy.init()
-    node = rclpy.create_node("replay_test_subscriber")
+    node = rclpy.create_node("replay_test_subscriber_" + args.variants.replace(",", "_"))
     rows: dict[str, list[tuple[int, int, int]]] = {}
-    matched: dict[str, int] = {}  # subscription -> when its reader matched the replay's writer (the reader's side)
 
     def recorder(key: str):
         out = rows.setdefault(key, [])
@@ -122,10 +122,7 @@ def subscriber_main(argv: list[str]) -> int:
             reliability, depth = VARIANTS[variant]
             qos = QoSProfile(depth=depth, reliability=(ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort"
                                                        else ReliabilityPolicy.RELIABLE))
-            key = f"{topic} {variant}"
-            events = SubscriptionEventCallbacks(
-                matched=lambda info, key=key: matched.setdefault(key, time.monotonic_ns()) if info.current_count else 0)
-            node.create_subscription(cls, topic, recorder(key), qos, raw=True, event_callbacks=events)
+            node.create_subscription(cls, topic, recorder(f"{topic} {variant}"), qos, raw=True)
     latched: list = []
     node.create_subscription(JointTrajectory, args.prefix.rstrip("/") + LATCHED_TOPIC, latched.append,
                              QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
@@ -142,7 +139,7 @@ def subscriber_main(argv: list[str]) -> int:
     time.sleep(0.3)  # anything extra (a duplicate) would arrive now
     executor.shutdown()
     spinner.join()
-    Path(args.out).write_text(json.dumps({"rows": rows, "latched": len(latched), "matched": matched}))
+    Path(args.out).write_text(json.dumps({"rows": rows, "latched": len(latched)}))
     node.destroy_node()
     rclpy.shutdown()
     return 0
@@ -165,6 +162,28 @@ def start_subscriber(out: Path, expect: int, prefix: str = "", clock: bool = Fal
     return proc
 
 
+class Subscribers:
+    """One subscriber process per reader QoS variant, started ready; `finish` waits for them and merges their rows."""
+
+    def __init__(self, tmp_path: Path, expect: int, variants: tuple[str, ...] = tuple(VARIANTS), **kwargs) -> None:
+        self.outs = [tmp_path / f"arrivals_{v}.json" for v in variants]
+        self.procs: list[subprocess.Popen] = []
+        for out, variant in zip(self.outs, variants):
+            self.procs.append(start_subscriber(out, expect, variants=variant, **kwargs))
+
+    def finish(self) -> dict:
+        for proc in self.procs:
+            assert proc.wait(timeout=60) == 0, proc.stderr.read()
+        parts = [json.loads(out.read_text()) for out in self.outs]
+        return {"rows": {k: v for part in parts for k, v in part["rows"].items()},
+                "latched": [part["latched"] for part in parts]}
+
+    def kill(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.kill()
+
+
 def _percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1)]
@@ -175,8 +194,7 @@ def _percentile(values: list[float], q: float) -> float:
                          ids=["rate1", "rate4", "rate4-namespace-clock"])
 def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clock):
     path, times = bag
-    out = tmp_path / "arrivals.json"
-    sub = start_subscriber(out, len(times), prefix=namespace, clock=clock)
+    subs = Subscribers(tmp_path, len(times), prefix=namespace, clock=clock)
     try:
         t_launch = time.monotonic_ns()
         replay = subprocess.run([CLI_EXE, "replay", str(path), "--rate", f"{rate:g}", "--subscribers", "3",
@@ -185,13 +203,11 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
                                 env=isolated_ros_env(), capture_output=True, text=True, timeout=120)
         t_exit = time.monotonic_ns()
         assert replay.returncode == 0, replay.stderr
-        assert sub.wait(timeout=60) == 0, sub.stderr.read()
+        data = subs.finish()
     finally:
-        if sub.poll() is None:
-            sub.kill()
-    data = json.loads(out.read_text())
+        subs.kill()
     rows = data["rows"]
-    assert data["latched"] == 1
+    assert data["latched"] == [1] * len(VARIANTS)
     assert len(rows) == 3 * (len(STREAMS) + clock)
     duration_s = (times[-1] - times[0]) * 1e-9 / rate
     scaled = [(t - times[0]) * 1e-9 / rate for t in times]
@@ -206,9 +222,7 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
     print(f"\nreplay rate {rate:g}{' ns ' + namespace if namespace else ''}{' clock' if clock else ''}: "
           f"{len(times)} samples x {len(rows)} subscriptions; wall {wall:.3f} s = start-up {startup:.3f} s + "
           f"stream {last - first:.3f} s (duration/rate {duration_s:.3f} s; the replay's own figure {played:.3f} s) + "
-          f"wind-down {wind_down:.3f} s\n  {replay.stderr.strip().splitlines()[-1]}\n  readers matched (their side) "
-          f"{(first - max(data['matched'].values()) * 1e-9) * 1e3:.0f} to "
-          f"{(first - min(data['matched'].values()) * 1e-9) * 1e3:.0f} ms before the first arrival")
+          f"wind-down {wind_down:.3f} s\n  {replay.stderr.strip().splitlines()[-1]}")
     # Arrival against the recorded time scaled by the rate, up to the replay's start (one offset per run and clock).
     # Asserted: when the subscriber's DDS reader received each message (the rmw's received_timestamp). Printed too:
     # when its Python callback ran, which adds this test's own executor latency (a loaded machine descheduling the
@@ -232,17 +246,14 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
 @pytest.mark.timed
 def test_fast_gives_reliable_readers_everything_faster_than_recorded(bag, tmp_path):
     path, times = bag
-    out = tmp_path / "arrivals.json"
-    sub = start_subscriber(out, len(times), variants="reliable_10,reliable_1000")
+    subs = Subscribers(tmp_path, len(times), variants=("reliable_10", "reliable_1000"))
     try:
         replay = subprocess.run([CLI_EXE, "replay", str(path), "--fast", "--subscribers", "2", "--linger", "0"],
                                 env=isolated_ros_env(), capture_output=True, text=True, timeout=120)
         assert replay.returncode == 0, replay.stderr
-        assert sub.wait(timeout=60) == 0, sub.stderr.read()
+        rows = subs.finish()["rows"]
     finally:
-        if sub.poll() is None:
-            sub.kill()
-    rows = json.loads(out.read_text())["rows"]
+        subs.kill()
     assert len(rows) == 2 * len(STREAMS)
     for key, got in rows.items():
         assert [row[0] for row in got] == times, f"{key}: {len(got)} of {len(times)} or out of order"
