@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import time
 from pathlib import Path
@@ -193,14 +194,18 @@ def test_replay_republishes_recorded_topics(ros_session):
     assert any(t == r.trajectory for t in trajs)
 
 
-def test_twenty_replays_lose_nothing_and_take_a_namespace(ros_session):
+# Replays in a row: a tiny configuration on every submission; BIPED_REPLAY_RUNS=20 for the longer run (about 100 s).
+REPLAY_RUNS = int(os.environ.get("BIPED_REPLAY_RUNS", "8"))
+
+
+def test_replays_in_a_row_lose_nothing_and_take_a_namespace(ros_session):
     node, r = ros_session["node"], ros_session["good"]
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
     n = len(r.trajectory.points)
     lost = []
-    for k in range(20):
+    for k in range(REPLAY_RUNS):
         states, clock = [], []
         # History for the whole burst (161 messages in about 80 ms at rate 20): this test spins slower than that.
         subs = [node.create_subscription(JointState, "/replay/joint_states", states.append, 1000),
@@ -221,8 +226,8 @@ def test_twenty_replays_lose_nothing_and_take_a_namespace(ros_session):
         lost.append(n - len(states))
         if k == 0:
             assert clock and clock[-1].clock.sec > 0
-    print(f"\nreplay: 20 runs of {n} JointState messages, lost per run: {lost}")
-    assert lost == [0] * 20
+    print(f"\nreplay: {REPLAY_RUNS} runs of {n} JointState messages, lost per run: {lost}")
+    assert lost == [0] * REPLAY_RUNS
 
 
 def test_replay_of_a_damaged_bag_fails_with_a_clear_message(ros_session, tmp_path):

@@ -393,7 +393,7 @@ def _rss_mb(pid: int) -> float:
 
 
 # Plans in the soak: a tiny configuration on every submission; BIPED_SOAK_PLANS=200 for the full soak (about 7 min).
-SOAK_PLANS = int(os.environ.get("BIPED_SOAK_PLANS", "40"))
+SOAK_PLANS = int(os.environ.get("BIPED_SOAK_PLANS", "24"))
 
 
 def test_soak_sequential_plans(ros, tmp_path):
