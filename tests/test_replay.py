@@ -189,12 +189,20 @@ def _percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1)]
 
 
-@pytest.mark.timed
-@pytest.mark.parametrize(("rate", "namespace", "clock"), [(1.0, "", False), (4.0, "", False), (4.0, "/r", True)],
-                         ids=["rate1", "rate4", "rate4-namespace-clock"])
-def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clock):
-    path, times = bag
-    subs = Subscribers(tmp_path, len(times), prefix=namespace, clock=clock)
+def subscriber_stall_s(got: list) -> float:
+    """How far the subscriber's callback fell behind its own DDS reader (s): the largest (callback time - reception
+    time) less the smallest (the two clocks' offset plus the least executor latency)."""
+    lags = [(row[1] - row[2]) * 1e-9 for row in got]
+    return max(lags) - min(lags)
+
+
+# A trial whose losses are all the test subscriber's own (below) is run again, at most this many times in all.
+TRIALS = 3
+
+
+def _replay_trial(path: Path, tmp_path: Path, n: int, rate: float, namespace: str, clock: bool):
+    tmp_path.mkdir()
+    subs = Subscribers(tmp_path, n, prefix=namespace, clock=clock, timeout=SECONDS / rate + 25.0)
     try:
         t_launch = time.monotonic_ns()
         replay = subprocess.run([CLI_EXE, "replay", str(path), "--rate", f"{rate:g}", "--subscribers", "3",
@@ -203,17 +211,40 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
                                 env=isolated_ros_env(), capture_output=True, text=True, timeout=120)
         t_exit = time.monotonic_ns()
         assert replay.returncode == 0, replay.stderr
-        data = subs.finish()
+        return replay, subs.finish(), t_launch, t_exit
     finally:
         subs.kill()
-    rows = data["rows"]
-    assert data["latched"] == [1] * len(VARIANTS)
-    assert len(rows) == 3 * (len(STREAMS) + clock)
+
+
+@pytest.mark.timed
+@pytest.mark.parametrize(("rate", "namespace", "clock"), [(1.0, "", False), (4.0, "", False), (4.0, "/r", True)],
+                         ids=["rate1", "rate4", "rate4-namespace-clock"])
+def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clock):
+    path, times = bag
+    period_s = 1.0 / (HZ * rate)
+    for trial in range(1, TRIALS + 1):
+        replay, data, t_launch, t_exit = _replay_trial(path, tmp_path / f"trial{trial}", len(times), rate, namespace,
+                                                       clock)
+        rows = data["rows"]
+        assert data["latched"] == [1] * len(VARIANTS)
+        assert len(rows) == 3 * (len(STREAMS) + clock)
+        # every message, in order, exactly once, on every subscription (/clock: one tick per recorded time)
+        lost = {key: f"{key}: {len(got)} of {len(times)} or out of order" for key, got in rows.items()
+                if [row[0] for row in got] != times}
+        # A depth-d reader whose callback falls d - 1 periods behind its DDS reader drops samples by its own
+        # history: the test's subscriber did not keep up (a stall of its process, seen on CI right after the
+        # parallel suite: 24 consecutive samples, 240 ms, at rate 1). Only a trial whose every loss is that is
+        # run again; any other loss fails at once.
+        stalls = {key: subscriber_stall_s(rows[key]) for key in lost}
+        own = all(stall >= (VARIANTS[key.split()[-1]][1] - 1) * period_s for key, stall in stalls.items())
+        if lost:
+            print(f"\ntrial {trial}: " + "; ".join(f"{why} (its subscriber {stalls[key] * 1e3:.0f} ms behind its "
+                                                   f"reader)" for key, why in lost.items()))
+        if not lost or not own or trial == TRIALS:
+            break
+    assert not lost, "; ".join(lost.values())
     duration_s = (times[-1] - times[0]) * 1e-9 / rate
     scaled = [(t - times[0]) * 1e-9 / rate for t in times]
-    # every message, in order, exactly once, on every subscription (/clock: one tick per recorded time)
-    for key, got in rows.items():
-        assert [row[0] for row in got] == times, f"{key}: {len(got)} of {len(times)} or out of order"
     first = min(got[0][1] for got in rows.values()) * 1e-9
     last = max(got[-1][1] for got in rows.values()) * 1e-9
     startup, wall = first - t_launch * 1e-9, (t_exit - t_launch) * 1e-9
