@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from biped_planner.core.config import load_planner
@@ -17,6 +18,7 @@ from biped_planner.core.library import (
     build_library,
     config_hash,
     geometric_values,
+    merge_entries,
     plan_with_library,
 )
 from biped_planner.core.pool import PlannerSpec, run_all, shutdown
@@ -139,6 +141,38 @@ def test_second_build_solves_nothing(built):
     summary = build_library(path, GRID, workers=1)
     assert summary.cold_solved == summary.neighbour_solved == 0 and summary.verified == 2
     assert {f.name: f.stat().st_mtime_ns for f in (path / "points").iterdir()} == before
+
+
+def test_merge_adds_the_plans_a_library_lacks_at_its_weight_and_nothing_else(built, tmp_path):
+    """library merge: from a folder of the same config, the verified entries the library does not hold, at its
+    weight (one at another weight is left out), copied with their arrays and loadable; again: nothing more; a
+    folder of another config is refused."""
+    import dataclasses
+    import shutil
+
+    source, target = tmp_path / "source", tmp_path / "target"
+    shutil.copytree(built[0], source)
+    shutil.copytree(built[0], target)
+    manifest = json.loads((target / MANIFEST).read_text())
+    dropped = manifest["entries"].pop()
+    (target / dropped["file"]).unlink()
+    (target / MANIFEST).write_text(json.dumps(manifest))
+    other = LibraryEntry.read(source / dropped["file"]).load_arrays()
+    other.request = dataclasses.replace(other.request, weight=0.9)
+    other.key += "-w0.9"
+    other.write(source / "points")
+
+    assert merge_entries(target, [source]) == [dropped["key"]]
+    assert merge_entries(target, [source]) == []
+    library = GaitLibrary.load(target)
+    merged = next(e for e in library.entries if e.key == dropped["key"]).load_arrays()
+    original = LibraryEntry.read(source / dropped["file"]).load_arrays()
+    assert np.array_equal(merged.raw_solution, original.raw_solution) and merged.mesh.counts == original.mesh.counts
+    assert len(library.entries) == len(GaitLibrary.load(built[0]).entries)
+    foreign = json.loads((source / MANIFEST).read_text())
+    (source / MANIFEST).write_text(json.dumps({**foreign, "config_hash": "0" * 16}))
+    with pytest.raises(LibraryError, match="built for config"):
+        merge_entries(target, [source])
 
 
 def test_library_of_other_parameters_is_refused(built, params):

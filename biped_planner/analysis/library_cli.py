@@ -20,6 +20,7 @@ from ..core.library import (
     build_library,
     config_hash,
     geometric_values,
+    merge_entries,
 )
 from ..core.pool import PlannerSpec, progress_bar, shutdown
 from .region_audit import DEFAULT_FRACTIONS
@@ -65,6 +66,19 @@ def cmd_sensitivities(args: argparse.Namespace) -> int:
     return 0 if missing == 0 else 1
 
 
+def cmd_merge(args: argparse.Namespace) -> int:
+    try:
+        added = merge_entries(args.into, args.sources)
+    except LibraryError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for key in added:
+        print(f"added {key}")
+    print(f"{args.into}: {len(added)} entries added from {len(args.sources)} folder(s); "
+          f"next: biped-planner library sensitivities {args.into}")
+    return 0
+
+
 def verified_regions(manifest: dict) -> dict[str, dict[str, list[list[float]]]]:
     """Per profile and gait, the region its verified entries span, in planner.yaml's row format [step length,
     slowest, fastest speed] (per step length of the grid, the longest contiguous run of verified speeds): what
@@ -73,9 +87,13 @@ def verified_regions(manifest: dict) -> dict[str, dict[str, list[list[float]]]]:
 
     from .feasibility import region_columns
 
+    grid = manifest["grid"]
+    on_grid = [r for r in manifest["entries"]  # merged entries (library merge) are off the grid: starts only
+               if r["request"]["step_length_m"] in grid["step_lengths_m"] and r["request"]["speed_m_s"] in
+               grid["speeds_m_s"]]
     points = [SimpleNamespace(gait=(r["request"]["gait_type"], r["request"]["profile"]),
                               step_length_m=r["request"]["step_length_m"], speed_m_s=r["request"]["speed_m_s"],
-                              verified=r["status"] == "verified") for r in manifest["entries"]]
+                              verified=r["status"] == "verified") for r in on_grid]
     out: dict[str, dict[str, list[list[float]]]] = {}
     for gait, profile in sorted({p.gait for p in points}):
         out.setdefault(profile, {})[gait] = region_columns(points, (gait, profile))
@@ -259,6 +277,12 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     sens.add_argument("--workers", type=int, default=1, help="Ray actors (1: this process, no Ray)")
     sens.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
     sens.set_defaults(func=cmd_sensitivities)
+    mg = lsub.add_parser("merge", help="add the verified plans of other library folders (e.g. `library map` "
+                                       "folders) at the library's weight that it does not hold; then run "
+                                       "`library sensitivities`")
+    mg.add_argument("sources", nargs="+", help="library folders built for the same config")
+    mg.add_argument("--into", default="library", help="the library folder to add to")
+    mg.set_defaults(func=cmd_merge)
     a = lsub.add_parser("audit", help="plan points between the reachable region's rows as the node does; list "
                                       "those inside the region that get no plan (exit status 1 if any)")
     a.add_argument("--profile", choices=PROFILES, default=None, help="default: planner.yaml's default profile")

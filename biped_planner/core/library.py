@@ -887,6 +887,47 @@ def add_sensitivities(path: str | Path, *, spec: PlannerSpec | None = None, work
     return len(done), missing, time.perf_counter() - t0
 
 
+def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotParams | None = None,
+                  params: PlannerParams | None = None) -> list[str]:
+    """Add to the library folder at `path` the verified plans of other library folders built for the same config
+    (`library map` folders are libraries): those at the library's own weight and clearance, of its gaits and
+    profiles, under keys it does not hold. The map verifies points the library's grid does not reach (its 0.15 m
+    row, its 1.3 m/s edge), so a request there starts from a plan of its own neighbourhood. Sensitivities are
+    not copied: `library sensitivities` adds them. Returns the keys added, in order."""
+    path = Path(path)
+    manifest = json.loads((path / MANIFEST).read_text())
+    grid = LibraryGrid.from_json(manifest["grid"])
+    digest = config_hash(robot or load_robot(), params or load_planner(), tuple(grid.profiles))
+    if manifest.get("config_hash") != digest:
+        raise LibraryError(f"{path}: built for config {manifest.get('config_hash')}, not today's {digest}")
+    defaults, held = manifest["defaults"], {row["key"] for row in manifest["entries"]}
+    added: list[str] = []
+    for source in map(Path, sources):
+        try:
+            theirs = json.loads((source / MANIFEST).read_text()).get("config_hash")
+        except (OSError, ValueError) as exc:
+            raise LibraryError(f"{source}: no readable library manifest ({exc})") from exc
+        if theirs != digest:
+            raise LibraryError(f"{source}: built for config {theirs}, the library for {digest}")
+        for file in sorted((source / POINTS_DIR).glob("*.npz")):
+            entry = LibraryEntry.read(file)
+            r = entry.request
+            if (not entry.verified or entry.key in held or r.gait_type not in grid.gaits
+                    or r.profile not in grid.profiles or r.weight != defaults["weight"]
+                    or r.clearance_height_m != defaults["clearance_height_m"]):
+                continue
+            entry.load_arrays()
+            entry.sensitivity = None
+            entry.write(path / POINTS_DIR)
+            manifest["entries"].append({**entry.meta(), "file": f"{POINTS_DIR}/{entry.key}.npz"})
+            held.add(entry.key)
+            added.append(entry.key)
+    tmp = path / f".{MANIFEST}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, path / MANIFEST)
+    return added
+
+
 # --- use ---------------------------------------------------------------------------------------------
 class GaitLibrary:
     """A loaded library: its verified entries, nearest-entry look-up, restored start plans (cached)."""
