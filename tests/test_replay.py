@@ -232,7 +232,7 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
         lost = {key: f"{key}: {len(got)} of {len(times)} or out of order" for key, got in rows.items()
                 if [row[0] for row in got] != times}
         # A depth-d reader whose callback falls d - 1 periods behind its DDS reader drops samples by its own
-        # history: the test's subscriber did not keep up (a stall of its process, seen on CI right after the
+        # history: the test's subscriber did not keep up (a stall of its process, seen here right after the
         # parallel suite: 24 consecutive samples, 240 ms, at rate 1). Only a trial whose every loss is that is
         # run again; any other loss fails at once.
         stalls = {key: subscriber_stall_s(rows[key]) for key in lost}
