@@ -891,9 +891,9 @@ def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotPa
                   params: PlannerParams | None = None) -> list[str]:
     """Add to the library folder at `path` the verified plans of other library folders built for the same config
     (`library map` folders are libraries): those at the library's own weight and clearance, of its gaits and
-    profiles, under keys it does not hold. The map verifies points the library's grid does not reach (its 0.15 m
-    row, its 1.3 m/s edge), so a request there starts from a plan of its own neighbourhood. Sensitivities are
-    not copied: `library sensitivities` adds them. Returns the keys added, in order."""
+    profiles, under keys it does not hold. A map verifies points beyond the library's grid (shorter steps, faster
+    edges), so a request there starts from a plan of its own neighbourhood. Sensitivities are not copied:
+    `library sensitivities` adds them. Returns the keys added, in order."""
     path = Path(path)
     manifest = json.loads((path / MANIFEST).read_text())
     grid = LibraryGrid.from_json(manifest["grid"])
