@@ -25,6 +25,7 @@ import io
 import json
 import math
 import os
+import shutil
 import threading
 import time
 from collections import OrderedDict
@@ -493,6 +494,13 @@ def _stored_common_counts(path: Path) -> dict[str, tuple[int, ...]]:
     return {g: tuple(c) for g, c in stored.items()}
 
 
+def _replace_manifest(path: Path, manifest: dict) -> None:
+    """Write a library folder's manifest atomically (a temporary file renamed over it)."""
+    tmp = path / f".{MANIFEST}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, path / MANIFEST)
+
+
 def _write_manifest(path: Path, grid: LibraryGrid, digest: str, params: PlannerParams,
                     entries: dict[str, LibraryEntry], summary: dict | None = None,
                     common: dict[str, tuple[int, ...]] | None = None) -> None:
@@ -504,9 +512,7 @@ def _write_manifest(path: Path, grid: LibraryGrid, digest: str, params: PlannerP
                 "entries": [{**e.meta(), "file": f"{POINTS_DIR}/{e.key}.npz"} for e in entries.values()]
                 or old.get("entries", []),
                 "summary": summary or old.get("summary")}
-    tmp = path / f".{MANIFEST}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, path / MANIFEST)
+    _replace_manifest(path, manifest)
 
 
 # --- the continuation map (issue 23) ------------------------------------------------------------------
@@ -881,9 +887,7 @@ def add_sensitivities(path: str | Path, *, spec: PlannerSpec | None = None, work
         rows[key].update({k: v for k, v in entry.meta().items() if k in ("objective", "solve_time_s")})
     missing = sum(e.verified and e.sensitivity is None and e.key not in done for e in entries)
     manifest["format_version"] = FORMAT_VERSION  # an entry without sensitivities is a plain library start
-    tmp = path / f".{MANIFEST}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, path / MANIFEST)
+    _replace_manifest(path, manifest)
     return len(done), missing, time.perf_counter() - t0
 
 
@@ -892,23 +896,25 @@ def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotPa
     """Add to the library folder at `path` the verified plans of other library folders built for the same config
     (`library map` folders are libraries): those at the library's own weight and clearance, of its gaits and
     profiles, under keys it does not hold. A map verifies points beyond the library's grid (shorter steps, faster
-    edges), so a request there starts from a plan of its own neighbourhood. Sensitivities are not copied:
-    `library sensitivities` adds them. Returns the keys added, in order."""
+    edges), so a request there starts from a plan of its own neighbourhood. The point files are copied as they
+    are; `library sensitivities` adds sensitivities to those without. Returns the keys added, in order."""
     path = Path(path)
+    robot, params = robot or load_robot(), params or load_planner()
     manifest = json.loads((path / MANIFEST).read_text())
     grid = LibraryGrid.from_json(manifest["grid"])
-    digest = config_hash(robot or load_robot(), params or load_planner(), tuple(grid.profiles))
+    digest = config_hash(robot, params, tuple(grid.profiles))
     if manifest.get("config_hash") != digest:
         raise LibraryError(f"{path}: built for config {manifest.get('config_hash')}, not today's {digest}")
     defaults, held = manifest["defaults"], {row["key"] for row in manifest["entries"]}
     added: list[str] = []
     for source in map(Path, sources):
         try:
-            theirs = json.loads((source / MANIFEST).read_text()).get("config_hash")
+            theirs = json.loads((source / MANIFEST).read_text())
         except (OSError, ValueError) as exc:
             raise LibraryError(f"{source}: no readable library manifest ({exc})") from exc
-        if theirs != digest:
-            raise LibraryError(f"{source}: built for config {theirs}, the library for {digest}")
+        expected = config_hash(robot, params, tuple(LibraryGrid.from_json(theirs["grid"]).profiles))
+        if theirs.get("config_hash") != expected:
+            raise LibraryError(f"{source}: built for config {theirs.get('config_hash')}, not today's {expected}")
         for file in sorted((source / POINTS_DIR).glob("*.npz")):
             entry = LibraryEntry.read(file)
             r = entry.request
@@ -916,15 +922,13 @@ def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotPa
                     or r.profile not in grid.profiles or r.weight != defaults["weight"]
                     or r.clearance_height_m != defaults["clearance_height_m"]):
                 continue
-            entry.load_arrays()
-            entry.sensitivity = None
-            entry.write(path / POINTS_DIR)
+            tmp = path / POINTS_DIR / f".{entry.key}.{os.getpid()}.tmp"
+            shutil.copyfile(file, tmp)
+            os.replace(tmp, path / POINTS_DIR / f"{entry.key}.npz")
             manifest["entries"].append({**entry.meta(), "file": f"{POINTS_DIR}/{entry.key}.npz"})
             held.add(entry.key)
             added.append(entry.key)
-    tmp = path / f".{MANIFEST}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, path / MANIFEST)
+    _replace_manifest(path, manifest)
     return added
 
 
