@@ -168,8 +168,12 @@ class Subscribers:
     def __init__(self, tmp_path: Path, expect: int, variants: tuple[str, ...] = tuple(VARIANTS), **kwargs) -> None:
         self.outs = [tmp_path / f"arrivals_{v}.json" for v in variants]
         self.procs: list[subprocess.Popen] = []
-        for out, variant in zip(self.outs, variants):
-            self.procs.append(start_subscriber(out, expect, variants=variant, **kwargs))
+        try:
+            for out, variant in zip(self.outs, variants):
+                self.procs.append(start_subscriber(out, expect, variants=variant, **kwargs))
+        except BaseException:
+            self.kill()  # the ones already started
+            raise
 
     def finish(self) -> dict:
         for proc in self.procs:
