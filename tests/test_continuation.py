@@ -67,6 +67,21 @@ def test_map_converges_and_resumes(tmp_path, seeded_map, shipped_library):
     assert time.perf_counter() - t0 < 120
 
 
+def test_a_paper_map_seeds_from_robust_entries_with_seed_profiles(tmp_path, seeded_map):
+    """The robust profile is the paper one plus the landing cone, so a robust plan starts a paper point; without
+    seed_profiles a library with no paper entry seeds nothing (no job, nothing cold)."""
+    grid = LibraryGrid((SEEDED.speed_m_s,), (STEP_M,), ("three_phase",), ("paper",))
+    robust_only = GaitLibrary.load(seeded_map)
+    unseeded = run_map(tmp_path / "own", grid, library=robust_only, workers=1)
+    assert unseeded.jobs == 0 and unseeded.per_gait == {"three_phase/paper": "0/1"}
+    summary = run_map(tmp_path / "cross", grid, library=robust_only, workers=1, seed_profiles=("paper", "robust"))
+    assert summary.per_gait == {"three_phase/paper": "1/1"} and summary.jobs == 1
+    paper_key = GridPoint("three_phase", "paper", SEEDED.speed_m_s, STEP_M).key
+    entry = LibraryEntry.read(tmp_path / "cross" / POINTS_DIR / f"{paper_key}.npz")
+    assert entry.verified and entry.request.profile == "paper"
+    assert entry.source.startswith(f"library entry {SEEDED.key}"), entry.source
+
+
 def test_a_request_that_fails_cold_is_planned_by_continuation(seeded_map):
     params = load_planner().with_overrides(reachable_profile_regions={"robust": ROWS})
     planner = Planner(params=params, ipopt_options={"ipopt.max_iter": FEW_ITERATIONS})

@@ -409,8 +409,20 @@ stays [0.9] (each weight tried is one more failing path for a request nothing pl
 """.splitlines()
 
 
+# The other profiles' maps (feasibility_<profile>.md): what differs from the default profile's.
+PROFILE_NOTES = {"paper": """## The paper profile's map
+
+The paper profile is the robust one without the landing cone (planner.yaml `profiles`), so every robust plan is a
+feasible start for it: `--seed-profile paper --seed-profile robust` seeds each point from the nearest paper entry of
+the shipped library, else the nearest robust one (within one library grid step), then the rounds run as for the
+robust map. Requests of the paper profile are judged against these rows (planner.yaml
+`reachable.region_by_profile.paper`).
+""".splitlines()}
+
+
 def continuation_markdown(cells: list[ContinuationCell], figures: list[str], command: str, summary: dict | None,
-                          columns: dict[str, list[list[float]]], box: dict[str, list[float]]) -> str:
+                          columns: dict[str, list[list[float]]], box: dict[str, list[float]],
+                          notes: list[str] = MEASURED_NOTES) -> str:
     """The continuation map as tables, one per gait and profile, then every refused point with its binding."""
     profiles = sorted({c.profile for c in cells})
     took = (f" (its last run {summary['wall_s'] / 60:.1f} min, {summary['jobs']} jobs in {summary['rounds']} rounds)"
@@ -452,7 +464,7 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
              "family; `-` never "
              "attempted (no verified neighbour).", ""]
     lines += [f"![continuation map]({f})" for f in figures] + [""]
-    lines += MEASURED_NOTES + [""]
+    lines += notes + [""]
     for gait in sorted({c.gait for c in cells}, key=GAIT_TYPES.index):
         for profile in profiles:
             mine = [c for c in cells if c.gait == gait and c.profile == profile and not c.edge]
@@ -580,21 +592,27 @@ def retry_points(earlier: Path, grid, all_weights: bool = False) -> list[tuple]:
 
 
 def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier: Path | None = None) -> dict:
-    """Render a continuation map folder: out/feasibility.md, feasibility.json, figures/feasibility.png; returns
-    what planner.yaml's reachable section takes (box, region rows, refused points with their binding). earlier: an
-    earlier render's feasibility.json filling the points the folder does not hold (merged_cells)."""
+    """Render a continuation map folder: out/feasibility.md, feasibility.json, figures/feasibility.png (for a
+    profile other than planner.yaml's default, feasibility_<profile>.*); returns what planner.yaml's reachable
+    section takes (box, region rows, refused points with their binding). earlier: an earlier render's
+    feasibility.json filling the points the folder does not hold (merged_cells)."""
+    from ..core.config import load_planner
+
+    profile = grid.profiles[0]
+    stem = "feasibility" if profile == load_planner().default_profile else f"feasibility_{profile}"
     cells = continuation_cells(folder, grid)
     if earlier is not None:
         cells = merged_cells(cells, earlier)
     columns = {g: region_columns(cells, g) for g in sorted({c.gait for c in cells}, key=GAIT_TYPES.index)}
     box = box_of(cells, columns)
-    figure = draw_continuation_map(cells, columns, out / "figures" / "feasibility.png")
+    figure = draw_continuation_map(cells, columns, out / "figures" / f"{stem}.png")
     summary_file = folder / "map_summary.json"
     summary = json.loads(summary_file.read_text()) if summary_file.is_file() else None
-    (out / "feasibility.md").write_text(continuation_markdown(cells, [os.path.relpath(figure, out)], command,
-                                                              summary, columns, box))
-    reachable = {"box": box, "profile": grid.profiles[0], "region": columns, "refused": refused_rows(cells)}
-    (out / "feasibility.json").write_text(json.dumps({"cells": [asdict(c) for c in cells], "reachable": reachable,
+    notes = MEASURED_NOTES if stem == "feasibility" else PROFILE_NOTES.get(profile, [])
+    (out / f"{stem}.md").write_text(continuation_markdown(cells, [os.path.relpath(figure, out)], command,
+                                                          summary, columns, box, notes))
+    reachable = {"box": box, "profile": profile, "region": columns, "refused": refused_rows(cells)}
+    (out / f"{stem}.json").write_text(json.dumps({"cells": [asdict(c) for c in cells], "reachable": reachable,
                                                       "command": command, "summary": summary,
                                                       "cpus": os.cpu_count()}, indent=1))
     return reachable

@@ -217,7 +217,8 @@ def cmd_map(args: argparse.Namespace) -> int:
         try:
             summary = run_map(args.out, grid, library=None if args.cold_seeds else loaded.library, spec=spec,
                               workers=args.workers, address=args.address, max_path_s=args.max_path_time,
-                              cold_seeds=args.cold_seeds, far=args.far, retry=retry, log=lambda s: print(
+                              cold_seeds=args.cold_seeds, far=args.far, retry=retry,
+                              seed_profiles=tuple(args.seed_profile or ()), log=lambda s: print(
                                   f"[{time.perf_counter() - t0:7.0f} s] {s}", file=sys.stderr, flush=True))
         finally:
             shutdown()
@@ -308,6 +309,9 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--library", default="default",
                    help="seeds: points within one grid step of its entries start from them ('none': cold seeds)")
     m.add_argument("--cold-seeds", action="store_true", help="seed every point cold (default guess) instead")
+    m.add_argument("--seed-profile", action="append", choices=PROFILES,
+                   help="seed from the library entries of this profile (repeat: the first near enough wins; "
+                        "default: the map's own profile). A robust plan is a feasible start for the paper profile")
     m.add_argument("--workers", type=int, default=None, help="Ray actors (default: all CPUs; 1: this process, no Ray)")
     m.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
     m.add_argument("--max-time", type=float, default=40.0, help="IPOPT wall-time limit per plan (s)")

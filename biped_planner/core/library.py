@@ -633,14 +633,16 @@ class MapSummary:
 def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = None, workers: int | None = 1,
             address: str | None = None, max_path_s: float = MAP_PATH_TIME_S, cold_seeds: bool = False,
             far: bool = False, progress: Callable[[str], Any] | None = None,
-            log: Callable[[str], None] | None = None, retry: list[tuple[Any, tuple[Any, ...], str]] | None = None
-            ) -> MapSummary:
+            log: Callable[[str], None] | None = None, retry: list[tuple[Any, tuple[Any, ...], str]] | None = None,
+            seed_profiles: tuple[str, ...] = ()) -> MapSummary:
     """The continuation map over `grid` (library.LibraryGrid, every point, the reachable region ignored), stored
     in `path` as a gait library (points/<key>.npz with multipliers, manifest.json): resumable, each result
     written as it comes; a rerun solves only what is left.
 
     Seeds: each point within SEED_WITHIN_STEPS library grid steps of an entry of `library` starts from it
-    (cold when no library is given, or for every point with cold_seeds). Then rounds until nothing changes:
+    (cold when no library is given, or for every point with cold_seeds); seed_profiles: the profiles whose
+    entries seed, the first with one near enough wins (default: the point's own). A plan of a tighter profile
+    is a feasible start for a looser one (robust adds the landing cone to paper). Then rounds until nothing changes:
     every point not verified is re-solved by continuation from each verified grid neighbour it has not been
     tried from (both directions along both axes). far: then each refused point that no verified grid neighbour
     reaches (diagonals, the slow corner, points only ever tried cold) is tried once from the nearest verified
@@ -682,7 +684,11 @@ def run_map(path: str | Path, grid: Any, *, library: Any = None, spec: Any = Non
     for p in points:
         if p.key in entries:
             continue
-        found = library.nearest(_validated(p, params)) if library is not None else None
+        found = None
+        for profile in (seed_profiles or (p.profile,)) if library is not None else ():
+            found = library.nearest(replace(_validated(p, params), profile=profile))
+            if found is not None and found[1] <= SEED_WITHIN_STEPS:
+                break
         if p.key in earlier:
             seeds.append(MapJob(p, None, start_points=earlier[p.key][0], earlier_binding=earlier[p.key][1],
                                 max_path_s=max_path_s))
