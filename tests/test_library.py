@@ -145,8 +145,8 @@ def test_second_build_solves_nothing(built):
 
 def test_merge_adds_the_plans_a_library_lacks_at_its_weight_and_nothing_else(built, tmp_path):
     """library merge: from a folder of the same config, the verified entries the library does not hold, at its
-    weight (one at another weight is left out), copied with their arrays and loadable; again: nothing more; a
-    folder of another config is refused."""
+    weight (one at another weight is left out), only those beyond farther_than grid steps of every entry held when
+    asked, copied with their arrays and loadable; again: nothing more; a folder of another config is refused."""
     import dataclasses
     import shutil
 
@@ -162,7 +162,9 @@ def test_merge_adds_the_plans_a_library_lacks_at_its_weight_and_nothing_else(bui
     other.key += "-w0.9"
     other.write(source / "points")
 
-    assert merge_entries(target, [source]) == [dropped["key"]]
+    # GRID's two speeds are one grid step apart: within 1.5 steps of the entry held, beyond 0.5.
+    assert merge_entries(target, [source], farther_than=1.5) == []
+    assert merge_entries(target, [source], farther_than=0.5) == [dropped["key"]]
     assert merge_entries(target, [source]) == []
     library = GaitLibrary.load(target)
     merged = next(e for e in library.entries if e.key == dropped["key"]).load_arrays()

@@ -68,7 +68,7 @@ def cmd_sensitivities(args: argparse.Namespace) -> int:
 
 def cmd_merge(args: argparse.Namespace) -> int:
     try:
-        added = merge_entries(args.into, args.sources)
+        added = merge_entries(args.into, args.sources, farther_than=args.farther_than)
     except LibraryError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -283,6 +283,9 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
                                        "`library sensitivities`")
     mg.add_argument("sources", nargs="+", help="library folders built for the same config")
     mg.add_argument("--into", default="library", help="the library folder to add to")
+    mg.add_argument("--farther-than", type=float, default=None, metavar="STEPS",
+                    help="only plans more than STEPS library grid steps from every entry of their gait and profile "
+                         "held so far (a map's new reach, not its density)")
     mg.set_defaults(func=cmd_merge)
     a = lsub.add_parser("audit", help="plan points between the reachable region's rows as the node does; list "
                                       "those inside the region that get no plan (exit status 1 if any)")

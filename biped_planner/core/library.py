@@ -898,12 +898,15 @@ def add_sensitivities(path: str | Path, *, spec: PlannerSpec | None = None, work
 
 
 def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotParams | None = None,
-                  params: PlannerParams | None = None) -> list[str]:
+                  params: PlannerParams | None = None, farther_than: float | None = None) -> list[str]:
     """Add to the library folder at `path` the verified plans of other library folders built for the same config
     (`library map` folders are libraries): those at the library's own weight and clearance, of its gaits and
     profiles, under keys it does not hold. A map verifies points beyond the library's grid (shorter steps, faster
-    edges), so a request there starts from a plan of its own neighbourhood. The point files are copied as they
-    are; `library sensitivities` adds sensitivities to those without. Returns the keys added, in order."""
+    edges), so a request there starts from a plan of its own neighbourhood. farther_than: only plans more than
+    this many library grid steps (nearest()'s distance) from every verified entry of their gait and profile held
+    so far (the library's, then those added), so that a dense map adds its new reach, not its density. The point
+    files are copied as they are; `library sensitivities` adds sensitivities to those without. Returns the keys
+    added, in order."""
     path = Path(path)
     robot, params = robot or load_robot(), params or load_planner()
     manifest = json.loads((path / MANIFEST).read_text())
@@ -912,6 +915,21 @@ def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotPa
     if manifest.get("config_hash") != digest:
         raise LibraryError(f"{path}: built for config {manifest.get('config_hash')}, not today's {digest}")
     defaults, held = manifest["defaults"], {row["key"] for row in manifest["entries"]}
+    unit = np.array(grid.log_steps())
+    reach: dict[tuple[str, str], list[np.ndarray]] = {}  # (gait, profile) -> log (speed, step length) held
+    for row in manifest["entries"]:
+        if row.get("status") == "verified":
+            r = row["request"]
+            reach.setdefault((r["gait_type"], r["profile"]), []).append(
+                np.log([r["speed_m_s"], r["step_length_m"]]))
+
+    def near_held(r: PlanRequest) -> bool:
+        mine = reach.get((r.gait_type, r.profile))
+        if farther_than is None or not mine:
+            return False
+        d = np.hypot(*((np.array(mine) - np.log([r.speed_m_s, r.step_length_m])) / unit).T)
+        return bool(np.min(d) <= farther_than)
+
     added: list[str] = []
     for source in map(Path, sources):
         try:
@@ -926,13 +944,14 @@ def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotPa
             r = entry.request
             if (not entry.verified or entry.key in held or r.gait_type not in grid.gaits
                     or r.profile not in grid.profiles or r.weight != defaults["weight"]
-                    or r.clearance_height_m != defaults["clearance_height_m"]):
+                    or r.clearance_height_m != defaults["clearance_height_m"] or near_held(r)):
                 continue
             tmp = path / POINTS_DIR / f".{entry.key}.{os.getpid()}.tmp"
             shutil.copyfile(file, tmp)
             os.replace(tmp, path / POINTS_DIR / f"{entry.key}.npz")
             manifest["entries"].append({**entry.meta(), "file": f"{POINTS_DIR}/{entry.key}.npz"})
             held.add(entry.key)
+            reach.setdefault((r.gait_type, r.profile), []).append(np.log([r.speed_m_s, r.step_length_m]))
             added.append(entry.key)
     _replace_manifest(path, manifest)
     return added
