@@ -8,8 +8,10 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 
-from biped_planner.core.config import load_planner
+from biped_planner.analysis.feasibility import reachable_section, write_continuation_docs
+from biped_planner.core.config import default_config_dir, load_planner
 from biped_planner.core.continuation import (
     BOUND_FAMILIES,
     ROW_FAMILIES,
@@ -80,6 +82,18 @@ def test_a_paper_map_seeds_from_robust_entries_with_seed_profiles(tmp_path, seed
     entry = LibraryEntry.read(tmp_path / "cross" / POINTS_DIR / f"{paper_key}.npz")
     assert entry.verified and entry.request.profile == "paper"
     assert entry.source.startswith(f"library entry {SEEDED.key}"), entry.source
+    # Rendered as the paper profile's page; planner.yaml gets its rows beside the robust ones.
+    reachable = write_continuation_docs(tmp_path / "cross", grid, tmp_path / "docs", "cmd")
+    assert not (tmp_path / "docs" / "feasibility.md").exists()
+    page = (tmp_path / "docs" / "feasibility_paper.md").read_text()
+    assert "## three_phase, paper: 1 of 1 verified" in page and "## The paper profile's map" in page
+    assert "Why points stay refused" not in page  # the robust map's notes stay on its own page
+    assert reachable["profile"] == "paper" and reachable["region"]["three_phase"] == [[STEP_M, 0.6, 0.6]]
+    current = yaml.safe_load((default_config_dir() / "planner.yaml").read_text())["reachable"]
+    section = yaml.safe_load(reachable_section(reachable, current))["reachable"]
+    assert section["region_by_profile"]["paper"]["three_phase"] == [[STEP_M, 0.6, 0.6]]
+    assert section["region_by_profile"]["robust"] == {
+        g: [list(r) for r in load_planner().region(g, "robust")] for g in ("two_phase", "three_phase")}
 
 
 def test_a_request_that_fails_cold_is_planned_by_continuation(seeded_map):

@@ -638,12 +638,12 @@ def reachable_section(reachable: dict, current: dict) -> str:
     box["step_period_s"] = [min(box["step_period_s"][0], old_period[0]), max(box["step_period_s"][1], old_period[1])]
     lines = [
         "# Requests outside the reachable region are refused before any solve (UNREACHABLE). The region is measured.",
-        f"# The {profile} profile's rows (region_by_profile.{profile}) come from the continuation map, `biped-planner "
-        "library map",
-        "# --doc docs` (docs/feasibility.md: a 10 x 10 grid, each point from a library entry or by continuation from",
-        "# its verified neighbours, judged by the verification gate); per gait and grid step length, the longest run",
-        "# of verified speeds as [step length (m), slowest, fastest speed (m/s)], linear between the step lengths.",
-        "# `region` (the paper profile and any profile without rows of its own) is the earlier cold 8 x 8 map's.",
+        "# Each profile's rows (region_by_profile.<profile>) come from its continuation map, `biped-planner library",
+        "# map --profile P --doc docs` (docs/feasibility.md for the default profile, docs/feasibility_<profile>.md for",
+        "# the others: a 10 x 10 grid, each point from a library entry or by continuation from its verified",
+        "# neighbours, judged by the verification gate); per gait and grid step length, the longest run of verified",
+        "# speeds as [step length (m), slowest, fastest speed (m/s)], linear between the step lengths. `region`: a",
+        "# profile without rows of its own (the earlier cold 8 x 8 map's).",
         "# The box covers every row (its step periods: those of the verified points inside the rows); the rows",
         "# decide. refused_by_profile: the map's refused points [step length (m), speed (m/s), binding constraint],",
         "# cited by an UNREACHABLE message (the refused point nearest the request). Written by",
