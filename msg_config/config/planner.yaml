@@ -80,11 +80,12 @@ bounds:
   angular_acceleration_rad_s2: 400.0
   contact_force_body_weights: 4.0      # |contact force component| / (total mass * g)
 # Requests outside the reachable region are refused before any solve (UNREACHABLE). The region is measured.
-# The robust profile's rows (region_by_profile.robust) come from the continuation map, `biped-planner library map
-# --doc docs` (docs/feasibility.md: a 10 x 10 grid, each point from a library entry or by continuation from
-# its verified neighbours, judged by the verification gate); per gait and grid step length, the longest run
-# of verified speeds as [step length (m), slowest, fastest speed (m/s)], linear between the step lengths.
-# `region` (the paper profile and any profile without rows of its own) is the earlier cold 8 x 8 map's.
+# Each profile's rows (region_by_profile.<profile>) come from its continuation map, `biped-planner library
+# map --profile P --doc docs` (docs/feasibility.md for the default profile, docs/feasibility_<profile>.md for
+# the others: a 10 x 10 grid, each point from a library entry or by continuation from its verified
+# neighbours, judged by the verification gate); per gait and grid step length, the longest run of verified
+# speeds as [step length (m), slowest, fastest speed (m/s)], linear between the step lengths. `region`: a
+# profile without rows of its own (the earlier cold 8 x 8 map's).
 # The box covers every row (its step periods: those of the verified points inside the rows); the rows
 # decide. refused_by_profile: the map's refused points [step length (m), speed (m/s), binding constraint],
 # cited by an UNREACHABLE message (the refused point nearest the request). Written by
@@ -92,7 +93,7 @@ bounds:
 reachable:
   step_length_m: [0.15, 0.65]
   speed_m_s: [0.1, 1.3]
-  step_period_s: [0.167, 3.167]
+  step_period_s: [0.145, 3.167]
   clearance_height_m: [0.0, 0.5]    # coarse: the solver is the judge of what the leg can lift
   region:
     two_phase:
@@ -112,6 +113,29 @@ reachable:
       - [0.5786, 0.4429, 1.3]
       - [0.65, 0.4429, 0.4429]
   region_by_profile:
+    paper:
+      two_phase:
+        - [0.15, 0.1, 1.0333]
+        - [0.2056, 0.1, 1.3]
+        - [0.2611, 0.1, 1.3]
+        - [0.3167, 0.1, 1.3]
+        - [0.3722, 0.2333, 1.3]
+        - [0.4278, 0.2333, 1.3]
+        - [0.4833, 0.2333, 1.3]
+        - [0.5389, 0.3667, 1.3]
+        - [0.5944, 0.3667, 1.3]
+        - [0.65, 0.3667, 1.3]
+      three_phase:
+        - [0.15, 0.1, 1.0333]
+        - [0.2056, 0.1, 1.3]
+        - [0.2611, 0.1, 1.3]
+        - [0.3167, 0.1, 1.3]
+        - [0.3722, 0.2333, 1.3]
+        - [0.4278, 0.2333, 1.3]
+        - [0.4833, 0.2333, 1.3]
+        - [0.5389, 0.2333, 1.3]
+        - [0.5944, 0.2333, 1.3]
+        - [0.65, 0.2333, 1.3]
     robust:
       two_phase:
         - [0.15, 0.1, 0.9]
@@ -136,6 +160,25 @@ reachable:
         - [0.5944, 0.3189, 1.3]
         - [0.65, 0.3667, 1.3]
   refused_by_profile:
+    paper:
+      two_phase:
+        - [0.15, 1.1667, "swing clearance"]
+        - [0.15, 1.3, "friction cone"]
+        - [0.3722, 0.1, "contact drift"]
+        - [0.4278, 0.1, "ZMP in the support polygon"]
+        - [0.4833, 0.1, "joint position limit"]
+        - [0.5389, 0.2333, "contact drift"]
+        - [0.5944, 0.2333, "contact drift"]
+        - [0.65, 0.2333, "contact drift"]
+      three_phase:
+        - [0.15, 1.1667, "swing clearance"]
+        - [0.15, 1.3, "swing clearance"]
+        - [0.3722, 0.1, "contact drift"]
+        - [0.4278, 0.1, "contact drift"]
+        - [0.4833, 0.1, "segment angle bounds / hip height"]
+        - [0.5389, 0.1, "segment angle bounds / hip height"]
+        - [0.5944, 0.1, "segment angle bounds / hip height"]
+        - [0.65, 0.1, "segment angle bounds / hip height"]
     robust:
       two_phase:
         - [0.15, 1.0333, "swing clearance"]
