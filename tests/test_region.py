@@ -20,7 +20,8 @@ from tests.test_gate import assert_within_thresholds
 
 PARAMS = load_planner()
 PROFILE = PARAMS.default_profile
-REFUSED = [(gait, *r) for gait in GAIT_TYPES for r in refused_points(PARAMS, gait, PROFILE)]
+REFUSED = [(profile, gait, *r) for profile in PARAMS.profile_names for gait in GAIT_TYPES
+           for r in refused_points(PARAMS, gait, profile)]
 REQUESTS_PER_GAIT = 2  # the property's sample: a handful of requests, library starts (seconds each)
 LIBRARY_STEPS = 1.0  # drawn requests lie within this many library grid steps of an entry (the node's start)
 
@@ -30,13 +31,14 @@ def _region_rows(gait: str) -> tuple:
 
 
 @pytest.mark.skipif(not REFUSED, reason="planner.yaml names no refused point of the continuation map")
-@pytest.mark.parametrize("gait,step,speed,family", REFUSED, ids=[f"{g}-{v:g}x{s:g}" for g, s, v, _ in REFUSED])
-def test_every_refused_map_point_is_refused_at_once_with_its_binding(gait, step, speed, family):
+@pytest.mark.parametrize("profile,gait,step,speed,family", REFUSED,
+                         ids=[f"{p}-{g}-{v:g}x{s:g}" for p, g, s, v, _ in REFUSED])
+def test_every_refused_map_point_is_refused_at_once_with_its_binding(profile, gait, step, speed, family):
     """Each point the map refuses (planner.yaml reachable.refused_by_profile) lies outside the region rows, and a
     request there is refused before any solve, naming that point and its binding constraint family."""
     t0 = time.perf_counter()
     with pytest.raises(UnreachableRequestError) as info:
-        validate_request(PlanRequest(gait, speed, step, profile=PROFILE), PARAMS)
+        validate_request(PlanRequest(gait, speed, step, profile=profile), PARAMS)
     assert time.perf_counter() - t0 < 0.5  # no solve
     message = str(info.value)
     assert f"{speed:g} m/s x {step:g} m, is bound by the {family}" in message, message
@@ -44,9 +46,9 @@ def test_every_refused_map_point_is_refused_at_once_with_its_binding(gait, step,
 
 def test_region_rows_hold_no_refused_point():
     """The region is the map's verified runs: no refused map point lies inside a row's speed span."""
-    for gait, step, speed, family in REFUSED:
-        span = region_speed_span(PARAMS, gait, step, PROFILE)
-        assert span is None or not span[0] - 1e-9 <= speed <= span[1] + 1e-9, (gait, step, speed, family)
+    for profile, gait, step, speed, family in REFUSED:
+        span = region_speed_span(PARAMS, gait, step, profile)
+        assert span is None or not span[0] - 1e-9 <= speed <= span[1] + 1e-9, (profile, gait, step, speed, family)
 
 
 def _draw(library: GaitLibrary, gait: str, rng: np.random.Generator, n: int) -> list[PlanRequest]:

@@ -83,20 +83,22 @@ def test_the_measured_region_need_not_be_a_box(params):
 
 
 def test_a_profile_that_reaches_less_has_its_own_region(params, tmp_path):
-    """reachable.region_by_profile: the robust profile's requests are judged by its own measured rows (the gait
-    library's verified entries), the paper profile's by reachable.region; a region for no profile is refused."""
+    """reachable.region_by_profile: each profile's requests are judged by its own measured rows (its continuation
+    map), not by reachable.region; the robust profile (paper + landing cone) reaches less; a region for no
+    profile is refused."""
     import yaml
 
     from biped_planner.core.config import ConfigError, default_config_dir, load_planner
 
-    fast = PlanRequest("two_phase", 1.2, 0.2214)  # inside reachable.region, beyond the robust entries' speeds
+    fast = PlanRequest("two_phase", 1.2, 0.2214)  # inside the paper rows, beyond the robust ones
     assert validate_request(replace_profile(fast, "paper"), params).profile == "paper"
     with pytest.raises(UnreachableRequestError, match="robust profile's region") as exc:
         validate_request(replace_profile(fast, "robust"), params)
     assert exc.value.field == "speed_m_s"
-    assert params.region("two_phase", "robust") != params.region("two_phase", "paper") == params.reachable_region[
-        "two_phase"]
     d = yaml.safe_load((default_config_dir() / "planner.yaml").read_text())
+    for profile in ("paper", "robust"):
+        rows = [tuple(r) for r in d["reachable"]["region_by_profile"][profile]["two_phase"]]
+        assert list(params.region("two_phase", profile)) == rows != list(params.reachable_region["two_phase"])
     d["reachable"]["region_by_profile"]["sturdy"] = d["reachable"]["region_by_profile"]["robust"]
     (tmp_path / "bad.yaml").write_text(yaml.safe_dump(d))
     with pytest.raises(ConfigError, match="region_by_profile.sturdy"):
