@@ -171,7 +171,8 @@ def cmd_audit(args: argparse.Namespace) -> int:
     print(f"{len(jobs)} points half-way between the {profile} region's rows -> planned as the node plans them",
           file=sys.stderr)
     try:
-        points = run_audit(jobs, workers=args.workers, address=args.address, max_time_s=args.max_time,
+        max_time_s = params.solver.max_wall_time_s if args.max_time is None else args.max_time
+        points = run_audit(jobs, workers=args.workers, address=args.address, max_time_s=max_time_s,
                            progress=progress_bar("audit "), library=loaded.library)
     finally:
         shutdown()
@@ -296,7 +297,8 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--library", default="default", help="'default' (the shipped one), 'none' (cold), or a folder")
     a.add_argument("--workers", type=int, default=None, help="Ray actors (default: all CPUs; 1: this process, no Ray)")
     a.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
-    a.add_argument("--max-time", type=float, default=60.0, help="IPOPT wall-time limit per solve (s)")
+    a.add_argument("--max-time", type=float, default=None,
+                   help="IPOPT wall-time limit per solve (s; default: the node's, planner.yaml solver.max_wall_time_s)")
     a.add_argument("--json", default=None, help="write every probe's outcome to this file")
     a.set_defaults(func=cmd_audit)
     m = lsub.add_parser("map", help="the continuation map: every point of a speed x step-length grid planned by "
