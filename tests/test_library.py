@@ -177,6 +177,37 @@ def test_merge_adds_the_plans_a_library_lacks_at_its_weight_and_nothing_else(bui
         merge_entries(target, [source])
 
 
+def test_remesh_moves_an_entry_onto_the_common_mesh_only_when_it_passes_there(built, tmp_path):
+    """library remesh: with the common mesh set finer than the entries' own, each entry is re-solved there and
+    lands on it (the gate passes on the restored plan) or keeps its own mesh naming that mesh; a second run has
+    nothing left to do."""
+    import shutil
+
+    from biped_planner.core.library import _restore, mesh_key, remesh_entries
+    from biped_planner.core.planner import Planner
+
+    target = tmp_path / "lib"
+    shutil.copytree(built[0], target)
+    manifest = json.loads((target / MANIFEST).read_text())
+    key = mesh_key("two_phase", GRID.profiles[0])
+    own = {tuple(row["counts"]) for row in manifest["entries"]}
+    first, *rest = (max(c) for c in zip(*own))
+    common = (first + 10, *rest)  # 10 more intervals in the first phase than any entry, no fewer elsewhere
+    manifest["common_counts"][key] = list(common)
+    (target / MANIFEST).write_text(json.dumps(manifest))
+
+    moved, kept, _ = remesh_entries(target)
+    assert moved + kept == len(manifest["entries"]), (moved, kept)
+    planner = Planner()
+    for entry in GaitLibrary.load(target).entries:
+        if entry.counts == common:
+            assert _restore(planner, entry.load_arrays()).verification_failures == ()
+        else:
+            assert str(common) in entry.own_mesh_reason, entry.own_mesh_reason
+    assert remesh_entries(target)[:2] == (0, 0)
+    assert moved >= 1  # a finer mesh than its own holds a plan
+
+
 def test_library_of_other_parameters_is_refused(built, params):
     robot, _ = _config()
     other = params.with_overrides(weight=0.25)

@@ -66,6 +66,19 @@ def cmd_sensitivities(args: argparse.Namespace) -> int:
     return 0 if missing == 0 else 1
 
 
+def cmd_remesh(args: argparse.Namespace) -> int:
+    from ..core.library import remesh_entries
+
+    try:
+        moved, kept, wall = remesh_entries(args.path, workers=args.workers, address=args.address,
+                                           progress=progress_bar("one mesh "))
+    finally:
+        shutdown()
+    print(f"{args.path}: {moved} entries moved onto their common mesh in {wall:.0f} s; {kept} keep their own "
+          "(finer, or refused by the gate there)")
+    return 0
+
+
 def cmd_merge(args: argparse.Namespace) -> int:
     try:
         added = merge_entries(args.into, args.sources, farther_than=args.farther_than)
@@ -75,7 +88,7 @@ def cmd_merge(args: argparse.Namespace) -> int:
     for key in added:
         print(f"added {key}")
     print(f"{args.into}: {len(added)} entries added from {len(args.sources)} folder(s); "
-          f"next: biped-planner library sensitivities {args.into}")
+          f"next: biped-planner library remesh {args.into}, then library sensitivities {args.into}")
     return 0
 
 
@@ -288,6 +301,12 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
                     help="only plans more than STEPS library grid steps from every entry of their gait and profile "
                          "held so far (a map's new reach, not its density)")
     mg.set_defaults(func=cmd_merge)
+    rm = lsub.add_parser("remesh", help="move every verified entry (merged ones too) onto its gait and profile's "
+                                        "common mesh where it passes the gate there (a start from it builds no NLP)")
+    rm.add_argument("path", nargs="?", default="library")
+    rm.add_argument("--workers", type=int, default=1, help="Ray actors (1: this process, no Ray)")
+    rm.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
+    rm.set_defaults(func=cmd_remesh)
     a = lsub.add_parser("audit", help="plan points between the reachable region's rows as the node does; list "
                                       "those inside the region that get no plan (exit status 1 if any)")
     a.add_argument("--profile", choices=PROFILES, default=None, help="default: planner.yaml's default profile")
