@@ -6,7 +6,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from ..core.config import PROFILES, load_planner, load_robot
 from ..core.gaits import GAIT_TYPES
@@ -55,12 +57,22 @@ def cmd_build(args: argparse.Namespace) -> int:
     return 0 if summary.verified else 1
 
 
-def cmd_sensitivities(args: argparse.Namespace) -> int:
+def _in_place(job: Callable[..., Any], args: argparse.Namespace, label: str) -> Any:
+    """A library folder's in-place pool job (sensitivities, remesh) on --workers / --address, Ray shut down after."""
     try:
-        done, missing, wall = add_sensitivities(args.path, workers=args.workers, address=args.address,
-                                                progress=progress_bar("sensitivities "))
+        return job(args.path, workers=args.workers, address=args.address, progress=progress_bar(label))
     finally:
         shutdown()
+
+
+def _in_place_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("path", nargs="?", default="library")
+    parser.add_argument("--workers", type=int, default=1, help="Ray actors (1: this process, no Ray)")
+    parser.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
+
+
+def cmd_sensitivities(args: argparse.Namespace) -> int:
+    done, missing, wall = _in_place(add_sensitivities, args, "sensitivities ")
     print(f"{args.path}: {done} entries given multipliers and sensitivities in {wall:.0f} s; "
           f"{missing} verified entries without them (their self re-solve failed: plain library starts)")
     return 0 if missing == 0 else 1
@@ -69,11 +81,7 @@ def cmd_sensitivities(args: argparse.Namespace) -> int:
 def cmd_remesh(args: argparse.Namespace) -> int:
     from ..core.library import remesh_entries
 
-    try:
-        moved, kept, wall = remesh_entries(args.path, workers=args.workers, address=args.address,
-                                           progress=progress_bar("one mesh "))
-    finally:
-        shutdown()
+    moved, kept, wall = _in_place(remesh_entries, args, "one mesh ")
     print(f"{args.path}: {moved} entries moved onto their common mesh in {wall:.0f} s; {kept} keep their own "
           "(finer, or refused by the gate there)")
     return 0
@@ -288,9 +296,7 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     i.set_defaults(func=cmd_info)
     sens = lsub.add_parser("sensitivities", help="give every verified entry of a library its multipliers and "
                                                  "parametric sensitivities (in place, resumable; format 2)")
-    sens.add_argument("path", nargs="?", default="library")
-    sens.add_argument("--workers", type=int, default=1, help="Ray actors (1: this process, no Ray)")
-    sens.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
+    _in_place_arguments(sens)
     sens.set_defaults(func=cmd_sensitivities)
     mg = lsub.add_parser("merge", help="add the verified plans of other library folders (e.g. `library map` "
                                        "folders) at the library's weight that it does not hold; then run "
@@ -303,9 +309,7 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     mg.set_defaults(func=cmd_merge)
     rm = lsub.add_parser("remesh", help="move every verified entry (merged ones too) onto its gait and profile's "
                                         "common mesh where it passes the gate there (a start from it builds no NLP)")
-    rm.add_argument("path", nargs="?", default="library")
-    rm.add_argument("--workers", type=int, default=1, help="Ray actors (1: this process, no Ray)")
-    rm.add_argument("--address", default=None, help="an existing Ray cluster ('auto' or host:port)")
+    _in_place_arguments(rm)
     rm.set_defaults(func=cmd_remesh)
     a = lsub.add_parser("audit", help="plan points between the reachable region's rows as the node does; list "
                                       "those inside the region that get no plan (exit status 1 if any)")
