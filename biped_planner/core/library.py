@@ -902,15 +902,22 @@ def remesh_entries(path: str | Path, *, spec: PlannerSpec | None = None, workers
     """The build's one-mesh stage over every verified entry of a library folder, merged ones included: each entry
     off its gait and profile's common mesh (manifest common_counts) and not finer than it is re-solved there from
     its own plan (no refinement; kept only when it passes the gate), so that a start from it builds no NLP; an
-    entry that fails there, or needs more intervals, keeps its own mesh with the reason. In place; returns
-    (entries moved, entries left on their own mesh, wall time s)."""
+    entry that fails there, or needs more intervals, keeps its own mesh with the reason. In place, each result
+    written as it comes (resumable); returns (entries moved, entries left on their own mesh, wall time s)."""
     path = Path(path)
     t0 = time.perf_counter()
     manifest = json.loads((path / MANIFEST).read_text())
     common = {k: tuple(v) for k, v in (manifest.get("common_counts") or {}).items()}
     rows = {row["key"]: row for row in manifest["entries"]}
     jobs, changed = [], {}
-    for row in manifest["entries"]:
+
+    def keep(entry: LibraryEntry) -> None:  # point file, then its manifest row: each result survives a stop
+        entry.write(path / POINTS_DIR)
+        rows[entry.key].update({**entry.meta(), "file": rows[entry.key]["file"]})
+        _replace_manifest(path, manifest)
+        changed[entry.key] = entry
+
+    for row in list(manifest["entries"]):
         r = row["request"]
         mesh = mesh_of(common, r["gait_type"], r["profile"])
         if row.get("status") != "verified" or mesh is None or tuple(row["counts"]) == mesh \
@@ -918,17 +925,13 @@ def remesh_entries(path: str | Path, *, spec: PlannerSpec | None = None, workers
             continue
         entry = LibraryEntry.read(path / row["file"]).load_arrays()
         if any(a > b for a, b in zip(entry.counts, mesh)):
-            changed[entry.key] = replace(entry, own_mesh_reason=f"needs more intervals than the common {mesh}")
+            keep(replace(entry, own_mesh_reason=f"needs more intervals than the common {mesh}"))
         else:
             point = GridPoint(r["gait_type"], r["profile"], r["speed_m_s"], r["step_length_m"])
             jobs.append(_PointJob(point, entry, counts=mesh))
     for _, entry in imap_unordered(solve_point, jobs, progress=progress, workers=workers, address=address,
                                    spec=spec or PlannerSpec()):
-        changed[entry.key] = entry
-    for key, entry in changed.items():
-        entry.write(path / POINTS_DIR)
-        rows[key].update({**entry.meta(), "file": rows[key]["file"]})
-    _replace_manifest(path, manifest)
+        keep(entry)
     moved = sum(e.counts == mesh_of(common, e.request.gait_type, e.request.profile) for e in changed.values())
     return moved, len(changed) - moved, time.perf_counter() - t0
 
