@@ -306,6 +306,18 @@ class _PointJob:
     counts: tuple[int, ...] | None = None  # re-solve `current` on these interval counts (the gait's common mesh)
 
 
+def one_mesh_step(point: GridPoint, entry: LibraryEntry, mesh: tuple[int, ...] | None,
+                  multipliers: bool = True) -> LibraryEntry | _PointJob | None:
+    """What moving a verified entry onto its gait and profile's common mesh takes: None (on it already, no common
+    mesh, or refused there before), the entry marked as needing more intervals than it (no solve), or the
+    re-solve job (solve_point)."""
+    if not entry.verified or mesh is None or entry.counts == mesh or str(mesh) in entry.own_mesh_reason:
+        return None
+    if any(a > b for a, b in zip(entry.counts, mesh)):
+        return replace(entry.load_arrays(), own_mesh_reason=f"needs more intervals than the common {mesh}")
+    return _PointJob(point, entry, multipliers=multipliers, counts=mesh)
+
+
 def solve_point(planner: Any, job: _PointJob) -> LibraryEntry:
     """A pool job: the cold solve of a grid point, or its re-solve from each neighbour (lowest objective kept)."""
     t0 = time.perf_counter()
@@ -424,14 +436,12 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
     common = {**common_counts(entries[p.key] for p in points), **_stored_common_counts(path)}
     mesh_jobs = []
     for p in points:
-        e, mesh = entries[p.key], mesh_of(common, p.gait, p.profile)
-        if not e.verified or e.counts == mesh or str(mesh) in e.own_mesh_reason:
-            continue
-        if any(a > b for a, b in zip(e.counts, mesh)):  # needs a finer mesh than the common one
-            entries[p.key] = replace(e.load_arrays(), own_mesh_reason=f"needs more intervals than the common {mesh}")
-            entries[p.key].write(points_dir)
-        else:
-            mesh_jobs.append(_PointJob(p, e, multipliers=multipliers, counts=mesh))
+        step = one_mesh_step(p, entries[p.key], mesh_of(common, p.gait, p.profile), multipliers)
+        if isinstance(step, LibraryEntry):
+            entries[p.key] = step
+            step.write(points_dir)
+        elif step is not None:
+            mesh_jobs.append(step)
     mesh_wall = run("one mesh  ", mesh_jobs)
     neighbour_wall, neighbour_solved = 0.0, 0
     for k in range(1, neighbour_passes + 1):
@@ -917,23 +927,25 @@ def remesh_entries(path: str | Path, *, spec: PlannerSpec | None = None, workers
         _replace_manifest(path, manifest)
         changed[entry.key] = entry
 
-    for row in list(manifest["entries"]):
-        r = row["request"]
-        mesh = mesh_of(common, r["gait_type"], r["profile"])
-        if row.get("status") != "verified" or mesh is None or tuple(row["counts"]) == mesh \
-                or str(mesh) in (row.get("own_mesh_reason") or ""):
-            continue
-        entry = LibraryEntry.read(path / row["file"]).load_arrays()
-        if any(a > b for a, b in zip(entry.counts, mesh)):
-            keep(replace(entry, own_mesh_reason=f"needs more intervals than the common {mesh}"))
-        else:
-            point = GridPoint(r["gait_type"], r["profile"], r["speed_m_s"], r["step_length_m"])
-            jobs.append(_PointJob(point, entry, counts=mesh))
+    for row in manifest["entries"]:
+        entry = LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
+        r = entry.request
+        point = GridPoint(r.gait_type, r.profile, r.speed_m_s, r.step_length_m)
+        step = one_mesh_step(point, entry, mesh_of(common, r.gait_type, r.profile))
+        if isinstance(step, LibraryEntry):
+            keep(step)
+        elif step is not None:
+            jobs.append(step)
     for _, entry in imap_unordered(solve_point, jobs, progress=progress, workers=workers, address=address,
                                    spec=spec or PlannerSpec()):
         keep(entry)
     moved = sum(e.counts == mesh_of(common, e.request.gait_type, e.request.profile) for e in changed.values())
     return moved, len(changed) - moved, time.perf_counter() - t0
+
+
+def grid_distance(logs: np.ndarray, unit: np.ndarray, request: PlanRequest) -> np.ndarray:
+    """Distances in library grid steps from rows of (log speed, log step length) to a request (nearest()'s)."""
+    return np.hypot(*((logs - np.log([request.speed_m_s, request.step_length_m])) / unit).T)
 
 
 def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotParams | None = None,
@@ -966,8 +978,7 @@ def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotPa
         mine = reach.get((r.gait_type, r.profile))
         if farther_than is None or not mine:
             return False
-        d = np.hypot(*((np.array(mine) - np.log([r.speed_m_s, r.step_length_m])) / unit).T)
-        return bool(np.min(d) <= farther_than)
+        return bool(np.min(grid_distance(np.array(mine), unit, r)) <= farther_than)
 
     added: list[str] = []
     for source in map(Path, sources):
@@ -1067,7 +1078,7 @@ class GaitLibrary:
         if found is None:
             return None
         mine, logs = found
-        d = np.hypot(*((logs - np.log([request.speed_m_s, request.step_length_m])) / self._unit).T)
+        d = grid_distance(logs, self._unit, request)
         i = int(np.argmin(d))
         if on_common_mesh_within is not None:
             common = self.meshes.get((request.gait_type, request.profile))
