@@ -266,11 +266,14 @@ def test_iteration_and_time_limits_map_to_error_codes(ros, tmp_path):
 # --- concurrency and responsiveness ------------------------------------------------------------------
 def test_five_clients_at_once_and_responsiveness_during_a_long_solve(main_rig):
     rig = main_rig
+    # The parameter client is matched and used once before the solve: its first call's discovery (up to a second
+    # on a loaded machine) is not the node's responsiveness.
+    params = rig.node.create_client(GetParameters, f"{rig.ns}/biped_planner/get_parameters")
+    assert params.wait_for_service(timeout_sec=5)
+    call(rig.node, params, GetParameters.Request(names=["sample_rate_hz"]), timeout=5)
     futures = [rig.client.call_async(PlanGait.Request(gait_type="three_phase", **PAPER)) for _ in range(5)]
     t0 = time.monotonic()
     # While the solve runs: a parameter read and another plan call must answer quickly.
-    params = rig.node.create_client(GetParameters, f"{rig.ns}/biped_planner/get_parameters")
-    assert params.wait_for_service(timeout_sec=5)
     time.sleep(0.3)
     t_p = time.monotonic()
     pr = call(rig.node, params, GetParameters.Request(names=["sample_rate_hz", "bag_dir"]), timeout=5)
@@ -278,6 +281,7 @@ def test_five_clients_at_once_and_responsiveness_during_a_long_solve(main_rig):
     t_c = time.monotonic()
     busy = call(rig.node, rig.client, PlanGait.Request(gait_type="two_phase", **PAPER), timeout=5)
     call_ms = (time.monotonic() - t_c) * 1e3
+    solving_during_reads = not all(f.done() for f in futures)
     assert spin_until(rig.node, lambda: all(f.done() for f in futures), 300)
     answers = [f.result() for f in futures]
     print(f"\nduring a solve: parameter read {param_ms:.1f} ms, plan call answered {call_ms:.1f} ms "
@@ -286,6 +290,7 @@ def test_five_clients_at_once_and_responsiveness_during_a_long_solve(main_rig):
           f"{sum(a.error_code.val == PlanningErrorCode.BUSY for a in answers)} BUSY, in {time.monotonic() - t0:.1f} s")
     assert pr.values[0].double_value == 100.0
     assert busy.error_code.val == PlanningErrorCode.BUSY
+    assert solving_during_reads, "the solve ended before the reads: they measured an idle node"
     assert param_ms < 100 and call_ms < 100
     assert len(answers) == 5
     assert sum(a.success for a in answers) == 1
