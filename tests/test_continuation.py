@@ -190,3 +190,44 @@ def test_edges_are_probed_beyond_the_last_verified_speed(tmp_path, seeded_map):
     assert [c.edge for c in cells] == [False, True, True, False] and all(c.verified for c in cells[1:])
     assert region_columns(cells, "three_phase") == [[STEP_M, probes[0], 0.6]]
     assert run_edges(tmp_path, grid, workers=1, probes=2) == 0  # resumed: nothing left
+
+
+def test_a_wider_box_carries_an_earlier_renders_refusals_and_reports_the_inner_grid(tmp_path, seeded_map):
+    """`library map --extra-speeds/--extra-steps` keeps the inner grid's values (their point files are reused);
+    `--carry-refused` stores an earlier render's refused point, tried from the neighbours it verified there, so the
+    rounds do not solve it again from them; the page gives the inner grid's coverage beside the whole box's."""
+    import argparse
+    import json
+
+    from biped_planner.analysis.feasibility import CARRIED, carried_refusals
+    from biped_planner.analysis.library_cli import map_grid
+
+    args = argparse.Namespace(speed_range=[0.1, 1.3], n_speeds=10, step_range=[0.15, 0.65], n_steps=10,
+                              extra_speeds=[1.5, 0.05], extra_steps=[0.7, 0.1], gait=None, profile="robust")
+    wide = map_grid(args)
+    inner = map_grid(argparse.Namespace(**{**vars(args), "extra_speeds": [], "extra_steps": []}))
+    assert wide.speeds_m_s == (0.05, *inner.speeds_m_s, 1.5)
+    assert wide.step_lengths_m == (0.1, *inner.step_lengths_m, 0.7)
+
+    cell = {"gait": "three_phase", "profile": "robust", "step_length_m": STEP_M, "max_intervals": 0,
+            "min_margin_m": None, "edge": False, "backoff": False}
+    earlier = tmp_path / "feasibility.json"
+    earlier.write_text(json.dumps({"cells": [
+        {**cell, "speed_m_s": 0.45, "verified": False, "code": "solver_failed", "how": "refused", "time_s": 99.0,
+         "binding": "friction cone (test)"},
+        {**cell, "speed_m_s": 0.6, "verified": True, "code": "verified", "how": "L", "time_s": 2.0, "binding": ""}]}))
+    grid = LibraryGrid((CONTINUED.speed_m_s, SEEDED.speed_m_s), (STEP_M,), ("three_phase",), ("robust",))
+    (carried,) = carried_refusals(earlier, grid, load_planner())
+    assert (carried.key, carried.tried, carried.binding) == (CONTINUED.key, (SEEDED.key,), "friction cone (test)")
+    assert carried.source == CARRIED and not carried.verified and carried.solve_time_s == 99.0
+
+    folder = tmp_path / "wide"
+    (folder / POINTS_DIR).mkdir(parents=True)
+    shutil.copy(seeded_map / POINTS_DIR / f"{SEEDED.key}.npz", folder / POINTS_DIR)
+    carried.write(folder / POINTS_DIR)
+    summary = run_map(folder, grid, library=None, workers=1)
+    assert summary.jobs == 0 and summary.per_gait == {"three_phase/robust": "1/2"}
+    write_continuation_docs(folder, grid, tmp_path / "docs", "cmd", inner=((0.2, 0.3), (0.5, 0.7)))
+    page = (tmp_path / "docs" / "feasibility.md").read_text()
+    assert "## three_phase, robust: 1 of 2 verified (50%); inside 0.2-0.3 m x 0.5-0.7 m/s 1 of 1 (100%)" in page
+    assert "friction cone (test)" in page

@@ -422,8 +422,9 @@ robust map. Requests of the paper profile are judged against these rows (planner
 
 def continuation_markdown(cells: list[ContinuationCell], figures: list[str], command: str, summary: dict | None,
                           columns: dict[str, list[list[float]]], box: dict[str, list[float]],
-                          notes: list[str] = MEASURED_NOTES) -> str:
-    """The continuation map as tables, one per gait and profile, then every refused point with its binding."""
+                          notes: list[str] = MEASURED_NOTES, inner: tuple | None = None) -> str:
+    """The continuation map as tables, one per gait and profile, then every refused point with its binding.
+    inner: ((step lo, hi) m, (speed lo, hi) m/s), a grid inside a wider box: its coverage is given too."""
     profiles = sorted({c.profile for c in cells})
     took = (f" (its last run {summary['wall_s'] / 60:.1f} min, {summary['jobs']} jobs in {summary['rounds']} rounds)"
             if summary else "")
@@ -475,7 +476,15 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
             steps = sorted({c.step_length_m for c in mine})
             speeds = sorted({c.speed_m_s for c in mine})
             verified = sum(c.verified for c in mine)
-            lines += [f"## {gait}, {profile}: {verified} of {len(mine)} verified ({verified / len(mine):.0%})", "",
+            within = ""
+            if inner is not None:
+                (s_lo, s_hi), (v_lo, v_hi) = inner
+                core = [c for c in mine if s_lo <= c.step_length_m <= s_hi and v_lo <= c.speed_m_s <= v_hi]
+                n_core = sum(c.verified for c in core)
+                within = (f"; inside {s_lo:g}-{s_hi:g} m x {v_lo:g}-{v_hi:g} m/s {n_core} of {len(core)} "
+                          f"({n_core / len(core):.0%})") if core else ""
+            lines += [f"## {gait}, {profile}: {verified} of {len(mine)} verified ({verified / len(mine):.0%}){within}",
+                      "",
                       "| speed (m/s) \\ step (m) | " + " | ".join(f"{s:.3f}" for s in steps) + " |",
                       "|---|" + "---|" * len(steps)]
             for v in speeds[::-1]:
@@ -531,6 +540,40 @@ def merged_cells(cells: list[ContinuationCell], earlier: Path) -> list[Continuat
     for c in cells:  # never attempted anywhere
         out.setdefault((c.gait, c.profile, c.step_length_m, c.speed_m_s), c)
     return sorted(out.values(), key=lambda c: (GAIT_TYPES.index(c.gait), c.profile, c.step_length_m, c.speed_m_s))
+
+
+CARRIED = "refused in an earlier render"  # the source of a refusal carried_refusals() stores
+
+
+def carried_refusals(earlier: Path, grid, params) -> list:
+    """`library map --carry-refused`: a refused LibraryEntry for each grid point of `grid` that an earlier render
+    refused (not its edge probes), with its code, binding and time there, and `tried` = the grid neighbours it had
+    verified there (run_map's rounds went on until it was tried from each of them). Stored in a map folder before
+    a run, they are re-solved only from neighbours that verify in this run (a wider box around an earlier map whose
+    folder is gone), not again from the ones that failed to reach them."""
+    from ..core.library import GridPoint, LibraryEntry
+    from ..core.request import validate_request
+
+    cells = [ContinuationCell(**c) for c in json.loads(Path(earlier).read_text())["cells"]]
+    old = {(c.gait, c.profile, c.speed_m_s, c.step_length_m): c for c in cells if not c.edge}
+    out = []
+    for gait in grid.gaits:
+        for profile in grid.profiles:
+            for step in grid.step_lengths_m:
+                for speed in grid.speeds_m_s:
+                    c = old.get((gait, profile, speed, step))
+                    if c is None or c.verified or c.how == "not attempted":
+                        continue
+                    point = GridPoint(gait, profile, speed, step)
+                    tried = tuple(n.key for n in grid.neighbours(point)
+                                  if (q := old.get((n.gait, n.profile, n.speed_m_s, n.step_length_m))) is not None
+                                  and q.verified)
+                    out.append(LibraryEntry(point.key, validate_request(point.request(), params,
+                                                                        check_reachable=False),
+                                            c.code or "solver_failed", source=CARRIED, solve_time_s=c.time_s,
+                                            message=f"{CARRIED}: {Path(earlier).name}", tried=tried,
+                                            binding=c.binding))
+    return out
 
 
 RETRY_STARTS = 2  # retry_points: verified points each refused point starts from, nearest first
@@ -592,11 +635,13 @@ def retry_points(earlier: Path, grid, all_weights: bool = False) -> list[tuple]:
     return holes + [(out[i][0], out[i][1], "") for i in order]
 
 
-def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier: Path | None = None) -> dict:
+def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier: Path | None = None,
+                            inner: tuple | None = None) -> dict:
     """Render a continuation map folder: out/feasibility.md, feasibility.json, figures/feasibility.png (for a
     profile other than planner.yaml's default, feasibility_<profile>.*); returns what planner.yaml's reachable
     section takes (box, region rows, refused points with their binding). earlier: an earlier render's
-    feasibility.json filling the points the folder does not hold (merged_cells)."""
+    feasibility.json filling the points the folder does not hold (merged_cells). inner: the grid inside a wider box
+    (continuation_markdown)."""
     from ..core.config import load_planner
 
     profile = grid.profiles[0]
@@ -611,7 +656,7 @@ def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier
     summary = json.loads(summary_file.read_text()) if summary_file.is_file() else None
     notes = MEASURED_NOTES if stem == "feasibility" else PROFILE_NOTES.get(profile, [])
     (out / f"{stem}.md").write_text(continuation_markdown(cells, [os.path.relpath(figure, out)], command,
-                                                          summary, columns, box, notes))
+                                                          summary, columns, box, notes, inner))
     reachable = {"box": box, "profile": profile, "region": columns, "refused": refused_rows(cells)}
     (out / f"{stem}.json").write_text(json.dumps({"cells": [asdict(c) for c in cells], "reachable": reachable,
                                                       "command": command, "summary": summary,

@@ -15,6 +15,7 @@ from ..core.gaits import GAIT_TYPES
 from ..core.library import (
     DEFAULT_SPACING,
     MANIFEST,
+    POINTS_DIR,
     GaitLibrary,
     LibraryError,
     LibraryGrid,
@@ -204,12 +205,15 @@ def cmd_audit(args: argparse.Namespace) -> int:
 
 
 def map_grid(args: argparse.Namespace) -> LibraryGrid:
-    """The continuation map's grid: n values evenly spaced (linear) over each range, as the feasibility map."""
+    """The continuation map's grid: n values evenly spaced (linear) over each range, as the feasibility map, plus
+    the extra values outside it (a wider box around the same grid: the shared points keep their files)."""
     import numpy as np
 
     params = load_planner()
-    speeds = tuple(float(v) for v in np.round(np.linspace(*args.speed_range, args.n_speeds), 4))
-    steps = tuple(float(v) for v in np.round(np.linspace(*args.step_range, args.n_steps), 4))
+    speeds = tuple(sorted({*(float(v) for v in np.round(np.linspace(*args.speed_range, args.n_speeds), 4)),
+                           *(round(float(v), 4) for v in args.extra_speeds)}))
+    steps = tuple(sorted({*(float(v) for v in np.round(np.linspace(*args.step_range, args.n_steps), 4)),
+                          *(round(float(v), 4) for v in args.extra_steps)}))
     return LibraryGrid(speeds, steps, tuple(args.gait or GAIT_TYPES), (args.profile or params.default_profile,))
 
 
@@ -228,6 +232,16 @@ def cmd_map(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         print(f"continuation map: {len(grid.speeds_m_s)} x {len(grid.step_lengths_m)} x {len(grid.gaits)} gaits, "
               f"profile {grid.profiles[0]} -> {args.out}", file=sys.stderr, flush=True)
+        if args.carry_refused:
+            from .feasibility import carried_refusals
+
+            folder = Path(args.out) / POINTS_DIR
+            folder.mkdir(parents=True, exist_ok=True)
+            carried = [e for e in carried_refusals(Path(args.carry_refused), grid, load_planner())
+                       if not (folder / f"{e.key}.npz").is_file()]
+            for entry in carried:
+                entry.write(folder)
+            print(f"{len(carried)} refused points carried from {args.carry_refused}", file=sys.stderr, flush=True)
         retry = None
         if args.retry_refused:
             from .feasibility import retry_points
@@ -259,8 +273,9 @@ def cmd_map(args: argparse.Namespace) -> int:
         from .feasibility import update_planner_yaml, write_continuation_docs
 
         earlier = Path(args.earlier) if args.earlier else None
+        inner = (tuple(args.step_range), tuple(args.speed_range)) if args.extra_speeds or args.extra_steps else None
         reachable = write_continuation_docs(Path(args.out), grid, Path(args.doc), args.command or _command_line(),
-                                            earlier)
+                                            earlier, inner)
         if args.planner_yaml:
             update_planner_yaml(Path(args.planner_yaml), reachable)
         print(json.dumps(reachable))
@@ -334,6 +349,10 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--n-steps", type=int, default=10, help="step lengths, linear over --step-range")
     m.add_argument("--speed-range", type=float, nargs=2, default=[0.1, 1.3], help="m/s")
     m.add_argument("--n-speeds", type=int, default=10, help="speeds, linear over --speed-range")
+    m.add_argument("--extra-speeds", type=float, nargs="*", default=(), metavar="M_S",
+                   help="speeds added to the grid outside --speed-range (a wider box; e.g. 0.05 1.5)")
+    m.add_argument("--extra-steps", type=float, nargs="*", default=(), metavar="M",
+                   help="step lengths added to the grid outside --step-range (e.g. 0.1 0.7)")
     m.add_argument("--library", default="default",
                    help="seeds: points within one grid step of its entries start from them ('none': cold seeds)")
     m.add_argument("--cold-seeds", action="store_true", help="seed every point cold (default guess) instead")
@@ -350,6 +369,10 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--retry-refused", default=None, metavar="FEASIBILITY_JSON",
                    help="map only the points this earlier render refused, at planner.yaml objective.fallback_weights, "
                         "from the points verified there (render with --earlier the same file)")
+    m.add_argument("--carry-refused", default=None, metavar="FEASIBILITY_JSON",
+                   help="first store the grid points this earlier render refused as refused (its binding), tried "
+                        "from the neighbours it verified: re-solved only from neighbours that verify in this run "
+                        "(a wider box around an earlier map; render with --earlier the same file)")
     m.add_argument("--retry-all-weights", action="store_true",
                    help="with --retry-refused: the default weight too (after a change of the planner), joint-limit "
                         "refusals first, then fastest first")
