@@ -91,9 +91,9 @@ bounds:
 # cited by an UNREACHABLE message (the refused point nearest the request). Written by
 # biped_planner/analysis/feasibility.py (reachable_section); do not edit by hand.
 reachable:
-  step_length_m: [0.15, 0.65]
-  speed_m_s: [0.1, 1.3]
-  step_period_s: [0.145, 3.167]
+  step_length_m: [0.1, 0.7]
+  speed_m_s: [0.05, 1.5]
+  step_period_s: [0.13, 3.167]
   clearance_height_m: [0.0, 0.5]    # coarse: the solver is the judge of what the leg can lift
   region:
     two_phase:
@@ -113,29 +113,6 @@ reachable:
       - [0.5786, 0.4429, 1.3]
       - [0.65, 0.4429, 0.4429]
   region_by_profile:
-    paper:
-      two_phase:
-        - [0.15, 0.1, 1.0333]
-        - [0.2056, 0.1, 1.3]
-        - [0.2611, 0.1, 1.3]
-        - [0.3167, 0.1, 1.3]
-        - [0.3722, 0.2333, 1.3]
-        - [0.4278, 0.2333, 1.3]
-        - [0.4833, 0.2333, 1.3]
-        - [0.5389, 0.3667, 1.3]
-        - [0.5944, 0.3667, 1.3]
-        - [0.65, 0.3667, 1.3]
-      three_phase:
-        - [0.15, 0.1, 1.0333]
-        - [0.2056, 0.1, 1.3]
-        - [0.2611, 0.1, 1.3]
-        - [0.3167, 0.1, 1.3]
-        - [0.3722, 0.2333, 1.3]
-        - [0.4278, 0.2333, 1.3]
-        - [0.4833, 0.2333, 1.3]
-        - [0.5389, 0.2333, 1.3]
-        - [0.5944, 0.2333, 1.3]
-        - [0.65, 0.2333, 1.3]
     robust:
       two_phase:
         - [0.15, 0.1, 0.9]
@@ -159,26 +136,34 @@ reachable:
         - [0.5389, 0.2333, 1.3]
         - [0.5944, 0.3189, 1.3]
         - [0.65, 0.3667, 1.3]
-  refused_by_profile:
     paper:
       two_phase:
-        - [0.15, 1.1667, "swing clearance"]
-        - [0.15, 1.3, "friction cone"]
-        - [0.3722, 0.1, "contact drift"]
-        - [0.4278, 0.1, "ZMP in the support polygon"]
-        - [0.4833, 0.1, "joint position limit"]
-        - [0.5389, 0.2333, "contact drift"]
-        - [0.5944, 0.2333, "contact drift"]
-        - [0.65, 0.2333, "contact drift"]
+        - [0.1, 0.05, 0.7667]
+        - [0.15, 0.05, 1.0333]
+        - [0.2056, 0.1, 1.3]
+        - [0.2611, 0.1, 1.5]
+        - [0.3167, 0.1, 1.5]
+        - [0.3722, 0.2333, 1.5]
+        - [0.4278, 0.2333, 1.5]
+        - [0.4833, 0.2333, 1.5]
+        - [0.5389, 0.3667, 1.5]
+        - [0.5944, 0.3667, 1.5]
+        - [0.65, 0.3667, 1.5]
+        - [0.7, 0.3667, 1.5]
       three_phase:
-        - [0.15, 1.1667, "swing clearance"]
-        - [0.15, 1.3, "swing clearance"]
-        - [0.3722, 0.1, "contact drift"]
-        - [0.4278, 0.1, "contact drift"]
-        - [0.4833, 0.1, "segment angle bounds / hip height"]
-        - [0.5389, 0.1, "segment angle bounds / hip height"]
-        - [0.5944, 0.1, "segment angle bounds / hip height"]
-        - [0.65, 0.1, "segment angle bounds / hip height"]
+        - [0.1, 0.05, 0.7667]
+        - [0.15, 0.05, 1.0333]
+        - [0.2056, 0.1, 1.3]
+        - [0.2611, 0.1, 1.5]
+        - [0.3167, 0.1, 1.5]
+        - [0.3722, 0.2333, 1.5]
+        - [0.4278, 0.2333, 1.5]
+        - [0.4833, 0.2333, 1.5]
+        - [0.5389, 0.2333, 1.5]
+        - [0.5944, 0.2333, 1.5]
+        - [0.65, 0.2333, 1.5]
+        - [0.7, 0.3667, 1.5]
+  refused_by_profile:
     robust:
       two_phase:
         - [0.15, 1.0333, "swing clearance"]
@@ -216,6 +201,39 @@ reachable:
         - [0.5944, 0.2773, "contact drift"]
         - [0.65, 0.1, "joint position limit"]
         - [0.65, 0.2333, "contact drift"]
+    paper:
+      two_phase:
+        - [0.1, 0.9, "swing clearance"]
+        - [0.1, 1.0333, "swing clearance"]
+        - [0.15, 1.1667, "swing clearance"]
+        - [0.15, 1.3, "friction cone"]
+        - [0.2056, 0.05, "joint position limit"]
+        - [0.2056, 1.5, "swing clearance"]
+        - [0.2611, 0.05, "contact drift"]
+        - [0.3167, 0.05, "ZMP in the support polygon"]
+        - [0.3722, 0.1, "contact drift"]
+        - [0.4278, 0.1, "ZMP in the support polygon"]
+        - [0.4833, 0.1, "joint position limit"]
+        - [0.5389, 0.2333, "contact drift"]
+        - [0.5944, 0.2333, "contact drift"]
+        - [0.65, 0.2333, "contact drift"]
+        - [0.7, 0.2333, "contact drift"]
+      three_phase:
+        - [0.1, 0.9, "swing clearance"]
+        - [0.1, 1.0333, "swing clearance"]
+        - [0.15, 1.1667, "swing clearance"]
+        - [0.15, 1.3, "swing clearance"]
+        - [0.2056, 0.05, "joint position limit"]
+        - [0.2056, 1.5, "DSP duration bounds"]
+        - [0.2611, 0.05, "swing clearance"]
+        - [0.3167, 0.05, "swing clearance"]
+        - [0.3722, 0.1, "contact drift"]
+        - [0.4278, 0.1, "contact drift"]
+        - [0.4833, 0.1, "segment angle bounds / hip height"]
+        - [0.5389, 0.1, "segment angle bounds / hip height"]
+        - [0.5944, 0.1, "segment angle bounds / hip height"]
+        - [0.65, 0.1, "segment angle bounds / hip height"]
+        - [0.7, 0.2333, "contact drift"]
 # Walks (biped-planner walk, ~/plan_walk): standing phases of a walk's first and last step, request limits.
 walk:
   stand_duration_s: [0.3, 1.2]      # a standing phase (both feet flat side by side) lasts this long (s)
