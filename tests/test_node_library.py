@@ -78,8 +78,16 @@ def test_the_shipped_library_matches_this_configuration():
     assert set(library.profiles) == {"paper", "robust"}  # the default profile's requests start from it too
     assert set(meshes) == {(g, p) for g in ("two_phase", "three_phase") for p in ("paper", "robust")}
     assert len(library) >= 200
-    on_common = sum(e.counts == meshes[(e.request.gait_type, e.request.profile)] for e in library.entries)
-    assert on_common >= 0.7 * len(library), (on_common, len(library))
+    # Every entry off its common mesh was tried there (`library remesh`) and says why it keeps its own (it needs
+    # more intervals, or the gate refused it there): the wider box's slow long and fast short steps mostly do.
+    off = [e for e in library.entries if e.counts != meshes[(e.request.gait_type, e.request.profile)]]
+    assert all(e.own_mesh_reason for e in off), [e.key for e in off if not e.own_mesh_reason]
+    # Inside the 10 x 10 grid's box, where most requests fall, a library start seldom builds an NLP.
+    inner = [e for e in library.entries
+             if 0.15 <= e.request.step_length_m <= 0.65 and 0.1 <= e.request.speed_m_s <= 1.3]
+    off_keys = {e.key for e in off}
+    on_common = sum(e.key not in off_keys for e in inner)
+    assert on_common >= 0.7 * len(inner), (on_common, len(inner))
 
 
 def test_a_grid_point_is_answered_from_the_library(rig):

@@ -458,7 +458,11 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
              "rows end at the last verified probe. `--far`: each refused point that no verified grid neighbour "
              "reaches (the slow corner, diagonals, points only ever tried cold) is tried once by continuation from "
              "the verified point nearest in grid steps (log speed, log step length), and the rounds go on from what "
-             "verifies. Coverage counts grid points only. "
+             "verifies. `--extra-speeds` / `--extra-steps`: values outside the grid's ranges widen the box around "
+             "the same grid (its points' files are reused: a resumed run solves only the new ones). "
+             "`--carry-refused`: an earlier render's refused points are stored refused, with its binding, as tried "
+             "from the neighbours it verified; they are re-solved only from neighbours that verify in this run. "
+             "Coverage counts grid points only. "
              "Cells: `V n` verified, at most n intervals in a phase, `L` from a library entry / `C k` by continuation "
              "in k solves, `w x` at objective weight x (planner.yaml objective.fallback_weights: no plan at the "
              "default weight passed the gate), `b` solved with joint limits backed off, then the smallest ZMP "
@@ -686,8 +690,9 @@ def reachable_section(reachable: dict, current: dict) -> str:
         "# Requests outside the reachable region are refused before any solve (UNREACHABLE). The region is measured.",
         "# Each profile's rows (region_by_profile.<profile>) come from its continuation map, `biped-planner library",
         "# map --profile P --doc docs` (docs/feasibility.md for the default profile, docs/feasibility_<profile>.md for",
-        "# the others: a 10 x 10 grid, each point from a library entry or by continuation from its verified",
-        "# neighbours, judged by the verification gate); per gait and grid step length, the longest run of verified",
+        "# the others: a 10 x 10 grid inside a 12 x 12 one over step 0.1-0.7 m x speed 0.05-1.5 m/s, each point",
+        "# from a library entry or by continuation from its verified neighbours, judged by the verification gate);",
+        "# per gait and grid step length, the longest run of verified",
         "# speeds as [step length (m), slowest, fastest speed (m/s)], linear between the step lengths. `region`: a",
         "# profile without rows of its own (the earlier cold 8 x 8 map's).",
         "# The box covers every row (its step periods: those of the verified points inside the rows); the rows",
