@@ -376,7 +376,8 @@ unchanged): 7 of the 15 points tried verified, and two_phase 0.2333 m/s x 0.3722
 planner.yaml `objective.fallback_weights: [0.9]` makes it the planner's rule: a request that names no weight, where
 no plan at w = 0.5 passes the gate, is planned by continuation at w = 0.9 (`plan_with_library`, after the library
 start and the continuation at w = 0.5; the answer's request carries w = 0.9), and the map counts such a point as
-verified (cells `w 0.9`). This map's cells `w 0.9` come from `library map --retry-refused` over the earlier render:
+verified (cells `w 0.9`). Those points were first verified by `library map --retry-refused` over an earlier render
+(the wider box's run then verified every one of them again, from the library entries and neighbours):
 each of its 26 two-phase and 28 three-phase refused grid points was tried at w = 0.9 from its verified neighbours
 there (at most two, planned through the shipped library), slowest first, then the neighbour rounds among them (both
 runs stopped in those rounds after 73 min each, with 2 and 5 round jobs done, none verified). Verified: 7
@@ -406,6 +407,28 @@ verified grid points: retried first, from those two) all verified: two_phase 0.2
 0.4833 m, 0.7826 m/s x 0.5944 m, 0.3781 m/s x 0.65 m, three_phase 0.2773 m/s x 0.5389 m and 0.3781 m/s x 0.65 m
 (68-479 s, four of them at w = 0.9, two with the back-off). No point needed w = 1.0, so `objective.fallback_weights`
 stays [0.9] (each weight tried is one more failing path for a request nothing plans).
+""".splitlines()
+
+
+# Both profiles' pages, when the grid has the wider box around the 10 x 10 one (measured on the maps of today).
+WIDER_BOX_NOTES = """## The wider box (measured beside the maps)
+
+Around the 10 x 10 grid: speeds 0.05 and 1.5 m/s, step lengths 0.1 and 0.7 m (`--extra-speeds 0.05 1.5
+--extra-steps 0.1 0.7`), both gaits; the new points' continuation paths had 45 s each (the inner grid's 90 s), so a
+time-out here (3 robust, 7 paper points, `timeout` in the tables) may plan with more time. What the two maps found:
+- **0.05 m/s** verifies at 0.1 and 0.15 m (step periods 2 and 3 s) in both profiles and gaits. From 0.2056 m on
+  (4 s and more) the gate refuses a plan that converged: the contact drift (236-1010 x its threshold), the ZMP, the
+  landing cone, the minimum normal load or the swing clearance, with a joint position limit carrying most of the
+  multipliers; the longer steps behind them at 0.05 m/s have no verified neighbour and are not attempted, as they are
+  at 0.1 m/s from 0.3722 m.
+- **0.1 m steps** verify from 0.05 to 0.63 m/s (robust) and 0.77 m/s (paper). Faster, the swing clearance binds
+  (the foot must rise 55 mm within a step of 0.13 s or less), then the friction cone; where the 0.15 m row is
+  refused too (robust from 1.03 m/s, paper from 1.17 m/s) the 0.1 m points are not attempted.
+- **0.7 m steps** verify from 0.37 m/s up to 1.5 m/s (two-phase robust to 1.3: the landing cone refuses 1.5); at
+  0.2333 m/s the contact drift binds (413-848 x its threshold), as on the 0.65 m row.
+- **1.5 m/s** verifies from 0.2611 m up in the paper profile (at 0.2056 m the swing clearance and the DSP duration
+  bounds time out); with the landing cone (robust) on some longer steps only (two-phase 0.4833, 0.5389 and 0.65 m;
+  three-phase 0.3722, 0.4278 and 0.5944-0.7 m): the ZMP, the friction cone and the landing cone refuse the others.
 """.splitlines()
 
 
@@ -658,7 +681,8 @@ def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier
     figure = draw_continuation_map(cells, columns, out / "figures" / f"{stem}.png")
     summary_file = folder / "map_summary.json"
     summary = json.loads(summary_file.read_text()) if summary_file.is_file() else None
-    notes = MEASURED_NOTES if stem == "feasibility" else PROFILE_NOTES.get(profile, [])
+    notes = (MEASURED_NOTES if stem == "feasibility" else PROFILE_NOTES.get(profile, [])) + (
+        WIDER_BOX_NOTES if inner is not None else [])
     (out / f"{stem}.md").write_text(continuation_markdown(cells, [os.path.relpath(figure, out)], command,
                                                           summary, columns, box, notes, inner))
     reachable = {"box": box, "profile": profile, "region": columns, "refused": refused_rows(cells)}
