@@ -253,6 +253,47 @@ def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_
     assert calls == [("plan", PARAMS.weight), ("continue", PARAMS.weight), ("plan", PARAMS.weight)]
 
 
+def test_the_continuation_starts_from_the_nearest_entry_whatever_its_mesh(monkeypatch):
+    """The library start prefers an entry on the common mesh (no NLP to build) even when it is farther; when that
+    start fails, the continuation starts from the nearest entry, whatever its mesh (the closest plan: at the box's
+    fast long steps the common-mesh entry is over a grid step farther than the map's own plan). Fakes stand in for
+    the solves."""
+    from types import SimpleNamespace
+
+    import biped_planner.core.library as lib
+    from biped_planner.core.errors import VerificationError
+
+    nearest, on_common = SimpleNamespace(key="near", mesh=None), SimpleNamespace(key="common", mesh=None)
+    starts: list[str] = []
+
+    class FakePlanner:
+        params = PARAMS
+
+        def plan(self, request, start_from=None, **_kwargs):
+            starts.append(f"plan from {start_from}")
+            raise VerificationError("fails the gate")
+
+    class FakeLibrary:
+        def nearest(self, request, on_common_mesh_within=None):
+            return (nearest, 0.44) if on_common_mesh_within is None else (on_common, 1.33)
+
+        def exact(self, request, found):
+            return None
+
+        def start_plan(self, planner, entry):
+            return entry.key
+
+    def fake_continue_to(planner, start, request, **_kwargs):
+        starts.append(f"continue from {start}")
+        return SimpleNamespace(plan=SimpleNamespace(request=request), solves=2)
+
+    monkeypatch.setattr(lib, "continue_to", fake_continue_to)
+    found = plan_with_library(FakePlanner(), FakeLibrary(), PlanRequest("three_phase", 1.44, 0.62, profile=PROFILE),
+                              predictor=False, check_reachable=False)
+    assert starts == ["plan from common", "continue from near"]
+    assert (found.source, found.entry_key, found.distance) == ("continuation", "near", 0.44)
+
+
 @pytest.mark.slow
 def test_a_point_refused_at_the_default_weight_verifies_at_the_fallback_weight(planner):
     """The map's fallback (map_point, as `library map --retry-refused` runs it): two_phase 0.2333 m/s x 0.3722 m,

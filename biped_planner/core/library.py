@@ -1271,8 +1271,10 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
                       continuation: bool = True, predictor: bool = True, **plan_kwargs: Any) -> LibraryPlan:
     """Answer from the library: a grid point restored (no solve); else the nearest entry's predicted optimum
     (predictor: entry + sensitivities x parameter change), the answer when it passes the gate, else IPOPT's start
-    when it is not far less feasible than the entry itself; else a start from the nearest entry; else (continuation,
-    issue 23) from that entry in small steps toward the request (continuation.continue_to); else the cold path.
+    when it is not far less feasible than the entry itself; else a start from the nearest entry (one on the common
+    mesh when at most PREFER_COMMON_MESH_WITHIN grid steps farther: no NLP to build); else (continuation, issue 23)
+    from the nearest entry, whatever its mesh, in small steps toward the request (continuation.continue_to); else
+    the cold path.
     plan_kwargs go to Planner.plan (progress, cancel, check_reachable, ...); a request the planner refuses
     (invalid, unreachable) or a cancel raises as from plan()."""
     validated = validate_request(request, planner.params, plan_kwargs.get("check_reachable", True))
@@ -1280,6 +1282,7 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
     reason = "no library entry of this gait and profile" if found is None else ""
     if found is not None:
         entry, distance = found
+        nearest_entry, nearest_distance = found  # the continuation's start: the closest plan, whatever its mesh
         prediction = None
         try:
             if library.exact(validated, found) is entry:  # judged by this process's gate once (kept), no solve
@@ -1306,6 +1309,7 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
         except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
             reason = f"{type(exc).__name__}: {exc}"[:300]
         if continuation:
+            entry, distance = nearest_entry, nearest_distance
             try:
                 path = continue_to(planner, library.start_plan(planner, entry), validated,
                                    min_steps=RUNTIME_MIN_STEPS, **plan_kwargs)
