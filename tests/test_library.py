@@ -164,6 +164,14 @@ def test_merge_adds_the_plans_a_library_lacks_at_its_weight_and_nothing_else(bui
 
     # GRID's two speeds are one grid step apart: within 1.5 steps of the entry held, beyond 0.5.
     assert merge_entries(target, [source], farther_than=1.5) == []
+    # At the end of a region row it is added all the same with region_ends (into a copy: the target goes on below).
+    r = LibraryEntry.read(source / dropped["file"]).request
+    ends = load_planner().with_overrides(reachable_profile_regions={
+        r.profile: {r.gait_type: ((r.step_length_m, 0.5 * r.speed_m_s, r.speed_m_s),)}})
+    at_end = tmp_path / "at_end"
+    shutil.copytree(target, at_end)
+    assert merge_entries(at_end, [source], params=ends, farther_than=1.5) == []
+    assert merge_entries(at_end, [source], params=ends, farther_than=1.5, region_ends=True) == [dropped["key"]]
     assert merge_entries(target, [source], farther_than=0.5) == [dropped["key"]]
     assert merge_entries(target, [source]) == []
     library = GaitLibrary.load(target)

@@ -226,6 +226,9 @@ def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_
         def nearest(self, request, **_kwargs):
             return self.entry, 0.5
 
+        def nearest_k(self, request, k):
+            return [(self.entry, 0.5)]
+
         def exact(self, request, found):
             return None
 
@@ -253,18 +256,21 @@ def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_
     assert calls == [("plan", PARAMS.weight), ("continue", PARAMS.weight), ("plan", PARAMS.weight)]
 
 
-def test_the_continuation_starts_from_the_nearest_entry_whatever_its_mesh(monkeypatch):
+def test_the_continuation_starts_from_the_nearest_entries_whatever_their_mesh(monkeypatch):
     """The library start prefers an entry on the common mesh (no NLP to build) even when it is farther; when that
     start fails, the continuation starts from the nearest entry, whatever its mesh (the closest plan: at the box's
-    fast long steps the common-mesh entry is over a grid step farther than the map's own plan). Fakes stand in for
-    the solves."""
+    fast long steps the common-mesh entry is over a grid step farther than the map's own plan), then from the next
+    nearest (CONTINUATION_STARTS). Fakes stand in for the solves."""
     from types import SimpleNamespace
 
     import biped_planner.core.library as lib
+    from biped_planner.core.continuation import ContinuationError
     from biped_planner.core.errors import VerificationError
 
-    nearest, on_common = SimpleNamespace(key="near", mesh=None), SimpleNamespace(key="common", mesh=None)
+    nearest, second = SimpleNamespace(key="near", mesh=None), SimpleNamespace(key="second", mesh=None)
+    on_common = SimpleNamespace(key="common", mesh=None)
     starts: list[str] = []
+    failing: set[str] = set()
 
     class FakePlanner:
         params = PARAMS
@@ -277,6 +283,9 @@ def test_the_continuation_starts_from_the_nearest_entry_whatever_its_mesh(monkey
         def nearest(self, request, on_common_mesh_within=None):
             return (nearest, 0.44) if on_common_mesh_within is None else (on_common, 1.33)
 
+        def nearest_k(self, request, k):
+            return [(nearest, 0.44), (second, 0.45), (on_common, 1.33)][:k]
+
         def exact(self, request, found):
             return None
 
@@ -285,13 +294,22 @@ def test_the_continuation_starts_from_the_nearest_entry_whatever_its_mesh(monkey
 
     def fake_continue_to(planner, start, request, **_kwargs):
         starts.append(f"continue from {start}")
+        if start in failing:
+            raise ContinuationError("stopped", None, start, (0.0, 0.0), 1, 0.5)
         return SimpleNamespace(plan=SimpleNamespace(request=request), solves=2)
 
     monkeypatch.setattr(lib, "continue_to", fake_continue_to)
-    found = plan_with_library(FakePlanner(), FakeLibrary(), PlanRequest("three_phase", 1.44, 0.62, profile=PROFILE),
-                              predictor=False, check_reachable=False)
+    assert lib.CONTINUATION_STARTS == 2
+    request = PlanRequest("three_phase", 1.44, 0.67, profile=PROFILE)
+    found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
     assert starts == ["plan from common", "continue from near"]
     assert (found.source, found.entry_key, found.distance) == ("continuation", "near", 0.44)
+    starts.clear()
+    failing.add("near")  # the nearest plan fails the gate at the request: the next one is tried at the same weight
+    found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
+    assert starts == ["plan from common", "continue from near", "continue from second"]
+    assert (found.source, found.entry_key) == ("continuation", "second")
+    assert "continuation from near" in found.fallback_reason
 
 
 @pytest.mark.slow

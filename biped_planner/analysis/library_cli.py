@@ -90,7 +90,7 @@ def cmd_remesh(args: argparse.Namespace) -> int:
 
 def cmd_merge(args: argparse.Namespace) -> int:
     try:
-        added = merge_entries(args.into, args.sources, farther_than=args.farther_than)
+        added = merge_entries(args.into, args.sources, farther_than=args.farther_than, region_ends=args.region_ends)
     except LibraryError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -321,6 +321,8 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     mg.add_argument("--farther-than", type=float, default=None, metavar="STEPS",
                     help="only plans more than STEPS library grid steps from every entry of their gait and profile "
                          "held so far (a map's new reach, not its density)")
+    mg.add_argument("--region-ends", action="store_true",
+                    help="with --farther-than: add the plans at either end of a planner.yaml region row all the same")
     mg.set_defaults(func=cmd_merge)
     rm = lsub.add_parser("remesh", help="move every verified entry (merged ones too) onto its gait and profile's "
                                         "common mesh where it passes the gate there (a start from it builds no NLP)")

@@ -949,13 +949,16 @@ def grid_distance(logs: np.ndarray, unit: np.ndarray, request: PlanRequest) -> n
 
 
 def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotParams | None = None,
-                  params: PlannerParams | None = None, farther_than: float | None = None) -> list[str]:
+                  params: PlannerParams | None = None, farther_than: float | None = None,
+                  region_ends: bool = False) -> list[str]:
     """Add to the library folder at `path` the verified plans of other library folders built for the same config
     (`library map` folders are libraries): those at the library's own weight and clearance, of its gaits and
     profiles, under keys it does not hold. A map verifies points beyond the library's grid (shorter steps, faster
     edges), so a request there starts from a plan of its own neighbourhood. farther_than: only plans more than
     this many library grid steps (nearest()'s distance) from every verified entry of their gait and profile held
-    so far (the library's, then those added), so that a dense map adds its new reach, not its density. The point
+    so far (the library's, then those added), so that a dense map adds its new reach, not its density; region_ends:
+    a plan at either end of a region row of its gait and profile (planner.yaml reachable) is added all the same
+    (a request near the region's edge then has the edge's own plans to start from). The point
     files are copied as they are; `library sensitivities` adds sensitivities to those without. Returns the keys
     added, in order."""
     path = Path(path)
@@ -974,7 +977,14 @@ def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotPa
             reach.setdefault((r["gait_type"], r["profile"]), []).append(
                 np.log([r["speed_m_s"], r["step_length_m"]]))
 
+    def at_region_end(r: PlanRequest) -> bool:
+        return region_ends and any(abs(r.step_length_m - step) < 1e-6 and min(abs(r.speed_m_s - lo),
+                                                                            abs(r.speed_m_s - hi)) < 1e-6
+                                   for step, lo, hi in params.region(r.gait_type, r.profile))
+
     def near_held(r: PlanRequest) -> bool:
+        if at_region_end(r):
+            return False
         mine = reach.get((r.gait_type, r.profile))
         if farther_than is None or not mine:
             return False
@@ -1088,6 +1098,16 @@ class GaitLibrary:
                 if d[j] <= d[i] + on_common_mesh_within:
                     i = j
         return mine[i], float(d[i])
+
+    def nearest_k(self, request: PlanRequest, k: int) -> list[tuple[LibraryEntry, float]]:
+        """The k entries of the same gait and profile nearest in (log speed, log step length), nearest first, with
+        their distances in grid steps (whatever their meshes)."""
+        found = self._index.get((request.gait_type, request.profile))
+        if found is None:
+            return []
+        mine, logs = found
+        d = grid_distance(logs, self._unit, request)
+        return [(mine[i], float(d[i])) for i in np.argsort(d, kind="stable")[:k]]
 
     def exact(self, request: PlanRequest, found: tuple[LibraryEntry, float] | None = None) -> LibraryEntry | None:
         """The entry whose request equals this validated one (same point, weight and clearance), if any.
@@ -1267,14 +1287,19 @@ def predict_from_entry(planner: Any, entry: LibraryEntry, request: PlanRequest) 
     return Prediction(inside, objective, violation, entry_violation, check.phrase())
 
 
+# Run-time continuation: the nearest entries it starts from in turn (at a region's edge the nearest plan can fail the
+# gate where the next one, a grid step along the edge, passes: docs/library.md, audit).
+CONTINUATION_STARTS = 2
+
+
 def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRequest, *,
                       continuation: bool = True, predictor: bool = True, **plan_kwargs: Any) -> LibraryPlan:
     """Answer from the library: a grid point restored (no solve); else the nearest entry's predicted optimum
     (predictor: entry + sensitivities x parameter change), the answer when it passes the gate, else IPOPT's start
     when it is not far less feasible than the entry itself; else a start from the nearest entry (one on the common
     mesh when at most PREFER_COMMON_MESH_WITHIN grid steps farther: no NLP to build); else (continuation, issue 23)
-    from the nearest entry, whatever its mesh, in small steps toward the request (continuation.continue_to); else
-    the cold path.
+    from each of the CONTINUATION_STARTS nearest entries in turn, whatever their meshes, in small steps toward the
+    request (continuation.continue_to), then the same at each fallback weight; else the cold path.
     plan_kwargs go to Planner.plan (progress, cancel, check_reachable, ...); a request the planner refuses
     (invalid, unreachable) or a cancel raises as from plan()."""
     validated = validate_request(request, planner.params, plan_kwargs.get("check_reachable", True))
@@ -1282,7 +1307,6 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
     reason = "no library entry of this gait and profile" if found is None else ""
     if found is not None:
         entry, distance = found
-        nearest_entry, nearest_distance = found  # the continuation's start: the closest plan, whatever its mesh
         prediction = None
         try:
             if library.exact(validated, found) is entry:  # judged by this process's gate once (kept), no solve
@@ -1309,20 +1333,18 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
         except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
             reason = f"{type(exc).__name__}: {exc}"[:300]
         if continuation:
-            entry, distance = nearest_entry, nearest_distance
-            try:
-                path = continue_to(planner, library.start_plan(planner, entry), validated,
-                                   min_steps=RUNTIME_MIN_STEPS, **plan_kwargs)
-                return LibraryPlan(path.plan, "continuation", entry.key, distance, reason, path.solves)
-            except (SolverFailedError, SolverTimeoutError, VerificationError, ContinuationError) as exc:
-                reason = f"{reason}; continuation: {exc}"[:600]
-            for weight in fallback_weights(request, planner.params):
-                try:
-                    path = continue_to(planner, library.start_plan(planner, entry), replace(validated, weight=weight),
-                                       min_steps=RUNTIME_MIN_STEPS, **plan_kwargs)
-                    return LibraryPlan(path.plan, "objective_fallback", entry.key, distance, reason, path.solves)
-                except (SolverFailedError, SolverTimeoutError, VerificationError, ContinuationError) as exc:
-                    reason = f"{reason}; at weight {weight:g}: {exc}"[:900]
+            starts = library.nearest_k(validated, CONTINUATION_STARTS)
+            for weight in (None, *fallback_weights(request, planner.params)):
+                target = validated if weight is None else replace(validated, weight=weight)
+                for entry, distance in starts:
+                    try:
+                        path = continue_to(planner, library.start_plan(planner, entry), target,
+                                           min_steps=RUNTIME_MIN_STEPS, **plan_kwargs)
+                        return LibraryPlan(path.plan, "continuation" if weight is None else "objective_fallback",
+                                           entry.key, distance, reason, path.solves)
+                    except (SolverFailedError, SolverTimeoutError, VerificationError, ContinuationError) as exc:
+                        at = "continuation" if weight is None else f"at weight {weight:g}"
+                        reason = f"{reason}; {at} from {entry.key}: {exc}"[:900]
     return LibraryPlan(planner.plan(request, **plan_kwargs), "cold", fallback_reason=reason)
 
 
