@@ -26,5 +26,8 @@ fi
 # other worker's solves descheduling the test's subscriber would be measured as the replay's loss.
 status=0
 .venv/bin/python -m pytest -ra -n 2 --dist loadfile --durations=15 -m "not timed" ${args[@]+"${args[@]}"} || status=$?
+# The parallel run's own processes (nodes, Ray workers) finish exiting first (at most 30 s), then 3 s to settle.
+for _ in $(seq 30); do pgrep -f "biped_planner_node|ray::|raylet" >/dev/null || break; sleep 1; done
+sleep 3
 .venv/bin/python -m pytest -ra -m timed ${args[@]+"${args[@]}"} || { s=$?; [ "$s" = 5 ] || status=$s; }
 exit "$status"
