@@ -1084,11 +1084,10 @@ class GaitLibrary:
         grid steps; None when the library holds none. The request must be validated (profile filled in).
         on_common_mesh_within: prefer the nearest entry on the gait's common mesh (its NLP is built at
         start-up) when it is at most this many grid steps farther than the nearest of all."""
-        found = self._index.get((request.gait_type, request.profile))
+        found = self._distances(request)
         if found is None:
             return None
-        mine, logs = found
-        d = grid_distance(logs, self._unit, request)
+        mine, d = found
         i = int(np.argmin(d))
         if on_common_mesh_within is not None:
             common = self.meshes.get((request.gait_type, request.profile))
@@ -1102,12 +1101,19 @@ class GaitLibrary:
     def nearest_k(self, request: PlanRequest, k: int) -> list[tuple[LibraryEntry, float]]:
         """The k entries of the same gait and profile nearest in (log speed, log step length), nearest first, with
         their distances in grid steps (whatever their meshes)."""
-        found = self._index.get((request.gait_type, request.profile))
+        found = self._distances(request)
         if found is None:
             return []
-        mine, logs = found
-        d = grid_distance(logs, self._unit, request)
+        mine, d = found
         return [(mine[i], float(d[i])) for i in np.argsort(d, kind="stable")[:k]]
+
+    def _distances(self, request: PlanRequest) -> tuple[list[LibraryEntry], np.ndarray] | None:
+        """The entries of the request's gait and profile and their distances from it in grid steps (None: none)."""
+        found = self._index.get((request.gait_type, request.profile))
+        if found is None:
+            return None
+        mine, logs = found
+        return mine, grid_distance(logs, self._unit, request)
 
     def exact(self, request: PlanRequest, found: tuple[LibraryEntry, float] | None = None) -> LibraryEntry | None:
         """The entry whose request equals this validated one (same point, weight and clearance), if any.
