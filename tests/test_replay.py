@@ -200,7 +200,7 @@ def subscriber_stall_s(got: list) -> float:
     return max(lags) - min(lags)
 
 
-# A trial whose losses are all the test subscriber's own (below) is run again, at most this many times in all.
+# A trial whose faults are all the test subscriber's own (below) is run again, at most this many times in all.
 TRIALS = 3
 
 
@@ -220,12 +220,37 @@ def _replay_trial(path: Path, tmp_path: Path, n: int, rate: float, namespace: st
         subs.kill()
 
 
+def arrival_errors(rows: dict, scaled: list[float], column: int) -> dict[str, list[float]]:
+    """|arrival - recorded time / rate| (s) per subscription and message, up to one offset per run and clock."""
+    offset = statistics.median(row[column] * 1e-9 - s for got in rows.values() for row, s in zip(got, scaled))
+    return {key: [abs(row[column] * 1e-9 - s - offset) for row, s in zip(got, scaled)] for key, got in rows.items()}
+
+
+def late_only_in_its_own_process(errors: dict[str, list[float]]) -> list[str]:
+    """The subscriptions with a message received late, if every such message reached the other subscriber processes
+    (the other reader QoS of the same topic, fed by the same writer) on time; [] otherwise. One writer serves all
+    three processes, so lateness in one of them alone is that process's stall (descheduled on a loaded machine: its
+    DDS receive thread stamps the samples when it runs again), not the replay's timing."""
+    late = []
+    for key, err in errors.items():
+        topic, variant = key.rsplit(" ", 1)
+        others = [errors[f"{topic} {v}"] for v in VARIANTS if v != variant]
+        for i, e in enumerate(err):
+            if e > ARRIVAL_TOLERANCE_S:
+                if not any(other[i] <= ARRIVAL_TOLERANCE_S for other in others):
+                    return []
+                late.append(key)
+                break
+    return late
+
+
 @pytest.mark.timed
 @pytest.mark.parametrize(("rate", "namespace", "clock"), [(1.0, "", False), (4.0, "", False), (4.0, "/r", True)],
                          ids=["rate1", "rate4", "rate4-namespace-clock"])
 def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clock):
     path, times = bag
     period_s = 1.0 / (HZ * rate)
+    scaled = [(t - times[0]) * 1e-9 / rate for t in times]
     for trial in range(1, TRIALS + 1):
         replay, data, t_launch, t_exit = _replay_trial(path, tmp_path / f"trial{trial}", len(times), rate, namespace,
                                                        clock)
@@ -244,11 +269,20 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
         if lost:
             print(f"\ntrial {trial}: " + "; ".join(f"{why} (its subscriber {stalls[key] * 1e3:.0f} ms behind its "
                                                    f"reader)" for key, why in lost.items()))
-        if not lost or not own or trial == TRIALS:
+            if not own or trial == TRIALS:
+                break
+            continue
+        # Lateness seen by one subscriber process alone is that process's stall (seen in CI: one process's
+        # three readers 335 ms late at once at rate 4 while the other two processes got the same samples within
+        # 3.4 ms): run again. Lateness that every process sees fails at once.
+        received = arrival_errors(rows, scaled, column=2)
+        stalled = late_only_in_its_own_process(received)
+        if not stalled or trial == TRIALS:
             break
+        print(f"\ntrial {trial}: late only in its own subscriber process: "
+              + ", ".join(f"{key} max {max(received[key]) * 1e3:.1f} ms" for key in stalled))
     assert not lost, "; ".join(lost.values())
     duration_s = (times[-1] - times[0]) * 1e-9 / rate
-    scaled = [(t - times[0]) * 1e-9 / rate for t in times]
     first = min(got[0][1] for got in rows.values()) * 1e-9
     last = max(got[-1][1] for got in rows.values()) * 1e-9
     startup, wall = first - t_launch * 1e-9, (t_exit - t_launch) * 1e-9
@@ -264,9 +298,7 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
     # subscriber shows there, in every subscription at once, not in the replay's timing).
     worst = (0.0, "")
     for column, label in ((2, "received"), (1, "callback")):
-        offset = statistics.median(row[column] * 1e-9 - s for got in rows.values() for row, s in zip(got, scaled))
-        for key, got in rows.items():
-            err = [abs(row[column] * 1e-9 - s - offset) for row, s in zip(got, scaled)]
+        for key, err in arrival_errors(rows, scaled, column).items():
             print(f"  {label} {key:42s} |arrival - recorded/rate| median {statistics.median(err) * 1e3:5.2f} ms, "
                   f"p95 {_percentile(err, 0.95) * 1e3:5.2f} ms, max {max(err) * 1e3:5.2f} ms")
             if label == "received":
@@ -385,3 +417,15 @@ if __name__ == "__main__":
     if sys.argv[1:2] != ["subscribe"]:
         sys.exit("usage: python -m tests.test_replay subscribe OUT --expect N [--prefix NS] [--clock]")
     sys.exit(subscriber_main(sys.argv[2:]))
+
+
+def test_lateness_counts_as_a_subscribers_own_only_when_the_other_processes_got_the_same_samples_on_time():
+    on_time, late = [0.001] * 5, [0.001, 0.001, 0.335, 0.2, 0.001]
+    errors = {f"/t {v}": list(on_time) for v in VARIANTS}
+    assert late_only_in_its_own_process(errors) == []  # nothing late
+    errors["/t reliable_1000"] = late
+    assert late_only_in_its_own_process(errors) == ["/t reliable_1000"]
+    errors["/t reliable_10"] = late  # the same samples late in two processes, on time in the third: still theirs
+    assert late_only_in_its_own_process(errors) == ["/t reliable_10", "/t reliable_1000"]
+    errors["/t best_effort_10"] = late  # every process late on the same samples: the replay's fault, no rerun
+    assert late_only_in_its_own_process(errors) == []
