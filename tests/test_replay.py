@@ -92,6 +92,7 @@ def subscriber_main(argv: list[str]) -> int:
     """Subscribe, print "ready", record (stamp, arrival) per subscription until every one has --expect, dump JSON."""
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.task import Future
     from rosgraph_msgs.msg import Clock
     from trajectory_msgs.msg import JointTrajectory
 
@@ -130,16 +131,22 @@ def subscriber_main(argv: list[str]) -> int:
     gc.freeze()  # no long collection pause in the measurement
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    done = Future()
+    # spin until a future completes, not spin() stopped by executor.shutdown() from this thread: a shutdown that
+    # races spin's wait-set can leave spin() waiting forever (ros2/rclpy#1666; a subscriber here once outlived its
+    # 60 s wait after the replay had finished). Completing the future wakes the wait (no per-wait timer, as
+    # spin_once(timeout_sec) would add at 800 messages/s).
+    spinner = threading.Thread(target=executor.spin_until_future_complete, args=(done,), daemon=True)
     spinner.start()
     print("ready", flush=True)
     deadline = time.monotonic() + args.timeout
     while time.monotonic() < deadline and not (latched and all(len(r) >= args.expect for r in rows.values())):
         time.sleep(0.02)
     time.sleep(0.3)  # anything extra (a duplicate) would arrive now
-    executor.shutdown()
+    done.set_result(True)
     spinner.join()
     Path(args.out).write_text(json.dumps({"rows": rows, "latched": len(latched)}))
+    executor.shutdown(timeout_sec=1.0)
     node.destroy_node()
     rclpy.shutdown()
     return 0
@@ -227,10 +234,8 @@ def arrival_errors(rows: dict, scaled: list[float], column: int) -> dict[str, li
 
 
 def late_only_in_its_own_process(errors: dict[str, list[float]]) -> list[str]:
-    """The subscriptions with a message received late, if every such message reached the other subscriber processes
-    (the other reader QoS of the same topic, fed by the same writer) on time; [] otherwise. One writer serves all
-    three processes, so lateness in one of them alone is that process's stall (descheduled on a loaded machine: its
-    DDS receive thread stamps the samples when it runs again), not the replay's timing."""
+    """The subscriptions with a message received late, if every such message reached another subscriber process
+    (another reader QoS of the same topic, fed by the same writer) on time; [] otherwise."""
     late = []
     for key, err in errors.items():
         topic, variant = key.rsplit(" ", 1)
@@ -242,6 +247,19 @@ def late_only_in_its_own_process(errors: dict[str, list[float]]) -> list[str]:
                 late.append(key)
                 break
     return late
+
+
+def lost_only_in_its_own_process(rows: dict, times: list[int]) -> set[str]:
+    """The subscriptions missing samples that another subscriber process (another reader QoS of the same topic)
+    received."""
+    out = set()
+    for key, got in rows.items():
+        topic, variant = key.rsplit(" ", 1)
+        missing = set(times) - {row[0] for row in got}
+        others = set().union(*({row[0] for row in rows[f"{topic} {v}"]} for v in VARIANTS if v != variant))
+        if missing and missing <= others:
+            out.add(key)
+    return out
 
 
 @pytest.mark.timed
@@ -262,19 +280,24 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
                 if [row[0] for row in got] != times}
         # A depth-d reader whose callback falls d - 1 periods behind its DDS reader drops samples by its own
         # history: the test's subscriber did not keep up (a stall of its process, seen here right after the
-        # parallel suite: 24 consecutive samples, 240 ms, at rate 1). Only a trial whose every loss is that is
-        # run again; any other loss fails at once.
+        # parallel suite: 24 consecutive samples, 240 ms, at rate 1). The other fault that is not the replay's: DDS
+        # delivery to one subscriber process stops for about 333 ms while the other processes, fed by the same
+        # writers, get every sample on time; then a depth-10 reader keeps only the last 10 of the burst, a depth-1000
+        # reader gets all of them 333 ms late. Measured here: in 8 of 60 trials; under Fast DDS's shared memory
+        # and UDPv4 alike; the process's main thread ran every 20-30 ms meanwhile (not descheduled); and with a
+        # plain paced rclpy publisher instead of the replay (1 of 25 trials), so it is the middleware's. A trial
+        # whose every fault is one of these is run again (at most TRIALS in all); any other fails at once.
         stalls = {key: subscriber_stall_s(rows[key]) for key in lost}
-        own = all(stall >= (VARIANTS[key.split()[-1]][1] - 1) * period_s for key, stall in stalls.items())
+        elsewhere = lost_only_in_its_own_process(rows, times)
+        own = all(stall >= (VARIANTS[key.split()[-1]][1] - 1) * period_s or key in elsewhere
+                  for key, stall in stalls.items())
         if lost:
             print(f"\ntrial {trial}: " + "; ".join(f"{why} (its subscriber {stalls[key] * 1e3:.0f} ms behind its "
                                                    f"reader)" for key, why in lost.items()))
             if not own or trial == TRIALS:
                 break
             continue
-        # Lateness seen by one subscriber process alone is that process's stall (seen in CI: one process's
-        # three readers 335 ms late at once at rate 4 while the other two processes got the same samples within
-        # 3.4 ms): run again. Lateness that every process sees fails at once.
+        # Lateness in one subscriber process alone (above): run again. Lateness every process sees fails at once.
         received = arrival_errors(rows, scaled, column=2)
         stalled = late_only_in_its_own_process(received)
         if not stalled or trial == TRIALS:
@@ -429,3 +452,13 @@ def test_lateness_counts_as_a_subscribers_own_only_when_the_other_processes_got_
     assert late_only_in_its_own_process(errors) == ["/t reliable_10", "/t reliable_1000"]
     errors["/t best_effort_10"] = late  # every process late on the same samples: the replay's fault, no rerun
     assert late_only_in_its_own_process(errors) == []
+
+
+def test_a_loss_counts_as_a_subscribers_own_only_when_another_process_received_those_samples():
+    times = list(range(10))
+    rows = {f"/t {v}": [(t, 0, 0) for t in times] for v in VARIANTS}
+    assert lost_only_in_its_own_process(rows, times) == set()
+    rows["/t best_effort_10"] = [(t, 0, 0) for t in times[:7]]  # the tail lost in one process only
+    assert lost_only_in_its_own_process(rows, times) == {"/t best_effort_10"}
+    rows["/t reliable_10"] = rows["/t reliable_1000"] = [(t, 0, 0) for t in times[:8]]  # sample 8+ lost everywhere
+    assert lost_only_in_its_own_process(rows, times) == set()
