@@ -45,13 +45,16 @@ class WalkSimResult:
     final_pitch_range_rad: float
 
 
+# Measured by hand beside the study on the walk FALL_NOTES_WALK (gait, label); shown while that walk has a required
+# run that does not stand.
+FALL_NOTES_WALK = ("three_phase", "speeding up")
 FALL_NOTES = """### Why three-phase 'speeding up' falls at Kp 800 (measured beside the study)
 
-In this study it falls at Kp 800 with the torso mass nominal (9.01 s) and stands with +-5 %. The study before the
-joint-limit back-off (docs/model.md; periodic steps only) also lost the +5 % run (9.40 s): its plans were slightly
-different (the 0.7 m/s periodic step converged from its library start in 48 iterations there, 49 here; the last
-transition in 72 there, 194 here; not traced further), which shows how close to the edge this walk is. The measurements
-below were made on that earlier plan.
+The study before the joint-limit back-off (docs/model.md; periodic steps only) also lost the +5 % run (9.40 s):
+its plans were slightly different (the 0.7 m/s periodic step converged from its library start in 48 iterations
+there, 49 here; the last transition in 72 there, 194 here; not traced further), which shows how close to the edge
+this walk is. Re-run over the library rebuilt for the wider region (395 entries), every step of every walk took the
+same iterations as before and the runs ended the same. The measurements below were made on the earlier plan.
 
 The walk's 0.7 m/s x 0.5 m periodic plan alone walks 12 steps at Kp 800 with the torso mass 0.95, 1 and 1.05 x
 nominal, torso pitch error 0.005-0.006 rad rms (`biped-planner simulate --gait three_phase --speed 0.7 --step-length
@@ -303,9 +306,14 @@ def markdown(report: dict[str, Any], command: str) -> str:
             lines.append(f"| {r['gait']} | {r['label']} | {kp} | {sim['torso_mass_scale']:g} | {walked} | {stood} | "
                          f"{sim['stop_reason']} at {sim['t_stop_s']:.2f} s | "
                          f"{sim['final_travel_m'] * 1e3:.2f}, {sim['final_base_speed_m_s']:.3g} |")
-    required = [s for r in rows for s in r.get("sims", []) if s["required"]]
-    stood = sum(s["stood"] for s in required)
-    lines += ["", f"Required runs standing at the end: {stood} / {len(required)}.", "", FALL_NOTES, "",
+    required = [(r, s) for r in rows for s in r.get("sims", []) if s["required"]]
+    falls = [(r, s) for r, s in required if not s["stood"]]
+    lines += ["", f"Required runs standing at the end: {len(required) - len(falls)} / {len(required)}."
+              + "".join(f" {r['gait']} '{r['label']}' at Kp {s['kp_n_m_rad']:g}, torso mass {s['torso_mass_scale']:g}"
+                        f" x nominal: {s['stop_reason']} at {s['t_stop_s']:.2f} s." for r, s in falls), ""]
+    if any((r["gait"], r["label"]) == FALL_NOTES_WALK for r, _ in falls):
+        lines += [FALL_NOTES, ""]
+    lines += [
               "### The periodic steps' own stability", "",
               "Each periodic plan of a walk (its segments' and its anchors'), repeated alone: the spectral radius of "
               "its linearised step-to-step map under the same joint PD + feed-forward, torso mass nominal "
