@@ -164,3 +164,30 @@ def test_a_failing_periodic_step_names_its_segment(planner):
     request = WalkRequest("two_phase", (WalkSegment(0.5, 0.4, 2), WalkSegment(0.52, 0.41, 2)))
     with pytest.raises(VerificationError, match=r"^walk segment 1 \(periodic step 0.52 m/s x 0.41 m\): two_phase"):
         plan_walk(planner, request, periodic=periodic)
+
+
+def test_the_walking_page_is_its_study_rendered_and_names_the_runs_that_did_not_stand():
+    """docs/walking.md is what `walk-study --out docs` makes of the committed docs/walking/study.json; its fall line
+    and the hand-measured notes follow the runs (not text written for one outcome)."""
+    import copy
+    import json
+    from pathlib import Path
+
+    from biped_planner.sim.walking import FALL_NOTES, FALL_NOTES_WALK, markdown
+
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    rows = json.loads((docs / "walking" / "study.json").read_text())
+    page = markdown({"rows": rows, "rate_hz": RATE_HZ}, "biped-planner walk-study --out docs")
+    assert page == (docs / "walking.md").read_text()
+    falls = [(r, s) for r in rows for s in r["sims"] if s["required"] and not s["stood"]]
+    line = next(x for x in page.splitlines() if x.startswith("Required runs standing at the end"))
+    required = sum(s["required"] for r in rows for s in r["sims"])
+    assert line.startswith(f"Required runs standing at the end: {required - len(falls)} / {required}.")
+    assert line.count(" at Kp ") == len(falls)
+    assert (FALL_NOTES in page) == any((r["gait"], r["label"]) == FALL_NOTES_WALK for r, _ in falls)
+    stood = copy.deepcopy(rows)  # every run standing: no fall named, no notes
+    for r in stood:
+        for s in r["sims"]:
+            s["stood"] = s["stood"] or s["required"]
+    page = markdown({"rows": stood, "rate_hz": RATE_HZ}, "cmd")
+    assert f"standing at the end: {required} / {required}.\n" in page and FALL_NOTES not in page
