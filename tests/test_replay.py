@@ -15,6 +15,7 @@ Figures are printed (run with -s to see them).
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import gc
 import json
 import math
@@ -106,6 +107,8 @@ def subscriber_main(argv: list[str]) -> int:
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--timeout", type=float, default=60.0)
     args = ap.parse_args(argv)
+    # A subscriber still running 20 s after its own deadline prints every thread's stack and exits (code 1).
+    faulthandler.dump_traceback_later(args.timeout + 20.0, exit=True)
     rclpy.init()
     node = rclpy.create_node("replay_test_subscriber_" + args.variants.replace(",", "_"))
     rows: dict[str, list[tuple[int, int, int]]] = {}
@@ -436,12 +439,6 @@ def test_the_heartbeat_profile_is_scoped_and_yields_to_the_users(monkeypatch, tm
         assert not applied and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ
 
 
-if __name__ == "__main__":
-    if sys.argv[1:2] != ["subscribe"]:
-        sys.exit("usage: python -m tests.test_replay subscribe OUT --expect N [--prefix NS] [--clock]")
-    sys.exit(subscriber_main(sys.argv[2:]))
-
-
 def test_lateness_counts_as_a_subscribers_own_only_when_the_other_processes_got_the_same_samples_on_time():
     on_time, late = [0.001] * 5, [0.001, 0.001, 0.335, 0.2, 0.001]
     errors = {f"/t {v}": list(on_time) for v in VARIANTS}
@@ -462,3 +459,14 @@ def test_a_loss_counts_as_a_subscribers_own_only_when_another_process_received_t
     assert lost_only_in_its_own_process(rows, times) == {"/t best_effort_10"}
     rows["/t reliable_10"] = rows["/t reliable_1000"] = [(t, 0, 0) for t in times[:8]]  # sample 8+ lost everywhere
     assert lost_only_in_its_own_process(rows, times) == set()
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] != ["subscribe"]:
+        sys.exit("usage: python -m tests.test_replay subscribe OUT --expect N [--prefix NS] [--clock]")
+    code = subscriber_main(sys.argv[2:])
+    # Its rows are written and its node and context are gone (the readers' removal announced): skip the
+    # interpreter's teardown (Fast DDS's static destructors), as biped_planner_node does.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
