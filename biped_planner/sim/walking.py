@@ -71,7 +71,17 @@ ZMP margin inside the support foot over every single support of every step, fall
 through a 0.45 m/s anchor instead of 0.55 (`walk.max_start_stop_speed_m_s`), the same two falls as the study (8.82 s
 and 9.77 s). Each of these falls in one or two of the three Kp 800 runs and stands in all three at Kp 1600 (as did,
 earlier, smoothing weights 1 and 100, three transition pieces and an extra periodic step half-way, at Kp 800): this
-walk's 0.45 -> 0.7 m/s change sits at the edge of what a uniform joint PD of 800 N m/rad holds."""
+walk's 0.45 -> 0.7 m/s change sits at the edge of what a uniform joint PD of 800 N m/rad holds.
+
+Measured again on today's plan of the walk (throw-away scripts over `plan_walk` and `simulate_walk`, Kp 800). Its
+termination starts at 8.22 s, so the fall at 9.01 s is in it. The outcome flips with a 1 % model change and with the
+simulation's own settings: torso mass 0.99 x nominal walks to the end without standing still, 1.01 falls (9.35 s); a
+0.25 ms physics step (default 0.5 ms) falls at 6.58 s, in the 0.7 m/s steps, and so does a stiffer contact (time
+constant 2 ms, default 4 ms; 6.80 s); a softer contact (8 ms) and a 200 Hz reference (default 100 Hz) stand. Four
+walk-parameter variants fall with the torso nominal: the termination's landing 0.3 or 0.7 step lengths ahead
+instead of 0.5 (8.91 s, 9.00 s), walk.max_change_per_transition 0.2 (the same anchors; 9.01 s) and a 0.62 m/s stop
+anchor instead of 0.55 (9.76 s). The other nine walks of the study, torso nominal, stand with the 0.25 ms step and
+with the 2 ms contact at Kp 800, and with the 0.25 ms step at Kp 1600: this walk alone is at the edge."""
 
 
 def standing_at_end(run: SimRun) -> tuple[float, float, float]:
