@@ -135,10 +135,10 @@ def subscriber_main(argv: list[str]) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     done = Future()
-    # spin until a future completes, not spin() stopped by executor.shutdown() from this thread: a shutdown that
-    # races spin's wait-set can leave spin() waiting forever (ros2/rclpy#1666; a subscriber here once outlived its
-    # 60 s wait after the replay had finished). Completing the future wakes the wait (no per-wait timer, as
-    # spin_once(timeout_sec) would add at 800 messages/s).
+    # Spin until a future completes rather than stop spin() by executor.shutdown() from this thread, which can race
+    # spin's wait set and leave it waiting forever (ros2/rclpy#1666). Completing the future wakes the wait (no
+    # per-wait timer, as spin_once(timeout_sec) would add at 800 messages/s). A subscriber here outlived its 60 s
+    # wait twice, once with this change: where it hung is not known (the stack dump above tells next time).
     spinner = threading.Thread(target=executor.spin_until_future_complete, args=(done,), daemon=True)
     spinner.start()
     print("ready", flush=True)
@@ -210,7 +210,8 @@ def subscriber_stall_s(got: list) -> float:
     return max(lags) - min(lags)
 
 
-# A trial whose faults are all the test subscriber's own (below) is run again, at most this many times in all.
+# A trial whose every fault stays inside one subscriber process (below: not the replay's) is run again, at most this
+# many times in all.
 TRIALS = 3
 
 
