@@ -237,19 +237,22 @@ def arrival_errors(rows: dict, scaled: list[float], column: int) -> dict[str, li
     return {key: [abs(row[column] * 1e-9 - s - offset) for row, s in zip(got, scaled)] for key, got in rows.items()}
 
 
+def other_processes(key: str) -> list[str]:
+    """The same topic's subscriptions in the other subscriber processes (one process per reader QoS variant)."""
+    topic, variant = key.rsplit(" ", 1)
+    return [f"{topic} {v}" for v in VARIANTS if v != variant]
+
+
 def late_only_in_its_own_process(errors: dict[str, list[float]]) -> list[str]:
     """The subscriptions with a message received late, if every such message reached another subscriber process
     (another reader QoS of the same topic, fed by the same writer) on time; [] otherwise."""
     late = []
     for key, err in errors.items():
-        topic, variant = key.rsplit(" ", 1)
-        others = [errors[f"{topic} {v}"] for v in VARIANTS if v != variant]
-        for i, e in enumerate(err):
-            if e > ARRIVAL_TOLERANCE_S:
-                if not any(other[i] <= ARRIVAL_TOLERANCE_S for other in others):
-                    return []
-                late.append(key)
-                break
+        late_here = [i for i, e in enumerate(err) if e > ARRIVAL_TOLERANCE_S]
+        if not all(any(errors[o][i] <= ARRIVAL_TOLERANCE_S for o in other_processes(key)) for i in late_here):
+            return []
+        if late_here:
+            late.append(key)
     return late
 
 
@@ -258,9 +261,8 @@ def lost_only_in_its_own_process(rows: dict, times: list[int]) -> set[str]:
     received."""
     out = set()
     for key, got in rows.items():
-        topic, variant = key.rsplit(" ", 1)
         missing = set(times) - {row[0] for row in got}
-        others = set().union(*({row[0] for row in rows[f"{topic} {v}"]} for v in VARIANTS if v != variant))
+        others = set().union(*({row[0] for row in rows[o]} for o in other_processes(key)))
         if missing and missing <= others:
             out.add(key)
     return out
@@ -449,6 +451,10 @@ def test_lateness_counts_as_a_subscribers_own_only_when_the_other_processes_got_
     errors["/t reliable_10"] = late  # the same samples late in two processes, on time in the third: still theirs
     assert late_only_in_its_own_process(errors) == ["/t reliable_10", "/t reliable_1000"]
     errors["/t best_effort_10"] = late  # every process late on the same samples: the replay's fault, no rerun
+    assert late_only_in_its_own_process(errors) == []
+    # each process late alone on one sample first, then every process late on sample 4: the replay's fault
+    errors = {"/t reliable_1000": [0.001, 0.3, 0.001, 0.001, 0.05], "/t reliable_10": [0.001, 0.001, 0.3, 0.001, 0.05],
+              "/t best_effort_10": [0.001, 0.001, 0.001, 0.3, 0.05]}
     assert late_only_in_its_own_process(errors) == []
 
 
