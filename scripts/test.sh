@@ -22,12 +22,11 @@ done
 if [ "$quick" = 1 ]; then
   exec .venv/bin/python -m pytest -ra -n 2 --dist loadfile "${QUICK[@]}" ${args[@]+"${args[@]}"}
 fi
-# The timed replay tests run alone afterwards: a depth-10 reliable reader at 400 Hz has 25 ms of slack, and the
-# other worker's solves descheduling the test's subscriber would be measured as the replay's loss.
+# The timed replay tests run first and alone, on a machine nothing else has loaded yet: a depth-10 reliable reader
+# at 400 Hz has 25 ms of slack, and other processes descheduling the replay or its subscribers would be measured as
+# the replay's lateness (at CI, after the parallel suite, every reader was 21-36 ms late with the replay 26 ms late).
 status=0
-.venv/bin/python -m pytest -ra -n 2 --dist loadfile --durations=15 -m "not timed" ${args[@]+"${args[@]}"} || status=$?
-# The parallel run's own processes (nodes, Ray workers) finish exiting first (at most 30 s), then 3 s to settle.
-for _ in $(seq 30); do pgrep -f "biped_planner_node|ray::|raylet" >/dev/null || break; sleep 1; done
-sleep 3
 .venv/bin/python -m pytest -ra -m timed ${args[@]+"${args[@]}"} || { s=$?; [ "$s" = 5 ] || status=$s; }
+.venv/bin/python -m pytest -ra -n 2 --dist loadfile --durations=15 -m "not timed" ${args[@]+"${args[@]}"} || {
+  s=$?; [ "$s" = 5 ] || status=$s; }
 exit "$status"

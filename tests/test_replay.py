@@ -210,9 +210,9 @@ def subscriber_stall_s(got: list) -> float:
     return max(lags) - min(lags)
 
 
-# A trial whose every fault stays inside one subscriber process (below: not the replay's) is run again, at most this
-# many times in all.
-TRIALS = 3
+# A trial whose every fault is not the replay's (one subscriber process's own, or the machine waking the replay late;
+# below) is run again, at most this many times in all; the last must be clean.
+TRIALS = 4
 
 
 def _replay_trial(path: Path, tmp_path: Path, n: int, rate: float, namespace: str, clock: bool):
@@ -229,6 +229,22 @@ def _replay_trial(path: Path, tmp_path: Path, n: int, rate: float, namespace: st
         return replay, subs.finish(), t_launch, t_exit
     finally:
         subs.kill()
+
+
+# The replay's own figure "latest X ms behind time" above this: its process was woken that late, by the machine.
+REPLAY_LAG_RERUN_S = ARRIVAL_TOLERANCE_S / 2
+
+
+def replay_lag_s(stderr: str) -> float:
+    """How late the replay says its latest message went out after its due time (s)."""
+    return float(re.search(r"latest ([0-9.]+) ms behind time", stderr).group(1)) * 1e-3
+
+
+def machine_load() -> str:
+    """The load average and the busiest processes, for a trial the machine disturbed."""
+    top = subprocess.run(["ps", "-eo", "pcpu,comm", "--sort=-pcpu"], capture_output=True, text=True).stdout
+    return (f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; busiest: "
+            + ", ".join(" ".join(line.split()) for line in top.splitlines()[1:6]))
 
 
 def arrival_errors(rows: dict, scaled: list[float], column: int) -> dict[str, list[float]]:
@@ -299,17 +315,26 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
                   for key, stall in stalls.items())
         if lost:
             print(f"\ntrial {trial}: " + "; ".join(f"{why} (its subscriber {stalls[key] * 1e3:.0f} ms behind its "
-                                                   f"reader)" for key, why in lost.items()))
+                                                   f"reader)" for key, why in lost.items()) + f"; {machine_load()}")
             if not own or trial == TRIALS:
                 break
             continue
-        # Lateness in one subscriber process alone (above): run again. Lateness every process sees fails at once.
+        # Lateness in one subscriber process alone (above): run again. So is lateness every process sees when the
+        # replay itself reports going out late (the machine woke its process late: at CI, 25.9 ms, with every
+        # reader 21-36 ms late); otherwise lateness fails at once.
         received = arrival_errors(rows, scaled, column=2)
-        stalled = late_only_in_its_own_process(received)
-        if not stalled or trial == TRIALS:
+        if max(max(err) for err in received.values()) <= ARRIVAL_TOLERANCE_S or trial == TRIALS:
             break
-        print(f"\ntrial {trial}: late only in its own subscriber process: "
-              + ", ".join(f"{key} max {max(received[key]) * 1e3:.1f} ms" for key in stalled))
+        stalled, lag = late_only_in_its_own_process(received), replay_lag_s(replay.stderr)
+        if stalled:
+            print(f"\ntrial {trial}: late only in its own subscriber process: "
+                  + ", ".join(f"{key} max {max(received[key]) * 1e3:.1f} ms" for key in stalled)
+                  + f"; {machine_load()}")
+        elif lag > REPLAY_LAG_RERUN_S:
+            print(f"\ntrial {trial}: late beyond one subscriber process, the replay itself {lag * 1e3:.1f} ms "
+                  f"behind its due times; {machine_load()}")
+        else:
+            break
     assert not lost, "; ".join(lost.values())
     duration_s = (times[-1] - times[0]) * 1e-9 / rate
     first = min(got[0][1] for got in rows.values()) * 1e-9
@@ -456,6 +481,13 @@ def test_lateness_counts_as_a_subscribers_own_only_when_the_other_processes_got_
     errors = {"/t reliable_1000": [0.001, 0.3, 0.001, 0.001, 0.05], "/t reliable_10": [0.001, 0.001, 0.3, 0.001, 0.05],
               "/t best_effort_10": [0.001, 0.001, 0.001, 0.3, 0.05]}
     assert late_only_in_its_own_process(errors) == []
+
+
+def test_the_replays_own_lag_is_read_from_its_summary_line():
+    line = ("replayed 1603 messages on 3 topics in 8.001 s (matching 2.11 s, readers' side confirmed, latest 25.9 ms "
+            "behind time); all acknowledged")
+    assert replay_lag_s(line) == pytest.approx(0.0259) and replay_lag_s(line) > REPLAY_LAG_RERUN_S
+    assert "load average" in machine_load()
 
 
 def test_a_loss_counts_as_a_subscribers_own_only_when_another_process_received_those_samples():
