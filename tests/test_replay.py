@@ -47,6 +47,7 @@ WALL_TOLERANCE = 0.05  # of duration / rate (the issue's figure), for the stream
 # process's exit (Fast DDS's static teardown, ~0.4 s for any rclpy process here): a fixed cost, as start-up is.
 WIND_DOWN_MAX_S = 1.0
 ARRIVAL_TOLERANCE_S = 0.020  # the issue's figure
+TEARDOWN_S = 10.0  # a subscriber's stop of its executor, node and context, once its rows are written
 
 
 def make_bag(root: Path) -> tuple[Path, list[int]]:
@@ -138,7 +139,7 @@ def subscriber_main(argv: list[str]) -> int:
     # Spin until a future completes rather than stop spin() by executor.shutdown() from this thread, which can race
     # spin's wait set and leave it waiting forever (ros2/rclpy#1666). Completing the future wakes the wait (no
     # per-wait timer, as spin_once(timeout_sec) would add at 800 messages/s). A subscriber here outlived its 60 s
-    # wait twice, once with this change: where it hung is not known (the stack dump above tells next time).
+    # wait twice, once with this change: where it hung is not known (the stack dumps tell next time).
     spinner = threading.Thread(target=executor.spin_until_future_complete, args=(done,), daemon=True)
     spinner.start()
     print("ready", flush=True)
@@ -146,9 +147,15 @@ def subscriber_main(argv: list[str]) -> int:
     while time.monotonic() < deadline and not (latched and all(len(r) >= args.expect for r in rows.values())):
         time.sleep(0.02)
     time.sleep(0.3)  # anything extra (a duplicate) would arrive now
+    # The rows first (a snapshot: the spinner may still append), then the teardown, which gets TEARDOWN_S before a
+    # stack dump and exit 1: a hang there is rclpy's, after everything was received (Subscribers.finish).
+    snapshot = {"rows": {key: list(got) for key, got in rows.items()}, "latched": len(latched)}
+    partial = Path(args.out).with_suffix(".partial")
+    partial.write_text(json.dumps(snapshot))
+    partial.rename(args.out)
+    faulthandler.dump_traceback_later(TEARDOWN_S, exit=True)
     done.set_result(True)
     spinner.join()
-    Path(args.out).write_text(json.dumps({"rows": rows, "latched": len(latched)}))
     executor.shutdown(timeout_sec=1.0)
     node.destroy_node()
     rclpy.shutdown()
@@ -186,8 +193,13 @@ class Subscribers:
             raise
 
     def finish(self) -> dict:
-        for proc in self.procs:
-            assert proc.wait(timeout=60) == 0, proc.stderr.read()
+        for proc, out in zip(self.procs, self.outs):
+            code = proc.wait(timeout=60)
+            if code != 0:
+                err = proc.stderr.read()
+                # Its rows written, then its rclpy teardown outlived TEARDOWN_S: not the replay's; the dump says where.
+                assert out.exists() and "Timeout (" in err, (code, err)
+                print(f"\n{out.stem}: rows written, then the subscriber's teardown hung; its stack:\n{err}")
         parts = [json.loads(out.read_text()) for out in self.outs]
         return {"rows": {k: v for part in parts for k, v in part["rows"].items()},
                 "latched": [part["latched"] for part in parts]}
@@ -241,10 +253,11 @@ def replay_lag_s(stderr: str) -> float:
 
 
 def machine_load() -> str:
-    """The load average and the busiest processes, for a trial the machine disturbed."""
+    """The load average and the busiest processes (% CPU over each one's life, ps itself left out), for a trial the
+    machine disturbed."""
     top = subprocess.run(["ps", "-eo", "pcpu,comm", "--sort=-pcpu"], capture_output=True, text=True).stdout
-    return (f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; busiest: "
-            + ", ".join(" ".join(line.split()) for line in top.splitlines()[1:6]))
+    rows = [" ".join(line.split()) for line in top.splitlines()[1:] if line.split()[1:] != ["ps"]]
+    return f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; busiest (% CPU): " + ", ".join(rows[:5])
 
 
 def arrival_errors(rows: dict, scaled: list[float], column: int) -> dict[str, list[float]]:
@@ -481,6 +494,24 @@ def test_lateness_counts_as_a_subscribers_own_only_when_the_other_processes_got_
     errors = {"/t reliable_1000": [0.001, 0.3, 0.001, 0.001, 0.05], "/t reliable_10": [0.001, 0.001, 0.3, 0.001, 0.05],
               "/t best_effort_10": [0.001, 0.001, 0.001, 0.3, 0.05]}
     assert late_only_in_its_own_process(errors) == []
+
+
+def test_a_subscriber_whose_teardown_hangs_after_writing_its_rows_is_used_and_one_that_wrote_nothing_fails(tmp_path):
+    """Subscribers.finish on two stand-in processes whose teardown hangs (faulthandler's dump and exit 1)."""
+    hang = ("import faulthandler, json, sys, time; {write}faulthandler.dump_traceback_later(0.5, exit=True); "
+            "time.sleep(30)")
+    subs = object.__new__(Subscribers)
+    subs.outs = [tmp_path / "wrote.json"]
+    rows = {"/t reliable_10": [[1, 2, 3]]}
+    write = f"open(sys.argv[1], 'w').write(json.dumps({{'rows': {rows!r}, 'latched': 1}})); "
+    subs.procs = [subprocess.Popen([sys.executable, "-c", hang.format(write=write), str(subs.outs[0])],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)]
+    assert subs.finish() == {"rows": rows, "latched": [1]}
+    subs.outs = [tmp_path / "nothing.json"]
+    subs.procs = [subprocess.Popen([sys.executable, "-c", hang.format(write="")], stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True)]
+    with pytest.raises(AssertionError, match="Timeout"):
+        subs.finish()
 
 
 def test_the_replays_own_lag_is_read_from_its_summary_line():
