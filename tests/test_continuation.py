@@ -94,6 +94,23 @@ def test_a_paper_map_seeds_from_robust_entries_with_seed_profiles(tmp_path, seed
     assert section["region_by_profile"]["paper"]["three_phase"] == [[STEP_M, 0.6, 0.6]]
     assert section["region_by_profile"]["robust"] == {
         g: [list(r) for r in load_planner().region(g, "robust")] for g in ("two_phase", "three_phase")}
+    # the map's points verified only at a fallback weight: this map has none; the robust map's stay as they were
+    assert reachable["fallback"] == {} and not section["fallback_by_profile"]["paper"]
+    assert section["fallback_by_profile"]["robust"] == current["fallback_by_profile"]["robust"]
+
+
+def test_the_fallback_rows_are_the_grid_points_verified_only_at_a_fallback_weight():
+    from biped_planner.analysis.feasibility import ContinuationCell, fallback_rows
+
+    def cell(speed, how, verified=True, edge=False):
+        return ContinuationCell("two_phase", "robust", 0.4, speed, verified, "verified" if verified else "refused",
+                                how, 60, 1.0, None, edge=edge)
+
+    cells = [cell(0.2, "continuation from k in 3 solves at objective weight 0.9"), cell(0.3, "library entry k"),
+             cell(0.25, "continuation from k in 2 solves at objective weight 0.9", edge=True),
+             cell(0.4, "refused", verified=False)]
+    assert fallback_rows(cells) == {"two_phase": [[0.4, 0.2, 0.9]]}
+    assert [c.weight for c in cells] == [0.9, None, 0.9, None]
 
 
 def test_a_request_that_fails_cold_is_planned_by_continuation(seeded_map):

@@ -232,6 +232,9 @@ def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_
         def exact(self, request, found):
             return None
 
+        def distances_to(self, request, points):  # every map point farther than the entry: no weight hint
+            return np.full(len(points), 9.0)
+
         def start_plan(self, planner, entry):
             return "start"
 
@@ -254,6 +257,93 @@ def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_
                                                                     profile=PROFILE),
                           predictor=False, check_reachable=False)
     assert calls == [("plan", PARAMS.weight), ("continue", PARAMS.weight), ("plan", PARAMS.weight)]
+
+
+def test_where_the_map_verified_only_a_fallback_weight_that_weight_is_tried_first(monkeypatch):
+    """A request nearer a map point verified only at a fallback weight (planner.yaml fallback_by_profile) than any
+    library entry goes to continuation at that weight before any solve at the default weight; when that fails, the
+    usual order follows (the default weight, then the other fallback weights). Fakes stand in for the solves."""
+    from types import SimpleNamespace
+
+    import biped_planner.core.library as lib
+    from biped_planner.core.continuation import ContinuationError
+    from biped_planner.core.errors import VerificationError
+
+    first = PARAMS.fallback_weights[0]
+    calls: list[tuple[str, float]] = []
+    succeed_at: list[float] = [first]
+
+    class FakePlanner:
+        params = PARAMS
+
+        def plan(self, request, **_kwargs):
+            calls.append(("plan", request.weight))
+            raise VerificationError("fails the gate")
+
+    class FakeLibrary:
+        entry = SimpleNamespace(key="e", mesh=None)
+
+        def nearest(self, request, **_kwargs):
+            return self.entry, 1.0
+
+        def nearest_k(self, request, k):
+            return [(self.entry, 1.0)]
+
+        def exact(self, request, found):
+            return None
+
+        def distances_to(self, request, points):  # one map point nearer than the entry
+            return np.where(np.arange(len(points)) == 0, 0.3, 5.0)
+
+        def start_plan(self, planner, entry):
+            return "start"
+
+    def fake_continue_to(planner, start, request, **_kwargs):
+        calls.append(("continue", request.weight))
+        if request.weight not in succeed_at:
+            raise ContinuationError("stopped", None, start, (0.0, 0.0), 1, 0.5)
+        return SimpleNamespace(plan=SimpleNamespace(request=request), solves=2)
+
+    monkeypatch.setattr(lib, "continue_to", fake_continue_to)
+    monkeypatch.setattr(lib, "fallback_points", lambda params, gait, profile: ((0.6, 0.25, first), (0.3, 1.0, first)))
+    request = PlanRequest("three_phase", 0.25, 0.6, profile=PROFILE)
+    found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
+    assert found.source == "objective_fallback" and found.plan.request.weight == first
+    assert calls == [("continue", first)]  # nothing at the default weight
+    assert found.describe() == (f"planned at objective weight {first:g} by continuation from library entry e in 2 "
+                                "steps, that weight first: the map verified only that weight at 0.25 m/s x 0.6 m, "
+                                "0.30 grid steps away (the nearest library entry: 1.00)")
+    calls.clear()
+    succeed_at[:] = [PARAMS.weight]  # the hinted weight fails: the default weight's library start, continuation
+    found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
+    assert found.source == "continuation"
+    assert calls == [("continue", first), ("plan", None), ("continue", PARAMS.weight)]
+    calls.clear()
+    with pytest.raises(VerificationError):  # a weight of its own: no hint, no fallback
+        plan_with_library(FakePlanner(), FakeLibrary(), PlanRequest("three_phase", 0.25, 0.6, weight=0.7,
+                                                                    profile=PROFILE),
+                          predictor=False, check_reachable=False)
+    assert calls == [("plan", 0.7), ("continue", 0.7), ("plan", 0.7)]
+
+
+def test_the_weight_hint_uses_the_shipped_map_and_library(shipped_library):
+    """On the shipped library and planner.yaml: a request beside a point the paper map verified only at w 0.9
+    (three_phase 0.2333 m/s x 0.5944 m) gets the hint; the paper case, a library entry, does not."""
+    from biped_planner.core.library import map_weight_hint
+    from biped_planner.core.request import fallback_points
+
+    points = fallback_points(PARAMS, "three_phase", "paper")
+    assert (0.5944, 0.2333, PARAMS.fallback_weights[0]) in points
+    for speed, step, hinted in ((0.25, 0.6, True), (PARAMS.paper_speed_m_s, PARAMS.paper_step_length_m, False)):
+        request = PlanRequest("three_phase", speed, step, profile="paper")
+        validated = validate_request(request, PARAMS)
+        _, distance = shipped_library.nearest(validated)
+        hint = map_weight_hint(shipped_library, PARAMS, request, validated, distance)
+        assert (hint is not None) == hinted, (speed, step, hint, distance)
+        if hinted:
+            assert hint[0] == PARAMS.fallback_weights[0] and "at 0.2333 m/s x 0.5944 m" in hint[1]
+    named = PlanRequest("three_phase", 0.25, 0.6, weight=PARAMS.weight, profile="paper")
+    assert map_weight_hint(shipped_library, PARAMS, named, validate_request(named, PARAMS), 9.0) is None
 
 
 def test_the_continuation_starts_from_the_nearest_entries_whatever_their_mesh(monkeypatch):
@@ -288,6 +378,9 @@ def test_the_continuation_starts_from_the_nearest_entries_whatever_their_mesh(mo
 
         def exact(self, request, found):
             return None
+
+        def distances_to(self, request, points):  # every map point farther than the entry: no weight hint
+            return np.full(len(points), 9.0)
 
         def start_plan(self, planner, entry):
             return entry.key

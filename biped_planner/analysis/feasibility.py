@@ -234,6 +234,14 @@ class ContinuationCell:
 
         return binding_family(self.binding) if self.binding else ""
 
+    @property
+    def weight(self) -> float | None:
+        """The objective weight its plan was verified at when not the default (planner.yaml
+        objective.fallback_weights), else None."""
+        if not self.verified or "objective weight " not in self.how:
+            return None
+        return float(self.how.rsplit("objective weight ", 1)[1].split()[0])
+
 
 def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
     """Every grid point of a continuation map folder (library.run_map), attempted or not, in grid order."""
@@ -280,6 +288,17 @@ def refused_rows(cells: list[ContinuationCell]) -> dict[str, list[list]]:
     for c in cells:
         if not c.verified and c.how != "not attempted":
             out.setdefault(c.gait, []).append([c.step_length_m, c.speed_m_s, c.family or c.code])
+    return out
+
+
+def fallback_rows(cells: list[ContinuationCell]) -> dict[str, list[list]]:
+    """Per gait, the grid points verified only at a fallback objective weight: [step length, speed, weight]
+    (planner.yaml reachable.fallback_by_profile: a request nearer one of them than any library entry is planned at
+    that weight first)."""
+    out: dict[str, list[list]] = {}
+    for c in cells:
+        if c.weight is not None and not c.edge:
+            out.setdefault(c.gait, []).append([c.step_length_m, c.speed_m_s, c.weight])
     return out
 
 
@@ -521,8 +540,8 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
                     if c.verified:
                         how = c.how.split(" in ")[-1].split(" ")[0] if c.how.startswith("continuation") else ""
                         tag = f"C {how}" if how else ("cold" if c.how == "cold" else "L")
-                        if "objective weight " in c.how:
-                            tag += f" w {c.how.rsplit('objective weight ', 1)[1].split()[0]}"
+                        if c.weight is not None:
+                            tag += f" w {c.weight:g}"
                         if c.backoff:
                             tag += " b"
                         margin = "" if c.min_margin_m is None else f", {1e3 * c.min_margin_m:.0f}"
@@ -685,7 +704,8 @@ def write_continuation_docs(folder: Path, grid, out: Path, command: str, earlier
         WIDER_BOX_NOTES if inner is not None else [])
     (out / f"{stem}.md").write_text(continuation_markdown(cells, [os.path.relpath(figure, out)], command,
                                                           summary, columns, box, notes, inner))
-    reachable = {"box": box, "profile": profile, "region": columns, "refused": refused_rows(cells)}
+    reachable = {"box": box, "profile": profile, "region": columns, "refused": refused_rows(cells),
+                 "fallback": fallback_rows(cells)}
     (out / f"{stem}.json").write_text(json.dumps({"cells": [asdict(c) for c in cells], "reachable": reachable,
                                                       "command": command, "summary": summary,
                                                       "cpus": os.cpu_count()}, indent=1))
@@ -721,7 +741,9 @@ def reachable_section(reachable: dict, current: dict) -> str:
         "# profile without rows of its own (the earlier cold 8 x 8 map's).",
         "# The box covers every row (its step periods: those of the verified points inside the rows); the rows",
         "# decide. refused_by_profile: the map's refused points [step length (m), speed (m/s), binding constraint],",
-        "# cited by an UNREACHABLE message (the refused point nearest the request). Written by",
+        "# cited by an UNREACHABLE message (the refused point nearest the request). fallback_by_profile: the points",
+        "# verified only at a fallback objective weight [step length (m), speed (m/s), weight]: a request naming no",
+        "# weight that is nearer one of them than any library entry is planned at that weight first. Written by",
         "# biped_planner/analysis/feasibility.py (reachable_section); do not edit by hand.",
         "reachable:",
         f"  step_length_m: {_flow(box['step_length_m'])}",
@@ -748,6 +770,11 @@ def reachable_section(reachable: dict, current: dict) -> str:
     refused[profile] = reachable["refused"]
     lines.append("  refused_by_profile:")
     for p, regions in refused.items():
+        block(p, regions, "    ")
+    fallback = {p: rows for p, rows in (current.get("fallback_by_profile") or {}).items() if p != profile}
+    fallback[profile] = reachable.get("fallback") or {}
+    lines.append("  fallback_by_profile:")
+    for p, regions in fallback.items():
         block(p, regions, "    ")
     return "\n".join(lines) + "\n"
 

@@ -42,7 +42,7 @@ from .continuation import RUNTIME_MIN_STEPS, ContinuationError, binding, continu
 from .errors import PlannerError, SolverFailedError, SolverTimeoutError, VerificationError
 from .gaits import GAIT_TYPES
 from .pool import PlannerSpec, ProgressFn, imap_unordered
-from .request import PlanRequest, validate_request
+from .request import PlanRequest, fallback_points, validate_request
 from .sensitivity import PrimalDual, Sensitivity, SensitivityError, check_active_set, predict
 from .transcription import Mesh
 
@@ -1115,6 +1115,10 @@ class GaitLibrary:
         mine, logs = found
         return mine, grid_distance(logs, self._unit, request)
 
+    def distances_to(self, request: PlanRequest, points: list[tuple[float, float]]) -> np.ndarray:
+        """Distances in grid steps (nearest()'s) from (speed (m/s), step length (m)) points to a request."""
+        return grid_distance(np.log(np.asarray(points, dtype=float).reshape(-1, 2)), self._unit, request)
+
     def exact(self, request: PlanRequest, found: tuple[LibraryEntry, float] | None = None) -> LibraryEntry | None:
         """The entry whose request equals this validated one (same point, weight and clearance), if any.
         found: nearest(request), when the caller has it already."""
@@ -1233,6 +1237,7 @@ class LibraryPlan:
     fallback_reason: str = ""  # why the library start was not used, when source is "continuation" or "cold"
     solves: int = 1  # planner.plan calls of the path that answered (continuation: its steps; restored: 0)
     prediction: str = ""  # the predictor's figures when it was tried (violation, active set, why not used)
+    weight_hint: str = ""  # why the weight was tried before the default one (map_weight_hint), when it answered
 
     def describe(self) -> str:
         """How the plan was found, in one phrase (for a response message or a log)."""
@@ -1250,6 +1255,9 @@ class LibraryPlan:
         if self.source == "continuation":
             return (f"continuation from library entry {self.entry_key} ({self.distance:.2f} grid steps away) in "
                     f"{self.solves} steps, after the direct start failed ({self.fallback_reason[:120]})")
+        if self.source == "objective_fallback" and self.weight_hint:
+            return (f"planned at objective weight {self.plan.request.weight:g} by continuation from library entry "
+                    f"{self.entry_key} in {self.solves} steps, that weight first: {self.weight_hint}")
         if self.source == "objective_fallback":
             return (f"planned at objective weight {self.plan.request.weight:g} by continuation from library entry "
                     f"{self.entry_key} in {self.solves} steps: no plan at the default weight passed the gate "
@@ -1313,10 +1321,20 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
     reason = "no library entry of this gait and profile" if found is None else ""
     if found is not None:
         entry, distance = found
-        prediction = None
-        try:
-            if library.exact(validated, found) is entry:  # judged by this process's gate once (kept), no solve
+        if library.exact(validated, found) is entry:  # judged by this process's gate once (kept), no solve
+            try:
                 return LibraryPlan(library.start_plan(planner, entry), "restored", entry.key, distance, solves=0)
+            except VerificationError as exc:
+                reason = f"{type(exc).__name__}: {exc}"[:300]
+        starts = library.nearest_k(validated, CONTINUATION_STARTS) if continuation else []
+        weights: list[float | None] = [None, *fallback_weights(request, planner.params)] if continuation else []
+        hint = map_weight_hint(library, planner.params, request, validated, distance) if continuation else None
+        if hint is not None:  # where the map verified only a fallback weight, that weight before the default's
+            weights.remove(hint[0])
+            answer, reason = _continue_from(planner, library, starts, validated, hint[0], hint[1], plan_kwargs)
+            if answer is not None:
+                return replace(answer, fallback_reason="", weight_hint=hint[1])
+        try:
             entry, distance = library.nearest(validated, on_common_mesh_within=PREFER_COMMON_MESH_WITHIN)
             prediction = predict_from_entry(planner, entry, validated) if predictor else None
             if prediction is not None and prediction.violation <= planner.params.verification.collocation_violation:
@@ -1337,21 +1355,49 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
             plan = planner.plan(request, start_from=library.start_plan(planner, entry), **plan_kwargs)
             return LibraryPlan(plan, "library_start", entry.key, distance, prediction=phrase)
         except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
-            reason = f"{type(exc).__name__}: {exc}"[:300]
-        if continuation:
-            starts = library.nearest_k(validated, CONTINUATION_STARTS)
-            for weight in (None, *fallback_weights(request, planner.params)):
-                target = validated if weight is None else replace(validated, weight=weight)
-                for entry, distance in starts:
-                    try:
-                        path = continue_to(planner, library.start_plan(planner, entry), target,
-                                           min_steps=RUNTIME_MIN_STEPS, **plan_kwargs)
-                        return LibraryPlan(path.plan, "continuation" if weight is None else "objective_fallback",
-                                           entry.key, distance, reason, path.solves)
-                    except (SolverFailedError, SolverTimeoutError, VerificationError, ContinuationError) as exc:
-                        at = "continuation" if weight is None else f"at weight {weight:g}"
-                        reason = f"{reason}; {at} from {entry.key}: {exc}"[:900]
+            reason = "; ".join(filter(None, (reason, f"{type(exc).__name__}: {exc}"[:300])))
+        for weight in weights:
+            answer, reason = _continue_from(planner, library, starts, validated, weight, reason, plan_kwargs)
+            if answer is not None:
+                return answer
     return LibraryPlan(planner.plan(request, **plan_kwargs), "cold", fallback_reason=reason)
+
+
+def _continue_from(planner: Any, library: GaitLibrary, starts: list[tuple[LibraryEntry, float]],
+                   validated: PlanRequest, weight: float | None, reason: str, plan_kwargs: dict
+                   ) -> tuple[LibraryPlan | None, str]:
+    """Continuation toward the request (at a fallback weight, or None: its own) from each start in turn: the first
+    answer (source continuation, or objective_fallback), else None; and `reason` with each failure added."""
+    target = validated if weight is None else replace(validated, weight=weight)
+    for entry, distance in starts:
+        try:
+            path = continue_to(planner, library.start_plan(planner, entry), target, min_steps=RUNTIME_MIN_STEPS,
+                               **plan_kwargs)
+            return LibraryPlan(path.plan, "continuation" if weight is None else "objective_fallback",
+                               entry.key, distance, reason, path.solves), reason
+        except (SolverFailedError, SolverTimeoutError, VerificationError, ContinuationError) as exc:
+            at = "continuation" if weight is None else f"at weight {weight:g}"
+            reason = f"{reason}; {at} from {entry.key}: {exc}"[:900]
+    return None, reason
+
+
+def map_weight_hint(library: GaitLibrary, params: PlannerParams, request: PlanRequest, validated: PlanRequest,
+                    entry_distance: float) -> tuple[float, str] | None:
+    """For a request that names no weight: (weight, why) when the continuation map's point nearest the request
+    verified only at that fallback weight (planner.yaml reachable.fallback_by_profile) and is nearer than the
+    nearest library entry (entry_distance, grid steps; the entries are the default weight's plans), so that the
+    default weight would most likely fail there too; else None."""
+    allowed = fallback_weights(request, params)
+    points = [p for p in fallback_points(params, validated.gait_type, validated.profile) if p[2] in allowed]
+    if not points:
+        return None
+    d = library.distances_to(validated, [(v, s) for s, v, _ in points])
+    i = int(np.argmin(d))
+    if d[i] >= entry_distance:
+        return None
+    s, v, w = points[i]
+    return w, (f"the map verified only that weight at {v:g} m/s x {s:g} m, {d[i]:.2f} grid steps away (the "
+               f"nearest library entry: {entry_distance:.2f})")
 
 
 def fallback_weights(request: PlanRequest, params: PlannerParams) -> tuple[float, ...]:

@@ -89,20 +89,34 @@ def _packaged_reachable(path: str) -> dict:
         return {}
 
 
-def refused_points(params: PlannerParams, gait_type: str, profile: str) -> tuple[tuple[float, float, str], ...]:
-    """The continuation map's refused points of a gait and profile, [step length (m), speed (m/s), binding
-    constraint family] (planner.yaml reachable.refused_by_profile, docs/feasibility.md). Taken from
-    params.reachable_refused when the configuration carries it, else from the packaged planner.yaml when its
-    region rows are these parameters' (so another planner.yaml never cites a foreign map)."""
-    table = getattr(params, "reachable_refused", None)
+def _map_points(params: PlannerParams, gait_type: str, profile: str, table_name: str) -> list:
+    """Rows of one of planner.yaml reachable's per-profile point tables (refused_by_profile, fallback_by_profile)
+    for a gait: from the params' own copy when the configuration carries one (reachable_refused,
+    reachable_fallback), else from the packaged planner.yaml when its region rows are these parameters' (so another
+    planner.yaml never cites a foreign map)."""
+    table = getattr(params, "reachable_" + table_name.split("_by_profile")[0], None)
     if table is None:
         reachable = _packaged_reachable(str(default_config_dir() / "planner.yaml"))
         rows = (reachable.get("region_by_profile") or {}).get(profile, {}).get(gait_type) or \
             (reachable.get("region") or {}).get(gait_type) or []
         if [tuple(float(v) for v in r) for r in rows] != [tuple(r) for r in params.region(gait_type, profile)]:
-            return ()
-        table = reachable.get("refused_by_profile") or {}
-    return tuple((float(r[0]), float(r[1]), str(r[2])) for r in (table.get(profile) or {}).get(gait_type, ()))
+            return []
+        table = reachable.get(table_name) or {}
+    return list((table.get(profile) or {}).get(gait_type, ()))
+
+
+def refused_points(params: PlannerParams, gait_type: str, profile: str) -> tuple[tuple[float, float, str], ...]:
+    """The continuation map's refused points of a gait and profile, [step length (m), speed (m/s), binding
+    constraint family] (planner.yaml reachable.refused_by_profile, docs/feasibility.md)."""
+    return tuple((float(r[0]), float(r[1]), str(r[2]))
+                 for r in _map_points(params, gait_type, profile, "refused_by_profile"))
+
+
+def fallback_points(params: PlannerParams, gait_type: str, profile: str) -> tuple[tuple[float, float, float], ...]:
+    """The continuation map's points of a gait and profile verified only at a fallback objective weight, [step
+    length (m), speed (m/s), weight] (planner.yaml reachable.fallback_by_profile, docs/feasibility.md)."""
+    return tuple((float(r[0]), float(r[1]), float(r[2]))
+                 for r in _map_points(params, gait_type, profile, "fallback_by_profile"))
 
 
 def binding_note(params: PlannerParams, gait_type: str, profile: str, step_length_m: float, speed_m_s: float) -> str:
