@@ -728,13 +728,17 @@ def reachable_section(reachable: dict, current: dict) -> str:
         box["step_length_m"] = [min(box["step_length_m"][0], rows[0][0]), max(box["step_length_m"][1], rows[-1][0])]
         box["speed_m_s"] = [min(box["speed_m_s"][0], min(r[1] for r in rows)),
                             max(box["speed_m_s"][1], max(r[2] for r in rows))]
+    def span(interval: list) -> str:
+        return f"{interval[0]:g}-{interval[1]:g}"
+
     old_period = current.get("step_period_s", box["step_period_s"])
     box["step_period_s"] = [min(box["step_period_s"][0], old_period[0]), max(box["step_period_s"][1], old_period[1])]
     lines = [
         "# Requests outside the reachable region are refused before any solve (UNREACHABLE). The region is measured.",
         "# Each profile's rows (region_by_profile.<profile>) come from its continuation map, `biped-planner library",
         "# map --profile P --doc docs` (docs/feasibility.md for the default profile, docs/feasibility_<profile>.md for",
-        "# the others: a 10 x 10 grid inside a 12 x 12 one over step 0.1-0.7 m x speed 0.05-1.5 m/s, each point",
+        f"# the others: a grid over step {span(reachable['box']['step_length_m'])} m x speed "
+        f"{span(reachable['box']['speed_m_s'])} m/s, each point",
         "# from a library entry or by continuation from its verified neighbours, judged by the verification gate);",
         "# per gait and grid step length, the longest run of verified",
         "# speeds as [step length (m), slowest, fastest speed (m/s)], linear between the step lengths. `region`: a",

@@ -1313,7 +1313,9 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
     when it is not far less feasible than the entry itself; else a start from the nearest entry (one on the common
     mesh when at most PREFER_COMMON_MESH_WITHIN grid steps farther: no NLP to build); else (continuation, issue 23)
     from each of the CONTINUATION_STARTS nearest entries in turn, whatever their meshes, in small steps toward the
-    request (continuation.continue_to), then the same at each fallback weight; else the cold path.
+    request (continuation.continue_to), then the same at each fallback weight; else the cold path. A request that
+    names no weight and lies nearer a map point verified only at a fallback weight than any entry (map_weight_hint)
+    goes to the continuation at that weight first, before any solve at the default weight.
     plan_kwargs go to Planner.plan (progress, cancel, check_reachable, ...); a request the planner refuses
     (invalid, unreachable) or a cancel raises as from plan()."""
     validated = validate_request(request, planner.params, plan_kwargs.get("check_reachable", True))

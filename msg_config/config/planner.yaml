@@ -82,7 +82,7 @@ bounds:
 # Requests outside the reachable region are refused before any solve (UNREACHABLE). The region is measured.
 # Each profile's rows (region_by_profile.<profile>) come from its continuation map, `biped-planner library
 # map --profile P --doc docs` (docs/feasibility.md for the default profile, docs/feasibility_<profile>.md for
-# the others: a 10 x 10 grid inside a 12 x 12 one over step 0.1-0.7 m x speed 0.05-1.5 m/s, each point
+# the others: a grid over step 0.1-0.7 m x speed 0.05-1.5 m/s, each point
 # from a library entry or by continuation from its verified neighbours, judged by the verification gate);
 # per gait and grid step length, the longest run of verified
 # speeds as [step length (m), slowest, fastest speed (m/s)], linear between the step lengths. `region`: a
