@@ -261,8 +261,9 @@ def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_
 
 def test_where_the_map_verified_only_a_fallback_weight_that_weight_is_tried_first(monkeypatch):
     """A request nearer a map point verified only at a fallback weight (planner.yaml fallback_by_profile) than any
-    library entry goes to continuation at that weight before any solve at the default weight; when that fails, the
-    usual order follows (the default weight, then the other fallback weights). Fakes stand in for the solves."""
+    library entry: after the library start at the default weight fails, the continuation at that weight comes
+    before the default weight's; when it fails too, the default weight's continuation follows. Fakes stand in for
+    the solves."""
     from types import SimpleNamespace
 
     import biped_planner.core.library as lib
@@ -309,15 +310,16 @@ def test_where_the_map_verified_only_a_fallback_weight_that_weight_is_tried_firs
     request = PlanRequest("three_phase", 0.25, 0.6, profile=PROFILE)
     found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
     assert found.source == "objective_fallback" and found.plan.request.weight == first
-    assert calls == [("continue", first)]  # nothing at the default weight
+    assert calls == [("plan", None), ("continue", first)]  # no continuation at the default weight
     assert found.describe() == (f"planned at objective weight {first:g} by continuation from library entry e in 2 "
-                                "steps, that weight first: the map verified only that weight at 0.25 m/s x 0.6 m, "
-                                "0.30 grid steps away (the nearest library entry: 1.00)")
+                                "steps after the library start failed, that weight before the default's "
+                                "continuation: the map verified only that weight at 0.25 m/s x 0.6 m, 0.30 grid "
+                                "steps away (the nearest library entry: 1.00) (VerificationError: fails the gate)")
     calls.clear()
-    succeed_at[:] = [PARAMS.weight]  # the hinted weight fails: the default weight's library start, continuation
+    succeed_at[:] = [PARAMS.weight]  # the hinted weight fails: then the default weight's continuation
     found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
     assert found.source == "continuation"
-    assert calls == [("continue", first), ("plan", None), ("continue", PARAMS.weight)]
+    assert calls == [("plan", None), ("continue", first), ("continue", PARAMS.weight)]
     calls.clear()
     with pytest.raises(VerificationError):  # a weight of its own: no hint, no fallback
         plan_with_library(FakePlanner(), FakeLibrary(), PlanRequest("three_phase", 0.25, 0.6, weight=0.7,

@@ -1257,7 +1257,8 @@ class LibraryPlan:
                     f"{self.solves} steps, after the direct start failed ({self.fallback_reason[:120]})")
         if self.source == "objective_fallback" and self.weight_hint:
             return (f"planned at objective weight {self.plan.request.weight:g} by continuation from library entry "
-                    f"{self.entry_key} in {self.solves} steps, that weight first: {self.weight_hint}")
+                    f"{self.entry_key} in {self.solves} steps after the library start failed, that weight before the "
+                    f"default's continuation: {self.weight_hint} ({self.fallback_reason[:120]})")
         if self.source == "objective_fallback":
             return (f"planned at objective weight {self.plan.request.weight:g} by continuation from library entry "
                     f"{self.entry_key} in {self.solves} steps: no plan at the default weight passed the gate "
@@ -1313,9 +1314,10 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
     when it is not far less feasible than the entry itself; else a start from the nearest entry (one on the common
     mesh when at most PREFER_COMMON_MESH_WITHIN grid steps farther: no NLP to build); else (continuation, issue 23)
     from each of the CONTINUATION_STARTS nearest entries in turn, whatever their meshes, in small steps toward the
-    request (continuation.continue_to), then the same at each fallback weight; else the cold path. A request that
-    names no weight and lies nearer a map point verified only at a fallback weight than any entry (map_weight_hint)
-    goes to the continuation at that weight first, before any solve at the default weight.
+    request (continuation.continue_to), then the same at each fallback weight; else the cold path. For a request
+    that names no weight and lies nearer a map point verified only at a fallback weight than any entry
+    (map_weight_hint), the continuation at that weight comes right after the library start, before the default
+    weight's continuation.
     plan_kwargs go to Planner.plan (progress, cancel, check_reachable, ...); a request the planner refuses
     (invalid, unreachable) or a cancel raises as from plan()."""
     validated = validate_request(request, planner.params, plan_kwargs.get("check_reachable", True))
@@ -1331,11 +1333,6 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
         starts = library.nearest_k(validated, CONTINUATION_STARTS) if continuation else []
         weights: list[float | None] = [None, *fallback_weights(request, planner.params)] if continuation else []
         hint = map_weight_hint(library, planner.params, request, validated, distance) if continuation else None
-        if hint is not None:  # where the map verified only a fallback weight, that weight before the default's
-            weights.remove(hint[0])
-            answer, reason = _continue_from(planner, library, starts, validated, hint[0], hint[1], plan_kwargs)
-            if answer is not None:
-                return replace(answer, fallback_reason="", weight_hint=hint[1])
         try:
             entry, distance = library.nearest(validated, on_common_mesh_within=PREFER_COMMON_MESH_WITHIN)
             prediction = predict_from_entry(planner, entry, validated) if predictor else None
@@ -1358,6 +1355,11 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
             return LibraryPlan(plan, "library_start", entry.key, distance, prediction=phrase)
         except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
             reason = "; ".join(filter(None, (reason, f"{type(exc).__name__}: {exc}"[:300])))
+        if hint is not None:  # where the map verified only a fallback weight: its continuation before the default's
+            weights.remove(hint[0])
+            answer, reason = _continue_from(planner, library, starts, validated, hint[0], reason, plan_kwargs)
+            if answer is not None:
+                return replace(answer, weight_hint=hint[1])
         for weight in weights:
             answer, reason = _continue_from(planner, library, starts, validated, weight, reason, plan_kwargs)
             if answer is not None:
