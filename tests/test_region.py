@@ -201,10 +201,10 @@ def test_retry_points_start_from_the_earlier_renders_verified_neighbours(tmp_pat
     assert {why for _, _, why in again} == {""}
 
 
-def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_weight_fails(monkeypatch):
-    """The run-time path (plan_with_library): the library start and the continuation at the configured weight fail,
-    then continuation at each fallback weight answers (source objective_fallback, the plan's request at that
-    weight); a request with a weight of its own goes to the cold path instead. Fakes stand in for the solves."""
+def _fake_solves(monkeypatch, succeed_at: list, map_distance: float, entry_distance: float = 0.5):
+    """Fakes for plan_with_library's run-time path: every planner.plan fails the gate; continue_to answers (in 3
+    solves) at the weights in succeed_at and stops otherwise; the library holds one entry entry_distance away and
+    every map point is map_distance away. Returns (planner, library, calls: ("plan" | "continue", weight))."""
     from types import SimpleNamespace
 
     import biped_planner.core.library as lib
@@ -224,37 +224,46 @@ def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_
         entry = SimpleNamespace(key="e", mesh=None)
 
         def nearest(self, request, **_kwargs):
-            return self.entry, 0.5
+            return self.entry, entry_distance
 
         def nearest_k(self, request, k):
-            return [(self.entry, 0.5)]
+            return [(self.entry, entry_distance)]
 
         def exact(self, request, found):
             return None
 
-        def distances_to(self, request, points):  # every map point farther than the entry: no weight hint
-            return np.full(len(points), 9.0)
+        def distances_to(self, request, points):
+            return np.full(len(points), map_distance)
 
         def start_plan(self, planner, entry):
             return "start"
 
     def fake_continue_to(planner, start, request, **_kwargs):
         calls.append(("continue", request.weight))
-        if request.weight == PARAMS.weight:
+        if request.weight not in succeed_at:
             raise ContinuationError("stopped", None, start, (0.0, 0.0), 1, 0.5)
         return SimpleNamespace(plan=SimpleNamespace(request=request), solves=3)
 
     monkeypatch.setattr(lib, "continue_to", fake_continue_to)
-    request = PlanRequest("two_phase", 0.3, 0.4, profile=PROFILE)
-    found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
+    return FakePlanner(), FakeLibrary(), calls
+
+
+def test_plan_with_library_falls_back_to_the_fallback_weights_after_the_default_weight_fails(monkeypatch):
+    """The run-time path (plan_with_library): the library start and the continuation at the configured weight fail,
+    then continuation at each fallback weight answers (source objective_fallback, the plan's request at that
+    weight); a request with a weight of its own goes to the cold path instead. Fakes stand in for the solves."""
+    from biped_planner.core.errors import VerificationError
+
     first = PARAMS.fallback_weights[0]
+    planner, library, calls = _fake_solves(monkeypatch, [first], map_distance=9.0)  # no map point near: no hint
+    request = PlanRequest("two_phase", 0.3, 0.4, profile=PROFILE)
+    found = plan_with_library(planner, library, request, predictor=False, check_reachable=False)
     assert found.source == "objective_fallback" and found.plan.request.weight == first and found.solves == 3
     assert calls == [("plan", None), ("continue", PARAMS.weight), ("continue", first)]  # plan() fills the default
     assert f"objective weight {first:g}" in found.describe()
     calls.clear()
     with pytest.raises(VerificationError):  # its own weight: no fallback, the cold path's refusal
-        plan_with_library(FakePlanner(), FakeLibrary(), PlanRequest("two_phase", 0.3, 0.4, weight=PARAMS.weight,
-                                                                    profile=PROFILE),
+        plan_with_library(planner, library, PlanRequest("two_phase", 0.3, 0.4, weight=PARAMS.weight, profile=PROFILE),
                           predictor=False, check_reachable=False)
     assert calls == [("plan", PARAMS.weight), ("continue", PARAMS.weight), ("plan", PARAMS.weight)]
 
@@ -264,66 +273,29 @@ def test_where_the_map_verified_only_a_fallback_weight_that_weight_is_tried_firs
     library entry: after the library start at the default weight fails, the continuation at that weight comes
     before the default weight's; when it fails too, the default weight's continuation follows. Fakes stand in for
     the solves."""
-    from types import SimpleNamespace
-
     import biped_planner.core.library as lib
-    from biped_planner.core.continuation import ContinuationError
     from biped_planner.core.errors import VerificationError
 
     first = PARAMS.fallback_weights[0]
-    calls: list[tuple[str, float]] = []
-    succeed_at: list[float] = [first]
-
-    class FakePlanner:
-        params = PARAMS
-
-        def plan(self, request, **_kwargs):
-            calls.append(("plan", request.weight))
-            raise VerificationError("fails the gate")
-
-    class FakeLibrary:
-        entry = SimpleNamespace(key="e", mesh=None)
-
-        def nearest(self, request, **_kwargs):
-            return self.entry, 1.0
-
-        def nearest_k(self, request, k):
-            return [(self.entry, 1.0)]
-
-        def exact(self, request, found):
-            return None
-
-        def distances_to(self, request, points):  # one map point nearer than the entry
-            return np.where(np.arange(len(points)) == 0, 0.3, 5.0)
-
-        def start_plan(self, planner, entry):
-            return "start"
-
-    def fake_continue_to(planner, start, request, **_kwargs):
-        calls.append(("continue", request.weight))
-        if request.weight not in succeed_at:
-            raise ContinuationError("stopped", None, start, (0.0, 0.0), 1, 0.5)
-        return SimpleNamespace(plan=SimpleNamespace(request=request), solves=2)
-
-    monkeypatch.setattr(lib, "continue_to", fake_continue_to)
+    succeed_at = [first]
+    planner, library, calls = _fake_solves(monkeypatch, succeed_at, map_distance=0.3, entry_distance=1.0)
     monkeypatch.setattr(lib, "fallback_points", lambda params, gait, profile: ((0.6, 0.25, first), (0.3, 1.0, first)))
     request = PlanRequest("three_phase", 0.25, 0.6, profile=PROFILE)
-    found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
+    found = plan_with_library(planner, library, request, predictor=False, check_reachable=False)
     assert found.source == "objective_fallback" and found.plan.request.weight == first
     assert calls == [("plan", None), ("continue", first)]  # no continuation at the default weight
-    assert found.describe() == (f"planned at objective weight {first:g} by continuation from library entry e in 2 "
+    assert found.describe() == (f"planned at objective weight {first:g} by continuation from library entry e in 3 "
                                 "steps after the library start failed, that weight before the default's "
                                 "continuation: the map verified only that weight at 0.25 m/s x 0.6 m, 0.30 grid "
                                 "steps away (the nearest library entry: 1.00) (VerificationError: fails the gate)")
     calls.clear()
     succeed_at[:] = [PARAMS.weight]  # the hinted weight fails: then the default weight's continuation
-    found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
+    found = plan_with_library(planner, library, request, predictor=False, check_reachable=False)
     assert found.source == "continuation"
     assert calls == [("plan", None), ("continue", first), ("continue", PARAMS.weight)]
     calls.clear()
     with pytest.raises(VerificationError):  # a weight of its own: no hint, no fallback
-        plan_with_library(FakePlanner(), FakeLibrary(), PlanRequest("three_phase", 0.25, 0.6, weight=0.7,
-                                                                    profile=PROFILE),
+        plan_with_library(planner, library, PlanRequest("three_phase", 0.25, 0.6, weight=0.7, profile=PROFILE),
                           predictor=False, check_reachable=False)
     assert calls == [("plan", 0.7), ("continue", 0.7), ("plan", 0.7)]
 
