@@ -293,8 +293,8 @@ def refused_rows(cells: list[ContinuationCell]) -> dict[str, list[list]]:
 
 def fallback_rows(cells: list[ContinuationCell]) -> dict[str, list[list]]:
     """Per gait, the grid points verified only at a fallback objective weight: [step length, speed, weight]
-    (planner.yaml reachable.fallback_by_profile: a request nearer one of them than any library entry is planned at
-    that weight first)."""
+    (planner.yaml reachable.fallback_by_profile: a request nearer one of them than any library entry tries that
+    weight's continuation before the default weight's, library.map_weight_hint)."""
     out: dict[str, list[list]] = {}
     for c in cells:
         if c.weight is not None and not c.edge:
@@ -728,6 +728,7 @@ def reachable_section(reachable: dict, current: dict) -> str:
         box["step_length_m"] = [min(box["step_length_m"][0], rows[0][0]), max(box["step_length_m"][1], rows[-1][0])]
         box["speed_m_s"] = [min(box["speed_m_s"][0], min(r[1] for r in rows)),
                             max(box["speed_m_s"][1], max(r[2] for r in rows))]
+
     def span(interval: list) -> str:
         return f"{interval[0]:g}-{interval[1]:g}"
 
@@ -747,7 +748,8 @@ def reachable_section(reachable: dict, current: dict) -> str:
         "# decide. refused_by_profile: the map's refused points [step length (m), speed (m/s), binding constraint],",
         "# cited by an UNREACHABLE message (the refused point nearest the request). fallback_by_profile: the points",
         "# verified only at a fallback objective weight [step length (m), speed (m/s), weight]: a request naming no",
-        "# weight that is nearer one of them than any library entry is planned at that weight first. Written by",
+        "# weight that is nearer one of them than any library entry tries that weight's continuation right after",
+        "# its library start, before the default weight's (library.map_weight_hint). Written by",
         "# biped_planner/analysis/feasibility.py (reachable_section); do not edit by hand.",
         "reachable:",
         f"  step_length_m: {_flow(box['step_length_m'])}",

@@ -91,7 +91,8 @@ bounds:
 # decide. refused_by_profile: the map's refused points [step length (m), speed (m/s), binding constraint],
 # cited by an UNREACHABLE message (the refused point nearest the request). fallback_by_profile: the points
 # verified only at a fallback objective weight [step length (m), speed (m/s), weight]: a request naming no
-# weight that is nearer one of them than any library entry is planned at that weight first. Written by
+# weight that is nearer one of them than any library entry tries that weight's continuation right after
+# its library start, before the default weight's (library.map_weight_hint). Written by
 # biped_planner/analysis/feasibility.py (reachable_section); do not edit by hand.
 reachable:
   step_length_m: [0.1, 0.7]
