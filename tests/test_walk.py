@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from biped_planner.core.config import load_planner
 from biped_planner.core.errors import InvalidRequestError, UnreachableRequestError
 from biped_planner.core.gaits import free_coordinates, make_gait
 from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
@@ -14,7 +15,7 @@ from biped_planner.core.walk import WalkRequest, WalkSegment, plan_walk, toe_off
 
 PAPER = (0.5119, 0.4095)
 JOINTS = list(DEFAULT_JOINT_NAMES)
-RATE_HZ = 100.0
+RATE_HZ = load_planner().walk.sample_rate_hz  # what walks are published at
 
 
 @pytest.mark.parametrize(("segments", "field", "error"), [
@@ -168,12 +169,12 @@ def test_a_failing_periodic_step_names_its_segment(planner):
 
 def test_the_walking_page_is_its_study_rendered_and_names_the_runs_that_did_not_stand():
     """docs/walking.md is what `walk-study --out docs` makes of the committed docs/walking/study.json; its fall line
-    and the hand-measured notes follow the runs (not text written for one outcome)."""
+    follows the runs (not text written for one outcome)."""
     import copy
     import json
     from pathlib import Path
 
-    from biped_planner.sim.walking import FALL_NOTES, FALL_NOTES_WALK, markdown
+    from biped_planner.sim.walking import markdown
 
     docs = Path(__file__).resolve().parents[1] / "docs"
     rows = json.loads((docs / "walking" / "study.json").read_text())
@@ -184,10 +185,17 @@ def test_the_walking_page_is_its_study_rendered_and_names_the_runs_that_did_not_
     required = sum(s["required"] for r in rows for s in r["sims"])
     assert line.startswith(f"Required runs standing at the end: {required - len(falls)} / {required}.")
     assert line.count(" at Kp ") == len(falls)
-    assert (FALL_NOTES in page) == any((r["gait"], r["label"]) == FALL_NOTES_WALK for r, _ in falls)
-    stood = copy.deepcopy(rows)  # every run standing: no fall named, no notes
+    stood = copy.deepcopy(rows)  # every run standing: no fall named
     for r in stood:
         for s in r["sims"]:
             s["stood"] = s["stood"] or s["required"]
     page = markdown({"rows": stood, "rate_hz": RATE_HZ}, "cmd")
-    assert f"standing at the end: {required} / {required}.\n" in page and FALL_NOTES not in page
+    assert f"standing at the end: {required} / {required}.\n" in page
+    fell = copy.deepcopy(stood)  # one required run falling: named in the line
+    sim = next(x for x in fell[0]["sims"] if x["required"])
+    sim.update(walked=False, stood=False, stop_reason="off_track", t_stop_s=4.5)
+    line = next(x for x in markdown({"rows": fell, "rate_hz": RATE_HZ}, "cmd").splitlines()
+                if x.startswith("Required runs standing at the end"))
+    assert line == (f"Required runs standing at the end: {required - 1} / {required}. {fell[0]['gait']} "
+                    f"'{fell[0]['label']}' at Kp {sim['kp_n_m_rad']:g}, torso mass {sim['torso_mass_scale']:g} x "
+                    "nominal: off_track at 4.50 s.")

@@ -201,6 +201,11 @@ class WalkParams:
     termination_stand_duration_s: tuple[float, float] = (1.2, 1.5)
     # A transition that fails at both timings is split at a periodic state half-way, up to this many times.
     max_transition_splits: int = 2
+    # A walk's trajectory / JointState rate when the request names none (Hz). At 100 Hz the cubic interpolation of
+    # the samples misses the plan's velocity by up to 1.2 rad/s where contacts switch (0.44 at 200 Hz), and
+    # three-phase 'speeding up' stood at Kp 800 in 1 of 8 model and simulation variants, at 200 Hz in 8
+    # (docs/walking.md, Sample rate).
+    sample_rate_hz: float = 200.0
 
 
 @dataclass(frozen=True)
@@ -403,7 +408,7 @@ def _walk_params(d: dict) -> WalkParams:
     walk = WalkParams(**d)
     if walk.stand_duration_s[0] <= 0 or walk.termination_stand_duration_s[0] <= 0 or walk.max_stop_step_length_m <= 0 \
             or walk.max_segments < 1 or walk.max_steps_per_segment < 1 \
-            or not 0 < walk.max_change_per_transition <= 1:
+            or not 0 < walk.max_change_per_transition <= 1 or not 0 < walk.sample_rate_hz <= 10_000:
         raise ConfigError(f"walk: invalid values {walk}")
     return walk
 

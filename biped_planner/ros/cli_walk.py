@@ -22,7 +22,6 @@ from .cli_args import number, one_line_errors, seconds
 
 # core.walk (CasADi) is imported by the commands: `biped-planner --help` and the other commands stay fast.
 
-DEFAULT_RATE_HZ = 100.0  # the node's sample_rate_hz default
 DEFAULT_ACTION = "/biped_planner/plan_walk"
 DISCOVERY_SETTLE_S = 1.0  # after the action server is visible, before sending the goal (feedback writer match)
 FEEDBACK_DRAIN_S = 0.2  # after the result, for feedback still on its way
@@ -116,6 +115,7 @@ class _Progress:
 
 def cmd_walk(args: argparse.Namespace) -> int:
     """Plan a walk in-process (periodic steps from the shipped gait library); --bag-dir records it."""
+    from ..core.config import load_planner
     from ..core.library import load_library, plan_with_library
     from ..core.planner import Planner
     from ..core.walk import plan_walk, validate_walk
@@ -124,7 +124,7 @@ def cmd_walk(args: argparse.Namespace) -> int:
         request = walk_request(args)
     except UsageError as exc:
         return _fail(str(exc))
-    rate = DEFAULT_RATE_HZ if args.rate is None else args.rate
+    rate = load_planner().walk.sample_rate_hz if args.rate is None else args.rate
     record = None
     if args.bag_dir:
         try:
@@ -299,7 +299,8 @@ def _walk_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", choices=PROFILES, default=None,
                    help="constraint profile (default: planner.yaml profiles.default)")
     p.add_argument("--rate", type=number(above=0.0), default=None,
-                   help=f"trajectory sample rate (Hz; default: walk {DEFAULT_RATE_HZ:g}, call-walk the node's)")
+                   help="trajectory sample rate (Hz; default: walk planner.yaml walk.sample_rate_hz, call-walk the "
+                        "node's walk_sample_rate_hz)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 

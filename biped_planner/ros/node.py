@@ -456,9 +456,9 @@ class PlannerNode(Node):
             if job.trim_memory:
                 _trim_memory()
 
-    def _rate(self, request) -> float:
-        """The request's sample rate (0: the node's), checked."""
-        rate = float(request.sample_rate) if request.sample_rate != 0.0 else float(self._param("sample_rate_hz"))
+    def _rate(self, request, default: str = "sample_rate_hz") -> float:
+        """The request's sample rate (0: the node's parameter `default`), checked."""
+        rate = float(request.sample_rate) if request.sample_rate != 0.0 else float(self._param(default))
         if not math.isfinite(rate) or not 0.0 < rate <= MAX_SAMPLE_RATE_HZ:
             raise InvalidRequestError("sample_rate", f"must lie in (0, {MAX_SAMPLE_RATE_HZ:g}] Hz, got {rate:g}")
         return rate
@@ -489,7 +489,7 @@ class PlannerNode(Node):
     def _walk_knobs(self, request) -> tuple[WalkRequest, float]:
         """A PlanWalk request as the core's WalkRequest with the node's defaults filled in, checked before any
         solve (a bad segment named by its index and field: segments[2].speed_m_s)."""
-        rate = self._rate(request)
+        rate = self._rate(request, "walk_sample_rate_hz")
         walk = WalkRequest(
             gait_type=request.gait_type,
             segments=tuple(WalkSegment(float(g.speed), float(g.step_length), int(g.steps)) for g in request.segments),

@@ -127,8 +127,9 @@ def cmd_walk_study(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     report = run_study(out, tuple(args.gait), args.rate, progress=lambda m: print(m, file=sys.stderr, flush=True))
-    command = "biped-planner walk-study --out " + args.out + (" --gait " + " ".join(args.gait)
-                                                            if tuple(args.gait) != ("two_phase", "three_phase") else "")
+    command = ("biped-planner walk-study --out " + args.out
+               + (" --gait " + " ".join(args.gait) if tuple(args.gait) != ("two_phase", "three_phase") else "")
+               + (f" --rate {args.rate:g}" if args.rate is not None else ""))
     (out / "walking.md").write_text(markdown(report, command))
     print(out / "walking.md")
     return 0
@@ -139,7 +140,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     w = sub.add_parser("walk-study", help="plan the study walks, check and simulate them -> OUT/walking.md + figures")
     w.add_argument("--out", default="docs", help="folder of walking.md (figures and study.json in walking/)")
     w.add_argument("--gait", nargs="+", choices=("two_phase", "three_phase"), default=["two_phase", "three_phase"])
-    w.add_argument("--rate", type=float, default=100.0, help="trajectory sample rate (Hz)")
+    w.add_argument("--rate", type=float, default=None,
+                   help="trajectory sample rate (Hz; default planner.yaml walk.sample_rate_hz, the walks' default)")
     w.set_defaults(func=cmd_walk_study)
 
     p = sub.add_parser("simulate", help="re-simulate a plan (a bag, or a request planned now) in MuJoCo")

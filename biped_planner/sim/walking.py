@@ -45,43 +45,22 @@ class WalkSimResult:
     final_pitch_range_rad: float
 
 
-# Measured by hand beside the study on the walk FALL_NOTES_WALK (gait, label); shown while that walk has a required
-# run that does not stand.
-FALL_NOTES_WALK = ("three_phase", "speeding up")
-FALL_NOTES = """### Why three-phase 'speeding up' falls at Kp 800 (measured beside the study)
+# Measured by hand beside the study (throw-away scripts over plan_walk, from_walk and simulate_walk); shown always.
+SAMPLE_RATE_NOTES = """### Sample rate (measured beside the study)
 
-The study before the joint-limit back-off (docs/model.md; periodic steps only) also lost the +5 % run (9.40 s):
-its plans were slightly different (the 0.7 m/s periodic step converged from its library start in 48 iterations
-there, 49 here; the last transition in 72 there, 194 here; not traced further), which shows how close to the edge
-this walk is. Re-run over the library rebuilt for the wider region (395 entries), every step of every walk took the
-same iterations as before and the runs ended the same. The measurements below were made on the earlier plan.
-
-The walk's 0.7 m/s x 0.5 m periodic plan alone walks 12 steps at Kp 800 with the torso mass 0.95, 1 and 1.05 x
-nominal, torso pitch error 0.005-0.006 rad rms (`biped-planner simulate --gait three_phase --speed 0.7 --step-length
-0.5 --kp 800 --steps 12 --torso-mass-scale S`). In the walk (its bag re-simulated at Kp 800, torso nominal; worst
-torso pitch error per step) the error is 0.005-0.011 rad over the 0.45 m/s steps, 0.025 and 0.056 rad over the two
-transitions, 0.19 and 0.20 rad over the first two 0.7 m/s steps (the first step after the transitions triples it),
-and the robot leaves the track in the termination. The spectral radius of the table below (1.22 at Kp 800) does not
-explain it on its own: for the same plan it is 2.22, 1.22 and 0.55 with perturbations 0.3, 1 and 3 x the default
-from step 2, and 0.49, 0.37 and 0.51 from step 3; a cold plan of the same request (the same metrics to 1e-3, on
-mesh (60, 20, 20) instead of (60, 30, 20)) gives 0.74, 0.57, 0.50 and 0.75, 0.47, 0.42. Variants of the walk,
-each re-planned and run at Kp 800 with the three torso masses (throw-away scripts over `plan_walk` and
-`simulate_walk`): periodic steps planned cold instead of from the library, falls at 1.05 only (7.27 s); a 20 mm
-ZMP margin inside the support foot over every single support of every step, falls at 0.95 only (9.73 s); stopping
-through a 0.45 m/s anchor instead of 0.55 (`walk.max_start_stop_speed_m_s`), the same two falls as the study (8.82 s
-and 9.77 s). Each of these falls in one or two of the three Kp 800 runs and stands in all three at Kp 1600 (as did,
-earlier, smoothing weights 1 and 100, three transition pieces and an extra periodic step half-way, at Kp 800): this
-walk's 0.45 -> 0.7 m/s change sits at the edge of what a uniform joint PD of 800 N m/rad holds.
-
-Measured again on today's plan of the walk (throw-away scripts over `plan_walk` and `simulate_walk`, Kp 800). Its
-termination starts at 8.22 s, so the fall at 9.01 s is in it. The outcome flips with a 1 % model change and with the
-simulation's own settings: torso mass 0.99 x nominal walks to the end without standing still, 1.01 falls (9.35 s); a
-0.25 ms physics step (default 0.5 ms) falls at 6.58 s, in the 0.7 m/s steps, and so does a stiffer contact (time
-constant 2 ms, default 4 ms; 6.80 s); a softer contact (8 ms) and a 200 Hz reference (default 100 Hz) stand. Four
-walk-parameter variants fall with the torso nominal: the termination's landing 0.3 or 0.7 step lengths ahead
-instead of 0.5 (8.91 s, 9.00 s), walk.max_change_per_transition 0.2 (the same anchors; 9.01 s) and a 0.62 m/s stop
-anchor instead of 0.55 (9.76 s). The other nine walks of the study, torso nominal, stand with the 0.25 ms step and
-with the 2 ms contact at Kp 800, and with the 0.25 ms step at Kp 1600: this walk alone is at the edge."""
+Walks are published at planner.yaml `walk.sample_rate_hz` (the node's `walk_sample_rate_hz`), 200 Hz; single plans
+at the node's `sample_rate_hz`, 100 Hz. Where contacts switch, a plan's accelerations and torques jump, and the
+cubic Hermite interpolation of its samples (what the simulation does between points, as a spline-interpolating
+controller would) misses the plan's own joint velocity around each jump. Three-phase 'speeding up' against its
+2 kHz samples: at 100 Hz by up to 1.17 rad/s (rms 0.037 rad/s) and 1.0 mrad in position; at 200 Hz 0.44 rad/s
+(0.011) and 0.32 mrad; at 400 Hz 0.21 rad/s (0.004) and 0.11 mrad. With Kd = 18 N m s/rad at Kp 800, 1.17 rad/s
+is a 21 N m spurious damping torque. At 100 Hz that walk fell at Kp 800 with the torso nominal (off_track at 9.01
+s, in the termination), and it stood in 1 of 8 variants of the model and the simulation: torso mass 0.97, 1.01 and
+1.03 x nominal, a 0.25 ms physics step (default 0.5 ms) and a 2 ms contact time constant (default 4 ms) fell,
+0.99 walked to the end without standing still, an 8 ms contact stood. At 200 Hz all 8 stood, and so did every
+required run of the table above. Before, at 100 Hz, no planner-side variant of that walk stood in all three Kp 800
+runs (a ZMP margin, smoothing weights, more transition pieces, other stop anchors and landing fractions, cold
+periodic steps; this page's git history)."""
 
 
 def standing_at_end(run: SimRun) -> tuple[float, float, float]:
@@ -169,9 +148,10 @@ def _figures(walk: WalkPlan, out: Path, stem: str, rate_hz: float) -> list[str]:
     return names
 
 
-def run_study(out: Path, gaits: tuple[str, ...] = ("two_phase", "three_phase"), rate_hz: float = 100.0,
+def run_study(out: Path, gaits: tuple[str, ...] = ("two_phase", "three_phase"), rate_hz: float | None = None,
               walks: tuple = STUDY_WALKS, progress=print) -> dict[str, Any]:
-    """Plan every study walk per gait (the node's way: periodic steps from the gait library), check, simulate."""
+    """Plan every study walk per gait (the node's way: periodic steps from the gait library), check, simulate;
+    rate_hz None: the walks' default (planner.yaml walk.sample_rate_hz)."""
     from ..core.library import load_library, plan_with_library
     from ..core.planner import Planner
     from ..core.walk import plan_walk
@@ -180,6 +160,7 @@ def run_study(out: Path, gaits: tuple[str, ...] = ("two_phase", "three_phase"), 
     (out / "walking").mkdir(parents=True, exist_ok=True)
     planner = Planner()
     library = load_library("default", planner.robot, planner.params).library
+    rate_hz = planner.params.walk.sample_rate_hz if rate_hz is None else rate_hz
 
     def periodic(r):
         found = plan_with_library(planner, library, r)
@@ -304,7 +285,9 @@ def markdown(report: dict[str, Any], command: str) -> str:
               f"Started standing still at the first sample, joint PD + feed-forward (Kd = 2 sqrt({KD_INERTIA_KG_M2:g} "
               f"Kp)), the whole walk, then the last posture held {HOLD_S:g} s. *stood*: no fall and, over the last "
               f"{REST_WINDOW_S:g} s, the base moved less than {REST_TRAVEL_M * 1e3:g} mm and the torso pitch changed "
-              f"less than {REST_PITCH_RAD:g} rad. Kp 800 and 1600 with the torso mass nominal and +-5 % are required; "
+              f"less than {REST_PITCH_RAD:g} rad. The reference: the walk sampled at {report['rate_hz']:g} Hz, "
+              "interpolated (cubic Hermite) at every physics step. Kp 800 and 1600 with the torso mass nominal and "
+              "+-5 % are required; "
               "Kp 200 and 400 are reported (docs/robustness.md: a uniform joint PD cannot hold single support below "
               "about 310 N m/rad).", "",
               "| gait | walk | Kp (N m/rad) | torso mass | walked | stood | stop | last second: base travel (mm), "
@@ -321,8 +304,7 @@ def markdown(report: dict[str, Any], command: str) -> str:
     lines += ["", f"Required runs standing at the end: {len(required) - len(falls)} / {len(required)}."
               + "".join(f" {r['gait']} '{r['label']}' at Kp {s['kp_n_m_rad']:g}, torso mass {s['torso_mass_scale']:g}"
                         f" x nominal: {s['stop_reason']} at {s['t_stop_s']:.2f} s." for r, s in falls), ""]
-    if any((r["gait"], r["label"]) == FALL_NOTES_WALK for r, _ in falls):
-        lines += [FALL_NOTES, ""]
+    lines += [SAMPLE_RATE_NOTES, ""]
     lines += [
               "### The periodic steps' own stability", "",
               "Each periodic plan of a walk (its segments' and its anchors'), repeated alone: the spectral radius of "
