@@ -315,7 +315,7 @@ def markdown(report: dict[str, Any], command: str) -> str:
               "periodic state (no error to grow) can still fall inside a walk. It is a linearisation, and a rough "
               "one: where a perturbation moves a contact event the figure can be large although the walk stands "
               "(compare the closed-loop table above), and it moves with the perturbation's size and the step it "
-              "starts from (section above), so it is an indication, not a prediction.", "",
+              "starts from, so it is an indication, not a prediction.", "",
               "| gait | walk | periodic plan (m/s x m) | spectral radius, Kp " + " / ".join(
                   f"{kp:g}" for kp in REQUIRED_GAINS) + " |", "|---|---|---|---|"]
     for r in rows:
