@@ -1330,9 +1330,6 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
                 return LibraryPlan(library.start_plan(planner, entry), "restored", entry.key, distance, solves=0)
             except VerificationError as exc:
                 reason = f"{type(exc).__name__}: {exc}"[:300]
-        starts = library.nearest_k(validated, CONTINUATION_STARTS) if continuation else []
-        weights: list[float | None] = [None, *fallback_weights(request, planner.params)] if continuation else []
-        hint = map_weight_hint(library, planner.params, request, validated, distance) if continuation else None
         try:
             entry, distance = library.nearest(validated, on_common_mesh_within=PREFER_COMMON_MESH_WITHIN)
             prediction = predict_from_entry(planner, entry, validated) if predictor else None
@@ -1355,15 +1352,19 @@ def plan_with_library(planner: Any, library: GaitLibrary | None, request: PlanRe
             return LibraryPlan(plan, "library_start", entry.key, distance, prediction=phrase)
         except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
             reason = "; ".join(filter(None, (reason, f"{type(exc).__name__}: {exc}"[:300])))
-        if hint is not None:  # where the map verified only a fallback weight: its continuation before the default's
-            weights.remove(hint[0])
-            answer, reason = _continue_from(planner, library, starts, validated, hint[0], reason, plan_kwargs)
-            if answer is not None:
-                return replace(answer, weight_hint=hint[1])
-        for weight in weights:
-            answer, reason = _continue_from(planner, library, starts, validated, weight, reason, plan_kwargs)
-            if answer is not None:
-                return answer
+        if continuation:  # the library start failed: continuation, the map's weight first where it has one
+            starts = library.nearest_k(validated, CONTINUATION_STARTS)
+            weights: list[float | None] = [None, *fallback_weights(request, planner.params)]
+            hint = map_weight_hint(library, planner.params, request, validated, found[1])
+            if hint is not None:  # where the map verified only a fallback weight: its continuation before the default's
+                weights.remove(hint[0])
+                answer, reason = _continue_from(planner, library, starts, validated, hint[0], reason, plan_kwargs)
+                if answer is not None:
+                    return replace(answer, weight_hint=hint[1])
+            for weight in weights:
+                answer, reason = _continue_from(planner, library, starts, validated, weight, reason, plan_kwargs)
+                if answer is not None:
+                    return answer
     return LibraryPlan(planner.plan(request, **plan_kwargs), "cold", fallback_reason=reason)
 
 
