@@ -46,7 +46,8 @@ def paper_plans(planner, params):
 @pytest.fixture(scope="session")
 def shipped_library():
     """The gait library shipped with the package (skips when there is none)."""
-    from biped_planner.core.library import GaitLibrary, default_library_dir
+    from biped_planner.core.library.lookup import GaitLibrary
+    from biped_planner.core.library.store import default_library_dir
 
     path = default_library_dir()
     if path is None:

@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from biped_planner.analysis.feasibility import reachable_section, write_continuation_docs
+from biped_planner.core.answer import plan_with_library
 from biped_planner.core.config import default_config_dir, load_planner
 from biped_planner.core.continuation import (
     BOUND_FAMILIES,
@@ -21,15 +22,9 @@ from biped_planner.core.continuation import (
     multiplier_families,
 )
 from biped_planner.core.errors import PlannerError, SolverFailedError, UnreachableRequestError
-from biped_planner.core.library import (
-    POINTS_DIR,
-    GaitLibrary,
-    GridPoint,
-    LibraryEntry,
-    LibraryGrid,
-    plan_with_library,
-    run_map,
-)
+from biped_planner.core.library.continuation_map import run_map
+from biped_planner.core.library.lookup import GaitLibrary
+from biped_planner.core.library.store import POINTS_DIR, GridPoint, LibraryEntry, LibraryGrid
 from biped_planner.core.planner import Planner
 from biped_planner.core.request import PlanRequest, refused_points, validate_request
 
@@ -191,7 +186,7 @@ def test_edges_are_probed_beyond_the_last_verified_speed(tmp_path, seeded_map):
     """run_edges: from a row's slowest verified speed toward a refused grid point below it, probes 15 % apart by
     continuation; the rendered region row ends at the last verified probe (grid coverage unchanged)."""
     from biped_planner.analysis.feasibility import continuation_cells, region_columns
-    from biped_planner.core.library import EDGE_FACTOR, edge_points, run_edges
+    from biped_planner.core.library.continuation_map import EDGE_FACTOR, edge_points, run_edges
 
     grid = LibraryGrid((0.3, SEEDED.speed_m_s), (STEP_M,), ("three_phase",), ("robust",))
     (tmp_path / POINTS_DIR).mkdir()

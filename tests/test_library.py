@@ -7,19 +7,19 @@ import json
 import numpy as np
 import pytest
 
+from biped_planner.core.answer import plan_with_library
 from biped_planner.core.config import load_planner
-from biped_planner.core.library import (
+from biped_planner.core.library.build import build_library
+from biped_planner.core.library.lookup import GaitLibrary
+from biped_planner.core.library.maintain import merge_entries
+from biped_planner.core.library.store import (
     FORMAT_VERSION,
     MANIFEST,
-    GaitLibrary,
     LibraryEntry,
     LibraryError,
     LibraryGrid,
-    build_library,
     config_hash,
     geometric_values,
-    merge_entries,
-    plan_with_library,
 )
 from biped_planner.core.pool import PlannerSpec, run_all, shutdown
 from biped_planner.core.request import PlanRequest
@@ -191,7 +191,8 @@ def test_remesh_moves_an_entry_onto_the_common_mesh_only_when_it_passes_there(bu
     nothing left to do."""
     import shutil
 
-    from biped_planner.core.library import _restore, mesh_key, remesh_entries
+    from biped_planner.core.library.maintain import remesh_entries
+    from biped_planner.core.library.store import mesh_key, restore_entry
     from biped_planner.core.planner import Planner
 
     target = tmp_path / "lib"
@@ -209,7 +210,7 @@ def test_remesh_moves_an_entry_onto_the_common_mesh_only_when_it_passes_there(bu
     planner = Planner()
     for entry in GaitLibrary.load(target).entries:
         if entry.counts == common:
-            assert _restore(planner, entry.load_arrays()).verification_failures == ()
+            assert restore_entry(planner, entry.load_arrays()).verification_failures == ()
         else:
             assert str(common) in entry.own_mesh_reason, entry.own_mesh_reason
     assert remesh_entries(target)[:2] == (0, 0)
@@ -230,12 +231,12 @@ def test_a_build_may_add_profiles_to_a_library_but_never_drop_one(built):
     holds from the index is refused before any solve."""
     from dataclasses import replace
 
-    from biped_planner.core.library import _check_folder
+    from biped_planner.core.library.build import check_folder
 
     other = next(p for p in ("paper", "robust") if p not in GRID.profiles)
     with pytest.raises(LibraryError, match="would drop"):
         build_library(built[0], replace(GRID, profiles=(other,)), workers=1)
-    _check_folder(built[0], replace(GRID, profiles=(*GRID.profiles, other)), *_config())  # accepted
+    check_folder(built[0], replace(GRID, profiles=(*GRID.profiles, other)), *_config())  # accepted
 
 
 def _config():
@@ -272,7 +273,7 @@ def test_the_common_mesh_is_the_smallest_that_holds_most_points():
     fine mesh in one phase (here (20, 60)) do not force the fine count into every phase."""
     from types import SimpleNamespace
 
-    from biped_planner.core.library import common_counts
+    from biped_planner.core.library.build import common_counts
 
     def entry(counts, profile="robust", verified=True):
         return SimpleNamespace(verified=verified, counts=counts,

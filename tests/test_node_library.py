@@ -8,7 +8,9 @@ from __future__ import annotations
 import pytest
 
 from biped_planner.core.config import load_planner
-from biped_planner.core.library import GaitLibrary, LibraryGrid, build_library, default_library_dir
+from biped_planner.core.library.build import build_library
+from biped_planner.core.library.lookup import GaitLibrary
+from biped_planner.core.library.store import LibraryGrid, default_library_dir
 from biped_planner.core.pool import PlannerSpec
 from tests.ros_helpers import call, fast_planner_yaml, isolated_ros_env, start_node, stop_node
 

@@ -11,10 +11,11 @@ import time
 import numpy as np
 import pytest
 
+from biped_planner.core.answer import plan_with_library
 from biped_planner.core.config import load_planner
 from biped_planner.core.errors import PlannerError, UnreachableRequestError
 from biped_planner.core.gaits import GAIT_TYPES
-from biped_planner.core.library import GaitLibrary, plan_with_library
+from biped_planner.core.library.lookup import GaitLibrary
 from biped_planner.core.request import PlanRequest, refused_points, region_speed_span, validate_request
 from tests.test_gate import assert_within_thresholds
 
@@ -101,7 +102,8 @@ def test_far_round_starts_from_the_nearest_verified_point():
     """run_map --far: a refused point without a verified grid neighbour starts once from the verified point nearest
     in grid steps (here a diagonal one); points with a verified neighbour and points tried from it already get no far
     start."""
-    from biped_planner.core.library import GridPoint, LibraryEntry, LibraryGrid, far_starts
+    from biped_planner.core.library.continuation_map import far_starts
+    from biped_planner.core.library.store import GridPoint, LibraryEntry, LibraryGrid
 
     grid = LibraryGrid((0.2, 0.4, 0.6), (0.15, 0.3, 0.45), ("two_phase",), ("robust",))
     points = [GridPoint("two_phase", "robust", v, s) for s in grid.step_lengths_m for v in grid.speeds_m_s]
@@ -147,9 +149,9 @@ def test_fallback_weights_apply_only_to_a_request_without_a_weight_and_differ_fr
     request's own weight is planned at that weight or refused); a fallback equal to the default is a ConfigError."""
     from dataclasses import replace
 
+    from biped_planner.core.answer import fallback_weights
     from biped_planner.core.config import _validate_planner
     from biped_planner.core.errors import ConfigError
-    from biped_planner.core.library import fallback_weights
 
     assert PARAMS.fallback_weights and PARAMS.weight not in PARAMS.fallback_weights
     assert fallback_weights(PlanRequest("two_phase", 0.3, 0.4), PARAMS) == PARAMS.fallback_weights
@@ -167,7 +169,7 @@ def test_retry_points_start_from_the_earlier_renders_verified_neighbours(tmp_pat
     import json
 
     from biped_planner.analysis.feasibility import RETRY_STARTS, retry_points
-    from biped_planner.core.library import LibraryGrid
+    from biped_planner.core.library.store import LibraryGrid
 
     grid = LibraryGrid((0.2, 0.4, 0.6), (0.15, 0.3, 0.45), ("two_phase",), ("robust",))
     verified = {(0.6, 0.45), (0.6, 0.3), (0.4, 0.3), (0.2, 0.3)}
@@ -207,7 +209,7 @@ def _fake_solves(monkeypatch, succeed_at: list, map_distance: float, entry_dista
     every map point is map_distance away. Returns (planner, library, calls: ("plan" | "continue", weight))."""
     from types import SimpleNamespace
 
-    import biped_planner.core.library as lib
+    import biped_planner.core.answer as answer
     from biped_planner.core.continuation import ContinuationError
     from biped_planner.core.errors import VerificationError
 
@@ -244,7 +246,7 @@ def _fake_solves(monkeypatch, succeed_at: list, map_distance: float, entry_dista
             raise ContinuationError("stopped", None, start, (0.0, 0.0), 1, 0.5)
         return SimpleNamespace(plan=SimpleNamespace(request=request), solves=3)
 
-    monkeypatch.setattr(lib, "continue_to", fake_continue_to)
+    monkeypatch.setattr(answer, "continue_to", fake_continue_to)
     return FakePlanner(), FakeLibrary(), calls
 
 
@@ -273,13 +275,14 @@ def test_where_the_map_verified_only_a_fallback_weight_that_weight_is_tried_firs
     library entry: after the library start at the default weight fails, the continuation at that weight comes
     before the default weight's; when it fails too, the default weight's continuation follows. Fakes stand in for
     the solves."""
-    import biped_planner.core.library as lib
+    import biped_planner.core.answer as answer
     from biped_planner.core.errors import VerificationError
 
     first = PARAMS.fallback_weights[0]
     succeed_at = [first]
     planner, library, calls = _fake_solves(monkeypatch, succeed_at, map_distance=0.3, entry_distance=1.0)
-    monkeypatch.setattr(lib, "fallback_points", lambda params, gait, profile: ((0.6, 0.25, first), (0.3, 1.0, first)))
+    monkeypatch.setattr(answer, "fallback_points",
+                        lambda params, gait, profile: ((0.6, 0.25, first), (0.3, 1.0, first)))
     request = PlanRequest("three_phase", 0.25, 0.6, profile=PROFILE)
     found = plan_with_library(planner, library, request, predictor=False, check_reachable=False)
     assert found.source == "objective_fallback" and found.plan.request.weight == first
@@ -303,7 +306,7 @@ def test_where_the_map_verified_only_a_fallback_weight_that_weight_is_tried_firs
 def test_the_weight_hint_uses_the_shipped_map_and_library(shipped_library):
     """On the shipped library and planner.yaml: a request beside a point the paper map verified only at w 0.9
     (three_phase 0.2333 m/s x 0.5944 m) gets the hint; the paper case, a library entry, does not."""
-    from biped_planner.core.library import map_weight_hint
+    from biped_planner.core.answer import map_weight_hint
     from biped_planner.core.request import fallback_points
 
     points = fallback_points(PARAMS, "three_phase", "paper")
@@ -327,7 +330,7 @@ def test_the_continuation_starts_from_the_nearest_entries_whatever_their_mesh(mo
     nearest (CONTINUATION_STARTS). Fakes stand in for the solves."""
     from types import SimpleNamespace
 
-    import biped_planner.core.library as lib
+    import biped_planner.core.answer as answer
     from biped_planner.core.continuation import ContinuationError
     from biped_planner.core.errors import VerificationError
 
@@ -365,8 +368,8 @@ def test_the_continuation_starts_from_the_nearest_entries_whatever_their_mesh(mo
             raise ContinuationError("stopped", None, start, (0.0, 0.0), 1, 0.5)
         return SimpleNamespace(plan=SimpleNamespace(request=request), solves=2)
 
-    monkeypatch.setattr(lib, "continue_to", fake_continue_to)
-    assert lib.CONTINUATION_STARTS == 2
+    monkeypatch.setattr(answer, "continue_to", fake_continue_to)
+    assert answer.CONTINUATION_STARTS == 2
     request = PlanRequest("three_phase", 1.44, 0.67, profile=PROFILE)
     found = plan_with_library(FakePlanner(), FakeLibrary(), request, predictor=False, check_reachable=False)
     assert starts == ["plan from common", "continue from near"]
@@ -385,7 +388,8 @@ def test_a_point_refused_at_the_default_weight_verifies_at_the_fallback_weight(p
     refused by the continuation map at w = 0.5 (a contact force step inside a phase; docs/feasibility.md), planned
     from a shipped library entry (restored, no solve) at the fallback weight; the stored plan is at that weight and
     passes the independent dense check of the gate's thresholds."""
-    from biped_planner.core.library import GridPoint, MapJob, _restore, map_point
+    from biped_planner.core.library.continuation_map import MapJob, map_point
+    from biped_planner.core.library.store import GridPoint, restore_entry
 
     target = GridPoint("two_phase", PROFILE, 0.2333, 0.3722)
     start = GridPoint("two_phase", PROFILE, 0.2714, 0.289809)  # a shipped library entry
@@ -394,7 +398,7 @@ def test_a_point_refused_at_the_default_weight_verifies_at_the_fallback_weight(p
     assert entry.verified, entry.binding
     assert entry.request.weight == PARAMS.fallback_weights[0]
     assert f"objective weight {PARAMS.fallback_weights[0]:g}" in entry.source
-    plan = _restore(planner, entry)
+    plan = restore_entry(planner, entry)
     assert plan.verification_failures == ()
     assert_within_thresholds(plan, PARAMS)
 
@@ -407,7 +411,8 @@ def test_a_joint_velocity_limit_overshot_between_points_is_backed_off_until_the_
     grid neighbour 1.1667 m/s x 0.5389 m (planned through the shipped library): a refinement round tightens the
     velocity rows at the collocation points, the answer passes the independent dense check, and at its collocation
     points every joint rate stays the back-off inside the limit."""
-    from biped_planner.core.library import GridPoint, MapJob, _restore, map_point
+    from biped_planner.core.library.continuation_map import MapJob, map_point
+    from biped_planner.core.library.store import GridPoint, restore_entry
     from biped_planner.core.model import JOINT_MATRIX
 
     target = GridPoint("three_phase", PROFILE, 1.3, 0.5389)
@@ -417,7 +422,7 @@ def test_a_joint_velocity_limit_overshot_between_points_is_backed_off_until_the_
     assert entry.request.weight == PARAMS.weight and "objective weight" not in entry.source
     backoff = entry.bound_backoff.get("joint_velocity_limit", 0.0)
     assert 0.0 < backoff <= PARAMS.mesh.max_joint_velocity_backoff_rad_s, entry.bound_backoff
-    plan = _restore(planner, entry)
+    plan = restore_entry(planner, entry)
     assert plan.bound_backoff == entry.bound_backoff and plan.verification_failures == ()
     assert_within_thresholds(plan, PARAMS)
     vmax, tol = planner.robot.joint_limits.velocity_rad_s, PARAMS.verification.collocation_violation

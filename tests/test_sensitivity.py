@@ -12,8 +12,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from biped_planner.core.answer import plan_with_library
 from biped_planner.core.errors import VerificationError
-from biped_planner.core.library import GaitLibrary, LibraryGrid, build_library, plan_with_library
+from biped_planner.core.library.build import build_library
+from biped_planner.core.library.lookup import GaitLibrary
+from biped_planner.core.library.store import LibraryGrid
 from biped_planner.core.planner import Planner
 from biped_planner.core.pool import PlannerSpec
 from biped_planner.core.request import PlanRequest

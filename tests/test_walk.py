@@ -53,7 +53,8 @@ def test_free_coordinates_leave_each_contact_set_its_degrees_of_freedom():
 @pytest.fixture(scope="module")
 def walk(planner):
     """standing -> one periodic step of the paper case -> standing, three-phase (periodic step from the library)."""
-    from biped_planner.core.library import load_library, plan_with_library
+    from biped_planner.core.answer import plan_with_library
+    from biped_planner.core.library.lookup import load_library
 
     library = load_library("default", planner.robot, planner.params).library
 

@@ -15,11 +15,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ..core.answer import plan_with_library
 from ..core.config import PlannerParams, load_paper_planner
 from ..core.derivatives import DERIVATIVE_OPTIONS
 from ..core.errors import PlannerError, VerificationError
 from ..core.gaits import GAIT_TYPES
-from ..core.library import GaitLibrary, LibraryGrid, build_library, geometric_values, plan_with_library
+from ..core.library.build import build_library
+from ..core.library.lookup import GaitLibrary
+from ..core.library.store import LibraryGrid, geometric_values
 from ..core.planner import Planner
 from ..core.pool import PlannerSpec, shutdown
 from ..core.request import PlanRequest, random_requests, validate_request

@@ -90,7 +90,7 @@ def feasibility_map(step_lengths: tuple[float, ...] = DEFAULT_STEP_LENGTHS_M,
 def region_columns(points: list[MapPoint], gait: str) -> list[list[float]]:
     """The verified region of a gait as columns [step length, slowest, fastest verified speed]: per step
     length, the contiguous run of verified speeds that holds the most points (planner.yaml's format)."""
-    from ..core.library import longest_run
+    from ..core.library.continuation_map import longest_run
 
     columns = []
     for step in sorted({p.step_length_m for p in points if p.gait == gait}):
@@ -245,7 +245,8 @@ class ContinuationCell:
 
 def continuation_cells(folder: Path, grid) -> list[ContinuationCell]:
     """Every grid point of a continuation map folder (library.run_map), attempted or not, in grid order."""
-    from ..core.library import POINTS_DIR, GridPoint, LibraryEntry, edge_points
+    from ..core.library.continuation_map import edge_points
+    from ..core.library.store import POINTS_DIR, GridPoint, LibraryEntry
 
     cells = []
     edges = {(p.gait, p.profile, p.step_length_m): [] for p in edge_points(folder, grid)}
@@ -477,7 +478,7 @@ def continuation_markdown(cells: list[ContinuationCell], figures: list[str], com
              "solves' wall time, resumed runs included: the map's build time on one worker); rendered from the map "
              "folder by `biped-planner library map --render-only --doc docs`. Profile(s): " + ", ".join(profiles)
              + ".", "",
-             "How a point is planned (`biped_planner/core/library.py` `run_map`, "
+             "How a point is planned (`biped_planner/core/library/continuation_map.py` `run_map`, "
              "`biped_planner/core/continuation.py`): "
              "a point within one library grid step of a verified entry of the shipped library starts from it (the "
              "node's library start); every point not verified then is re-solved by **continuation** from each "
@@ -597,7 +598,7 @@ def carried_refusals(earlier: Path, grid, params) -> list:
     verified there (run_map's rounds went on until it was tried from each of them). Stored in a map folder before
     a run, they are re-solved only from neighbours that verify in this run (a wider box around an earlier map whose
     folder is gone), not again from the ones that failed to reach them."""
-    from ..core.library import GridPoint, LibraryEntry
+    from ..core.library.store import GridPoint, LibraryEntry
     from ..core.request import validate_request
 
     cells = [ContinuationCell(**c) for c in json.loads(Path(earlier).read_text())["cells"]]
@@ -639,7 +640,7 @@ def retry_points(earlier: Path, grid, all_weights: bool = False) -> list[tuple]:
     region row) are retried as well, from those two, and the order is those holes first, then the points refused by
     a joint limit's gate figure (what the joint-limit back-off acts on), then fastest first, longest step first (the
     fast rows' gate figures were 1.5-30 x their thresholds, the slow rows' 20-3000 x)."""
-    from ..core.library import GridPoint
+    from ..core.library.store import GridPoint
 
     cells = [ContinuationCell(**c) for c in json.loads(Path(earlier).read_text())["cells"]]
     unit = np.array(grid.log_steps())

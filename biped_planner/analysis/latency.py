@@ -15,9 +15,8 @@ from biped_planner_interfaces.srv import PlanGait
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
+from ..core.answer import ANSWER_PATHS as SOURCES
 from ..core.config import load_planner
-from ..core.library import LIBRARY_SOURCES as SOURCES
-from ..core.library import source_of_message as source_of
 from ..ros.node import PlannerNode
 
 
@@ -142,7 +141,7 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
             draw = params.with_overrides(default_profile=profile)  # inside that profile's region
             for r in random_requests(draw, gait, requests_per_gait, (lo_v, hi_v), (lo_s, hi_s), seed):
                 wall, resp = call(r)
-                source = source_of(resp.message)
+                source = resp.answer_path
                 rows.append({"speed_m_s": r.speed_m_s, "step_length_m": r.step_length_m, "success": resp.success,
                              "round_trip_s": wall, "source": source, "ipopt_s": resp.metrics.solve_time,
                              "iterations": resp.metrics.iterations, "objective": resp.metrics.objective})

@@ -12,18 +12,17 @@ from typing import Any
 
 from ..core.config import PROFILES, load_planner, load_robot
 from ..core.gaits import GAIT_TYPES
-from ..core.library import (
+from ..core.library.build import build_library
+from ..core.library.lookup import GaitLibrary
+from ..core.library.maintain import add_sensitivities, merge_entries
+from ..core.library.store import (
     DEFAULT_SPACING,
     MANIFEST,
     POINTS_DIR,
-    GaitLibrary,
     LibraryError,
     LibraryGrid,
-    add_sensitivities,
-    build_library,
     config_hash,
     geometric_values,
-    merge_entries,
 )
 from ..core.pool import PlannerSpec, progress_bar, shutdown
 from .region_audit import DEFAULT_FRACTIONS
@@ -80,7 +79,7 @@ def cmd_sensitivities(args: argparse.Namespace) -> int:
 
 
 def cmd_remesh(args: argparse.Namespace) -> int:
-    from ..core.library import remesh_entries
+    from ..core.library.maintain import remesh_entries
 
     moved, kept, wall = _in_place(remesh_entries, args, "one mesh ")
     print(f"{args.path}: {moved} entries moved onto their common mesh in {wall:.0f} s; {kept} keep their own "
@@ -179,7 +178,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_audit(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from ..core.library import load_library
+    from ..core.library.lookup import load_library
     from .region_audit import audit_jobs, run_audit, summary_lines
 
     params = load_planner()
@@ -220,7 +219,8 @@ def map_grid(args: argparse.Namespace) -> LibraryGrid:
 def cmd_map(args: argparse.Namespace) -> int:
     import time
 
-    from ..core.library import load_library, run_map
+    from ..core.library.continuation_map import run_map
+    from ..core.library.lookup import load_library
 
     grid = map_grid(args)
     if not args.render_only:
@@ -260,7 +260,7 @@ def cmd_map(args: argparse.Namespace) -> int:
             shutdown()
         print(summary.line())
         if args.edges:
-            from ..core.library import run_edges
+            from ..core.library.continuation_map import run_edges
 
             try:
                 solved = run_edges(args.out, grid, spec=spec, workers=args.workers, address=args.address,

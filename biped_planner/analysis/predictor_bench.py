@@ -20,11 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.answer import ANSWER_PATHS as SOURCES
+from ..core.answer import predict_from_entry
 from ..core.config import load_planner
 from ..core.errors import PlannerError
-from ..core.library import LIBRARY_SOURCES as SOURCES
-from ..core.library import GaitLibrary, library_path, predict_from_entry
-from ..core.library import source_of_message as source_of
+from ..core.library.lookup import GaitLibrary
+from ..core.library.store import library_path
 from ..core.planner import Planner
 from ..core.request import PlanRequest, random_requests, validate_request
 
@@ -102,7 +103,7 @@ def measure_node_predictor(n: int, gaits: tuple[str, ...] = ("two_phase", "three
         def answer(r: PlanRequest, predictor: bool) -> dict:
             node.set_parameters([rclpy.parameter.Parameter("library_predictor", value=predictor)])
             wall, resp = call(r)
-            return {"success": resp.success, "round_trip_s": wall, "source": source_of(resp.message),
+            return {"success": resp.success, "round_trip_s": wall, "source": resp.answer_path,
                     "iterations": resp.metrics.iterations, "ipopt_s": resp.metrics.solve_time,
                     "objective": resp.metrics.objective, "message": resp.message[:300]}
 

@@ -64,7 +64,7 @@ def audit_jobs(params: Any, gait: str, profile: str, fractions: tuple[float, ...
 
 def audit_point(planner: Any, library: Any, job: AuditJob) -> AuditPoint:
     """Plan one probe as the node does (library start, else cold) and judge it by the gate."""
-    from ..core.library import plan_with_library
+    from ..core.answer import plan_with_library
 
     t0 = time.perf_counter()
     request = PlanRequest(job.gait, job.speed_m_s, job.step_length_m, profile=job.profile)
@@ -81,7 +81,7 @@ _worker_libraries: dict[str, Any] = {}  # per worker process: library_dir settin
 
 def _pool_job(planner: Any, job: AuditJob) -> AuditPoint:
     """audit_point in a pool worker: the library loaded once per worker."""
-    from ..core.library import load_library
+    from ..core.library.lookup import load_library
 
     if job.library not in _worker_libraries:
         _worker_libraries[job.library] = load_library(job.library, planner.robot, planner.params).library
@@ -103,13 +103,13 @@ def run_audit(jobs: list[AuditJob], *, workers: int | None = None, address: str 
 
 def summary_lines(points: list[AuditPoint]) -> list[str]:
     """Per gait and profile: points planned of those probed (and how), then each refused one."""
-    from ..core.library import LIBRARY_SOURCES
+    from ..core.answer import ANSWER_PATHS
 
     lines = []
     for key in sorted({(p.job.gait, p.job.profile) for p in points}):
         mine = [p for p in points if (p.job.gait, p.job.profile) == key]
         planned = [p for p in mine if p.planned]
-        sources = {s: sum(p.source == s for p in planned) for s in LIBRARY_SOURCES}
+        sources = {s: sum(p.source == s for p in planned) for s in ANSWER_PATHS}
         lines.append(f"{key[0]}/{key[1]}: {len(planned)} of {len(mine)} points inside the region planned "
                      f"({sources['predictor'] + sources['predictor_corrector']} from a library entry's prediction, "
                      f"{sources['library_start']} from a library start, {sources['restored']} grid points, "

@@ -115,8 +115,9 @@ class _Progress:
 
 def cmd_walk(args: argparse.Namespace) -> int:
     """Plan a walk in-process (periodic steps from the shipped gait library); --bag-dir records it."""
+    from ..core.answer import plan_with_library
     from ..core.config import load_planner
-    from ..core.library import load_library, plan_with_library
+    from ..core.library.lookup import load_library
     from ..core.planner import Planner
     from ..core.walk import plan_walk, validate_walk
 

@@ -47,6 +47,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from ..core.answer import LibraryPlan, plan_with_library
 from ..core.config import load_planner
 from ..core.errors import (
     InvalidRequestError,
@@ -57,7 +58,7 @@ from ..core.errors import (
     UnreachableRequestError,
     VerificationError,
 )
-from ..core.library import GaitLibrary, LibraryPlan, load_library, plan_with_library
+from ..core.library.lookup import GaitLibrary, load_library
 from ..core.locks import FifoLock
 from ..core.multistep import SteppedSamples, validate_sample_rate
 from ..core.planner import Planner, SolveProgress

@@ -23,7 +23,7 @@ class NodeLikePlanner:
     one, "none" none, or a folder) when it holds the request's gait and profile, else cold."""
 
     def __init__(self, library_setting: str = "default") -> None:
-        from ..core.library import load_library
+        from ..core.library.lookup import load_library
         from ..core.planner import Planner
 
         self.planner = Planner()
@@ -35,7 +35,7 @@ class NodeLikePlanner:
     def plan(self, request: Any) -> tuple[Any, str]:
         """The plan (a GaitPlan) and how it was found: 'grid point' (restored), 'library (d)' (a start from the
         entry d grid steps away) or 'cold'."""
-        from ..core.library import plan_with_library
+        from ..core.answer import plan_with_library
 
         found = plan_with_library(self.planner, self.library, request)
         how = {"restored": "grid point", "library_start": f"library ({found.distance or 0.0:.2f})"}.get(found.source,

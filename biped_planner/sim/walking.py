@@ -152,7 +152,8 @@ def run_study(out: Path, gaits: tuple[str, ...] = ("two_phase", "three_phase"), 
               walks: tuple = STUDY_WALKS, progress=print) -> dict[str, Any]:
     """Plan every study walk per gait (the node's way: periodic steps from the gait library), check, simulate;
     rate_hz None: the walks' default (planner.yaml walk.sample_rate_hz)."""
-    from ..core.library import load_library, plan_with_library
+    from ..core.answer import plan_with_library
+    from ..core.library.lookup import load_library
     from ..core.planner import Planner
     from ..core.walk import plan_walk
 
