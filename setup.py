@@ -13,7 +13,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("msg_config/config/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("msg_config/config/*.yaml") + glob("config/*.params.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
         (f"share/{PACKAGE}/library", glob("library/manifest.json")),
         (f"share/{PACKAGE}/library/points", glob("library/points/*.npz")),
@@ -29,6 +30,7 @@ setup(
         "console_scripts": [
             "biped-planner = biped_planner.cli:main",
             "biped_planner_node = biped_planner.ros.node:main",
+            "biped-planner-main = biped_planner.main_job:main",
         ],
     },
 )

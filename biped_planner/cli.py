@@ -17,6 +17,7 @@ def _json_default(o: object) -> object:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    from .core.answer import plan_with_library
     from .core.planner import Planner
     from .core.request import PlanRequest
 
@@ -31,7 +32,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         validate_request(request, planner.params)
         if not args.json:
             print(f"building the {args.gait} NLP and solving ...", file=sys.stderr, flush=True)
-        result = planner.plan(request)
+        found = plan_with_library(planner, None, request)  # no library: the cold path
     except PlannerError as exc:
         if args.json:
             out = {"gait": args.gait, "success": False, "error": exc.code, "message": str(exc),
@@ -43,7 +44,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         else:
             print(f"error ({exc.code}): {exc}", file=sys.stderr)
         return 2
-    summary = result.summary()
+    summary = {**found.plan.summary(), "answer_path": found.answer_path}
     if args.json:
         print(json.dumps(summary, default=_json_default))
     else:

@@ -1,5 +1,6 @@
-"""The main job: start the real node, plan both gaits of the paper case through its service, record bags,
-print the two gaits side by side. `python -m biped_planner.ros.main_job [--bag-dir DIR]`."""
+"""The main job (`scripts/main.sh`; like cli.py it composes every part: ros, sim, core): start the real node,
+plan both gaits of the paper case through its service, record bags, re-simulate them, print the two gaits side
+by side. `python -m biped_planner.main_job [--bag-dir DIR]` (or `biped-planner-main`)."""
 
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ from pathlib import Path
 import rclpy
 from biped_planner_interfaces.srv import PlanGait
 
-from ..core.config import load_planner
-from ..core.summary import format_table
+from .core.config import load_planner
+from .core.summary import format_table
 
 # GaitMetrics field -> key of the core's summary (the table's rows).
 METRIC_KEYS = {
@@ -40,8 +41,8 @@ def summary_from_metrics(msg) -> dict:
 def simulation_line(gait: str, bag: Path, kp: float) -> str:
     """The node's recorded trajectory re-simulated in MuJoCo (joint PD + feed-forward): one line."""
     try:
-        from ..sim.reference import from_bag
-        from ..sim.runner import SimConfig, simulate_reference
+        from .sim.reference import from_bag
+        from .sim.runner import SimConfig, simulate_reference
     except ImportError as exc:  # mujoco missing
         return f"{gait}: not simulated ({exc})"
     ref = from_bag(bag)
@@ -73,9 +74,9 @@ def walk_from_standing(node, params, args: argparse.Namespace) -> int:
     print(f"walk: {len(r.step_kinds)} steps ({', '.join(r.step_kinds)}) planned in {time.monotonic() - t0:.1f} s; "
           f"bag: {r.bag_path}")
     try:
-        from ..sim.reference import from_walk_bag
-        from ..sim.runner import SimConfig
-        from ..sim.walking import simulate_walk
+        from .sim.reference import from_walk_bag
+        from .sim.runner import SimConfig
+        from .sim.walking import simulate_walk
     except ImportError as exc:  # mujoco missing
         print(f"walk: not simulated ({exc})")
         return 0

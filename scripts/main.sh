@@ -5,4 +5,4 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
-exec .venv/bin/python -m biped_planner.ros.main_job "$@"
+exec .venv/bin/python -m biped_planner.main_job "$@"

@@ -60,7 +60,7 @@ def walk(planner):
 
     def periodic(r):
         found = plan_with_library(planner, library, r)
-        return found.plan, found.describe()
+        return found.plan, found.answer_path
 
     return plan_walk(planner, WalkRequest("three_phase", (WalkSegment(*PAPER, 1),)), periodic=periodic)
 

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from ..core.config import load_planner
-from ..ros.main_job import terminate
+from ..main_job import terminate
 from ..ros.node import WARM_UP_DONE
 
 MAX_STEPS = 50

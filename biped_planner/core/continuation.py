@@ -16,12 +16,17 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .errors import PlannerError, SolverFailedError, VerificationError
 from .request import PlanRequest
+
+if TYPE_CHECKING:
+    from .config import VerificationThresholds
+    from .planner import Planner
+    from .solution import GaitPlan
 
 # --- parameters (one place; log steps are dimensionless: log of a speed or step-length ratio) ----------
 MAX_STEP_LOG = math.log(1.15)  # largest step: 15 % in speed or step length (issue 23: 15 % steps verified
@@ -36,8 +41,8 @@ class ContinuationError(PlannerError):
     codes, such as the node, see solver_failed / timeout / verification_failed); `last_plan` is the last plan
     that converged on the way (or the start), `reached` its (speed m/s, step length m), `cause` the error."""
 
-    def __init__(self, message: str, cause: PlannerError | None, last_plan: Any, reached: tuple[float, float],
-                 solves: int, fraction: float) -> None:
+    def __init__(self, message: str, cause: PlannerError | None, last_plan: GaitPlan | None,
+                 reached: tuple[float, float], solves: int, fraction: float) -> None:
         super().__init__(message)
         self.code = cause.code if cause is not None else "solver_failed"
         self.cause, self.last_plan, self.reached = cause, last_plan, reached
@@ -48,12 +53,12 @@ class ContinuationError(PlannerError):
 class ContinuationPlan:
     """continue_to's answer: the verified plan of the request and the path's cost."""
 
-    plan: Any  # GaitPlan
+    plan: GaitPlan
     solves: int  # planner.plan calls along the path (the final one included)
     time_s: float
 
 
-def continue_to(planner: Any, start: Any, request: PlanRequest, *, min_steps: int = 1,
+def continue_to(planner: Planner, start: GaitPlan, request: PlanRequest, *, min_steps: int = 1,
                 max_solves: int = MAX_SOLVES, deadline_s: float | None = None, **plan_kwargs: Any) -> ContinuationPlan:
     """Plan `request` from the plan `start` (same gait and profile) in steps of at most MAX_STEP_LOG, linear in
     (log speed, log step length). Intermediate steps solve on the start's mesh without refinement and are used
@@ -156,11 +161,11 @@ GATE_FAMILIES = {
 }
 
 
-def _unit(thresholds: Any, unit: str | float) -> float:
+def _unit(thresholds: VerificationThresholds, unit: str | float) -> float:
     return float(getattr(thresholds, unit)) if isinstance(unit, str) else float(unit)
 
 
-def multiplier_families(planner: Any, plan: Any) -> dict[str, float]:
+def multiplier_families(planner: Planner, plan: GaitPlan) -> dict[str, float]:
     """Per constraint family, the sum of |multiplier| x its unit of relaxation over the family's inequality
     rows and (not fixed) variable bounds of a converged plan, as shares of the total (largest first). Empty
     when the plan carries no multipliers."""
@@ -204,7 +209,7 @@ def multiplier_families(planner: Any, plan: Any) -> dict[str, float]:
     return dict(sorted(((k, v / total) for k, v in scores.items() if v > 0.0), key=lambda kv: -kv[1]))
 
 
-def gate_family(figures: dict[str, float], thresholds: Any) -> tuple[str, float] | None:
+def gate_family(figures: dict[str, float], thresholds: VerificationThresholds) -> tuple[str, float] | None:
     """The gate figure furthest over its threshold (family, figure / threshold), or None if none is over."""
     worst = None
     for key, (family, unit) in GATE_FAMILIES.items():
@@ -215,7 +220,7 @@ def gate_family(figures: dict[str, float], thresholds: Any) -> tuple[str, float]
     return worst
 
 
-def binding(planner: Any, error: PlannerError, fallback_plan: Any = None) -> str:
+def binding(planner: Planner, error: PlannerError, fallback_plan: GaitPlan | None = None) -> str:
     """One line naming the constraint that binds where a request stays refused (see the module docstring):
     the worst gate figure when the request's own plan converged, else the largest multiplier family of the
     last plan that converged on the way (or fallback_plan, e.g. the nearest verified plan)."""

@@ -16,9 +16,12 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, TextIO, TypeVar
+from typing import TYPE_CHECKING, Any, TextIO, TypeVar
 
 from .config import PlannerParams, RobotParams
+
+if TYPE_CHECKING:
+    from .planner import Planner
 
 Job = TypeVar("Job")
 Result = TypeVar("Result")
@@ -36,7 +39,7 @@ class PlannerSpec:
     params: PlannerParams | None = None
     ipopt_options: dict = field(default_factory=dict)
 
-    def build(self) -> Any:
+    def build(self) -> Planner:
         """A new Planner with these parameters."""
         from .planner import Planner
 
@@ -64,7 +67,7 @@ class _PlannerActor:
     def __init__(self, spec: PlannerSpec) -> None:
         self.planner = spec.build()
 
-    def run(self, fn: Callable[[Any, Any], Any], job: Any) -> Any:
+    def run(self, fn: Callable[[Planner, Any], Any], job: Any) -> Any:
         return fn(self.planner, job)
 
 
@@ -83,7 +86,7 @@ def _connect(workers: int | None, address: str | None) -> int:
     return min(workers or cpus, cpus)
 
 
-def imap_unordered(fn: Callable[[Any, Job], Result], jobs: Iterable[Job], *, workers: int | None = None,
+def imap_unordered(fn: Callable[[Planner, Job], Result], jobs: Iterable[Job], *, workers: int | None = None,
                    address: str | None = None, spec: PlannerSpec | None = None,
                    progress: ProgressFn | None = None) -> Iterator[tuple[int, Result]]:
     """(index, fn(planner, job)) as each job finishes. workers=1 without address: this process, no Ray;
@@ -131,7 +134,7 @@ def imap_unordered(fn: Callable[[Any, Job], Result], jobs: Iterable[Job], *, wor
             ray.kill(actor)
 
 
-def run_all(fn: Callable[[Any, Job], Result], jobs: Iterable[Job], *, workers: int | None = None,
+def run_all(fn: Callable[[Planner, Job], Result], jobs: Iterable[Job], *, workers: int | None = None,
             address: str | None = None, spec: PlannerSpec | None = None,
             progress: ProgressFn | None = None) -> list[Result]:
     """fn(planner, job) for every job, results in job order (see imap_unordered)."""

@@ -19,7 +19,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from .multistep import SteppedSamples, concatenate_steps
 from .request import PlanRequest, validate_request
 from .solution import GaitPlan
 from .transcription import GaitTranscription, Mesh, stand_duration_bounds
+
+if TYPE_CHECKING:
+    from .planner import Planner
 
 STARTS = ("standing", "walking")
 ENDS = ("standing", "walking")
@@ -121,7 +124,7 @@ class WalkStep:
     segment: int
     plan: GaitPlan
     plan_time_s: float  # wall time spent planning it (0 for a repeat of a segment's periodic step)
-    how: str = ""  # how the plan was found
+    answer_path: str = ""  # a periodic step: the path that answered (core.answer ANSWER_PATHS); else "transient"
 
 
 @dataclass
@@ -159,7 +162,8 @@ class WalkPlan:
             "duration_s": self.duration_s, "timings_s": self.timings_s,
             "steps": [{"index": k, "kind": s.kind, "segment": s.segment, "period_s": s.plan.period_s,
                        "speed_m_s": s.plan.request.speed_m_s, "landing_m": s.plan.request.landing_distance_m,
-                       "plan_time_s": s.plan_time_s, "iterations": s.plan.solver.iterations, "how": s.how,
+                       "plan_time_s": s.plan_time_s, "iterations": s.plan.solver.iterations,
+                       "answer_path": s.answer_path,
                        "intervals_per_phase": list(s.plan.intervals_per_phase),
                        "verification": dict(s.plan.verification), "metrics": dict(s.plan.metrics)}
                       for k, s in enumerate(self.steps)],
@@ -223,7 +227,7 @@ def transient_guess(source: GaitPlan | None, target: GaitPlan | None) -> Callabl
     return build
 
 
-def transient_mesh(planner: Any, gait_key: str, source: GaitPlan | None, target: GaitPlan | None) -> Mesh:
+def transient_mesh(planner: Planner, gait_key: str, source: GaitPlan | None, target: GaitPlan | None) -> Mesh:
     """A transient step's first mesh: its swing on the source plan's single-support mesh, its double support on
     the target's (the boundary states come from those plans, refined where they needed it: on the uniform first
     mesh a transition between two neighbouring plans, or a plan to itself, could be infeasible), a standing phase
@@ -275,8 +279,8 @@ def _standing_anchor(params: PlannerParams, gait: str, seg: WalkSegment, profile
     return WalkSegment(speed, round(float(step), 4), 0)
 
 
-def plan_walk(planner: Any, request: WalkRequest, *,
-              periodic: Callable[[PlanRequest], tuple[GaitPlan, str]] | None = None,
+def plan_walk(planner: Planner, request: WalkRequest, *,
+              periodic: Callable[[PlanRequest], tuple[GaitPlan, str]] | None = None,  # (plan, its answer path)
               progress: Callable[[WalkProgress], None] | None = None,
               cancel: threading.Event | None = None) -> WalkPlan:
     """Plan a walk: the periodic steps (through `periodic`, e.g. the gait library; default a cold Planner.plan),

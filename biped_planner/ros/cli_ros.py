@@ -95,7 +95,8 @@ def cmd_call(args: argparse.Namespace) -> int:
         response = result.result().result
         summary = {"success": response.success, "error_code": response.error_code.val,
                    "error_name": conversions.CODE_NAMES.get(response.error_code.val, "?"), "message": response.message,
-                   "bag_path": response.bag_path, "points": len(response.trajectory.points),
+                   "answer_path": response.answer_path, "bag_path": response.bag_path,
+                   "points": len(response.trajectory.points),
                    "round_trip_s": round_trip_s}
         if response.success:
             summary.update(metrics_summary(response.metrics))

@@ -60,14 +60,33 @@ def parse_state(text: str | None) -> tuple[float, ...] | None:
         raise UsageError("--start-state: comma-separated numbers expected (a previous walk's end_state)") from None
 
 
-def walk_request(args: argparse.Namespace):
-    """The core WalkRequest of the walk / call-walk options (not yet validated). Raises UsageError."""
+def measured_start(args: argparse.Namespace):
+    """--from-state STATE.json: the measured state (core.state.MeasuredState) and its conversion to the planner's
+    toe-off coordinates (core.state.ModelState), or (None, None). Raises UsageError, InvalidRequestError (a state
+    the planner refuses: core.state's typed errors)."""
+    if getattr(args, "from_state", None) is None:
+        return None, None
+    from ..core.config import load_robot
+    from ..core.state import MeasuredState, to_model_state
+
+    if args.start_state is not None:
+        raise UsageError("--from-state and --start-state exclude each other")
+    measured = MeasuredState.load(args.from_state)
+    return measured, to_model_state(measured, load_robot())
+
+
+def walk_request(args: argparse.Namespace, model_state=None):
+    """The core WalkRequest of the walk / call-walk options (not yet validated). Raises UsageError. model_state
+    (--from-state, converted): start "walking" from it."""
     from ..core.walk import WalkRequest
 
     if not args.segment:
         raise UsageError("at least one --segment SPEED,STEP_LENGTH,STEPS is needed")
+    start, start_state = args.start, parse_state(args.start_state)
+    if model_state is not None:
+        start, start_state = "walking", model_state.start_state
     return WalkRequest(gait_type=args.gait, segments=tuple(parse_segment(s) for s in args.segment),
-                       start=args.start, end=args.end, start_state=parse_state(args.start_state),
+                       start=start, end=args.end, start_state=start_state,
                        weight=args.weight, clearance_height_m=args.clearance, profile=args.profile)
 
 
@@ -122,9 +141,13 @@ def cmd_walk(args: argparse.Namespace) -> int:
     from ..core.walk import plan_walk, validate_walk
 
     try:
-        request = walk_request(args)
+        _, model_state = measured_start(args)
+        request = walk_request(args, model_state)
     except UsageError as exc:
         return _fail(str(exc))
+    except InvalidRequestError as exc:
+        return _fail(f"{exc.code}: {exc}")
+    leg = "left" if model_state is None else model_state.support_leg  # the first step's support leg
     rate = load_planner().walk.sample_rate_hz if args.rate is None else args.rate
     record = None
     if args.bag_dir:
@@ -150,9 +173,10 @@ def cmd_walk(args: argparse.Namespace) -> int:
 
     def periodic(r):
         found = plan_with_library(planner, library, r)
-        return found.plan, found.describe()
+        return found.plan, found.answer_path
 
-    out: dict[str, Any] = {"success": False, "error_name": "", "message": "", "steps": [], "bag_path": ""}
+    out: dict[str, Any] = {"success": False, "error_name": "", "message": "", "answer_path": "", "steps": [],
+                           "bag_path": ""}
     try:
         walk = plan_walk(planner, request, periodic=periodic, progress=None if args.json else _Progress())
     except PlannerError as exc:
@@ -165,12 +189,16 @@ def cmd_walk(args: argparse.Namespace) -> int:
     if not args.json:
         print(file=sys.stderr)
     summary = walk.summary()
-    out.update(success=True, error_name="SUCCESS", message="", steps=summary["steps"],
+    out.update(success=True, error_name="SUCCESS", message="", answer_path="walk", steps=summary["steps"],
                duration_s=summary["duration_s"], timings_s=summary["timings_s"], end_state=summary["end_state"])
+    if model_state is not None:  # --from-state: what the conversion measured and changed, the first sample
+        s0 = walk.samples(rate, list(DEFAULT_JOINT_NAMES), leg)
+        out.update(first_support_leg=leg, state_adjusted=model_state.adjusted, state_residuals=model_state.residuals,
+                   first_sample={"position": s0.positions[:, 0].tolist(), "velocity": s0.velocities[:, 0].tolist()})
     if record is not None:
         conversions, recording, bag_error = record
         samples, trajectory, zmp, metrics, resolved = conversions.walk_messages(
-            walk, rate, list(DEFAULT_JOINT_NAMES), "left", "world", planner.params.friction_coefficient)
+            walk, rate, list(DEFAULT_JOINT_NAMES), leg, "world", planner.params.friction_coefficient)
         try:
             out["bag_path"] = str(recording.record_walk(Path(args.bag_dir), resolved, trajectory, zmp, metrics,
                                                         samples, "world"))
@@ -197,9 +225,10 @@ def _print_steps(steps: list[dict]) -> None:
               f"{s['iterations']:>5} {s['plan_time_s']:>7.1f}  {gate}")
 
 
-def step_summary(index: int, kind: str, segment: int, metrics) -> dict:
+def step_summary(index: int, kind: str, segment: int, metrics, answer_path: str = "") -> dict:
     """One step of a PlanWalk result as the `walk --json` step entries (what GaitMetrics carries)."""
-    return {"index": index, "kind": kind, "segment": segment, "gait_type": metrics.gait_type,
+    return {"index": index, "kind": kind, "segment": segment, "answer_path": answer_path,
+            "gait_type": metrics.gait_type,
             "period_s": metrics.period, "speed_m_s": metrics.speed, "step_length_m": metrics.step_length,
             "iterations": int(metrics.iterations), "solve_time_s": metrics.solve_time,
             "intervals_per_phase": [int(n) for n in metrics.intervals_per_phase], "profile": metrics.profile,
@@ -270,8 +299,9 @@ def cmd_call_walk(args: argparse.Namespace) -> int:
         r = result.result().result
         out = {"success": r.success, "error_code": r.error_code.val,
                "error_name": conversions.CODE_NAMES.get(r.error_code.val, "?"), "message": r.message,
-               "steps": [step_summary(k, kind, int(seg), m) for k, (kind, seg, m)
-                         in enumerate(zip(r.step_kinds, r.step_segments, r.metrics))],
+               "answer_path": r.answer_path,
+               "steps": [step_summary(k, kind, int(seg), m, path) for k, (kind, seg, m, path) in enumerate(
+                   zip(r.step_kinds, r.step_segments, r.metrics, list(r.step_answer_paths) or [""] * len(r.metrics)))],
                "bag_path": r.bag_path, "points": len(r.trajectory.points), "end_state": list(r.end_state) or None,
                "round_trip_s": round_trip_s}
         if args.json:
@@ -294,6 +324,9 @@ def _walk_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", default="standing", help="standing (default) or walking (needs --start-state)")
     p.add_argument("--start-state", default=None, metavar="V1,...,V14",
                    help="--start walking: a previous walk's end_state (q, qd at toe-off)")
+    p.add_argument("--from-state", default=None, metavar="STATE.json",
+                   help="re-plan from a measured state at toe-off (docs/closed_loop.md): {joint_names, position, "
+                        "velocity, base: {x, z, pitch, vx, vz, pitch_rate}, stance}; implies --start walking")
     p.add_argument("--end", default="standing", help="standing (default) or walking (the last segment's state)")
     p.add_argument("--weight", type=number(0.0, 1.0), default=None, help="w of eq. 32, in [0, 1]")
     p.add_argument("--clearance", type=number(above=0.0), default=None, help="swing clearance h of eq. 26 (m)")

@@ -34,7 +34,6 @@ from biped_planner_interfaces.msg import GaitMetrics, PlanningErrorCode, ZmpTraj
 from biped_planner_interfaces.srv import PlanGait, PlanWalk
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks
@@ -70,7 +69,7 @@ from . import conversions
 from .bag import BagError
 from .jtc import JtcConfig, trajectory_problems
 from .markers import plan_markers
-from .params import MAX_SAMPLE_RATE_HZ, MAX_STEPS, ParameterTable, warm_up_profile_list
+from .params import MAX_SAMPLE_RATE_HZ, MAX_STEPS, PLANNER_YAML, ParameterTable, warm_up_profile_list
 from .recording import record_plan, record_walk
 
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
@@ -112,10 +111,12 @@ class Outcome:
     zmp: ZmpTrajectory = field(default_factory=ZmpTrajectory)
     metrics: GaitMetrics = field(default_factory=GaitMetrics)
     bag_path: str = ""
+    answer_path: str = ""  # core.answer ANSWER_PATHS (a walk: "walk"); empty when refused
 
     def fill(self, msg):
         """Copy into a PlanGait.Response or PlanGaitAction.Result."""
         msg.success, msg.message, msg.bag_path = self.success, self.message, self.bag_path
+        msg.answer_path = self.answer_path
         msg.error_code.val = self.code
         msg.trajectory, msg.zmp, msg.metrics = self.trajectory, self.zmp, self.metrics
         return msg
@@ -123,6 +124,7 @@ class Outcome:
     def fill_walk(self, msg):
         """Copy into a PlanWalk.Response or PlanWalkAction.Result (a refusal: no steps)."""
         msg.success, msg.message, msg.bag_path = self.success, self.message, self.bag_path
+        msg.answer_path = self.answer_path
         msg.error_code.val = self.code
         msg.trajectory, msg.zmp = self.trajectory, self.zmp
         return msg
@@ -136,11 +138,12 @@ class WalkOutcome(Outcome):
     step_kinds: list[str] = field(default_factory=list)
     step_segments: list[int] = field(default_factory=list)
     end_state: list[float] = field(default_factory=list)
+    step_answer_paths: list[str] = field(default_factory=list)
 
     def fill_walk(self, msg):
         super().fill_walk(msg)
         msg.metrics, msg.step_kinds, msg.step_segments = self.step_metrics, self.step_kinds, self.step_segments
-        msg.end_state = self.end_state
+        msg.end_state, msg.step_answer_paths = self.end_state, self.step_answer_paths
         return msg
 
 
@@ -192,9 +195,8 @@ class PlannerNode(Node):
         self.core_log = CoreLogBridge(self.get_logger())
         # The handler forwards what the core logs; which levels it logs is the process's choice (main() below).
         logging.getLogger("biped_planner").addHandler(self.core_log)
-        self.declare_parameter("planner_yaml", "", ParameterDescriptor(
-            description="planner.yaml to load instead of the packaged one (read at start-up)", read_only=True))
-        yaml_path = str(self.get_parameter("planner_yaml").value)
+        self.declare_parameter(PLANNER_YAML.name, PLANNER_YAML.default, PLANNER_YAML.descriptor())
+        yaml_path = str(self.get_parameter(PLANNER_YAML.name).value)
         defaults = planner.params if planner else load_planner(yaml_path or None)
         self.params = ParameterTable(self, defaults)
         self._check_name_unique(float(self._param("unique_name_check_s")))
@@ -552,7 +554,7 @@ class PlannerNode(Node):
         def periodic(r: PlanRequest) -> tuple[GaitPlan, str]:
             found = plan_with_library(self.planner, self.library, r, progress=self._progress(job), cancel=job.cancel,
                                       predictor=bool(self._param("library_predictor")))
-            return found.plan, found.describe()
+            return found.plan, found.answer_path
 
         walk = plan_walk(self.planner, walk_request, periodic=periodic, progress=self._walk_progress(job),
                          cancel=job.cancel)
@@ -583,9 +585,9 @@ class PlannerNode(Node):
         self._stats["plans"] += 1
         self._stats["last"] = (PlanningErrorCode.SUCCESS, message, metrics[-1])
         self._publish_diagnostics()
-        return WalkOutcome(True, PlanningErrorCode.SUCCESS, message, trajectory, zmp, metrics[-1], bag_path,
+        return WalkOutcome(True, PlanningErrorCode.SUCCESS, message, trajectory, zmp, metrics[-1], bag_path, "walk",
                            step_metrics=metrics, step_kinds=kinds, step_segments=[int(s.segment) for s in walk.steps],
-                           end_state=list(walk.end_state or ()))
+                           end_state=list(walk.end_state or ()), step_answer_paths=[s.answer_path for s in walk.steps])
 
     def _publish(self, samples: SteppedSamples, trajectory: JointTrajectory, zmp: ZmpTrajectory,
                  metrics: GaitMetrics, frame: str) -> None:
@@ -634,7 +636,7 @@ class PlannerNode(Node):
         self._stats["plans"] += 1
         self._stats["last"] = (PlanningErrorCode.SUCCESS, message, metrics)
         self._publish_diagnostics()
-        return Outcome(True, PlanningErrorCode.SUCCESS, message, trajectory, zmp, metrics, bag_path)
+        return Outcome(True, PlanningErrorCode.SUCCESS, message, trajectory, zmp, metrics, bag_path, found.answer_path)
 
     def _topic_names(self) -> dict[str, str]:
         return {"request": self.resolve_topic_name("~/plan_request"),

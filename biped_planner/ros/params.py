@@ -52,8 +52,14 @@ class Spec:
         return d
 
 
+# Declared first, on its own: the table's defaults (weight, clearance, solver limits, ...) come from that file.
+PLANNER_YAML = Spec("planner_yaml", "", "planner.yaml to load instead of the packaged one (read at start-up)",
+                    read_only=True)
+
+
 def specs(defaults: PlannerParams) -> list[Spec]:
-    """Every parameter of biped_planner_node."""
+    """Every parameter of biped_planner_node but planner_yaml (PLANNER_YAML, declared before the table). The
+    parameters file config/biped_planner.params.yaml lists them all with these defaults (tests/test_launch.py)."""
     return [
         Spec("joint_names", list(DEFAULT_JOINT_NAMES),
              "trajectory joint names: left hip, knee, ankle, right hip, knee, ankle", read_only=True),

@@ -165,7 +165,7 @@ def run_study(out: Path, gaits: tuple[str, ...] = ("two_phase", "three_phase"), 
 
     def periodic(r):
         found = plan_with_library(planner, library, r)
-        return found.plan, found.describe()
+        return found.plan, found.answer_path
 
     rows: list[dict[str, Any]] = []
     for gait in gaits:
