@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .config import PlannerParams, RobotParams, load_planner, load_robot
+from .config import PlannerParams, RobotParams, SolverOptions, load_planner, load_robot
 from .derivatives import nlp_derivatives
 from .errors import PlanCancelledError, SolverFailedError, SolverTimeoutError, VerificationError
 from .gaits import make_gait
@@ -68,6 +68,11 @@ RESUME_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.bound_push": 1e-3, "ipopt.bound_
 # follows (measured: one took 127 iterations where the library start took 30).
 PREDICTED_MAX_ITER = 20
 PREDICTED_OPTIONS = {**WARM_START_OPTIONS, "ipopt.mu_init": 1e-9, "ipopt.max_iter": PREDICTED_MAX_ITER}
+# MUMPS ordering of a walk's transient steps (initiation, transition, termination) where planner.yaml's
+# solver.mumps_pivot_order names no "GAIT/KIND" key: 0 (AMD). Their KKT matrices (boundary states, a standing
+# phase) factor faster under AMD than under MUMPS's own choice (7), the periodic steps' best (issue 35; measured
+# in docs/benchmark.md, "Walks through the node").
+TRANSIENT_PIVOT_ORDER = 0
 PROGRESS_PERIOD_S = 0.1  # progress callbacks at most 10 Hz
 RESTORE_NLPS = 2  # NLPs kept apart for judging stored solutions on meshes no request solves on
 
@@ -289,7 +294,7 @@ class Planner:
             "ipopt.linear_solver": s.linear_solver, "iteration_callback": hook,
         }
         if s.linear_solver == "mumps":
-            opts["ipopt.mumps_pivot_order"] = s.pivot_order(gait_type.split("/")[0])
+            opts["ipopt.mumps_pivot_order"] = _pivot_order(s, gait_type)
         if tr.gait.kind != "periodic":
             opts.update(TRANSIENT_OPTIONS)
         if s.derivatives != "casadi":
@@ -586,6 +591,17 @@ class Planner:
             t += dur
             elapsed[ph.group] += dur
         return out
+
+
+def _pivot_order(solver: SolverOptions, gait_type: str) -> int:
+    """The MUMPS ordering of a gait ("GAIT" or "GAIT/KIND"): planner.yaml's key for it, else a transient kind's
+    TRANSIENT_PIVOT_ORDER, else the base gait's."""
+    named = dict(solver.mumps_pivot_order)
+    if gait_type in named:
+        return int(named[gait_type])
+    if "/" in gait_type:
+        return TRANSIENT_PIVOT_ORDER
+    return solver.pivot_order(gait_type)
 
 
 def _combined(rounds: list[SolverStats]) -> SolverStats:
