@@ -32,3 +32,6 @@ biped_planner:
     controller_topic: ""              # topic; also send every plan there ("" = off; read at start-up)
     preview: false                    # bool; play the last plan's /joint_states and base pose in a loop
     unique_name_check_s: 1.0          # s; look this long for a node of the same name at start-up (0: no check)
+    measured_joint_states_topic: /joint_states  # topic; measured joints for PlanWalk use_measured_state (read at start-up)
+    measured_odometry_topic: odom     # topic; measured base (nav_msgs/Odometry) for use_measured_state (read at start-up)
+    measured_state_max_age_s: 0.1     # s; an older measured state is refused (INVALID_REQUEST)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -378,8 +379,8 @@ def to_model_state(state: MeasuredState, robot: RobotParams, tol: StateTolerance
             raise InconsistentStateError("position", f"the {name.replace('_', ' ')} (swing foot) is {-h * 1e3:.1f} mm "
                                                      f"below the ground (tolerance {tol.swing_below_ground_m * 1e3:g}"
                                                      " mm)")
-        for _ in range(10):
-            if h >= -GROUND_EPS_M:
+        for _ in range(10 if h < -GROUND_EPS_M else 0):  # lifted onto the ground (Newton, least-norm steps)
+            if abs(h) < 1e-10:
                 break
             g = height_gradient(point)
             j[3:] -= h * g / float(g @ g)
@@ -435,3 +436,58 @@ def replan_request(state: ModelState, gait_type: str, segments: tuple, end: str 
     segs = tuple(s if isinstance(s, WalkSegment) else WalkSegment(*s) for s in segments)
     return WalkRequest(gait_type, segs, start="walking", end=end, start_state=state.start_state, weight=weight,
                        clearance_height_m=clearance_height_m, profile=profile)
+
+
+def step_end_state(walk, step: int) -> tuple[float, ...]:
+    """The toe-off state a walk's step ends in (the start of the next step): a periodic step's own toe-off state, a
+    transition's end state."""
+    from .walk import toe_off_state
+
+    s = walk.steps[step]
+    return toe_off_state(s.plan) if s.kind == "periodic" else tuple(s.plan.request.end_state)
+
+
+def replan_step(planner, walk, step: int, state: ModelState, cancel=None):
+    """Re-plan only the step a measured toe-off state starts: one transition from `state` to where `walk`'s step
+    `step` ends, at that step's timing, then `walk`'s own steps after it (their plans, already through the gate).
+    The same transient NLP plan_walk solves for a start "walking" (core.walk), without re-solving the periodic steps
+    and the termination that follow, so the re-planned walk has the same steps and ends at rest as `walk` does.
+    Step `step` must start at toe-off (periodic or transition). Raises what Planner.plan raises."""
+    from dataclasses import replace
+
+    from .errors import SolverFailedError, VerificationError
+    from .request import validate_request
+    from .transcription import Mesh
+    from .walk import WalkPlan, WalkStep, _transient_request, transient_guess, transient_mesh
+
+    s = walk.steps[step]
+    if s.kind not in ("periodic", "transition"):
+        raise InvalidRequestError("step", f"step {step} is a {s.kind} step; a re-plan starts at a toe-off")
+    target = next((p for p in walk.periodic_plans if p.request.speed_m_s == s.plan.request.speed_m_s
+                   and p.request.step_length_m == s.plan.request.step_length_m), s.plan)
+    end = step_end_state(walk, step)
+    base = validate_request(walk.request.periodic_request(0), planner.params)
+    r = _transient_request(base, "transition", s.plan.request.speed_m_s, s.plan.request.step_length_m,
+                           s.plan.request.landing_distance_m, state.start_state, end)
+    t0 = time.perf_counter()
+    plan, last = None, None
+    for guess_source, mesh in ((target, transient_mesh(planner, r.gait_type, target, target)),
+                               (None, transient_mesh(planner, r.gait_type, None, target)),
+                               (None, Mesh.uniform(planner.base_counts(r.gait_type)))):
+        try:
+            plan = planner.plan(r, guess=transient_guess(guess_source, target), cancel=cancel, check_reachable=False,
+                                mesh=mesh)
+            break
+        except (SolverFailedError, VerificationError) as exc:
+            last = exc
+    if plan is None:
+        raise last
+    took = time.perf_counter() - t0
+    steps = [WalkStep("transition", s.segment, plan, took, "re-planned from a measured state")]
+    steps += [replace(x, plan_time_s=0.0) for x in walk.steps[step + 1:]]
+    request = replace(walk.request, start="walking", start_state=state.start_state,
+                      segments=walk.request.segments[s.segment:])
+    segment_shift = s.segment
+    steps = [replace(x, segment=x.segment - segment_shift) for x in steps]
+    return WalkPlan(request, steps, list(walk.periodic_plans), walk.end_state,
+                    {"transient_s": took, "periodic_s": 0.0, "total_s": took})

@@ -239,10 +239,19 @@ def step_summary(index: int, kind: str, segment: int, metrics, answer_path: str 
 
 def cmd_call_walk(args: argparse.Namespace) -> int:
     """Send one PlanWalk goal to a running node, show its progress, print the result; Ctrl-C cancels it."""
+    measured = None
     try:
         request = walk_request(args)
+        if args.from_state is not None:  # sent as measured; the node validates and converts it
+            from ..core.state import MeasuredState
+
+            if args.start_state is not None:
+                raise UsageError("--from-state and --start-state exclude each other")
+            measured = MeasuredState.load(args.from_state)
     except UsageError as exc:
         return _fail(str(exc))
+    except InvalidRequestError as exc:
+        return _fail(f"{exc.code}: {exc}")
     try:
         import rclpy
         from biped_planner_interfaces.action import PlanWalk as PlanWalkAction
@@ -258,6 +267,18 @@ def cmd_call_walk(args: argparse.Namespace) -> int:
         start_state=list(request.start_state or ()), use_weight=request.weight is not None,
         weight=request.weight or 0.0, clearance=request.clearance_height_m or 0.0, sample_rate=args.rate or 0.0,
         profile=request.profile or "")
+    if measured is not None:
+        from ..core.state import BASE_FIELDS
+
+        goal.measured_joint_names = list(measured.joint_names)
+        goal.measured_position, goal.measured_velocity = list(measured.position), list(measured.velocity)
+        goal.measured_base = [float(getattr(measured.base, k)) for k in BASE_FIELDS]
+        goal.measured_stance = measured.stance
+        if measured.stamp_s is not None:
+            goal.measured_stamp.sec = int(math.floor(measured.stamp_s))
+            goal.measured_stamp.nanosec = int((measured.stamp_s - math.floor(measured.stamp_s)) * 1e9)
+    elif args.use_measured_state is not None:
+        goal.use_measured_state, goal.measured_stance = True, args.use_measured_state
     try:
         goal.segments = [WalkSegmentMsg(speed=s.speed_m_s, step_length=s.step_length_m, steps=s.steps)
                          for s in request.segments]
@@ -349,6 +370,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                                                          "action"))
     _walk_options(c)
     c.add_argument("--action", default=DEFAULT_ACTION)
+    c.add_argument("--use-measured-state", default=None, metavar="STANCE", choices=("left", "right", "both"),
+                   help="re-plan from the node's latest measured joints and odometry, this leg in stance")
     c.add_argument("--wait", type=seconds(), default=30.0, help="seconds to wait for the action server")
     c.add_argument("--timeout", type=seconds(), default=1800.0, help="seconds to wait for the answer")
     c.set_defaults(func=cmd_call_walk)

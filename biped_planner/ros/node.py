@@ -34,6 +34,7 @@ from biped_planner_interfaces.msg import GaitMetrics, PlanningErrorCode, ZmpTraj
 from biped_planner_interfaces.srv import PlanGait, PlanWalk
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks
@@ -63,6 +64,7 @@ from ..core.multistep import SteppedSamples, validate_sample_rate
 from ..core.planner import Planner, SolveProgress
 from ..core.request import PlanRequest, validate_request
 from ..core.solution import GaitPlan
+from ..core.state import BASE_FIELDS, BaseState, MeasuredState, ModelState, StateTolerances, to_model_state
 from ..core.urdf import make_urdf
 from ..core.walk import WalkProgress, WalkRequest, WalkSegment, plan_walk, validate_walk
 from . import conversions
@@ -74,6 +76,8 @@ from .recording import record_plan, record_walk
 
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SENSOR_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)  # measured state: the latest message only
 CONTROLLER_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.VOLATILE)  # what JTC's ~/joint_trajectory subscribes with
 ERROR_CODES = {
@@ -228,6 +232,13 @@ class PlannerNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.preview_states_pub = self.create_publisher(JointState, "/joint_states", 10)
         self.preview_pose_pub = self.create_publisher(PoseStamped, "~/base_pose", 10)
+        # The latest measured joints and base (PlanWalk use_measured_state; docs/closed_loop.md).
+        self._measured: dict[str, object] = {}
+        self.create_subscription(JointState, str(self._param("measured_joint_states_topic")),
+                                 lambda m: self._measured.__setitem__("joints", m), SENSOR_QOS, callback_group=group)
+        self.create_subscription(Odometry, str(self._param("measured_odometry_topic")),
+                                 lambda m: self._measured.__setitem__("odometry", m), SENSOR_QOS,
+                                 callback_group=group)
         self.controller_pub = None
         if self._param("controller_topic"):
             self.controller_pub = self.create_publisher(
@@ -489,15 +500,58 @@ class PlannerNode(Node):
         validate_sample_rate(rate, checked.step_period_s)
         return plan_request, steps, rate
 
-    def _walk_knobs(self, request) -> tuple[WalkRequest, float]:
+    def _measured_start(self, request) -> ModelState | None:
+        """A PlanWalk request's measured state (its own fields, or with use_measured_state the latest JointState and
+        Odometry), validated and converted (core.state; stale, inconsistent, ...: InvalidRequestError), or None."""
+        use_latest = bool(getattr(request, "use_measured_state", False))
+        names = list(getattr(request, "measured_joint_names", []) or [])
+        if not use_latest and not names:
+            return None
+        if len(request.start_state):
+            raise InvalidRequestError("start_state", "a measured state and a start_state exclude each other")
+        stamp = None
+        if use_latest:
+            joints, odom = self._measured.get("joints"), self._measured.get("odometry")
+            if joints is None or odom is None:
+                missing = [t for t, m in ((self._param("measured_joint_states_topic"), joints),
+                                          (self._param("measured_odometry_topic"), odom)) if m is None]
+                raise InvalidRequestError("use_measured_state", f"nothing received yet on {', '.join(missing)}")
+            o = odom.pose.pose.orientation
+            pitch = math.asin(max(-1.0, min(1.0, 2.0 * (o.w * o.y - o.z * o.x))))
+            v, w = odom.twist.twist.linear, odom.twist.twist.angular
+            vx, vz = v.x, v.z
+            if odom.child_frame_id:  # REP 105: the twist is in the body frame; the planner reads the world's
+                vx, vz = math.cos(pitch) * v.x + math.sin(pitch) * v.z, -math.sin(pitch) * v.x + math.cos(pitch) * v.z
+            base = BaseState(odom.pose.pose.position.x, odom.pose.pose.position.z, pitch, vx, vz, w.y)
+            stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in (joints, odom)]
+            stamp = min(stamps)
+            names, position, velocity = list(joints.name), list(joints.position), list(joints.velocity)
+        else:
+            values = list(request.measured_base)
+            if len(values) != len(BASE_FIELDS):
+                raise InvalidRequestError("measured_base", f"{len(BASE_FIELDS)} values {BASE_FIELDS} expected, got "
+                                                           f"{len(values)}")
+            base = BaseState(*(float(x) for x in values))
+            position, velocity = list(request.measured_position), list(request.measured_velocity)
+            t = request.measured_stamp
+            stamp = t.sec + 1e-9 * t.nanosec if (t.sec or t.nanosec) else None
+        state = MeasuredState(tuple(names), tuple(float(x) for x in position), tuple(float(x) for x in velocity),
+                              base, str(request.measured_stance), stamp)
+        now = self.get_clock().now().nanoseconds * 1e-9
+        tol = StateTolerances(max_age_s=float(self._param("measured_state_max_age_s")))
+        return to_model_state(state, self.planner.robot, tol, now_s=now, joint_names=tuple(self._param("joint_names")))
+
+    def _walk_knobs(self, request, measured: ModelState | None = None) -> tuple[WalkRequest, float]:
         """A PlanWalk request as the core's WalkRequest with the node's defaults filled in, checked before any
-        solve (a bad segment named by its index and field: segments[2].speed_m_s)."""
+        solve (a bad segment named by its index and field: segments[2].speed_m_s); a measured state: start
+        "walking" from it."""
         rate = self._rate(request, "walk_sample_rate_hz")
         walk = WalkRequest(
             gait_type=request.gait_type,
             segments=tuple(WalkSegment(float(g.speed), float(g.step_length), int(g.steps)) for g in request.segments),
-            start=request.start or "standing", end=request.end or "standing",
-            start_state=tuple(float(v) for v in request.start_state) if len(request.start_state) else None,
+            start="walking" if measured else request.start or "standing", end=request.end or "standing",
+            start_state=measured.start_state if measured else
+            tuple(float(v) for v in request.start_state) if len(request.start_state) else None,
             weight=float(request.weight) if request.use_weight else float(self._param("weight")),
             clearance_height_m=(float(request.clearance) if request.clearance != 0.0
                                 else float(self._param("clearance_height_m"))),
@@ -546,7 +600,9 @@ class PlannerNode(Node):
     def _plan_walk(self, request, job: _Job) -> WalkOutcome:
         """Plan, convert, check, record and publish a walk (the worker thread; the core lock is held)."""
         received = self.get_clock().now().to_msg()
-        walk_request, rate = self._walk_knobs(request)
+        measured = self._measured_start(request)
+        walk_request, rate = self._walk_knobs(request, measured)
+        leg = measured.support_leg if measured else str(self._param("first_support_leg"))
         segments = ", ".join(f"{g.speed_m_s:g} m/s x {g.step_length_m:g} m x {g.steps}" for g in walk_request.segments)
         self.get_logger().info(f"planning a {walk_request.gait_type} walk ({walk_request.profile} profile): "
                                f"{walk_request.start}, {segments}, {walk_request.end}")
@@ -561,7 +617,7 @@ class PlannerNode(Node):
         job.stage = "verifying"
         frame = str(self._param("frame_id"))
         samples, trajectory, zmp, metrics, resolved = conversions.walk_messages(
-            walk, rate, list(self._param("joint_names")), str(self._param("first_support_leg")), frame,
+            walk, rate, list(self._param("joint_names")), leg, frame,
             self.planner.params.friction_coefficient, self._content())
         resolved.header.stamp = received
         problems = trajectory_problems(trajectory, self.walk_jtc_config(walk_request.end))
@@ -668,8 +724,8 @@ class PlannerNode(Node):
         loop = float(samples.t[-1]) + dt
         i = min(int(((time.monotonic() - self._preview_t0) % loop) / dt), len(samples.t) - 1)
         now_ns = self.get_clock().now().nanoseconds
-        self.preview_states_pub.publish(conversions.joint_state(samples, i, now_ns))
-        self.preview_pose_pub.publish(conversions.base_pose(samples, i, now_ns, str(self._param("frame_id"))))
+        self.preview_states_pub.publish(joint_state(samples, i, now_ns))
+        self.preview_pose_pub.publish(base_pose(samples, i, now_ns, str(self._param("frame_id"))))
 
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: planner",

@@ -108,6 +108,13 @@ def specs(defaults: PlannerParams) -> list[Spec]:
         Spec("preview", False, "play the last plan's /joint_states and base pose in a loop at real time"),
         Spec("unique_name_check_s", 1.0, "at start-up, look this long for a node of the same name; refuse to "
              "start if one exists (0: no check)", 0.0, 30.0, read_only=True),
+        # Re-planning from a measured state (PlanWalk use_measured_state; docs/closed_loop.md).
+        Spec("measured_joint_states_topic", "/joint_states", "sensor_msgs/JointState topic of the measured joints "
+             "(best effort, depth 1; read at start-up)", read_only=True),
+        Spec("measured_odometry_topic", "odom", "nav_msgs/Odometry topic of the measured base: x, z, pitch and "
+             "their rates in the world frame (best effort, depth 1; read at start-up)", read_only=True),
+        Spec("measured_state_max_age_s", 0.1, "a measured state older than this when the goal arrives is refused "
+             "(INVALID_REQUEST)", 0.001, 60.0),
     ]
 
 
