@@ -61,7 +61,7 @@ def test_results_table_numbers_are_the_bag_metrics(recorded):
 
 def test_report_on_a_damaged_bag_fails_clearly(recorded, tmp_path):
     from biped_planner.analysis.report import report
-    from biped_planner.ros.bag import BagError, mcap_path
+    from biped_planner.bags.rosbag import BagError, mcap_path
 
     src = mcap_path(Path(recorded["two_phase"].bag))
     for name, data in (("truncated", src.read_bytes()[:5000]), ("garbage", b"\x89MCAP0\r\n" + b"\xff" * 4000)):

@@ -27,9 +27,9 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from biped_planner.ros.bag import read_bag  # noqa: E402
+from biped_planner.bags.msgdefs import message_class  # noqa: E402
+from biped_planner.bags.rosbag import read_bag  # noqa: E402
 from biped_planner.ros.jtc import FLT_EPSILON, JtcConfig, trajectory_problems  # noqa: E402
-from biped_planner.ros.msgdefs import message_class  # noqa: E402
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 NS = "/walk"

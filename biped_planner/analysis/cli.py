@@ -11,7 +11,7 @@ from ..core.config import PROFILES
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from ..ros.bag import BagError
+    from ..bags.rosbag import BagError
     from .report import report
 
     try:

@@ -3,7 +3,6 @@ torques and contact forces. Used by `biped-planner report`, `sweep` and `reprodu
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -11,64 +10,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from rclpy.serialization import deserialize_message  # noqa: E402
 
+from ..bags.contents import BagData, load_bag  # noqa: E402
 from ..core.config import load_robot  # noqa: E402
 from ..core.model import POINT_NAMES, BipedModel  # noqa: E402
-from ..ros.bag import BagError, read_bag  # noqa: E402
-from ..ros.msgdefs import message_class  # noqa: E402
 
 JOINT_LABELS = ("hip", "knee", "ankle")
 LEG_COLORS = {"left": "tab:blue", "right": "tab:red"}
 DPI = 90
-
-
-@dataclass
-class BagData:
-    """What one plan's bag holds, decoded."""
-
-    path: Path
-    request: object
-    trajectory: object
-    zmp: object
-    metrics: object
-    t: np.ndarray  # trajectory sample times (s)
-    positions: np.ndarray  # (n, 6) rad
-    velocities: np.ndarray
-    efforts: np.ndarray
-    hip: np.ndarray  # (n, 2) m, x forward / z up
-    torso_pitch: np.ndarray  # rad
-
-    @property
-    def label(self) -> str:
-        return f"{self.metrics.gait_type} (w = {self.metrics.weight:g})"
-
-
-def load_bag(path: Path) -> BagData:
-    """Decode a plan bag. Raises BagError with a clear message on anything missing or damaged."""
-    path = Path(path)
-    latched, poses = {}, []
-    for m in read_bag(path):
-        try:
-            msg = deserialize_message(m.data, message_class(m.type_name))
-        except Exception as exc:  # noqa: BLE001  (garbage CDR raises assorted errors)
-            raise BagError(f"{path}: cannot decode {m.topic} ({type(exc).__name__})") from None
-        if m.type_name.endswith("PoseStamped"):
-            poses.append(msg)
-        elif not m.type_name.endswith("JointState"):
-            latched[m.type_name.rsplit("/", 1)[1]] = msg
-    missing = {"ResolvedPlanRequest", "JointTrajectory", "ZmpTrajectory", "GaitMetrics"} - set(latched)
-    if missing:
-        raise BagError(f"{path}: not a biped_planner plan bag (missing {sorted(missing)})")
-    traj = latched["JointTrajectory"]
-    t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in traj.points])
-    if len(poses) != len(t):
-        raise BagError(f"{path}: base_pose stream has {len(poses)} samples for {len(t)} trajectory points")
-    hip = np.array([[p.pose.position.x, p.pose.position.z] for p in poses])
-    pitch = np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in poses])
-    return BagData(path, latched["ResolvedPlanRequest"], traj, latched["ZmpTrajectory"], latched["GaitMetrics"], t,
-                   np.array([p.positions for p in traj.points]), np.array([p.velocities for p in traj.points]),
-                   np.array([p.effort for p in traj.points]), hip, pitch)
 
 
 def first_step(d: BagData) -> np.ndarray:

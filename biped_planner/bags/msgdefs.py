@@ -107,3 +107,17 @@ def message_class(type_name: str) -> type:
     """'pkg/msg/Name' -> the generated Python class."""
     pkg, kind, name = type_name.split("/")
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def decode(type_name: str, data: bytes) -> object:
+    """A recorded message (CDR bytes) as its message object."""
+    from rclpy.serialization import deserialize_message
+
+    return deserialize_message(data, message_class(type_name))
+
+
+def encode(msg: object) -> bytes:
+    """A message object as CDR bytes (what a bag records)."""
+    from rclpy.serialization import serialize_message
+
+    return serialize_message(msg)

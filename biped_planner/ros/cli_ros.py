@@ -14,10 +14,10 @@ from biped_planner_interfaces.action import PlanGait as PlanGaitAction
 from rclpy.action import ActionClient
 from rclpy.node import Node
 
+from ..bags.rosbag import BagError, read_bag
 from ..core.request import PROFILES
 from . import conversions
 from .action_client import wait_for_result
-from .bag import BagError, read_bag
 from .cli_args import for_field, integer, number, one_line_errors, seconds
 from .replay import (
     FAST_HEARTBEAT_PERIOD_NS,

@@ -152,8 +152,8 @@ def cmd_walk(args: argparse.Namespace) -> int:
     record = None
     if args.bag_dir:
         try:
+            from ..bags.rosbag import BagError
             from . import conversions, recording
-            from .bag import BagError
             record = (conversions, recording, BagError)
         except ImportError as exc:
             return _fail(f"--bag-dir needs rclpy and biped_planner_interfaces ({exc.name} not importable)")
@@ -288,6 +288,13 @@ def cmd_call_walk(args: argparse.Namespace) -> int:
     node = Node("biped_planner_call_walk")
     try:
         client = ActionClient(node, PlanWalkAction, args.action)
+        # The node streams a walk's planned leading steps on <namespace>/walk_stream: the first is its first step.
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from trajectory_msgs.msg import JointTrajectory
+
+        stream: list[float] = []  # monotonic arrival time of each chunk
+        node.create_subscription(JointTrajectory, stream_topic(args.action), lambda _m: stream.append(time.monotonic()),
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         if not client.wait_for_server(timeout_sec=args.wait):
             _fail(f"action {args.action} not available after {args.wait:.0f} s")
             return 3  # as `call`
@@ -307,6 +314,7 @@ def cmd_call_walk(args: argparse.Namespace) -> int:
         handle = sent.result() if sent.done() else None
         if handle is None or not handle.accepted:
             return _fail("goal rejected: the node is solving another plan (BUSY); try again")
+        accepted = time.monotonic()
         result = handle.get_result_async()
         status = wait_for_result(node, handle, result, t0, args.timeout)
         if status is not None:
@@ -324,7 +332,10 @@ def cmd_call_walk(args: argparse.Namespace) -> int:
                "steps": [step_summary(k, kind, int(seg), m, path) for k, (kind, seg, m, path) in enumerate(
                    zip(r.step_kinds, r.step_segments, r.metrics, list(r.step_answer_paths) or [""] * len(r.metrics)))],
                "bag_path": r.bag_path, "points": len(r.trajectory.points), "end_state": list(r.end_state) or None,
-               "round_trip_s": round_trip_s}
+               "round_trip_s": round_trip_s,
+               # goal accepted -> the walk's first step (its first streamed chunk) received; null: none came
+               "first_step_s": next((t - accepted for t in stream if t >= accepted), None),
+               "stream_chunks": sum(t >= accepted for t in stream)}
         if args.json:
             print(_dumps(out))
         else:
@@ -336,6 +347,11 @@ def cmd_call_walk(args: argparse.Namespace) -> int:
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def stream_topic(action: str) -> str:
+    """The node's walk stream beside its ~/plan_walk action: /ns/node/plan_walk -> /ns/node/walk_stream."""
+    return action.rsplit("/", 1)[0] + "/walk_stream"
 
 
 def _walk_options(p: argparse.ArgumentParser) -> None:

@@ -1,9 +1,9 @@
-"""GaitPlan / WalkPlan -> ROS messages (JointTrajectory, ZmpTrajectory, GaitMetrics, JointState stream)."""
+"""GaitPlan / WalkPlan -> ROS messages (JointTrajectory, ZmpTrajectory, GaitMetrics, the resolved requests; the
+per-sample streams: bags/streams.py)."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,9 +15,7 @@ from biped_planner_interfaces.msg import (
     WalkSegment,
     ZmpTrajectory,
 )
-from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import JointState
+from builtin_interfaces.msg import Duration
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ..core.multistep import SteppedSamples, sample_steps
@@ -32,8 +30,6 @@ def duration(t_s: float) -> Duration:
     return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def stamp(t_ns: int) -> Time:
-    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
 
 
 @dataclass(frozen=True)
@@ -163,29 +159,6 @@ def resolved_walk_request(walk: WalkPlan, sample_rate_hz: float) -> ResolvedWalk
         end_state=list(walk.end_state or ()))
 
 
-def joint_state(samples: SteppedSamples, i: int, stamp_ns: int) -> JointState:
-    """Sample i as a JointState stamped stamp_ns."""
-    msg = JointState()
-    msg.header.stamp = stamp(stamp_ns)
-    msg.name = list(samples.joint_names)
-    msg.position = samples.positions[:, i].tolist()
-    msg.velocity = samples.velocities[:, i].tolist()
-    msg.effort = samples.efforts[:, i].tolist()
-    return msg
 
 
-def base_pose(samples: SteppedSamples, i: int, stamp_ns: int, frame_id: str) -> PoseStamped:
-    """Pose of base_link (the pelvis at the hips) at sample i, in frame_id: x forward, z up, pitch about +y."""
-    msg = PoseStamped()
-    msg.header.stamp = stamp(stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.pose.position.x, msg.pose.position.z = float(samples.hip_position[0, i]), float(samples.hip_position[1, i])
-    half = 0.5 * float(samples.torso_pitch[i])  # rotation about +y
-    msg.pose.orientation.w, msg.pose.orientation.y = math.cos(half), math.sin(half)
-    return msg
 
-
-def sample_times_ns(samples: SteppedSamples, start_ns: int) -> Iterator[tuple[int, int]]:
-    """(sample index, log time) along the plan's own timeline, starting at start_ns."""
-    for i, t in enumerate(samples.t):
-        yield i, start_ns + int(round(float(t) * 1e9))

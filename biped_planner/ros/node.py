@@ -47,7 +47,9 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from ..core.answer import LibraryPlan, plan_with_library
+from ..bags.rosbag import BagError
+from ..bags.streams import base_pose, joint_state
+from ..core.answer import plan_with_library
 from ..core.config import load_planner
 from ..core.errors import (
     InvalidRequestError,
@@ -68,9 +70,9 @@ from ..core.state import BASE_FIELDS, BaseState, MeasuredState, ModelState, Stat
 from ..core.urdf import make_urdf
 from ..core.walk import WalkProgress, WalkRequest, WalkSegment, plan_walk, validate_walk
 from . import conversions
-from .bag import BagError
 from .jtc import JtcConfig, trajectory_problems
 from .markers import plan_markers
+from .outcome import Outcome, WalkOutcome, source_text
 from .params import MAX_SAMPLE_RATE_HZ, MAX_STEPS, PLANNER_YAML, ParameterTable, warm_up_profile_list
 from .recording import record_plan, record_walk
 
@@ -102,53 +104,6 @@ MAX_WALK_POINTS = 200_000
 
 class NodeNameInUse(RuntimeError):
     """Another node with this node's name and namespace is in the ROS graph."""
-
-
-@dataclass
-class Outcome:
-    """What a caller is answered (the fields shared by the service response and the action result)."""
-
-    success: bool
-    code: int
-    message: str
-    trajectory: JointTrajectory = field(default_factory=JointTrajectory)
-    zmp: ZmpTrajectory = field(default_factory=ZmpTrajectory)
-    metrics: GaitMetrics = field(default_factory=GaitMetrics)
-    bag_path: str = ""
-    answer_path: str = ""  # core.answer ANSWER_PATHS (a walk: "walk"); empty when refused
-
-    def fill(self, msg):
-        """Copy into a PlanGait.Response or PlanGaitAction.Result."""
-        msg.success, msg.message, msg.bag_path = self.success, self.message, self.bag_path
-        msg.answer_path = self.answer_path
-        msg.error_code.val = self.code
-        msg.trajectory, msg.zmp, msg.metrics = self.trajectory, self.zmp, self.metrics
-        return msg
-
-    def fill_walk(self, msg):
-        """Copy into a PlanWalk.Response or PlanWalkAction.Result (a refusal: no steps)."""
-        msg.success, msg.message, msg.bag_path = self.success, self.message, self.bag_path
-        msg.answer_path = self.answer_path
-        msg.error_code.val = self.code
-        msg.trajectory, msg.zmp = self.trajectory, self.zmp
-        return msg
-
-
-@dataclass
-class WalkOutcome(Outcome):
-    """A served walk: the Outcome's fields, with one GaitMetrics per step."""
-
-    step_metrics: list[GaitMetrics] = field(default_factory=list)
-    step_kinds: list[str] = field(default_factory=list)
-    step_segments: list[int] = field(default_factory=list)
-    end_state: list[float] = field(default_factory=list)
-    step_answer_paths: list[str] = field(default_factory=list)
-
-    def fill_walk(self, msg):
-        super().fill_walk(msg)
-        msg.metrics, msg.step_kinds, msg.step_segments = self.step_metrics, self.step_kinds, self.step_segments
-        msg.end_state, msg.step_answer_paths = self.end_state, self.step_answer_paths
-        return msg
 
 
 @dataclass
@@ -684,7 +639,7 @@ class PlannerNode(Node):
             bag_path = str(record_plan(Path(str(self._param("bag_dir"))), resolved, trajectory, zmp, metrics,
                                        samples, frame, self._topic_names(), abort=self._recording_aborted))
         self._publish(samples, trajectory, zmp, metrics, frame)  # only a complete, verified, recorded plan
-        message = (f"{plan.gait.name}: {_source_text(found)}, {plan.solver.iterations} iterations, "
+        message = (f"{plan.gait.name}: {source_text(found)}, {plan.solver.iterations} iterations, "
                    f"{plan.solver.solve_time_s:.2f} s, "
                    f"mesh {list(metrics.intervals_per_phase)}, energy {plan.metrics['energy_j']:.2f} J, "
                    f"transition margin {plan.metrics['transition_margin_m']:.4f} m")
@@ -750,13 +705,6 @@ class PlannerNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(msg)
-
-
-def _source_text(found: LibraryPlan) -> str:
-    """Where a plan came from, for the answer's message."""
-    if found.source == "restored":
-        return f"answered from library entry {found.entry_key} (verified by this node's gate, no solve)"
-    return found.describe()  # a library start, a continuation from an entry, or the cold path
 
 
 def _exit_now(code: int) -> None:

@@ -12,17 +12,10 @@ from pathlib import Path
 import numpy as np
 from rclpy.serialization import serialize_message
 
+from ..bags.rosbag import BagMessage, TopicSpec, write_bag
+from ..bags.streams import DEFAULT_TOPICS, LATCHED_SPEC, STREAM_SPEC, base_pose, joint_state, sample_times_ns
 from ..core.multistep import SteppedSamples
-from . import conversions
-from .bag import BagMessage, QosSpec, TopicSpec, write_bag
 
-LATCHED_SPEC = QosSpec(durability="transient_local", reliability="reliable", depth=1)
-STREAM_SPEC = QosSpec(durability="volatile", reliability="reliable", depth=100)
-DEFAULT_TOPICS = {
-    "request": "/biped_planner/plan_request", "trajectory": "/biped_planner/joint_trajectory",
-    "zmp": "/biped_planner/zmp", "metrics": "/biped_planner/metrics", "joint_states": "/joint_states",
-    "base_pose": "/biped_planner/base_pose", "walk_request": "/biped_planner/walk_request",
-}
 _sequence = count(1)
 
 
@@ -30,11 +23,11 @@ def _stream(samples: SteppedSamples, start_ns: int, names: dict[str, str], frame
             at_sample: dict[int, list[tuple[str, object]]]) -> Iterator[BagMessage]:
     """The per-sample JointState / PoseStamped streams, generated one message at a time; at_sample[i]'s messages
     are logged at sample i's time, before its stream messages."""
-    for i, t_ns in conversions.sample_times_ns(samples, start_ns):
+    for i, t_ns in sample_times_ns(samples, start_ns):
         for topic, msg in at_sample.get(i, ()):
             yield BagMessage(topic, t_ns, serialize_message(msg))
-        yield BagMessage(names["joint_states"], t_ns, serialize_message(conversions.joint_state(samples, i, t_ns)))
-        yield BagMessage(names["base_pose"], t_ns, serialize_message(conversions.base_pose(samples, i, t_ns, frame_id)))
+        yield BagMessage(names["joint_states"], t_ns, serialize_message(joint_state(samples, i, t_ns)))
+        yield BagMessage(names["base_pose"], t_ns, serialize_message(base_pose(samples, i, t_ns, frame_id)))
 
 
 def _topic_specs(names: dict[str, str], request_key: str, request_type: str) -> list[TopicSpec]:

@@ -37,9 +37,9 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from . import conversions
-from .bag import RecordedMessage
-from .msgdefs import message_class
+from ..bags.msgdefs import message_class
+from ..bags.rosbag import RecordedMessage
+from ..bags.streams import stamp
 
 
 class ReplayError(Exception):
@@ -343,7 +343,7 @@ def replay(node: Node, messages: Sequence[RecordedMessage], options: ReplayOptio
             _sleep_until(due)
             max_lag = max(max_lag, time.monotonic() - due)
         if clock is not None and (last_clock is None or m.log_time_ns > last_clock):
-            clock.publish(Clock(clock=conversions.stamp(m.log_time_ns)))
+            clock.publish(Clock(clock=stamp(m.log_time_ns)))
             last_clock = m.log_time_ns
         pub.publish(m.data)  # serialized CDR, as recorded
         if m.topic in window:

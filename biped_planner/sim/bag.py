@@ -38,19 +38,17 @@ def simulated_samples(run: SimRun) -> SimulatedSamples:
 
 def write_run_bag(run: SimRun, bag_dir: Path, frame_id: str = "world") -> Path:
     """Bag folder sim_<time>_<gait>/ with /joint_states and /biped_planner/base_pose of the simulation."""
-    from rclpy.serialization import serialize_message
-
-    from ..ros.bag import BagMessage, TopicSpec, write_bag
-    from ..ros.conversions import base_pose, joint_state, sample_times_ns
-    from ..ros.recording import DEFAULT_TOPICS, STREAM_SPEC
+    from ..bags.msgdefs import encode
+    from ..bags.rosbag import BagMessage, TopicSpec, write_bag
+    from ..bags.streams import DEFAULT_TOPICS, STREAM_SPEC, base_pose, joint_state, sample_times_ns
 
     samples = simulated_samples(run)
     specs = [TopicSpec(DEFAULT_TOPICS["joint_states"], "sensor_msgs/msg/JointState", STREAM_SPEC),
              TopicSpec(DEFAULT_TOPICS["base_pose"], "geometry_msgs/msg/PoseStamped", STREAM_SPEC)]
     messages = []
     for i, t_ns in sample_times_ns(samples, time.time_ns()):
-        messages.append(BagMessage(specs[0].name, t_ns, serialize_message(joint_state(samples, i, t_ns))))
-        messages.append(BagMessage(specs[1].name, t_ns, serialize_message(base_pose(samples, i, t_ns, frame_id))))
+        messages.append(BagMessage(specs[0].name, t_ns, encode(joint_state(samples, i, t_ns))))
+        messages.append(BagMessage(specs[1].name, t_ns, encode(base_pose(samples, i, t_ns, frame_id))))
     when = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
     name = f"sim_{when}_{os.getpid()}_{run.reference.label}_kp{run.config.kp_n_m_rad:g}"
     return write_bag(Path(bag_dir).expanduser().resolve(), name, specs, messages)

@@ -1,7 +1,7 @@
 """What the simulated controller tracks: the multi-step trajectory as a control stack receives it.
 
-Built from a core GaitPlan (`from_plan`, no ROS) or from a plan bag (`from_bag`, lazily imports the ROS
-reader). Joint arrays are (6, n) in the order left hip, knee, ankle, right hip, knee, ankle (URDF
+Built from a core GaitPlan (`from_plan`, no ROS) or from a plan or walk bag (`from_bag`, `from_walk_bag`: decoded
+by biped_planner.bags, lazily). Joint arrays are (6, n) in the order left hip, knee, ankle, right hip, knee, ankle (URDF
 convention); positions in the frame of the first support heel at toe-off, x forward, z up.
 """
 
@@ -90,7 +90,7 @@ def from_plan(plan: GaitPlan, num_steps: int, rate_hz: float, first_support_leg:
 
 def from_bag(path: Path) -> Reference:
     """The trajectory recorded in a plan bag (needs rclpy). Raises BagError."""
-    from ..analysis.report import load_bag
+    from ..bags.contents import load_bag
 
     d = load_bag(Path(path))
     z, m = d.zmp, d.metrics
@@ -151,35 +151,18 @@ def from_walk(walk, rate_hz: float, first_support_leg: str = "left", hold_s: flo
 
 def is_walk_bag(path: Path) -> bool:
     """Whether a bag is a walk's (it carries a ResolvedWalkRequest). Raises BagError on an unreadable bag."""
-    from ..ros.bag import read_bag
+    from ..bags.contents import is_walk_bag as walk_bag
 
-    return any(m.type_name.endswith("ResolvedWalkRequest") for m in read_bag(Path(path)))
+    return walk_bag(path)
 
 
 def from_walk_bag(path: Path, hold_s: float = 2.0) -> Reference:
     """The trajectory recorded in a walk bag (needs rclpy), then its last posture held for hold_s. Raises
     BagError."""
-    from rclpy.serialization import deserialize_message
+    from ..bags.contents import load_walk_bag
 
-    from ..ros.bag import BagError, read_bag
-    from ..ros.msgdefs import message_class
-
-    latched, poses = {}, []
-    for m in read_bag(Path(path)):
-        if m.type_name.endswith("JointState"):
-            continue
-        msg = deserialize_message(m.data, message_class(m.type_name))
-        if m.type_name.endswith("PoseStamped"):
-            poses.append(msg)
-        else:
-            latched.setdefault(m.type_name.rsplit("/", 1)[1], msg)
-    missing = {"ResolvedWalkRequest", "JointTrajectory", "ZmpTrajectory"} - set(latched)
-    if missing:
-        raise BagError(f"{path}: not a biped_planner walk bag (missing {sorted(missing)})")
-    walk, traj, z = latched["ResolvedWalkRequest"], latched["JointTrajectory"], latched["ZmpTrajectory"]
-    t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in traj.points])
-    if len(poses) != len(t):
-        raise BagError(f"{path}: base_pose stream has {len(poses)} samples for {len(t)} trajectory points")
+    d = load_walk_bag(Path(path))
+    walk, traj, z, t, poses = d.request, d.trajectory, d.zmp, d.t, d.poses
     labels = [z.phase_names[i] for i in np.frombuffer(bytes(z.phase), dtype=np.uint8)]
     starts = list(walk.step_start_times) + [float(t[-1])]
     strikes = []
