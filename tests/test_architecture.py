@@ -1,12 +1,34 @@
-"""The package's import graph (every import, also those inside functions): no cycles, and the core imports
-no ROS, simulation or offline-tool module (docs/architecture.md)."""
+"""The package's import graph (every import, also those inside functions and under TYPE_CHECKING): no cycles,
+and each part imports only what docs/architecture.md's table allows, with no exception; no module over 800 lines."""
 
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "biped_planner"
+MAX_MODULE_LINES = 800
+
+
+def _is_message_package(root: str) -> bool:
+    return root.endswith("_msgs") or root.endswith("_interfaces")  # incl. builtin_ / rcl_ / biped_planner_interfaces
+
+
+# docs/architecture.md's table: part -> (the parts it may import, whether a third-party root is allowed). The
+# standard library is allowed everywhere; `cli` and `main_job` (the entry points) and `analysis` may import anything.
+ANYTHING = None
+RULES = {
+    "core": ({"core"}, lambda r: r in {"numpy", "casadi", "yaml", "ray"}),
+    "bags": ({"bags", "core"}, lambda r: r in {"numpy", "yaml", "mcap", "rclpy.serialization", "ament_index_python"}
+             or _is_message_package(r)),
+    "ros": ({"ros", "bags", "core"}, lambda r: r in {"numpy", "yaml"} or r == "rclpy" or r.startswith("rclpy.")
+            or _is_message_package(r)),
+    "sim": ({"sim", "bags", "core"}, lambda r: r in {"numpy", "casadi", "mujoco", "matplotlib"}),
+    "analysis": ANYTHING,
+    "cli": ANYTHING,
+    "main_job": ANYTHING,
+}
 
 
 def _module_name(path: Path) -> str:
@@ -75,12 +97,69 @@ def test_no_import_cycles() -> None:
     assert find_cycle(graph) is None, " -> ".join(find_cycle(graph) or [])
 
 
+def _part(module: str) -> str:
+    """biped_planner.<part>[.module]: the table's row of a module."""
+    return module.split(".")[1]
+
+
+def third_party_imports(path: Path) -> set[str]:
+    """The non-standard-library modules a file imports (rclpy submodules by name, other packages by root)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                 else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+        for name in names:
+            root = name.split(".")[0]
+            if root in sys.stdlib_module_names or root in ("__future__", "biped_planner"):
+                continue
+            out.add(name if root == "rclpy" else root)
+    return out
+
+
+def test_every_module_belongs_to_a_row_of_the_table() -> None:
+    assert {_part(m) for m in import_graph() if m != "biped_planner"} == set(RULES)
+
+
+def test_each_part_imports_only_the_parts_the_table_allows() -> None:
+    graph = import_graph()
+    for mod, deps in graph.items():
+        rule = RULES.get(_part(mod)) if mod != "biped_planner" else ANYTHING
+        if rule is ANYTHING:
+            continue
+        outside = sorted(d for d in deps if _part(d) not in rule[0])
+        assert not outside, f"{mod} imports {outside}: {_part(mod)} may import only {sorted(rule[0])}"
+
+
+def test_each_part_imports_only_the_libraries_the_table_allows() -> None:
+    for path in PACKAGE.rglob("*.py"):
+        part = _part(_module_name(path)) if path.parent != PACKAGE or path.stem != "__init__" else "cli"
+        rule = RULES[part]
+        if rule is ANYTHING:
+            continue
+        refused = sorted(n for n in third_party_imports(path) if not rule[1](n))
+        assert not refused, f"{path.relative_to(PACKAGE.parent)} imports {refused} ({part}: docs/architecture.md)"
+
+
 def test_core_imports_only_core() -> None:
     graph = import_graph()
     for mod, deps in graph.items():
         if mod.startswith("biped_planner.core"):
             outside = {d for d in deps if not d.startswith("biped_planner.core")}
             assert not outside, f"{mod} imports {sorted(outside)}"
+
+
+def test_no_module_over_800_lines() -> None:
+    long = {str(p.relative_to(PACKAGE.parent)): n for p in PACKAGE.rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, f"split these (at most {MAX_MODULE_LINES} lines a module): {long}"
+
+
+def test_the_documented_table_has_no_exceptions() -> None:
+    text = (PACKAGE.parent / "docs" / "architecture.md").read_text()
+    assert "not yet enforced" not in text
+    for part in RULES:
+        if part not in ("cli", "main_job"):
+            assert f"`biped_planner/{part}`" in text, f"docs/architecture.md's table has no row for {part}"
 
 
 def test_core_imports_no_ros() -> None:
