@@ -84,6 +84,7 @@ def test_goal_gives_feedback_at_most_10_hz_and_the_result(rig):
     assert wrapped.status == 4 and r.success, r.message  # GoalStatus.STATUS_SUCCEEDED
     assert r.error_code.val == PlanningErrorCode.SUCCESS and r.bag_path and len(r.trajectory.points) > 100
     assert list(r.metrics.intervals_per_phase) == [4, 4, 4]
+    assert r.answer_path == "cold", r.answer_path
     solving = [f for _, f in feedback if f.stage == "solving"]
     assert len(solving) >= 5
     iterations = [f.iteration for f in solving]
@@ -272,3 +273,4 @@ def test_call_cli_uses_the_action_and_shows_progress(rig):
     assert res.returncode == 0, res.stderr
     answer = json.loads(res.stdout)
     assert answer["success"] and answer["gait_type"] == "three_phase" and len(answer["intervals_per_phase"]) == 3
+    assert answer["answer_path"] == "cold", answer["answer_path"]

@@ -62,6 +62,7 @@ def test_good_request_answers_with_a_controller_ready_trajectory(ros_session):
     r = ros_session["good"]
     assert r.success, r.message
     assert r.error_code.val == PlanningErrorCode.SUCCESS
+    assert r.answer_path == "cold", r.answer_path  # no library (library_dir none): the path as data, not text
     traj = r.trajectory
     joints = tuple(traj.joint_names)
     # Accepted by the controller configuration the node claims (docs/controllers/jtc_position_effort.yaml) ...

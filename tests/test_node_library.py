@@ -95,14 +95,16 @@ def test_the_shipped_library_matches_this_configuration():
 def test_a_grid_point_is_answered_from_the_library(rig):
     r = plan(rig, "with", 0.52, 0.40)
     assert r.success and r.error_code.val == PlanningErrorCode.SUCCESS, r.message
-    assert f"answered from library entry two_phase-{DEFAULT_PROFILE}-v0.520000-L0.400000" in r.message, r.message
+    assert r.answer_path == "restored", (r.answer_path, r.message)
+    assert f"library entry two_phase-{DEFAULT_PROFILE}-v0.520000-L0.400000" in r.message, r.message  # which entry
     assert r.trajectory.points and r.metrics.speed == pytest.approx(0.52)
 
 
 def test_a_nearby_request_starts_from_the_nearest_entry(rig):
     r = plan(rig, "with", 0.505, 0.404)
     assert r.success, r.message
-    assert f"started from library entry two_phase-{DEFAULT_PROFILE}-v0.520000-L0.400000" in r.message, r.message
+    assert r.answer_path == "library_start", (r.answer_path, r.message)
+    assert f"library entry two_phase-{DEFAULT_PROFILE}-v0.520000-L0.400000" in r.message, r.message  # which entry
     assert r.metrics.speed == pytest.approx(0.505) and r.metrics.step_length == pytest.approx(0.404)
 
 
@@ -110,13 +112,13 @@ def test_a_library_of_other_parameters_is_refused_and_the_node_plans_cold(rig):
     log = (rig["tmp"] / "stale.log").read_text()
     assert "gait library not used" in log and "rebuild it" in log, log
     r = plan(rig, "stale", 0.52, 0.40)
-    assert r.success and "cold start" in r.message, r.message
+    assert r.success and r.answer_path == "cold", (r.answer_path, r.message)
 
 
 def test_a_request_during_the_background_warm_up_is_served(rig):
     r = plan(rig, "warm", 0.505, 0.404)
     log = (rig["tmp"] / "warm.log").read_text()
-    assert r.success and "started from library entry" in r.message, log
+    assert r.success and r.answer_path == "library_start", (r.answer_path, log)
     assert rig["procs"]["warm"].poll() is None, log
     assert "built in" in log, log  # the warm-up ran (first meshes and the library's common mesh)
 

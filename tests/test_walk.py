@@ -68,6 +68,10 @@ def walk(planner):
 def test_every_step_of_a_walk_passed_the_gate_and_meets_its_neighbours(walk, params):
     kinds = [s.kind for s in walk.steps]
     assert kinds == ["initiation", "periodic", "termination"]
+    from biped_planner.core.answer import ANSWER_PATHS
+
+    paths = [s["answer_path"] for s in walk.summary()["steps"]]  # the path as data: what walk --json prints
+    assert paths[0::2] == ["transient", "transient"] and paths[1] in ANSWER_PATHS, paths
     th = params.verification
     for s in walk.steps:
         assert not s.plan.verification_failures, (s.kind, s.plan.verification_failures)

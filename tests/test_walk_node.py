@@ -29,6 +29,7 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from biped_planner.bags.msgdefs import message_class  # noqa: E402
 from biped_planner.bags.rosbag import read_bag  # noqa: E402
+from biped_planner.core.answer import ANSWER_PATHS  # noqa: E402
 from biped_planner.ros.jtc import FLT_EPSILON, JtcConfig, trajectory_problems  # noqa: E402
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -144,6 +145,7 @@ def test_call_walk_cli_reports_a_refusal_in_one_json_object(rig):
     assert res.returncode == 2, res.stderr
     out = json.loads(res.stdout)
     assert not out["success"] and out["error_name"] == "INVALID_REQUEST" and out["steps"] == []
+    assert out["answer_path"] == ""  # refused: no path answered
     assert "segments[2].speed_m_s" in out["message"] and out["bag_path"] == ""
 
 
@@ -186,6 +188,8 @@ def test_a_walk_from_standing_to_standing_is_at_rest_at_both_ends_and_recorded(r
     print(f"\nwalk: {time.monotonic() - t0:.1f} s through the node: {r.message}")
     assert wrapped.status == STATUS_SUCCEEDED and r.success, r.message
     assert list(r.step_kinds) == ["initiation", "periodic", "termination"] and list(r.step_segments) == [0, 0, 0]
+    assert r.answer_path == "walk" and list(r.step_answer_paths)[0::2] == ["transient", "transient"]
+    assert r.step_answer_paths[1] in ANSWER_PATHS, list(r.step_answer_paths)
     assert len(r.metrics) == 3 and [m.gait_type for m in r.metrics] == [
         "two_phase/initiation", "two_phase", "two_phase/termination"]
     for m in r.metrics:

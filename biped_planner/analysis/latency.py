@@ -154,7 +154,7 @@ def measure_node_library(requests_per_gait: int = 20, library_dir: str = "defaul
                 node.set_parameters([rclpy.parameter.Parameter("record_bags", value=bag)])
                 for e in entries:
                     wall, resp = call(e.request)
-                    times.append(wall if resp.success and "answered from library" in resp.message else float("nan"))
+                    times.append(wall if resp.success and resp.answer_path == "restored" else float("nan"))
             node.set_parameters([rclpy.parameter.Parameter("record_bags", value=record_bags)])
             ok = [row["round_trip_s"] for row in rows if row["success"]]
             out["gaits"][gait] = {
