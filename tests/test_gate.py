@@ -17,8 +17,9 @@ from biped_planner.core.errors import (
     UnreachableRequestError,
     VerificationError,
 )
+from biped_planner.core.gaits import free_coordinates
 from biped_planner.core.mesh import refine, refine_phase
-from biped_planner.core.model import JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES
+from biped_planner.core.model import JOINT_KINDS, JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES
 from biped_planner.core.multistep import CONTACT_POINT_FORCE_NAMES, sample_steps, validate_sample_rate
 from biped_planner.core.request import PlanRequest
 from biped_planner.core.solution import mechanical_work
@@ -27,17 +28,27 @@ from biped_planner.core.transcription import Mesh
 JOINTS = ["left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle"]
 
 
+FOOT_POINTS = ("support_heel", "support_toe", "swing_heel", "swing_toe")
+
+
 def independent_check(plan, params, samples_per_interval: int = 37) -> dict[str, float]:
     """Physics of a plan re-checked from its interpolants on a grid unlike the planner's (random times),
-    with the Lagrange form of the equations of motion (the planner verifies the virtual-work form)."""
+    with the Lagrange form of the equations of motion (the planner verifies the virtual-work form). Every figure
+    is computed here from the model's kinematics and the plan's interpolants, not by the gate's code: joint limits
+    (both sides of each kind), feet above the ground and the swing foot above eq. 26's curve, the landing cone
+    (profiles that have one), efforts, contact drift, and the step's ends (boundary_errors)."""
     m = plan.model
     rng = np.random.default_rng(1)
     worst = {"residual": 0.0, "scale": 0.0, "zmp_out": 0.0, "friction": 0.0, "unilateral": 0.0, "knee": 0.0,
-             "joint_rate": 0.0}
+             "hip": 0.0, "ankle": 0.0, "joint_rate": 0.0, "clearance": 0.0, "landing_cone": 0.0, "effort": 0.0,
+             "drift": 0.0}
     mu = params.friction_coefficient
-    lo_knee = m.robot.joint_limits.knee_rad[0]
+    limits = m.robot.joint_limits
+    profile = params.profile(plan.request.profile)
+    h_clear = float(plan.request.clearance_height_m if plan.request.clearance_height_m is not None
+                    else params.clearance_height_m)
     for ph in plan.phases:
-        t = np.sort(rng.uniform(0.0, ph.duration, samples_per_interval * ph.n_intervals))
+        t = np.concatenate([[0.0], np.sort(rng.uniform(0.0, ph.duration, samples_per_interval * ph.n_intervals))])
         v = ph.interpolate(t)
         k = t.size
         jac = np.asarray(m.contact_jacobian(ph.phase.contacts).map(k)(v["q"])).reshape(-1, k, 9)
@@ -63,10 +74,67 @@ def independent_check(plan, params, samples_per_interval: int = 37) -> dict[str,
         fy_rows = [i for i, n in enumerate(names) if n.endswith("_fy")]
         worst["unilateral"] = max(worst["unilateral"], float(np.max(-v["forces"][fy_rows])) / m.body_weight_n)
         joints = JOINT_MATRIX @ v["q"] + JOINT_OFFSET[:, None]
-        worst["knee"] = max(worst["knee"], float(np.max(lo_knee - joints[[1, 4]])))
+        for j, kind in enumerate(JOINT_KINDS):
+            lo, hi = limits.for_joint(kind)
+            worst[kind] = max(worst[kind], float(np.max(np.maximum(lo - joints[j], joints[j] - hi))))
         worst["joint_rate"] = max(worst["joint_rate"], float(np.abs(JOINT_MATRIX @ v["qd"]).max()))
+        worst["effort"] = max(worst["effort"], float(np.max(np.abs(v["u"]) - limits.effort_n_m)))
+        # Feet: every heel and toe not held by a contact is above the ground; in a swing phase the swing foot's
+        # are above eq. 26's f(t) = h (t (t - T) / ((T / 2)(T / 2 - T)))^2 over the SSP (T its duration).
+        held = {c.point for c in ph.phase.contacts}
+        t_group, t_ssp = ph.group_offset + t, ph.group_duration
+        curve = h_clear * (t_group * (t_group - t_ssp) / ((t_ssp / 2) * (t_ssp / 2 - t_ssp))) ** 2
+        for point in FOOT_POINTS:
+            if point in held:
+                continue
+            floor = curve if (ph.phase.swing_clearance and point.startswith("swing_")) else 0.0
+            worst["clearance"] = max(worst["clearance"], float(np.max(floor - pts[1, :, POINT_NAMES.index(point)])))
+        # The landing cone: from its fraction of the SSP on, the swing heel's height >= |its x speed| / rate.
+        if ph.phase.swing_clearance and profile.landing_cone_rate_1_s > 0:
+            heel = POINT_NAMES.index("swing_heel")
+            vx = np.asarray(m.point_velocities.map(k)(v["q"], v["qd"])).reshape(2, k, 10)[0, :, heel]
+            late = t_group >= profile.landing_cone_from_ssp_fraction * t_ssp
+            cone = np.abs(vx) / profile.landing_cone_rate_1_s - pts[1, :, heel]
+            worst["landing_cone"] = max(worst["landing_cone"], float(np.max(cone[late], initial=0.0)))
+        # Contact drift: each held point stays where it was at the phase's start (t[0] = 0), in its held directions.
+        for c in ph.phase.contacts:
+            i = POINT_NAMES.index(c.point)
+            for axis, d in enumerate("xy"):
+                if d in c.directions:
+                    worst["drift"] = max(worst["drift"], float(np.max(np.abs(pts[axis, :, i] - pts[axis, 0, i]))))
     worst["residual_rel"] = worst["residual"] / worst["scale"]
+    worst.update(boundary_errors(plan))
     return worst
+
+
+def boundary_errors(plan) -> dict[str, float]:
+    """The step's ends from the published samples and the interpolants, not the stored end columns. A periodic step:
+    its end state with the legs swapped (the next step's labelling) is its start state ("periodicity": joint angles,
+    the torso's angle, and their rates). A walk's transient step: it starts at the request's start state (all seven
+    angles and rates; standing: at rest) and ends at its end state in the coordinates its last phase leaves free
+    (standing: at rest) ("boundary")."""
+    if plan.gait.kind == "periodic":
+        s = plan.sample([0.0, plan.period_s])
+        swap = [3, 4, 5, 0, 1, 2]  # LEG_JOINT_NAMES: a_hip, a_knee, a_ankle, b_hip, b_knee, b_ankle
+        errors = [s.joint_positions[swap, 0] - s.joint_positions[:, 1], s.joint_velocities[swap, 0]
+                  - s.joint_velocities[:, 1], s.link_angles[3, :1] - s.link_angles[3, 1:],
+                  s.link_rates[3, :1] - s.link_rates[3, 1:]]
+        return {"periodicity": float(max(np.abs(e).max() for e in errors))}
+    first, last = plan.phases[0], plan.phases[-1]
+    start, end = first.interpolate(np.array([0.0])), last.interpolate(np.array([last.duration]))
+    errors = []
+    if plan.request.start_state is None:
+        errors.append(start["qd"][:, 0])
+    else:
+        target = np.asarray(plan.request.start_state, float)
+        errors += [start["q"][:, 0] - target[:7], start["qd"][:, 0] - target[7:]]
+    if plan.request.end_state is None:
+        errors.append(end["qd"][:, 0])
+    else:
+        free = list(free_coordinates(last.phase))
+        target = np.asarray(plan.request.end_state, float)
+        errors += [end["q"][free, 0] - target[free], end["qd"][free, 0] - target[[7 + i for i in free]]]
+    return {"boundary": float(max(np.abs(e).max() for e in errors))}
 
 
 def assert_within_thresholds(plan, params) -> None:
@@ -76,8 +144,14 @@ def assert_within_thresholds(plan, params) -> None:
     assert w["zmp_out"] <= th.zmp_outside_support_m, w
     assert w["friction"] <= th.force_tolerance_body_weights, w
     assert w["unilateral"] <= th.force_tolerance_body_weights, w
-    assert w["knee"] <= th.joint_position_tolerance_rad, w
+    for kind in ("knee", "hip", "ankle"):
+        assert w[kind] <= th.joint_position_tolerance_rad, (kind, w)
     assert w["joint_rate"] <= plan.model.robot.joint_limits.velocity_rad_s + th.joint_velocity_tolerance_rad_s, w
+    assert w["clearance"] <= th.distance_tolerance_m, w
+    assert w["landing_cone"] <= th.distance_tolerance_m, w
+    assert w["effort"] <= th.effort_tolerance_n_m, w
+    assert w["drift"] <= th.contact_drift_m, w
+    assert w.get("periodicity", w.get("boundary")) <= th.periodicity, w
 
 
 @pytest.mark.slow

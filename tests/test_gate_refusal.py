@@ -25,6 +25,7 @@ from biped_planner.core.gaits import Gait, free_coordinates
 from biped_planner.core.model import JOINT_KINDS, JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES
 from biped_planner.core.request import PlanRequest
 from biped_planner.core.solution import verify
+from tests.test_gate import independent_check
 
 pytestmark = pytest.mark.slow
 
@@ -45,6 +46,16 @@ FIGURES = {
     "boundary_error": ("boundary states", "periodicity"),
     "max_constraint_violation": ("constraints at collocation points", "collocation_violation"),
 }
+# Gate figure -> the figure of the independent re-check (tests/test_gate.py: the interpolants on random times, the
+# Lagrange form of the dynamics) that must catch the same mutation; a joint limit's key is its joint's kind.
+INDEPENDENT = {
+    "max_dynamics_residual": "residual_rel", "max_friction_violation_body_weights": "friction",
+    "max_unilateral_violation_body_weights": "unilateral", "max_clearance_violation_m": "clearance",
+    "max_joint_position_violation_rad": None, "max_joint_velocity_violation_rad_s": "joint_rate",
+    "max_effort_violation_n_m": "effort", "max_zmp_outside_support_m": "zmp_out",
+    "max_landing_cone_violation_m": "landing_cone", "max_contact_drift_m": "drift", "periodicity_error": "periodicity",
+    "boundary_error": "boundary",
+}
 JOINT_IDS = ("support_ankle", "support_knee", "support_hip", "swing_hip", "swing_knee", "swing_ankle")  # model order
 
 
@@ -58,6 +69,8 @@ class Passed(NamedTuple):
     planner: object
     thresholds: object
     check: object  # its own verification by `verify` (the figures each mutation is compared with)
+    params: object
+    independent: dict  # its figures on the independent re-check
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +81,8 @@ def passed(planner, params) -> Passed:
     p = tr.path_parameters(plan.request, params.friction_coefficient)
     violation = plan.verification["max_constraint_violation"]
     return Passed(plan, tr.path_functions, p, violation, planner, params.verification,
-                  verify(plan, tr.path_functions, p, violation, params.verification))
+                  verify(plan, tr.path_functions, p, violation, params.verification), params,
+                  independent_check(plan, params))
 
 
 def gate(g: Passed, plan, violation: float | None = None, p: np.ndarray | None = None):
@@ -94,9 +108,19 @@ def named(check, figure: str) -> bool:
     return any(f.startswith(label + " ") for f in check.failures)
 
 
-def assert_refused(g: Passed, bad, figure: str, only: bool = False, original=None, **gate_kwargs):
+def independent_limit(g: Passed, figure: str) -> float:
+    th = getattr(g.thresholds, FIGURES[figure][1])
+    if figure == "max_joint_velocity_violation_rad_s":  # the re-check reports the largest rate itself
+        return g.plan.model.robot.joint_limits.velocity_rad_s + th
+    return th
+
+
+def assert_refused(g: Passed, bad, figure: str, only: bool = False, original=None, joint_kind: str | None = None,
+                   **gate_kwargs):
     """The original plan passes with `figure` under its threshold; `bad` is refused with `figure` over it, named.
-    only: no other figure listed in FIGURES fails for `bad` (the mutation touches nothing else the gate measures)."""
+    only: no other figure listed in FIGURES fails for `bad` (the mutation touches nothing else the gate measures).
+    The independent re-check (tests/test_gate.py) must see the same: the original within, `bad` over the threshold
+    (joint_kind: the joint limit's kind, its key there)."""
     limit = getattr(g.thresholds, FIGURES[figure][1])
     before = g.check if original is None else gate(g, original)
     assert before.passed, before.failures
@@ -108,6 +132,11 @@ def assert_refused(g: Passed, bad, figure: str, only: bool = False, original=Non
     if only:
         others = [f for f in FIGURES if f != figure and f in check.figures and named(check, f)]
         assert not others, check.failures
+    if figure in INDEPENDENT:
+        key = INDEPENDENT[figure] or joint_kind
+        own = g.independent if original is None else independent_check(original, g.params)
+        caught = independent_check(bad, g.params)
+        assert own[key] <= independent_limit(g, figure) < caught[key], (key, own[key], caught[key])
     return check
 
 
@@ -245,7 +274,8 @@ def test_a_joint_past_its_position_limit_is_refused(passed, joint):
     bad = mutated(passed.plan, 0, q=edit)
     moved = (JOINT_MATRIX @ (bad.phases[0].q - ph.q))[:, 2 * k]
     assert moved[joint] == pytest.approx(change) and np.allclose(np.delete(moved, joint), 0.0)
-    check = assert_refused(passed, bad, "max_joint_position_violation_rad", only=(JOINT_IDS[joint] == "swing_ankle"))
+    check = assert_refused(passed, bad, "max_joint_position_violation_rad", only=(JOINT_IDS[joint] == "swing_ankle"),
+                           joint_kind=JOINT_KINDS[joint])
     assert check.figures["max_joint_position_violation_rad"] >= 0.02 - 1e-3
 
 
@@ -291,12 +321,21 @@ def test_a_pinned_rear_toe_that_drifts_is_refused(passed):
 
 
 def test_a_step_that_does_not_end_where_it_started_is_refused_by_periodicity(passed):
-    """The torso's angle at the step's end +1 mrad."""
-    def edit(q):
+    """The torso's angle at the step's end +1 mrad: the stored end column, and the interpolant's end with it (the
+    torso's rate at the last interval's midpoint raised so that Simpson's rule over that interval gains 1 mrad)."""
+    last = len(passed.plan.phases) - 1
+    h = passed.plan.phases[last].knots[-1] - passed.plan.phases[last].knots[-2]
+
+    def edit_q(q):
         q[3, -1] += 1e-3
 
-    check = assert_refused(passed, mutated(passed.plan, len(passed.plan.phases) - 1, q=edit), "periodicity_error",
-                           only=True)
+    def edit_qd(qd):
+        qd[3, -2] += 1e-3 * 6 / (4 * h)
+
+    bad = mutated(passed.plan, last, q=edit_q, qd=edit_qd)
+    end = bad.phases[last].interpolate(np.array([bad.phases[last].duration]))["q"][3, 0]
+    assert end - passed.plan.phases[last].q[3, -1] == pytest.approx(1e-3, rel=1e-6)
+    check = assert_refused(passed, bad, "periodicity_error", only=True)
     assert check.figures["periodicity_error"] == pytest.approx(1e-3)
 
 
