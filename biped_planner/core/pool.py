@@ -145,6 +145,116 @@ def run_all(fn: Callable[[Planner, Job], Result], jobs: Iterable[Job], *, worker
     return out
 
 
+_PROCESS_PLANNER: Any = None  # a planner process's own Planner (PlannerProcesses)
+_PROCESS_CANCEL: Any = None  # its pool's cancel event
+_PROCESS_REPORTS: Any = None  # its pool's queue of (tag, progress) reports
+
+
+def _start_planner_process(spec: PlannerSpec, cancel: Any, reports: Any) -> None:
+    global _PROCESS_PLANNER, _PROCESS_CANCEL, _PROCESS_REPORTS
+    os.environ.update(WORKER_ENV)  # before CasADi and OpenBLAS load
+    _PROCESS_PLANNER, _PROCESS_CANCEL, _PROCESS_REPORTS = spec.build(), cancel, reports
+
+
+def _in_planner_process(fn: Callable[..., Any], job: Any, tag: Any) -> Any:
+    """fn(planner, job, cancel, report) in a planner process (report(value): (tag, value) to the pool's reports());
+    an exception comes back as (class, args, attributes): the planner's errors take other arguments than their
+    message, so they are rebuilt, not unpickled."""
+    def report(value: Any) -> None:
+        _PROCESS_REPORTS.put((tag, value))
+
+    try:
+        return True, fn(_PROCESS_PLANNER, job, _PROCESS_CANCEL, report)
+    except Exception as exc:  # noqa: BLE001  sent back to the caller
+        state = {k: v for k, v in vars(exc).items() if k != "plan"}
+        try:
+            import pickle
+
+            pickle.dumps(state)
+        except Exception:  # noqa: BLE001
+            state = {}
+        return False, (type(exc), exc.args, state)
+
+
+def _rebuilt(cls: type, args: tuple, state: dict) -> BaseException:
+    exc = cls.__new__(cls)
+    exc.args = args
+    exc.__dict__.update(state)
+    return exc
+
+
+def _unwrapped(inner: Any) -> Any:
+    """A future resolving to the planner process's answer: its value, or its error rebuilt and raised."""
+    from concurrent.futures import Future
+
+    outer: Future = Future()
+
+    def done(f: Any) -> None:
+        try:
+            ok, value = f.result()
+        except BaseException as exc:  # noqa: BLE001  e.g. BrokenProcessPool: the process died
+            outer.set_exception(exc)
+            return
+        if ok:
+            outer.set_result(value)
+        else:
+            outer.set_exception(_rebuilt(*value))
+
+    inner.add_done_callback(done)
+    return outer
+
+
+class PlannerProcesses:
+    """Planner processes on this machine (spawned, one Planner each, kept across jobs: their NLP builds are paid
+    once per process): a walk's transient steps solved side by side (core.walk.plan_walk's pool). CasADi work on
+    two threads of one process at once can crash (core.planner), so side by side means processes.
+
+        pool = PlannerProcesses(PlannerSpec(params=planner.params), workers=2)
+        future = pool.submit(fn, job, tag)  # fn(planner, job, cancel, report), module-level; a concurrent Future
+        pool.reports()                      # [(tag, value)] each job's report(value) calls so far
+        pool.cancel_running()               # every running job stops within one IPOPT iteration
+    """
+
+    def __init__(self, spec: PlannerSpec | None = None, workers: int = 2) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        context = multiprocessing.get_context("spawn")  # not fork: the parent holds CasADi, DDS and threads
+        self.workers = workers
+        self._cancel = context.Event()
+        self._reports = context.Queue()
+        self._executor = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_planner_process,
+                                             initargs=(spec or PlannerSpec(), self._cancel, self._reports))
+
+    def submit(self, fn: Callable[..., Any], job: Any, tag: Any = None) -> Any:
+        """Run fn(planner, job, cancel, report) in a planner process; returns a future (.result() raises its
+        error); report(value) makes (tag, value) one of reports()."""
+        return _unwrapped(self._executor.submit(_in_planner_process, fn, job, tag))
+
+    def reports(self) -> list[tuple[Any, Any]]:
+        """The (tag, value) reports the jobs sent since the last call, oldest first."""
+        import queue
+
+        out = []
+        while True:
+            try:
+                out.append(self._reports.get_nowait())
+            except (queue.Empty, OSError, ValueError):
+                return out
+
+    def cancel_running(self) -> None:
+        """Stop every running job (it raises PlanCancelledError); clear_cancel() before the next ones."""
+        self._cancel.set()
+
+    def clear_cancel(self) -> None:
+        self._cancel.clear()
+
+    def close(self) -> None:
+        """Stop the processes (running jobs are cancelled first)."""
+        self._cancel.set()
+        self._executor.shutdown(wait=False, cancel_futures=True)
+
+
 def shutdown() -> None:
     """Stop the Ray instance this process started or joined (no-op without Ray)."""
     if "ray" in sys.modules:

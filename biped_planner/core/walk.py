@@ -279,18 +279,91 @@ def _standing_anchor(params: PlannerParams, gait: str, seg: WalkSegment, profile
     return WalkSegment(speed, round(float(step), 4), 0)
 
 
+@dataclass
+class TransientJob:
+    """One transient step to plan: the timings to try in turn (a transition: the destination's, then the source's),
+    each first on the neighbours' meshes, then on the uniform first mesh. Sent to a planner process as it is
+    (its plans without their model: strip_model)."""
+
+    kind: str
+    segment: int
+    index: int  # the transient step's number in the walk (error messages)
+    requests: tuple[PlanRequest, ...]
+    src: GaitPlan | None
+    dst: GaitPlan | None
+    splittable: bool = False  # a transition: every timing failing asks for a split (None), not an error
+
+
+def strip_model(plan: GaitPlan | None) -> GaitPlan | None:
+    """A plan without its model (CasADi functions: not sent between processes); the receiver puts its own back."""
+    return None if plan is None else replace(plan, model=None)
+
+
+def solve_transient(planner: Planner, job: TransientJob, progress: Callable | None = None,
+                    cancel: Any = None) -> tuple[GaitPlan | None, float]:
+    """Plan one transient step -> (plan, wall time); (None, time) when a splittable transition fails every timing.
+    Raises a PlannerError naming the step. Module-level: a planner process runs it (core.pool.PlannerProcesses)."""
+    from .errors import PlanCancelledError, SolverFailedError, VerificationError
+
+    t0 = time.perf_counter()
+    name = f"walk step {job.index} ({job.kind} into segment {job.segment})"
+    last: PlannerError | None = None
+    for r in job.requests:
+        meshes = (transient_mesh(planner, r.gait_type, job.src, job.dst),
+                  Mesh.uniform(planner.base_counts(r.gait_type)))
+        for mesh in meshes:
+            if cancel is not None and cancel.is_set():
+                raise PlanCancelledError(0, time.perf_counter() - t0)
+            try:
+                return planner.plan(r, guess=transient_guess(job.src, job.dst), progress=progress, cancel=cancel,
+                                    check_reachable=False, mesh=mesh), time.perf_counter() - t0
+            except (SolverFailedError, VerificationError) as exc:
+                last = exc
+            except PlannerError as exc:
+                exc.args = (f"{name}: {exc}",) + exc.args[1:]
+                raise
+    if job.splittable:
+        return None, time.perf_counter() - t0
+    assert last is not None
+    last.args = (f"{name}: {last}",) + last.args[1:]
+    raise last
+
+
+def solve_stripped(planner: Planner, job: TransientJob, cancel: Any = None,
+                   report: Callable | None = None) -> tuple[GaitPlan | None, float]:
+    """solve_transient in a planner process (report: its solver progress): the plan goes back without its model."""
+    plan, wall = solve_transient(planner, job, report, cancel)
+    return strip_model(plan), wall
+
+
+class _Slot:
+    """A place in the walk's step sequence: periodic steps (known at once) or a transient step (pending)."""
+
+    def __init__(self, steps: list[WalkStep] | None = None, job: TransientJob | None = None, depth: int = 0) -> None:
+        self.steps, self.job, self.depth = steps, job, depth
+        self.future: Any = None
+
+
 def plan_walk(planner: Planner, request: WalkRequest, *,
               periodic: Callable[[PlanRequest], tuple[GaitPlan, str]] | None = None,  # (plan, its answer path)
               progress: Callable[[WalkProgress], None] | None = None,
-              cancel: threading.Event | None = None) -> WalkPlan:
+              cancel: threading.Event | None = None, pool: Any = None,
+              on_steps: Callable[[list[WalkStep]], None] | None = None) -> WalkPlan:
     """Plan a walk: the periodic steps (through `periodic`, e.g. the gait library; default a cold Planner.plan),
     then every transient step between them. The periodic plans are the walk's anchors: each segment's, one
     half-way between two segments that differ by more than walk.max_change_per_transition, and one at
     walk.max_start_stop_speed_m_s before a stop from (after a start into) a faster segment, and at most
     walk.max_stop_step_length_m before a stop from longer steps; an anchor without
     steps of its own is only the state where one transient step ends and the next begins. Raises what
-    Planner.plan raises (a PlannerError naming the step that failed); nothing partial is returned."""
-    from .errors import PlanCancelledError, SolverFailedError, VerificationError
+    Planner.plan raises (a PlannerError naming the step that failed); nothing partial is returned.
+
+    Order (with a pool or on_steps; else every periodic plan first): the first anchor's periodic plan, then the
+    start's transient step, then each further anchor's plan followed by the transition into it, the termination
+    last. pool (core.pool.PlannerProcesses): the transient
+    steps are solved there, side by side and beside the periodic plans here (each depends only on its two
+    neighbouring periodic plans); a pool that cannot take a job leaves the rest to this process. on_steps(prefix):
+    called each time the walk's leading steps that are all planned (each through the gate) grow, with those steps."""
+    from .errors import PlanCancelledError
 
     request = validate_walk(request, planner.params)
     t_walk = time.perf_counter()
@@ -320,87 +393,178 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
     last = _standing_anchor(params, request.gait_type, request.segments[-1], request.profile, stop=True)
     if request.end == "standing" and last is not None:
         anchors.append((last, len(request.segments) - 1, 0))
-    # Their periodic plans.
-    plans, hows, times = [], [], []
-    for k, (seg, index, _) in enumerate(anchors):
+
+    slots: list[_Slot] = []  # the walk's steps in order
+    pending: list[_Slot] = []  # transient steps in the pool
+    transient_times: list[float] = []
+    published = [0]  # steps handed to on_steps so far
+    counter = [0]  # transient steps so far
+    in_pool = [pool]  # None once the pool failed to take a job
+
+    def stopped() -> None:
+        if cancel is not None and cancel.is_set():
+            raise PlanCancelledError(0, time.perf_counter() - t_walk)
+
+    def submit(slot: _Slot) -> None:
+        """Start a transient step: in the pool, or here and now."""
+        stopped()
+        job = slot.job
+        if progress is not None:
+            progress(WalkProgress(job.index, job.index + 1, job.kind))
+        if in_pool[0] is not None:
+            try:
+                slot.future = in_pool[0].submit(solve_stripped, replace(
+                    job, src=strip_model(job.src), dst=strip_model(job.dst)), (job.index, job.kind))
+                pending.append(slot)
+                return
+            except Exception:  # noqa: BLE001  a broken pool: this process plans the rest
+                in_pool[0] = None
+        report = None
+        if progress is not None:
+            def report(sp, job=job):
+                progress(WalkProgress(job.index, job.index + 1, job.kind, sp))
+        resolve(slot, *solve_transient(planner, job, report, cancel))
+
+    def resolve(slot: _Slot, plan: GaitPlan | None, wall: float) -> None:
+        """A transient step's answer: its step, or (a transition failing every timing) a split half-way."""
+        job = slot.job
+        if plan is not None:
+            if plan.model is None:
+                plan.model = planner.model
+            transient_times.append(wall)
+            slot.steps = [WalkStep(job.kind, job.segment, plan, wall, "transient")]
+            return
+        src, dst = job.src, job.dst
+        v, L = _blend(WalkSegment(src.request.speed_m_s, src.request.step_length_m, 0),
+                      WalkSegment(dst.request.speed_m_s, dst.request.step_length_m, 0), 0.5)
+        mid, _ = plan_periodic(WalkSegment(round(v, 6), round(L, 6), 0))
+        left, right = bridge(src, mid, job.segment, slot.depth + 1), bridge(mid, dst, job.segment, slot.depth + 1)
+        i = slots.index(slot)
+        slots[i:i + 1] = [left, right]
+        submit(left)
+        submit(right)
+
+    def bridge(src: GaitPlan, dst: GaitPlan, seg: int, depth: int = 0) -> _Slot:
+        """The transition from one periodic plan's toe-off state to another's: one step at the destination's
+        timing, else at the source's; one that fails both ways is split at a periodic state half-way, up to
+        walk.max_transition_splits times."""
+        requests = tuple(_transient_request(base, "transition", t.request.speed_m_s, t.request.step_length_m,
+                                            dst.request.step_length_m, toe_off_state(src), toe_off_state(dst))
+                         for t in (dst, src))
+        counter[0] += 1
+        return _Slot(job=TransientJob("transition", seg, counter[0] - 1, requests, src, dst,
+                                      splittable=depth < limits.max_transition_splits), depth=depth)
+
+    def transient_slot(kind: str, seg: int, r: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> _Slot:
+        counter[0] += 1
+        return _Slot(job=TransientJob(kind, seg, counter[0] - 1, (r,), src, dst))
+
+    def collect(block: bool) -> None:
+        """Take the pool's finished steps (block: until none is left); hand on the grown prefix."""
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        while pending:
+            stopped()
+            done, _ = wait([s.future for s in pending], timeout=0.05 if block else 0, return_when=FIRST_COMPLETED)
+            for (index, kind), sp in in_pool[0].reports() if in_pool[0] is not None else ():
+                if progress is not None:  # the pool's solver progress, as the steps planned here report theirs
+                    progress(WalkProgress(index, index + 1, kind, sp))
+            if not done:
+                if block:
+                    continue
+                break
+            for slot in [s for s in pending if s.future in done]:
+                pending.remove(slot)
+                try:
+                    answer = slot.future.result()
+                except PlannerError:
+                    raise
+                except Exception:  # noqa: BLE001  the pool broke (a process died): this process plans it and the rest
+                    in_pool[0] = None
+                    answer = solve_transient(planner, slot.job, None, cancel)
+                resolve(slot, *answer)
+            publish()
+        publish()
+
+    def publish() -> None:
+        if on_steps is None:
+            return
+        prefix: list[WalkStep] = []
+        for slot in slots:
+            if slot.steps is None:
+                break
+            prefix += slot.steps
+        if len(prefix) > published[0]:
+            published[0] = len(prefix)
+            on_steps(prefix)
+
+    plans, answer_paths, times = [], [], []
+    early = pool is not None or on_steps is not None  # each transient step as soon as its neighbours are planned
+
+    def plan_anchor(k: int) -> None:
+        seg, index, _ = anchors[k]
         if progress is not None:
             progress(WalkProgress(k, len(anchors), "periodic"))
+        stopped()
         t0 = time.perf_counter()
         try:
-            plan, how = plan_periodic(seg)
+            plan, answer_path = plan_periodic(seg)
         except PlannerError as exc:  # name the segment whose periodic step (or anchor) failed
             exc.args = (f"walk segment {index} (periodic step {seg.speed_m_s:g} m/s x {seg.step_length_m:g} m): "
                         f"{exc}",) + exc.args[1:]
             raise
         plans.append(plan)
-        hows.append(how)
+        answer_paths.append(answer_path)
         times.append(time.perf_counter() - t0)
-    transient_times: list[float] = []
 
-    def transient(kind: str, seg: int, r: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> WalkStep:
-        """Plan one transient step (raises a PlannerError naming it)."""
-        if cancel is not None and cancel.is_set():
-            raise PlanCancelledError(0, time.perf_counter() - t_walk)
-        k = len(transient_times)
-        report = None
-        if progress is not None:
-            def report(sp, k=k, kind=kind):
-                progress(WalkProgress(k, k + 1, kind, sp))
-            progress(WalkProgress(k, k + 1, kind))
-        t0 = time.perf_counter()
-        # First on the neighbours' meshes, else on the uniform first mesh (each plans steps the other did not).
-        meshes = (transient_mesh(planner, r.gait_type, src, dst), Mesh.uniform(planner.base_counts(r.gait_type)))
-        for attempt, mesh in enumerate(meshes):
-            try:
-                plan = planner.plan(r, guess=transient_guess(src, dst), progress=report, cancel=cancel,
-                                    check_reachable=False, mesh=mesh)
-                break
-            except (SolverFailedError, VerificationError) as exc:
-                if attempt == len(meshes) - 1:
-                    exc.args = (f"walk step {k} ({kind} into segment {seg}): {exc}",) + exc.args[1:]
-                    raise
-            except PlannerError as exc:
-                exc.args = (f"walk step {k} ({kind} into segment {seg}): {exc}",) + exc.args[1:]
-                raise
-        transient_times.append(time.perf_counter() - t0)
-        return WalkStep(kind, seg, plan, transient_times[-1], "transient")
+    def add_slots(k: int) -> _Slot:
+        """Anchor k's place in the walk: the transient step into it, then its periodic steps."""
+        _, index, n = anchors[k]
+        plan = plans[k]
+        if k == 0:  # the start's transient step first: the walk's first steps go out early (on_steps)
+            into = (plan.request.speed_m_s, plan.request.step_length_m, plan.request.step_length_m)
+            kind = "initiation" if request.start == "standing" else "transition"
+            slot = transient_slot(kind, 0, _transient_request(base, kind, *into, request.start_state,
+                                                              toe_off_state(plan)), None, plan)
+        else:
+            slot = bridge(plans[k - 1], plan, index)
+        slots.append(slot)
+        slots.append(_Slot(steps=[WalkStep("periodic", index, plan, times[k] if j == 0 else 0.0, answer_paths[k])
+                                  for j in range(n)]))
+        return slot
 
-    def bridge(src: GaitPlan, dst: GaitPlan, seg: int, depth: int = 0) -> list[WalkStep]:
-        """Transition steps from one periodic plan's toe-off state to another's: one step at the destination's
-        timing, else at the source's; one that fails both ways is split at a periodic state half-way, up to
-        walk.max_transition_splits times."""
-        for timing in (dst, src):
-            r = _transient_request(base, "transition", timing.request.speed_m_s, timing.request.step_length_m,
-                                   dst.request.step_length_m, toe_off_state(src), toe_off_state(dst))
-            try:
-                return [transient("transition", seg, r, src, dst)]
-            except (SolverFailedError, VerificationError):
-                if timing is src and depth >= limits.max_transition_splits:
-                    raise
-        v, L = _blend(WalkSegment(src.request.speed_m_s, src.request.step_length_m, 0),
-                      WalkSegment(dst.request.speed_m_s, dst.request.step_length_m, 0), 0.5)
-        mid, _ = plan_periodic(WalkSegment(round(v, 6), round(L, 6), 0))
-        return bridge(src, mid, seg, depth + 1) + bridge(mid, dst, seg, depth + 1)
-
-    steps: list[WalkStep] = []
-    p0 = plans[0]
-    into = (p0.request.speed_m_s, p0.request.step_length_m, p0.request.step_length_m)
-    if request.start == "standing":
-        steps.append(transient("initiation", 0, _transient_request(base, "initiation", *into, None,
-                                                                   toe_off_state(p0)), None, p0))
-    else:
-        steps.append(transient("transition", 0, _transient_request(base, "transition", *into, request.start_state,
-                                                                   toe_off_state(p0)), None, p0))
-    for k, (_, index, n) in enumerate(anchors):
-        steps += [WalkStep("periodic", index, plans[k], times[k] if j == 0 else 0.0, hows[k])
-                  for j in range(n)]
-        if k + 1 < len(anchors):
-            steps += bridge(plans[k], plans[k + 1], anchors[k + 1][1])
-    if request.end == "standing":
-        pl = plans[-1]
-        steps.append(transient("termination", len(request.segments) - 1, _transient_request(
-            base, "termination", pl.request.speed_m_s, pl.request.step_length_m,
-            limits.termination_step_fraction * pl.request.step_length_m, toe_off_state(pl), None), pl, None))
+    try:
+        if early:
+            for k in range(len(anchors)):
+                plan_anchor(k)
+                submit(add_slots(k))
+                collect(block=False)
+        else:  # every periodic plan first: a segment that has none costs no transient solve
+            for k in range(len(anchors)):
+                plan_anchor(k)
+            for slot in [add_slots(k) for k in range(len(anchors))]:
+                submit(slot)
+        if request.end == "standing":
+            pl = plans[-1]
+            slot = transient_slot("termination", len(request.segments) - 1, _transient_request(
+                base, "termination", pl.request.speed_m_s, pl.request.step_length_m,
+                limits.termination_step_fraction * pl.request.step_length_m, toe_off_state(pl), None), pl, None)
+            slots.append(slot)
+            submit(slot)
+        collect(block=True)
+    except BaseException:
+        if pending and in_pool[0] is not None:  # stop the pool's other steps, let them end before answering
+            in_pool[0].cancel_running()
+            for slot in pending:
+                try:
+                    slot.future.result()
+                except BaseException:  # noqa: BLE001  the first error is the one raised
+                    pass
+        raise
+    finally:
+        if pool is not None:
+            pool.clear_cancel()
+    steps = [step for slot in slots for step in slot.steps]
     return WalkPlan(request, steps, plans, toe_off_state(plans[-1]) if request.end == "walking" else None,
                     {"transient_s": float(sum(transient_times)), "periodic_s": float(sum(times)),
                      "total_s": time.perf_counter() - t_walk})
