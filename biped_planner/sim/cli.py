@@ -41,6 +41,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     config = config_from(args, kp_n_m_rad=args.kp, num_steps=args.steps, torso_mass_scale=args.torso_mass_scale,
                          kd_inertia_kg_m2=args.kd_inertia)
+    if args.replan:
+        return _simulate_replan(args, config)
     try:
         if args.from_bag:
             from .reference import from_bag, from_walk_bag, is_walk_bag
@@ -109,6 +111,56 @@ def _simulate_walk_bag(args: argparse.Namespace, config: SimConfig, reference) -
     return 0 if result.stood else 1
 
 
+def _simulate_replan(args: argparse.Namespace, config: SimConfig) -> int:
+    """simulate --replan: plan a walk (--segment, or --speed / --step-length x --steps), track it open loop and
+    re-planned from the measured state at --replan-step toe-offs (docs/closed_loop.md); one JSON object."""
+    from ..core.planner import Planner
+    from ..core.walk import WalkRequest, plan_walk
+    from ..ros.cli_walk import UsageError, parse_segment
+    from .replan import ReplanConfig, Replanner, simulate_replanned
+    from .replan_study import _library_periodic
+
+    try:
+        segments = tuple(parse_segment(x) for x in args.segment) if args.segment else (
+            parse_segment(f"{args.speed},{args.step_length},{args.steps}"),)
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    latency = args.latency if args.latency in ("measured", "zero") else float(args.latency)
+    planner = Planner()
+    periodic = _library_periodic(planner) if args.library == "default" else None
+    rate = planner.params.walk.sample_rate_hz if args.rate == DEFAULTS.rate_hz else args.rate
+    config = dataclasses.replace(config, rate_hz=rate)
+    try:
+        print("planning the walk ...", file=sys.stderr, flush=True)
+        walk = plan_walk(planner, WalkRequest(args.gait, segments, profile=args.profile), periodic=periodic)
+    except PlannerError as exc:
+        print(f"error: {exc.code}: {exc}", file=sys.stderr)
+        return 2
+    out = {"steps": [s.kind for s in walk.steps], "runs": {}}
+    replanner = Replanner(planner, periodic, args.replan_mode)
+    for name, steps in (("open_loop", ()), ("replanned", tuple(args.replan_step))):
+        rc = ReplanConfig(replan_steps=steps, latency=latency, push_n_s=args.push, push_step=args.push_step,
+                          noise_position_rad=args.noise_position, noise_velocity_rad_s=args.noise_velocity,
+                          seed=args.seed)
+        r = simulate_replanned(walk, config, rc, replanner if steps else None, rate)
+        out["runs"][name] = {"walked": r.walked, "stood": r.stood, "stop_reason": r.stop_reason,
+                             "t_stop_s": r.t_stop_s, "final_travel_m": r.final_travel_m,
+                             "events": [dataclasses.asdict(e) for e in r.events]}
+    print(json.dumps(out, default=float))
+    return 0 if out["runs"]["replanned"]["walked"] else 1
+
+
+def cmd_closed_loop_study(args: argparse.Namespace) -> int:
+    from .replan_study import markdown, run_study
+
+    out = Path(args.out)
+    report = run_study(out, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    (out / "closed_loop.md").write_text(markdown(report, "biped-planner closed-loop-study --out " + args.out))
+    print(out / "closed_loop.md")
+    return 0
+
+
 def cmd_study(args: argparse.Namespace) -> int:
     from .study import StudySpec, run_study
 
@@ -162,7 +214,26 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--figure", metavar="PNG", help="write CoP/ZMP, hip height, torso pitch, stick diagram")
     p.add_argument("--bag", metavar="DIR", help="record the simulated run as a bag in DIR")
+    r = p.add_argument_group("closed loop (docs/closed_loop.md)")
+    r.add_argument("--replan", action="store_true", help="plan a walk, track it open loop and re-planned from the "
+                   "simulated measured state at --replan-step toe-offs; one JSON object")
+    r.add_argument("--segment", action="append", default=[], metavar="SPEED,STEP_LENGTH,STEPS",
+                   help="--replan: a walk segment (repeat); default --speed,--step-length,--steps")
+    r.add_argument("--replan-step", type=int, nargs="+", default=[3], help="re-plan at the toe-offs of these steps")
+    r.add_argument("--replan-mode", choices=("step", "walk"), default="step",
+                   help="step: re-plan the measured step only, keep the walk's later steps; walk: the whole remainder")
+    r.add_argument("--latency", default="measured",
+                   help="measured (the plan's wall time, the simulation runs on meanwhile), zero, or seconds")
+    r.add_argument("--push", type=float, default=0.0, help="horizontal push on the torso (N s), 0.1 s long")
+    r.add_argument("--push-step", type=int, default=2, help="the push at mid single support of this step")
+    r.add_argument("--noise-position", type=float, default=0.0, help="joint position noise, std (rad)")
+    r.add_argument("--noise-velocity", type=float, default=0.0, help="joint rate noise, std (rad/s)")
+    r.add_argument("--seed", type=int, default=0, help="noise seed")
     p.set_defaults(func=cmd_simulate)
+    c = sub.add_parser("closed-loop-study", help="open loop vs re-planned from the measured state -> "
+                                                 "OUT/closed_loop.md")
+    c.add_argument("--out", default="docs", help="folder of closed_loop.md (study.json in closed_loop/)")
+    c.set_defaults(func=cmd_closed_loop_study)
 
     s = sub.add_parser("simulate-study", help="requests x gains x model error -> OUT/simulation.md + figures")
     s.add_argument("--out", default="docs", help="folder of simulation.md (figures in figures/simulation/)")

@@ -35,6 +35,10 @@ from .reference import Reference, from_walk
 from .runner import STOP_COMPLETED, Plant, SimConfig, _fall, servo_command, start_state
 from .walking import HOLD_S, REST_PITCH_RAD, REST_TRAVEL_M, REST_WINDOW_S
 
+# "step": only the step the measured toe-off starts is re-planned (core.state.replan_step), the walk's later steps
+# kept; "walk": the whole remainder, plan_walk with start "walking" from the measured state (its periodic steps
+# from `periodic`, its termination solved again).
+REPLAN_MODES = ("step", "walk")
 TOE_OFF_KINDS = ("periodic", "transition")  # steps that start at toe-off and can be re-planned from their start
 
 
@@ -51,6 +55,7 @@ class ReplanConfig:
     noise_velocity_rad_s: float = 0.0  # ... and rates
     seed: int = 0
     tolerances: StateTolerances = DEFAULT_TOLERANCES
+    cone: str = "pyramidal"  # MuJoCo's friction cone: "pyramidal" (the default) or "elliptic"
 
 
 @dataclass
@@ -111,14 +116,18 @@ class Replanner:
     gait library); answers are cached by state, so runs that differ only in latency share one solve (a solve is
     deterministic for the same state)."""
 
-    def __init__(self, planner, periodic: Callable | None = None) -> None:
+    def __init__(self, planner, periodic: Callable | None = None, mode: str = "step") -> None:
+        if mode not in REPLAN_MODES:
+            raise ValueError(f"mode must be one of {REPLAN_MODES}")
         self.planner = planner
         self.periodic = periodic
+        self.mode = mode
         self._cache: dict[tuple, tuple] = {}
 
     def __call__(self, walk: WalkPlan, step: int, state: MeasuredState,
                  tol: StateTolerances) -> tuple[WalkPlan | None, ModelState | None, float, str]:
         from ..core.errors import PlannerError
+        from ..core.state import replan_step
         from ..core.walk import plan_walk
 
         key = (id(walk), step, state.position, state.velocity, tuple(state.base.vector()), state.stance)
@@ -128,10 +137,13 @@ class Replanner:
         model_state, plan, outcome = None, None, "planned"
         try:
             model_state = to_model_state(state, self.planner.robot, tol)
-            r = walk.request
-            request = replan_request(model_state, r.gait_type, remaining_segments(walk, step), r.end, r.weight,
-                                     r.clearance_height_m, r.profile)
-            plan = plan_walk(self.planner, request, periodic=self.periodic)
+            if self.mode == "step":
+                plan = replan_step(self.planner, walk, step, model_state)
+            else:
+                r = walk.request
+                request = replan_request(model_state, r.gait_type, remaining_segments(walk, step), r.end, r.weight,
+                                         r.clearance_height_m, r.profile)
+                plan = plan_walk(self.planner, request, periodic=self.periodic)
         except PlannerError as exc:
             outcome = f"{exc.code}: {str(exc)[:300]}"
         out = (plan, model_state, time.perf_counter() - t0, outcome)
@@ -147,6 +159,29 @@ class _Active:
     step_offset: int  # index in the original walk of the reference's step 0
     walk: WalkPlan
     boundaries: np.ndarray = field(default_factory=lambda: np.zeros(0))  # step starts (s, reference time)
+    k0: int = 0  # the physics step its commands start at
+    commands: tuple = ()  # per physics step from k0: ctrl (n, 6), hip reference (n, 2), pitch reference (n,)
+
+    def sample(self, k0: int, dt: float, config: SimConfig) -> None:
+        """The servo commands and the references of the fall checks from physics step k0 to the reference's end."""
+        ref = self.ref
+        n = max(1, int(math.ceil((self.t_origin + ref.t[-1]) / dt)) - k0 + 2)
+        local = np.clip((k0 + np.arange(n)) * dt - self.t_origin, 0.0, ref.t[-1])
+        q_ref, qd_ref, ff = ref.interpolate(local)
+        hip = np.stack([np.interp(local, ref.t, ref.hip[0]) + self.x_offset, np.interp(local, ref.t, ref.hip[1])], 1)
+        self.k0 = k0
+        self.commands = (servo_command(ff.T, q_ref.T, qd_ref.T, config), hip, np.interp(local, ref.t, ref.torso_pitch))
+
+
+def _body_contact(plant: Plant) -> bool:
+    """Whether a link other than a foot touches the floor (what Plant.contact_forces reports, without the forces)."""
+    d = plant.data
+    for i in range(d.ncon):
+        c = d.contact[i]
+        g1, g2 = int(c.geom1), int(c.geom2)
+        if (g2 if g1 == plant.floor else g1) not in plant.foot_geoms:
+            return True
+    return False
 
 
 def _boundaries(walk: WalkPlan) -> np.ndarray:
@@ -159,13 +194,16 @@ def simulate_replanned(walk: WalkPlan, config: SimConfig, rc: ReplanConfig, repl
     feed-forward; push and re-plan as `rc` says (replanner None or no replan_steps: open loop)."""
     plant = Plant(config)
     m, d = plant.model, plant.data
+    if rc.cone == "elliptic":
+        m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     ref0 = from_walk(walk, rate_hz, config.first_support_leg, hold_s=HOLD_S)
     start_state(plant, ref0)
     active = _Active(ref0, 0.0, 0.0, 0, walk, _boundaries(walk))
+    dt = config.timestep_s
+    active.sample(0, dt, config)
     pending: tuple[float, _Active] | None = None
     hip_floor = config.fall_hip_fraction * float(ref0.hip[1].min())
     rng = np.random.default_rng(rc.seed)
-    dt = config.timestep_s
     b0 = _boundaries(walk)
     push_t = (b0[rc.push_step] + ref0.heel_strike_s(rc.push_step)) / 2 if rc.push_n_s and rc.push_step < len(
         walk.steps) else math.inf  # mid single support: half-way from toe-off to heel strike
@@ -178,6 +216,7 @@ def simulate_replanned(walk: WalkPlan, config: SimConfig, rc: ReplanConfig, repl
         t = k * dt
         if pending is not None and t >= pending[0] - 1e-12:
             active, pending = pending[1], None
+            active.sample(k, dt, config)
         local = t - active.t_origin
         if local > active.ref.t[-1] + 1e-12 and pending is None:
             break
@@ -203,12 +242,12 @@ def simulate_replanned(walk: WalkPlan, config: SimConfig, rc: ReplanConfig, repl
                     event.t_applied_s = t + lag
                     if lag <= 0.5 * dt:
                         active, pending = nxt, None
-                        local = 0.0
+                        active.sample(k, dt, config)
                     else:
                         pending = (t + lag, nxt)
-        ref = active.ref
-        q_ref, qd_ref, ff = ref.interpolate(np.array([local]))
-        d.ctrl[:] = servo_command(ff[:, 0], q_ref[:, 0], qd_ref[:, 0], config)
+        ctrl, hip_refs, pitch_refs = active.commands
+        j = min(k - active.k0, len(pitch_refs) - 1)
+        d.ctrl[:] = ctrl[j]
         d.xfrc_applied[torso, :] = 0.0
         if push_t <= t < push_t + rc.push_duration_s:
             d.xfrc_applied[torso, 0] = rc.push_n_s / rc.push_duration_s
@@ -216,11 +255,7 @@ def simulate_replanned(walk: WalkPlan, config: SimConfig, rc: ReplanConfig, repl
         qpos.append(d.qpos.copy())
         qvel.append(d.qvel.copy())
         mujoco.mj_step(m, d)
-        _, _, body_contact = plant.contact_forces()
-        lt = min(max(local, 0.0), ref.t[-1])
-        hip_ref = np.array([np.interp(lt, ref.t, ref.hip[0]) + active.x_offset, np.interp(lt, ref.t, ref.hip[1])])
-        pitch_ref = float(np.interp(lt, ref.t, ref.torso_pitch))
-        reason = _fall(d.qpos, hip_ref, pitch_ref, hip_floor, body_contact, config)
+        reason = _fall(d.qpos, hip_refs[j], float(pitch_refs[j]), hip_floor, _body_contact(plant), config)
         if reason != STOP_COMPLETED:
             break
         k += 1
