@@ -51,7 +51,7 @@ def default_library_dir() -> Path | None:
     import sys
 
     here = Path(__file__).resolve().parent
-    for candidate in (here.parents[1] / "library", Path(sys.prefix) / "share" / "biped_planner" / "library"):
+    for candidate in (here.parents[2] / "library", Path(sys.prefix) / "share" / "biped_planner" / "library"):
         if (candidate / MANIFEST).is_file():
             return candidate
     return None
