@@ -68,11 +68,12 @@ RESUME_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.bound_push": 1e-3, "ipopt.bound_
 # follows (measured: one took 127 iterations where the library start took 30).
 PREDICTED_MAX_ITER = 20
 PREDICTED_OPTIONS = {**WARM_START_OPTIONS, "ipopt.mu_init": 1e-9, "ipopt.max_iter": PREDICTED_MAX_ITER}
-# MUMPS ordering of a walk's transient steps (initiation, transition, termination) where planner.yaml's
-# solver.mumps_pivot_order names no "GAIT/KIND" key: 0 (AMD). Their KKT matrices (boundary states, a standing
-# phase) factor faster under AMD than under MUMPS's own choice (7), the periodic steps' best (issue 35; measured
-# in docs/benchmark.md, "Walks through the node").
-TRANSIENT_PIVOT_ORDER = 0
+# MUMPS ordering of a walk's transient steps by kind where planner.yaml's solver.mumps_pivot_order names no
+# "GAIT/KIND" key (other kinds: the base gait's). An initiation factors faster under AMD (0) than under MUMPS's own
+# choice (7) and takes fewer iterations (two-phase 69 against 82, three-phase 84 against 103; 0.4-0.8x per
+# iteration); a termination did not (302 against 262 iterations, per iteration within the noise): issue 35,
+# docs/benchmark.md "Walks through the node".
+TRANSIENT_PIVOT_ORDERS = {"initiation": 0}
 PROGRESS_PERIOD_S = 0.1  # progress callbacks at most 10 Hz
 RESTORE_NLPS = 2  # NLPs kept apart for judging stored solutions on meshes no request solves on
 
@@ -594,14 +595,13 @@ class Planner:
 
 
 def _pivot_order(solver: SolverOptions, gait_type: str) -> int:
-    """The MUMPS ordering of a gait ("GAIT" or "GAIT/KIND"): planner.yaml's key for it, else a transient kind's
-    TRANSIENT_PIVOT_ORDER, else the base gait's."""
+    """The MUMPS ordering of a gait ("GAIT" or "GAIT/KIND"): planner.yaml's key for it, else the kind's
+    TRANSIENT_PIVOT_ORDERS entry, else the base gait's."""
     named = dict(solver.mumps_pivot_order)
     if gait_type in named:
         return int(named[gait_type])
-    if "/" in gait_type:
-        return TRANSIENT_PIVOT_ORDER
-    return solver.pivot_order(gait_type)
+    base, _, kind = gait_type.partition("/")
+    return TRANSIENT_PIVOT_ORDERS.get(kind, solver.pivot_order(base))
 
 
 def _combined(rounds: list[SolverStats]) -> SolverStats:
