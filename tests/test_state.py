@@ -138,6 +138,19 @@ def test_bad_states_are_refused_with_a_typed_error(robot, state, change, error, 
     assert info.value.code == "invalid_request"
 
 
+def test_a_joint_just_past_its_limit_is_clamped_onto_it(robot, state):
+    """Soft joint limits (MuJoCo's, a real knee's): a stance knee measured 10 mrad past straight starts the plan
+    straight; the base follows from the clamped stance leg."""
+    q, qd = toe_off_posture(robot)
+    q[5], q[6] = q[4] - 0.9, 0.3  # the swing foot off the ground (swing knee bent 0.9 rad)
+    q[2] = q[1] - 0.01  # the support knee 10 mrad hyper-extended
+    m = measured_from_model(q, qd, "left", robot)
+    s = to_model_state(m, robot)
+    assert s.adjusted == {"position[left_knee]": pytest.approx(0.01)}
+    pos, _ = s.joints_left_right()
+    assert pos[1] == 0.0 and np.allclose(np.delete(pos, 1), np.delete(np.array(m.position), 1), atol=1e-12)
+
+
 def test_double_support_and_a_swing_foot_below_the_ground(robot):
     q, qd = toe_off_posture(robot, -0.01)  # the swing toe 10 mm into the ground: no sensor reads that
     with pytest.raises(InconsistentStateError, match="below the ground"):

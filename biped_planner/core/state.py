@@ -85,7 +85,8 @@ class StateTolerances:
     swing_below_ground_m: float = 0.003  # a swing foot point may be this far below the ground (penetration)
     swing_adjust_rad: float = 0.05  # largest swing-ankle turn that lifts it to the ground
     swing_adjust_rad_s: float = 1.0  # largest swing-ankle rate change that stops it moving into the ground
-    joint_limit_margin_rad: float = 1e-3  # joint positions beyond a limit by more are refused
+    joint_limit_margin_rad: float = 0.02  # joint positions beyond a limit by more are refused; by less, clamped to it
+    # (MuJoCo's and real joints' limits are soft: a pushed stance knee measured 13 mrad past straight)
     joint_velocity_margin_rad_s: float = 1e-2
     max_age_s: float = 0.1  # a stamped state older than this (at the time it is used) is stale
     max_future_s: float = 0.05  # ... or stamped this far in the future
@@ -321,12 +322,20 @@ def to_model_state(state: MeasuredState, robot: RobotParams, tol: StateTolerance
     check_age(state, now_s, tol)
     _check_limits(robot, state, joint_names, tol)
     pos, vel = state.joints(joint_names)
+    measured_pos = pos.copy()  # the consistency checks read what was measured; the conversion the clamped joints
+    clamped: dict[str, float] = {}
+    for i, name in enumerate(joint_names):  # within the margin past a limit: onto the limit (the NLP's bound)
+        lo, hi = robot.joint_limits.for_joint(LEG_JOINTS[i % 3])
+        p = min(max(pos[i], lo), hi)
+        if p != pos[i]:
+            clamped[f"position[{name}]"] = float(p - pos[i])
+            pos[i] = p
     b = state.base
     residuals: dict[str, float] = {}
     legs = ("left", "right") if state.stance == "both" else (state.stance,)
     # Consistency: every foot said to be down, measured through the base, is on the ground and at rest.
     for leg in legs:
-        j, jd = model_joint_vector(pos, leg), model_joint_vector(vel, leg)
+        j, jd = model_joint_vector(measured_pos, leg), model_joint_vector(vel, leg)
         foot = -(b.pitch + j[0] + j[1] + j[2])  # the stance foot's link angle (0 = flat; toe up > 0)
         foot_rate = -(b.pitch_rate + jd[0] + jd[1] + jd[2])
         q, qd = link_angles(j, foot), link_rates(jd, foot_rate)
@@ -353,7 +362,7 @@ def to_model_state(state: MeasuredState, robot: RobotParams, tol: StateTolerance
     p = points(robot, q)
     heel_world = np.array([b.x, b.z]) - p["hip"]
     heel_world[1] = 0.0
-    adjusted: dict[str, float] = {}
+    adjusted: dict[str, float] = dict(clamped)
     swing = "right" if leg == "left" else "left"
     jw = [f"{swing}_{n}" for n in LEG_JOINTS]  # model joints 3, 4, 5: swing hip, knee, ankle
     j0, jd0 = j.copy(), jd.copy()
@@ -396,7 +405,7 @@ def to_model_state(state: MeasuredState, robot: RobotParams, tol: StateTolerance
                                              ("velocity", jd, jd0, tol.swing_adjust_rad_s, "rad/s")):
             change = float(new[3 + i] - old[3 + i])
             if abs(change) > 1e-12:
-                adjusted[f"{label}[{jw[i]}]"] = change
+                adjusted[f"{label}[{jw[i]}]"] = adjusted.get(f"{label}[{jw[i]}]", 0.0) + change
             if abs(change) > bound:
                 raise UnreachableStateError(f"{label}[{jw[i]}]", f"the swing foot would have to move: {jw[i]} "
                                             f"changed by {change:+.4f} {unit} (at most {bound:g}) to start a step "
@@ -406,8 +415,8 @@ def to_model_state(state: MeasuredState, robot: RobotParams, tol: StateTolerance
     for i, kind in enumerate(JOINT_KINDS):  # an adjusted swing ankle is within its limits too
         jv = float((JOINT_MATRIX @ q + JOINT_OFFSET)[i])
         lo, hi = lim.for_joint(kind)
-        if not lo - tol.joint_limit_margin_rad <= jv <= hi + tol.joint_limit_margin_rad:
-            raise UnreachableStateError("position", f"the adjusted swing ankle leaves its limits ({jv:.4f} rad)")
+        if not lo - 1e-9 <= jv <= hi + 1e-9:
+            raise UnreachableStateError("position", f"the adjusted swing leg leaves its joint limits ({jv:.4f} rad)")
     return ModelState(q, qd, leg, heel_world, adjusted, residuals)
 
 
