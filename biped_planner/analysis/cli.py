@@ -61,6 +61,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
                                                for g, d in figures["gaits"].items()}}, indent=1))
         if args.json:
             Path(args.json).write_text(json.dumps(figures, indent=1))
+        if args.markdown:
+            from .walk_bench import write_section
+
+            write_section(Path(args.markdown), figures)
         return 0
     if args.predictor is not None:
         return cmd_predictor_bench(args)

@@ -25,26 +25,52 @@ def random_walks(n: int, seed: int) -> list[list[tuple[float, float, int]]]:
               STEPS_PER_SEGMENT) for _ in range(2)] for _ in range(n)]
 
 
+def _p95(values: list[float]) -> float | None:
+    return float(np.percentile(values, 95)) if values else None
+
+
 def measure_node_walks(n: int, gaits: tuple[str, ...], seed: int = 0, progress=print) -> dict:
-    """Per gait: round trip of n seeded walks through the node's service (bags recorded), and its parts."""
+    """Per gait: n seeded walks through the node's service (bags recorded): the round trip and its parts, the
+    time until the walk's first step arrived on ~/walk_stream, each streamed chunk's margin before the previous
+    one ran out (< 0: a controller following the stream would have reached the end of what it had), and the
+    real-time factor (round trip / the walk's duration)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from trajectory_msgs.msg import JointTrajectory
+
     with served_node({"warm_up": False, "record_bags": True, "bag_dir": "/tmp/biped_planner_walk_bench_bags"},
                      "walk_bench_client") as (node, client_node):
         client = client_node.create_client(PlanWalk, "/biped_planner/plan_walk")
         assert client.wait_for_service(timeout_sec=10)
+        chunks: list[tuple[float, float, float]] = []  # (arrival, stamp, covered walk s), node clock
+
+        def on_chunk(m: JointTrajectory) -> None:
+            last = m.points[-1].time_from_start if m.points else None
+            chunks.append((client_node.get_clock().now().nanoseconds * 1e-9,
+                           m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec,
+                           (last.sec + 1e-9 * last.nanosec) if last is not None else 0.0))
+
+        client_node.create_subscription(JointTrajectory, "/biped_planner/walk_stream", on_chunk,
+                                        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         t0 = time.perf_counter()
         node.warm_up()
-        progress(f"NLPs built as at the node's start-up: {time.perf_counter() - t0:.1f} s")
-        out: dict = {"walks_per_gait": n, "seed": seed, "box": {"speed_m_s": SPEEDS_M_S,
-                                                               "step_length_m": STEP_LENGTHS_M}, "gaits": {}}
+        progress(f"node warm-up (as at its start-up): {time.perf_counter() - t0:.1f} s")
+        out: dict = {"walks_per_gait": n, "seed": seed, "warm_up_s": time.perf_counter() - t0,
+                     "walk_workers": getattr(node.walk_pool, "workers", 0),
+                     "box": {"speed_m_s": SPEEDS_M_S, "step_length_m": STEP_LENGTHS_M}, "gaits": {}}
         for gait in gaits:
             rows = []
             for segments in random_walks(n, seed):
                 req = PlanWalk.Request(gait_type=gait, segments=[WalkSegment(speed=v, step_length=s, steps=k)
                                                                  for v, s, k in segments])
+                chunks.clear()
                 t1 = time.perf_counter()
+                sent = client_node.get_clock().now().nanoseconds * 1e-9
                 future = client.call_async(req)
                 rclpy.spin_until_future_complete(client_node, future, timeout_sec=900)
                 wall = time.perf_counter() - t1
+                end = time.monotonic() + 0.3  # the last chunk may trail the response
+                while time.monotonic() < end:
+                    rclpy.spin_once(client_node, timeout_sec=0.05)
                 resp = future.result()
                 kinds = list(resp.step_kinds)
                 seen, transient, periodic = set(), 0.0, 0.0
@@ -55,20 +81,81 @@ def measure_node_walks(n: int, gaits: tuple[str, ...], seed: int = 0, progress=p
                             periodic += m.solve_time
                     else:
                         transient += m.solve_time
+                points = resp.trajectory.points
+                duration = (points[-1].time_from_start.sec + 1e-9 * points[-1].time_from_start.nanosec
+                            if points else float("nan"))
+                mine = [c for c in chunks if c[0] >= sent]
+                margins = [prev[1] + prev[2] - c[0] for prev, c in zip(mine, mine[1:])]
                 rows.append({"segments": segments, "success": resp.success, "round_trip_s": wall,
+                             "duration_s": duration, "rtf": wall / duration if duration > 0 else None,
+                             "first_step_s": mine[0][0] - sent if mine else None,
+                             "stream_chunks": len(mine), "stream_min_margin_s": min(margins) if margins else None,
                              "steps": len(kinds), "transient_steps": sum(k != "periodic" for k in kinds),
                              "ipopt_transient_s": transient, "ipopt_periodic_s": periodic,
                              "rest_s": wall - transient - periodic, "message": resp.message[:160]})
-                progress(f"{gait} {segments}: {'ok' if resp.success else 'FAILED'} {wall:.1f} s "
-                         f"({rows[-1]['transient_steps']} transient steps, IPOPT {transient:.1f} + {periodic:.1f} s)")
+                r = rows[-1]
+                progress(f"{gait} {segments}: {'ok' if resp.success else 'FAILED'} {wall:.1f} s for {duration:.2f} s "
+                         f"of walk (RTF {r['rtf'] or float('nan'):.2f}), first step after "
+                         f"{r['first_step_s'] if r['first_step_s'] is not None else float('nan'):.2f} s, "
+                         f"{len(mine)} chunks, smallest margin {r['stream_min_margin_s'] or float('nan'):.2f} s "
+                         f"({r['transient_steps']} transient steps, IPOPT {transient:.1f} + {periodic:.1f} s)")
             ok = [r for r in rows if r["success"]]
 
             def median(key: str, rows: list = ok) -> float | None:
-                return statistics.median([r[key] for r in rows]) if rows else None
+                values = [r[key] for r in rows if r[key] is not None]
+                return statistics.median(values) if values else None
+
+            def p95(key: str, rows: list = ok) -> float | None:
+                return _p95([r[key] for r in rows if r[key] is not None])
 
             out["gaits"][gait] = {"walks": len(rows), "succeeded": len(ok),
                                   "round_trip_median_s": median("round_trip_s"),
+                                  "round_trip_p95_s": p95("round_trip_s"),
+                                  "first_step_median_s": median("first_step_s"),
+                                  "first_step_p95_s": p95("first_step_s"),
+                                  "rtf_median": median("rtf"), "rtf_p95": p95("rtf"),
+                                  "rtf_max": max((r["rtf"] for r in ok if r["rtf"] is not None), default=None),
+                                  "stream_min_margin_s": min((r["stream_min_margin_s"] for r in ok
+                                                              if r["stream_min_margin_s"] is not None), default=None),
                                   "ipopt_transient_median_s": median("ipopt_transient_s"),
                                   "ipopt_periodic_median_s": median("ipopt_periodic_s"),
                                   "rest_median_s": median("rest_s"), "rows": rows}
         return out
+
+
+def markdown(figures: dict) -> str:
+    """The generated rows of docs/benchmark.md's "Walks through the node" section."""
+    def f(v, fmt="{:.1f}") -> str:
+        return "-" if v is None else fmt.format(v)
+
+    lines = [f"`biped-planner bench --node-walks {figures['walks_per_gait']}` (seed {figures['seed']}): node warm-up "
+             f"{f(figures.get('warm_up_s'))} s, {figures.get('walk_workers', 0)} planner processes for the transient "
+             "steps.", "",
+             "| gait | walks planned | round trip median / p95 (s) | first step median / p95 (s) | RTF median / p95 "
+             "/ max | smallest stream margin (s) | IPOPT transient / periodic, median (s) | rest (s) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for gait, g in figures["gaits"].items():
+        lines.append(f"| {gait} | {g['succeeded']} of {g['walks']} | {f(g['round_trip_median_s'])} / "
+                     f"{f(g['round_trip_p95_s'])} | {f(g['first_step_median_s'], '{:.2f}')} / "
+                     f"{f(g['first_step_p95_s'], '{:.2f}')} | {f(g['rtf_median'], '{:.2f}')} / "
+                     f"{f(g['rtf_p95'], '{:.2f}')} / {f(g['rtf_max'], '{:.2f}')} | "
+                     f"{f(g['stream_min_margin_s'], '{:.2f}')} | {f(g['ipopt_transient_median_s'])} / "
+                     f"{f(g['ipopt_periodic_median_s'])} | {f(g['rest_median_s'])} |")
+    return "\n".join(lines) + "\n"
+
+
+BEGIN, END = "<!-- node-walks:begin -->", "<!-- node-walks:end -->"
+
+
+def write_section(path, figures: dict) -> None:
+    """Replace (or append) the generated rows between BEGIN and END in docs/benchmark.md."""
+    from pathlib import Path
+
+    path = Path(path)
+    section = f"{BEGIN}\n{markdown(figures)}{END}"
+    text = path.read_text() if path.is_file() else ""
+    if BEGIN in text and END in text:
+        text = text[:text.index(BEGIN)] + section + text[text.index(END) + len(END):]
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    path.write_text(text)

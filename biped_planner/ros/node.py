@@ -42,6 +42,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -62,7 +63,7 @@ from ..core.errors import (
 )
 from ..core.library.lookup import GaitLibrary, load_library
 from ..core.locks import FifoLock
-from ..core.multistep import SteppedSamples, validate_sample_rate
+from ..core.multistep import SteppedSamples, concatenate_steps, validate_sample_rate
 from ..core.planner import Planner, SolveProgress
 from ..core.request import PlanRequest, validate_request
 from ..core.solution import GaitPlan
@@ -80,6 +81,14 @@ LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=Relia
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SENSOR_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)  # measured state: the latest message only
+STREAM_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)  # ~/walk_stream: a walk's growing prefix
+# A walk's first streamed steps start this long after they are published (header.stamp), so that they arrive
+# before their first point is due; later chunks carry the same stamp (the same timeline, extended).
+STREAM_LEAD_S = 0.2
+# Planner processes solving a walk's transient steps side by side (core.pool.PlannerProcesses; 0: in the node's
+# process, one after the other). Environment BIPED_PLANNER_WALK_WORKERS (a planner.yaml key is to come).
+WALK_WORKERS = int(os.environ.get("BIPED_PLANNER_WALK_WORKERS", "2"))
 CONTROLLER_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.VOLATILE)  # what JTC's ~/joint_trajectory subscribes with
 ERROR_CODES = {
@@ -104,6 +113,21 @@ MAX_WALK_POINTS = 200_000
 
 class NodeNameInUse(RuntimeError):
     """Another node with this node's name and namespace is in the ROS graph."""
+
+
+@dataclass
+class _WalkStream:
+    """A walk's streamed chunks (PlannerNode._walk_stream); called by plan_walk with the planned leading steps."""
+
+    stamp: object = None  # builtin_interfaces/Time: the walk's start on the stream, once a chunk went out
+    start_ns: int = 0
+    duration_s: float = 0.0  # walk time the chunks sent so far cover
+    first_step_s: float = math.nan  # from the job's start to the first chunk out
+    chunks: list = field(default_factory=list)  # (s after the job's start, steps, walk s covered, slack s)
+    callback: object = None
+
+    def __call__(self, prefix) -> None:
+        self.callback(prefix)
 
 
 @dataclass
@@ -194,6 +218,13 @@ class PlannerNode(Node):
         self.create_subscription(Odometry, str(self._param("measured_odometry_topic")),
                                  lambda m: self._measured.__setitem__("odometry", m), SENSOR_QOS,
                                  callback_group=group)
+        self.walk_stream_pub = self.create_publisher(JointTrajectory, "~/walk_stream", STREAM_QOS)
+        self.walk_pool = None
+        if WALK_WORKERS > 0:
+            from ..core.pool import PlannerProcesses, PlannerSpec
+
+            self.walk_pool = PlannerProcesses(PlannerSpec(self.planner.robot, self.planner.params,
+                                                          dict(self.planner._ipopt_options)), WALK_WORKERS)
         self.controller_pub = None
         if self._param("controller_topic"):
             self.controller_pub = self.create_publisher(
@@ -222,6 +253,8 @@ class PlannerNode(Node):
 
     def destroy_node(self) -> None:
         logging.getLogger("biped_planner").removeHandler(self.core_log)
+        if self.walk_pool is not None:
+            self.walk_pool.close()
         super().destroy_node()
 
     def _param(self, name: str):
@@ -567,10 +600,11 @@ class PlannerNode(Node):
                                       predictor=bool(self._param("library_predictor")))
             return found.plan, found.answer_path
 
-        walk = plan_walk(self.planner, walk_request, periodic=periodic, progress=self._walk_progress(job),
-                         cancel=job.cancel)
-        job.stage = "verifying"
         frame = str(self._param("frame_id"))
+        stream = self._walk_stream(job, walk_request, rate, leg, frame)
+        walk = plan_walk(self.planner, walk_request, periodic=periodic, progress=self._walk_progress(job),
+                         cancel=job.cancel, pool=self.walk_pool, on_steps=stream)
+        job.stage = "verifying"
         samples, trajectory, zmp, metrics, resolved = conversions.walk_messages(
             walk, rate, list(self._param("joint_names")), leg, frame,
             self.planner.params.friction_coefficient, self._content())
@@ -586,7 +620,11 @@ class PlannerNode(Node):
         if self._param("record_bags"):
             bag_path = str(record_walk(Path(str(self._param("bag_dir"))), resolved, trajectory, zmp, metrics,
                                        samples, frame, self._topic_names(), abort=self._recording_aborted))
-        self._publish(samples, trajectory, zmp, metrics[-1], frame)
+        self._publish(samples, trajectory, zmp, metrics[-1], frame, stream.stamp)
+        if stream.stamp is not None:  # the whole walk on the streamed timeline
+            trajectory.header.stamp = stream.stamp
+            self.walk_stream_pub.publish(trajectory)
+            trajectory.header.stamp = Time().to_msg()
         kinds = [s.kind for s in walk.steps]
         t = walk.timings_s
         message = (f"{walk_request.gait_type} walk: {len(kinds)} steps ({', '.join(kinds)}), {walk.duration_s:.2f} s "
@@ -600,9 +638,47 @@ class PlannerNode(Node):
                            step_metrics=metrics, step_kinds=kinds, step_segments=[int(s.segment) for s in walk.steps],
                            end_state=list(walk.end_state or ()), step_answer_paths=[s.answer_path for s in walk.steps])
 
+    def _walk_stream(self, job: _Job, walk_request: WalkRequest, rate: float, leg: str, frame: str) -> _WalkStream:
+        """plan_walk's on_steps: each time the walk's leading planned steps grow, they go out on ~/walk_stream (and
+        the controller topic) as one trajectory from the walk's start, every chunk with the same header.stamp (the
+        first chunk's publication + STREAM_LEAD_S): a joint_trajectory_controller receiving the next chunk keeps
+        its timeline, the points it has already run are the same. Chunks but the last end moving: the controller
+        needs allow_nonzero_velocity_at_trajectory_end true (docs/walking.md)."""
+        out = _WalkStream()
+        config = replace(self.walk_jtc_config(walk_request.end), allow_nonzero_velocity_at_trajectory_end=True)
+
+        def on_steps(prefix) -> None:
+            if job.cancel.is_set():
+                return
+            samples = concatenate_steps([s.plan for s in prefix], rate, list(self._param("joint_names")), leg)
+            chunk = conversions.joint_trajectory(samples, frame, self._content())
+            problems = trajectory_problems(chunk, config)
+            if problems:
+                self.get_logger().warning("walk stream: chunk not sent: " + "; ".join(problems[:3]))
+                return
+            now = self.get_clock().now()
+            if out.stamp is None:
+                out.start_ns = now.nanoseconds + int(STREAM_LEAD_S * 1e9)
+                out.stamp = Time(nanoseconds=out.start_ns).to_msg()
+                out.first_step_s = time.monotonic() - job.started
+            slack = (out.start_ns - now.nanoseconds) * 1e-9 + out.duration_s  # before the last chunk runs out
+            chunk.header.stamp = out.stamp
+            self.walk_stream_pub.publish(chunk)
+            if self.controller_pub is not None:
+                self.controller_pub.publish(chunk)
+            out.duration_s = float(samples.t[-1])
+            out.chunks.append((time.monotonic() - job.started, len(prefix), out.duration_s, slack))
+            self.get_logger().info(f"walk stream: steps 1-{len(prefix)} ({out.duration_s:.2f} s of walk) out "
+                                   f"{out.chunks[-1][0]:.2f} s after the goal, {slack:.2f} s before the previous "
+                                   "chunk ran out")
+
+        out.callback = on_steps
+        return out
+
     def _publish(self, samples: SteppedSamples, trajectory: JointTrajectory, zmp: ZmpTrajectory,
-                 metrics: GaitMetrics, frame: str) -> None:
-        """Publish a complete, verified, recorded plan or walk on the latched topics (and the controller's)."""
+                 metrics: GaitMetrics, frame: str, controller_stamp=None) -> None:
+        """Publish a complete, verified, recorded plan or walk on the latched topics (and the controller's: with
+        controller_stamp, a streamed walk, on its stream's timeline)."""
         self.trajectory_pub.publish(trajectory)
         self.zmp_pub.publish(zmp)
         self.metrics_pub.publish(metrics)
@@ -611,7 +687,10 @@ class PlannerNode(Node):
         self._preview_t0 = time.monotonic()
         if self.controller_pub is not None:  # keep the (large) message only when it may have to be re-sent
             self._last_trajectory = trajectory
+            if controller_stamp is not None:
+                trajectory.header.stamp = controller_stamp
             self.controller_pub.publish(trajectory)
+            trajectory.header.stamp = Time().to_msg()
 
     def _plan(self, request, job: _Job) -> Outcome:
         received = self.get_clock().now().to_msg()
