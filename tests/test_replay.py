@@ -27,6 +27,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -57,9 +58,8 @@ def make_bag(root: Path) -> tuple[Path, list[int]]:
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
-    from biped_planner.ros.bag import BagMessage, TopicSpec, write_bag
-    from biped_planner.ros.conversions import stamp
-    from biped_planner.ros.recording import LATCHED_SPEC, STREAM_SPEC
+    from biped_planner.bags.rosbag import BagMessage, TopicSpec, write_bag
+    from biped_planner.bags.streams import LATCHED_SPEC, STREAM_SPEC, stamp
 
     joints = [f"{side}_{j}" for side in ("left", "right") for j in ("hip", "knee", "ankle")]
     times = [START_NS + round(i * 1e9 / HZ) for i in range(int(SECONDS * HZ) + 1)]
@@ -223,8 +223,16 @@ def subscriber_stall_s(got: list) -> float:
 
 
 # A trial whose every fault is not the replay's (one subscriber process's own, or the machine waking the replay late;
-# below) is run again, at most this many times in all; the last must be clean.
+# below) is run again, at most this many times in all; the last must be clean. Every rerun is reported (a
+# ReplayRerunWarning in pytest's warnings summary, and the test's record_property "rerun_<trial>"), and the reruns
+# of one pytest run are capped (RERUNS_PER_SESSION over all the replay tests): more is no longer chance.
 TRIALS = 4
+RERUNS_PER_SESSION = 3
+_reruns: list[str] = []  # this pytest run's reruns, in order
+
+
+class ReplayRerunWarning(UserWarning):
+    """A timed replay trial was run again: its faults were all a subscriber process's own or the machine's."""
 
 
 def _replay_trial(path: Path, tmp_path: Path, n: int, rate: float, namespace: str, clock: bool):
@@ -260,10 +268,14 @@ def machine_load() -> str:
     return f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; busiest (% CPU): " + ", ".join(rows[:5])
 
 
-def arrival_errors(rows: dict, scaled: list[float], column: int) -> dict[str, list[float]]:
-    """|arrival - recorded time / rate| (s) per subscription and message, up to one offset per run and clock."""
-    offset = statistics.median(row[column] * 1e-9 - s for got in rows.values() for row, s in zip(got, scaled))
-    return {key: [abs(row[column] * 1e-9 - s - offset) for row, s in zip(got, scaled)] for key, got in rows.items()}
+def arrival_errors(rows: dict, scaled: dict[int, float], column: int) -> dict[str, dict[int, float]]:
+    """|arrival - recorded time / rate| (s) per subscription and message (by its stamp: scaled[stamp] is its recorded
+    time / rate from the first), up to one offset per run and clock. Messages lost are absent; stamps the bag does
+    not hold are left out (they are losses' business: every message, in order)."""
+    offset = statistics.median(row[column] * 1e-9 - scaled[row[0]] for got in rows.values() for row in got
+                               if row[0] in scaled)
+    return {key: {row[0]: abs(row[column] * 1e-9 - scaled[row[0]] - offset) for row in got if row[0] in scaled}
+            for key, got in rows.items()}
 
 
 def other_processes(key: str) -> list[str]:
@@ -272,13 +284,16 @@ def other_processes(key: str) -> list[str]:
     return [f"{topic} {v}" for v in VARIANTS if v != variant]
 
 
-def late_only_in_its_own_process(errors: dict[str, list[float]]) -> list[str]:
+def late_only_in_its_own_process(errors: dict) -> list[str]:
     """The subscriptions with a message received late, if every such message reached another subscriber process
-    (another reader QoS of the same topic, fed by the same writer) on time; [] otherwise."""
+    (another reader QoS of the same topic, fed by the same writer) on time; [] otherwise. errors: per subscription,
+    the arrival error (s) of each message, by stamp (a dict; a message lost there is absent) or by index (a list)."""
+    errors = {key: err if isinstance(err, dict) else dict(enumerate(err)) for key, err in errors.items()}
     late = []
     for key, err in errors.items():
-        late_here = [i for i, e in enumerate(err) if e > ARRIVAL_TOLERANCE_S]
-        if not all(any(errors[o][i] <= ARRIVAL_TOLERANCE_S for o in other_processes(key)) for i in late_here):
+        late_here = [i for i, e in err.items() if e > ARRIVAL_TOLERANCE_S]
+        if not all(any(errors[o].get(i, math.inf) <= ARRIVAL_TOLERANCE_S for o in other_processes(key) if o in errors)
+                   for i in late_here):
             return []
         if late_here:
             late.append(key)
@@ -297,57 +312,75 @@ def lost_only_in_its_own_process(rows: dict, times: list[int]) -> set[str]:
     return out
 
 
+def trial_faults(rows: dict, times: list[int], scaled: dict[int, float], period_s: float, replay_lag: float
+                 ) -> tuple[list[str], list[str]]:
+    """A trial's faults: (those that are not the replay's, which a rerun may excuse; those that fail at once).
+
+    Checked in every trial, a trial with losses too: losses (every message, in order, exactly once, on every
+    subscription; /clock one tick per recorded time), and lateness of every message received (the DDS reader's
+    reception against the recorded time / rate, within ARRIVAL_TOLERANCE_S).
+    Not the replay's: a depth-d reader whose callback fell d - 1 periods behind its own DDS reader dropped samples by
+    its own history (its subscriber did not keep up; seen right after the parallel suite: 24 consecutive samples,
+    240 ms, at rate 1), or samples lost in one subscriber process that another process, fed by the same writer, got
+    (DDS delivery to one process stops for about 333 ms while the others get every sample on time: in 8 of 60 trials
+    here; under Fast DDS's shared memory and UDPv4 alike; with a plain paced rclpy publisher too, 1 of 25, so it is
+    the middleware's); lateness in one subscriber process alone; lateness every process sees while the replay itself
+    reports going out over REPLAY_LAG_RERUN_S late (the machine woke its process late: at CI 25.9 ms, every reader
+    21-36 ms late). Anything else is the replay's."""
+    excused, fatal = [], []
+    lost = {key for key, got in rows.items() if [row[0] for row in got] != times}
+    elsewhere = lost_only_in_its_own_process(rows, times)
+    for key in sorted(lost):
+        got = rows[key]
+        stall = subscriber_stall_s(got) if got else 0.0
+        own = stall >= (VARIANTS[key.split()[-1]][1] - 1) * period_s or key in elsewhere
+        (excused if own else fatal).append(f"{key}: {len(got)} of {len(times)} or out of order (its subscriber "
+                                           f"{stall * 1e3:.0f} ms behind its reader)")
+    received = arrival_errors(rows, scaled, column=2)
+    late = {key: max(err.values()) for key, err in received.items() if err and max(err.values()) > ARRIVAL_TOLERANCE_S}
+    if late:
+        what = ", ".join(f"{key} max {e * 1e3:.1f} ms" for key, e in sorted(late.items()))
+        if late_only_in_its_own_process(received):
+            excused.append(f"late only in its own subscriber process: {what}")
+        elif replay_lag > REPLAY_LAG_RERUN_S:
+            excused.append(f"late beyond one subscriber process ({what}), the replay itself {replay_lag * 1e3:.1f} ms "
+                           f"behind its due times")
+        else:
+            fatal.append(f"late beyond one subscriber process, the replay on time: {what}")
+    return excused, fatal
+
+
 @pytest.mark.timed
 @pytest.mark.parametrize(("rate", "namespace", "clock"), [(1.0, "", False), (4.0, "", False), (4.0, "/r", True)],
                          ids=["rate1", "rate4", "rate4-namespace-clock"])
-def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clock):
+def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, record_property, rate, namespace, clock):
     path, times = bag
     period_s = 1.0 / (HZ * rate)
     scaled = [(t - times[0]) * 1e-9 / rate for t in times]
+    scaled_by_stamp = dict(zip(times, scaled))
     for trial in range(1, TRIALS + 1):
         replay, data, t_launch, t_exit = _replay_trial(path, tmp_path / f"trial{trial}", len(times), rate, namespace,
                                                        clock)
         rows = data["rows"]
         assert data["latched"] == [1] * len(VARIANTS)
         assert len(rows) == 3 * (len(STREAMS) + clock)
-        # every message, in order, exactly once, on every subscription (/clock: one tick per recorded time)
         lost = {key: f"{key}: {len(got)} of {len(times)} or out of order" for key, got in rows.items()
                 if [row[0] for row in got] != times}
-        # A depth-d reader whose callback falls d - 1 periods behind its DDS reader drops samples by its own
-        # history: the test's subscriber did not keep up (a stall of its process, seen here right after the
-        # parallel suite: 24 consecutive samples, 240 ms, at rate 1). The other fault that is not the replay's: DDS
-        # delivery to one subscriber process stops for about 333 ms while the other processes, fed by the same
-        # writers, get every sample on time; then a depth-10 reader keeps only the last 10 of the burst, a depth-1000
-        # reader gets all of them 333 ms late. Measured here: in 8 of 60 trials; under Fast DDS's shared memory
-        # and UDPv4 alike; the process's main thread ran every 20-30 ms meanwhile (not descheduled); and with a
-        # plain paced rclpy publisher instead of the replay (1 of 25 trials), so it is the middleware's. A trial
-        # whose every fault is one of these is run again (at most TRIALS in all); any other fails at once.
-        stalls = {key: subscriber_stall_s(rows[key]) for key in lost}
-        elsewhere = lost_only_in_its_own_process(rows, times)
-        own = all(stall >= (VARIANTS[key.split()[-1]][1] - 1) * period_s or key in elsewhere
-                  for key, stall in stalls.items())
-        if lost:
-            print(f"\ntrial {trial}: " + "; ".join(f"{why} (its subscriber {stalls[key] * 1e3:.0f} ms behind its "
-                                                   f"reader)" for key, why in lost.items()) + f"; {machine_load()}")
-            if not own or trial == TRIALS:
-                break
-            continue
-        # Lateness in one subscriber process alone (above): run again. So is lateness every process sees when the
-        # replay itself reports going out late (the machine woke its process late: at CI, 25.9 ms, with every
-        # reader 21-36 ms late); otherwise lateness fails at once.
-        received = arrival_errors(rows, scaled, column=2)
-        if max(max(err) for err in received.values()) <= ARRIVAL_TOLERANCE_S or trial == TRIALS:
+        excused, fatal = trial_faults(rows, times, scaled_by_stamp, period_s, replay_lag_s(replay.stderr))
+        if not excused and not fatal:
             break
-        stalled, lag = late_only_in_its_own_process(received), replay_lag_s(replay.stderr)
-        if stalled:
-            print(f"\ntrial {trial}: late only in its own subscriber process: "
-                  + ", ".join(f"{key} max {max(received[key]) * 1e3:.1f} ms" for key in stalled)
-                  + f"; {machine_load()}")
-        elif lag > REPLAY_LAG_RERUN_S:
-            print(f"\ntrial {trial}: late beyond one subscriber process, the replay itself {lag * 1e3:.1f} ms "
-                  f"behind its due times; {machine_load()}")
-        else:
+        print(f"\ntrial {trial}: " + "; ".join(fatal + excused) + f"; {machine_load()}")
+        if fatal or trial == TRIALS or len(_reruns) >= RERUNS_PER_SESSION:
             break
+        case = f"replay rate {rate:g}{' ns ' + namespace if namespace else ''}{' clock' if clock else ''}"
+        why = (f"{case}: trial {trial} run again ({len(_reruns) + 1} of at most {RERUNS_PER_SESSION} in this run): "
+               + "; ".join(excused))
+        _reruns.append(why)
+        record_property(f"rerun_{trial}", why)
+        warnings.warn(ReplayRerunWarning(why), stacklevel=1)
+    assert not fatal and not excused, (
+        "; ".join(fatal + excused)
+        + ("" if fatal or trial == TRIALS else f" (no rerun left: {RERUNS_PER_SESSION} already in this run)"))
     assert not lost, "; ".join(lost.values())
     duration_s = (times[-1] - times[0]) * 1e-9 / rate
     first = min(got[0][1] for got in rows.values()) * 1e-9
@@ -365,7 +398,8 @@ def test_replay_keeps_time_and_loses_nothing(bag, tmp_path, rate, namespace, clo
     # subscriber shows there, in every subscription at once, not in the replay's timing).
     worst = (0.0, "")
     for column, label in ((2, "received"), (1, "callback")):
-        for key, err in arrival_errors(rows, scaled, column).items():
+        for key, by_stamp in arrival_errors(rows, scaled_by_stamp, column).items():
+            err = list(by_stamp.values())
             print(f"  {label} {key:42s} |arrival - recorded/rate| median {statistics.median(err) * 1e3:5.2f} ms, "
                   f"p95 {_percentile(err, 0.95) * 1e3:5.2f} ms, max {max(err) * 1e3:5.2f} ms")
             if label == "received":
@@ -519,6 +553,58 @@ def test_the_replays_own_lag_is_read_from_its_summary_line():
             "behind time); all acknowledged")
     assert replay_lag_s(line) == pytest.approx(0.0259) and replay_lag_s(line) > REPLAY_LAG_RERUN_S
     assert "load average" in machine_load()
+
+
+def _rows(times: list[int], late: dict[int, float] | None = None, keep=None) -> list[tuple[int, int, int]]:
+    """A subscription's rows for stamps `times` (ns, also their due reception times), `late` {stamp: s late},
+    `keep` the stamps received (default all)."""
+    late = late or {}
+    return [(t, t + 1000, t + round(late.get(t, 0.0) * 1e9)) for t in times if keep is None or t in keep]
+
+
+def test_every_trial_is_checked_for_lateness_and_losses_a_lossy_one_too():
+    """trial_faults on synthetic arrivals: what a rerun may excuse, and what fails at once, also in a trial with a
+    loss (the lateness of what did arrive is checked, not skipped)."""
+    times = [i * 10_000_000 for i in range(40)]  # 100 Hz, rate 1
+    scaled = {t: t * 1e-9 for t in times}
+    period = 0.01
+
+    def faults(rows, lag=0.0):
+        return trial_faults(rows, times, scaled, period, lag)
+
+    clean = {f"/t {v}": _rows(times) for v in VARIANTS}
+    assert faults(clean) == ([], [])
+    # samples 3-5 lost in one process only, which the others got: the subscriber's own, excused
+    own_loss = dict(clean, **{"/t best_effort_10": _rows(times, keep=set(times) - set(times[3:6]))})
+    excused, fatal = faults(own_loss)
+    assert fatal == [] and len(excused) == 1 and "/t best_effort_10: 37 of 40" in excused[0]
+    # the same loss, and every process 50 ms late on sample 20 with the replay on time: the lateness fails at once
+    late_everywhere = {key: _rows(times, late={times[20]: 0.05}, keep={row[0] for row in got})
+                       for key, got in own_loss.items()}
+    excused, fatal = faults(late_everywhere)
+    assert len(excused) == 1 and len(fatal) == 1 and "the replay on time" in fatal[0] and "50.0 ms" in fatal[0]
+    # ... unless the replay says it went out that late itself (the machine woke it late): excused
+    excused, fatal = faults(late_everywhere, lag=2 * REPLAY_LAG_RERUN_S)
+    assert fatal == [] and len(excused) == 2
+    # late in its own process alone, while it also lost samples: excused
+    own_late = dict(own_loss, **{"/t best_effort_10": _rows(times, late={times[30]: 0.3},
+                                                            keep=set(times) - set(times[3:6]))})
+    excused, fatal = faults(own_late)
+    assert fatal == [] and any("late only in its own subscriber process" in e for e in excused)
+    # the same samples lost in every process, their subscribers keeping up: the replay's, fails at once
+    lost_everywhere = {key: _rows(times, keep=set(times[:30])) for key in clean}
+    excused, fatal = faults(lost_everywhere)
+    assert excused == [] and len(fatal) == 3
+
+
+def test_arrival_errors_are_matched_by_stamp_when_messages_are_lost():
+    times = [i * 10_000_000 for i in range(10)]
+    scaled = {t: t * 1e-9 for t in times}
+    rows = {"/t reliable_10": _rows(times, keep=set(times[5:]), late={times[7]: 0.03}),
+            "/t reliable_1000": _rows(times)}
+    err = arrival_errors(rows, scaled, column=2)
+    assert set(err["/t reliable_10"]) == set(times[5:])
+    assert err["/t reliable_10"][times[7]] == pytest.approx(0.03) and err["/t reliable_10"][times[6]] < 1e-9
 
 
 def test_a_loss_counts_as_a_subscribers_own_only_when_another_process_received_those_samples():
