@@ -16,6 +16,7 @@ from typing import Any
 
 from ..core.config import PROFILES
 from ..core.errors import InvalidRequestError, PlannerError
+from ..core.segments import UsageError, parse_segment
 from ..core.urdf import DEFAULT_JOINT_NAMES
 from .action_client import wait_for_result
 from .cli_args import number, one_line_errors, seconds
@@ -25,29 +26,6 @@ from .cli_args import number, one_line_errors, seconds
 DEFAULT_ACTION = "/biped_planner/plan_walk"
 DISCOVERY_SETTLE_S = 1.0  # after the action server is visible, before sending the goal (feedback writer match)
 FEEDBACK_DRAIN_S = 0.2  # after the result, for feedback still on its way
-
-
-class UsageError(ValueError):
-    """A command-line value that cannot be used (one line on stderr, exit 2)."""
-
-
-def parse_segment(text: str):
-    """'SPEED,STEP_LENGTH,STEPS' (m/s, m, count) -> core.walk.WalkSegment. Raises UsageError; the ranges are
-    the core's (validate_walk)."""
-    from ..core.walk import WalkSegment
-
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) != 3:
-        raise UsageError(f"--segment {text!r}: expected SPEED,STEP_LENGTH,STEPS (m/s, m, count)")
-    try:
-        speed, step = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise UsageError(f"--segment {text!r}: SPEED and STEP_LENGTH must be numbers") from None
-    try:
-        steps = int(parts[2])
-    except ValueError:
-        raise UsageError(f"--segment {text!r}: STEPS must be an integer") from None
-    return WalkSegment(speed, step, steps)
 
 
 def parse_state(text: str | None) -> tuple[float, ...] | None:

@@ -32,7 +32,7 @@ from biped_planner_interfaces.action import PlanGait as PlanGaitAction
 from biped_planner_interfaces.action import PlanWalk as PlanWalkAction
 from biped_planner_interfaces.msg import GaitMetrics, PlanningErrorCode, ZmpTrajectory
 from biped_planner_interfaces.srv import PlanGait, PlanWalk
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -49,16 +49,12 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from ..bags.rosbag import BagError
-from ..bags.streams import base_pose, joint_state
 from ..core.answer import plan_with_library
 from ..core.config import load_planner
 from ..core.errors import (
     InvalidRequestError,
     PlanCancelledError,
     PlannerError,
-    SolverFailedError,
-    SolverTimeoutError,
-    UnreachableRequestError,
     VerificationError,
 )
 from ..core.library.lookup import GaitLibrary, load_library
@@ -73,9 +69,10 @@ from ..core.walk import WalkProgress, WalkRequest, WalkSegment, plan_walk, valid
 from . import conversions
 from .jtc import JtcConfig, trajectory_problems
 from .markers import plan_markers
-from .outcome import Outcome, WalkOutcome, source_text
+from .outcome import ERROR_CODES, Outcome, WalkOutcome, source_text
 from .params import MAX_SAMPLE_RATE_HZ, MAX_STEPS, PLANNER_YAML, ParameterTable, warm_up_profile_list
 from .recording import record_plan, record_walk
+from .status import StatusPublishing
 
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -91,21 +88,12 @@ STREAM_LEAD_S = 0.2
 WALK_WORKERS = int(os.environ.get("BIPED_PLANNER_WALK_WORKERS", "2"))
 CONTROLLER_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.VOLATILE)  # what JTC's ~/joint_trajectory subscribes with
-ERROR_CODES = {
-    UnreachableRequestError: PlanningErrorCode.UNREACHABLE,
-    InvalidRequestError: PlanningErrorCode.INVALID_REQUEST,
-    SolverTimeoutError: PlanningErrorCode.TIMEOUT,
-    SolverFailedError: PlanningErrorCode.SOLVER_FAILED,
-    VerificationError: PlanningErrorCode.VERIFICATION_FAILED,
-    PlanCancelledError: PlanningErrorCode.CANCELLED,
-}
 FEEDBACK_PERIOD_S = 0.1  # feedback at most 10 Hz
 WARM_UP_DONE = "warm-up done"  # logged when the background warm-up ends (the memory benchmark waits for it)
 POLL_S = 0.01  # how often a waiting callback looks at its job
 ABANDON_AFTER_CANCEL_S = 0.15  # a job that does not stop by then (NLP build) is answered CANCELLED anyway
 BAG_GRACE_S = 1.0  # after SIGINT / SIGTERM a bag being written may complete for this long, then it is removed
 DRAIN_S = 1.5  # at shutdown: wait this long at most for callers to be answered
-PREVIEW_PERIOD_S = 0.02
 # A walk's trajectory points (all steps, at its sample rate) at most: about 40 MB of JointTrajectory. Refused
 # before any solve (estimated from the periodic steps), INVALID_REQUEST naming `segments`.
 MAX_WALK_POINTS = 200_000
@@ -170,7 +158,7 @@ class CoreLogBridge(logging.Handler):
         log(record.getMessage())
 
 
-class PlannerNode(Node):
+class PlannerNode(StatusPublishing, Node):
     """The planning node. `planner` may be injected (tests); else one is built from the YAML defaults."""
 
     def __init__(self, planner: Planner | None = None, **kwargs) -> None:
@@ -739,51 +727,6 @@ class PlannerNode(Node):
         if info.current_count_change > 0 and self._last_trajectory is not None:
             self.get_logger().info(f"a subscriber matched {self.controller_pub.topic_name}: re-sending the last plan")
             self.controller_pub.publish(self._last_trajectory)
-
-    def _update_preview(self) -> None:
-        on = bool(self._param("preview"))
-        if on and self._preview_timer is None:
-            self._preview_t0 = time.monotonic()
-            self._preview_timer = self.create_timer(PREVIEW_PERIOD_S, self._preview_tick)
-        elif not on and self._preview_timer is not None:
-            self.destroy_timer(self._preview_timer)
-            self._preview_timer = None
-
-    def _preview_tick(self) -> None:
-        """Publish the last plan's sample for the current wall time, looping at real time."""
-        samples = self._last_samples
-        if samples is None or len(samples.t) == 0:
-            return
-        dt = float(samples.t[1] - samples.t[0]) if len(samples.t) > 1 else 1.0
-        loop = float(samples.t[-1]) + dt
-        i = min(int(((time.monotonic() - self._preview_t0) % loop) / dt), len(samples.t) - 1)
-        now_ns = self.get_clock().now().nanoseconds
-        self.preview_states_pub.publish(joint_state(samples, i, now_ns))
-        self.preview_pose_pub.publish(base_pose(samples, i, now_ns, str(self._param("frame_id"))))
-
-    def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: planner",
-                                  hardware_id=self.get_fully_qualified_name())
-        last = self._stats["last"]
-        values = {"plans_served": self._stats["plans"], "requests_refused": self._stats["refused"],
-                  "state": "solving" if self._solve_lock.locked() else "idle",
-                  "library": f"{self.library.path}, {len(self.library)} plans" if self.library else "none"}
-        if last is None:
-            status.level, status.message = DiagnosticStatus.OK, "no plan yet"
-        else:
-            code, message, metrics = last
-            status.level = DiagnosticStatus.OK if code in (PlanningErrorCode.SUCCESS, PlanningErrorCode.BUSY,
-                                                           PlanningErrorCode.CANCELLED) else DiagnosticStatus.WARN
-            status.message = f"last request: {conversions.CODE_NAMES.get(code, code)}"
-            values["last_code"], values["last_message"] = conversions.CODE_NAMES.get(code, code), message
-            if metrics is not None:
-                values.update(last_solver_status=metrics.solver_status, last_iterations=metrics.iterations,
-                              last_solve_time_s=f"{metrics.solve_time:.3f}",
-                              last_intervals_per_phase=list(metrics.intervals_per_phase))
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(msg)
 
 
 def _exit_now(code: int) -> None:

@@ -1,14 +1,33 @@
 """What a caller of the node is answered: the fields the PlanGait / PlanWalk service responses and action results
-share (Outcome, WalkOutcome), and the message's sentence on how a plan was found."""
+share (Outcome, WalkOutcome), the code of each refusal (ERROR_CODES), and the message's sentence on how a plan
+was found."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from biped_planner_interfaces.msg import GaitMetrics, ZmpTrajectory
+from biped_planner_interfaces.msg import GaitMetrics, PlanningErrorCode, ZmpTrajectory
 from trajectory_msgs.msg import JointTrajectory
 
 from ..core.answer import LibraryPlan
+from ..core.errors import (
+    InvalidRequestError,
+    PlanCancelledError,
+    SolverFailedError,
+    SolverTimeoutError,
+    UnreachableRequestError,
+    VerificationError,
+)
+
+# The code each refusal answers (a PlannerError class; anything else: INTERNAL_ERROR).
+ERROR_CODES = {
+    UnreachableRequestError: PlanningErrorCode.UNREACHABLE,
+    InvalidRequestError: PlanningErrorCode.INVALID_REQUEST,
+    SolverTimeoutError: PlanningErrorCode.TIMEOUT,
+    SolverFailedError: PlanningErrorCode.SOLVER_FAILED,
+    VerificationError: PlanningErrorCode.VERIFICATION_FAILED,
+    PlanCancelledError: PlanningErrorCode.CANCELLED,
+}
 
 
 @dataclass

@@ -115,8 +115,8 @@ def _simulate_replan(args: argparse.Namespace, config: SimConfig) -> int:
     """simulate --replan: plan a walk (--segment, or --speed / --step-length x --steps), track it open loop and
     re-planned from the measured state at --replan-step toe-offs (docs/closed_loop.md); one JSON object."""
     from ..core.planner import Planner
+    from ..core.segments import UsageError, parse_segment
     from ..core.walk import WalkRequest, plan_walk
-    from ..ros.cli_walk import UsageError, parse_segment
     from .replan import ReplanConfig, Replanner, simulate_replanned
     from .replan_study import _library_periodic
 
