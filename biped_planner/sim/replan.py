@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from ..core.errors import InvalidRequestError
 from ..core.state import (
     DEFAULT_TOLERANCES,
     BaseState,
@@ -31,6 +32,7 @@ from ..core.state import (
 )
 from ..core.urdf import DEFAULT_JOINT_NAMES
 from ..core.walk import WalkPlan, WalkSegment
+from .mjcf import LEGS
 from .reference import Reference, from_walk
 from .runner import STOP_COMPLETED, Plant, SimConfig, _fall, servo_command, start_state
 from .walking import HOLD_S, REST_PITCH_RAD, REST_TRAVEL_M, REST_WINDOW_S
@@ -56,6 +58,12 @@ class ReplanConfig:
     seed: int = 0
     tolerances: StateTolerances = DEFAULT_TOLERANCES
     cone: str = "pyramidal"  # MuJoCo's friction cone: "pyramidal" (the default) or "elliptic"
+    # The re-plan waits for the actual toe-off: from the planned one minus window[0] to plus window[1] (s), the first
+    # physics step at which the rear foot carries no load (a foot contact switch) and the measured state passes
+    # core.state's checks (stance foot flat and at rest) is taken; none in the window: the last step's state is sent
+    # and its refusal is the outcome (a pushed robot is ahead of or behind its plan).
+    window_s: tuple[float, float] = (0.0, 0.2)
+    unloaded_n: float = 1.0  # the rear foot is off the ground below this normal force (N)
 
 
 @dataclass
@@ -63,7 +71,7 @@ class ReplanEvent:
     """One re-plan: when it was measured, what the planner answered, when the answer was taken."""
 
     step: int  # the original walk's step whose toe-off it measured
-    t_measured_s: float
+    t_measured_s: float  # (the planned toe-off was at t_measured_s - late_s)
     latency_s: float  # the plan's wall time (what "measured" latency used)
     t_applied_s: float | None  # None: refused or failed, the old trajectory kept
     outcome: str  # "planned" or the error's code and message
@@ -220,23 +228,39 @@ def simulate_replanned(walk: WalkPlan, config: SimConfig, rc: ReplanConfig, repl
         local = t - active.t_origin
         if local > active.ref.t[-1] + 1e-12 and pending is None:
             break
-        # Re-plan at a chosen toe-off of the trajectory being tracked (one plan in flight at a time).
+        # Re-plan at a chosen toe-off of the trajectory being tracked (one plan in flight at a time), the actual one:
+        # the first physics step near the planned toe-off at which the measured state is a toe-off state.
         if replanner is not None and pending is None:
-            i = int(np.searchsorted(active.boundaries, local + 0.5 * dt)) - 1  # the step starting within this tick
+            i = int(np.searchsorted(active.boundaries, local + rc.window_s[0])) - 1  # the toe-off within the window
             step = active.step_offset + i
-            if (0 <= i < len(active.walk.steps) and abs(local - active.boundaries[i]) < 0.5 * dt and i >= 1
+            late = local - active.boundaries[i] if 0 <= i < len(active.boundaries) else -math.inf
+            if (1 <= i < len(active.walk.steps) and -rc.window_s[0] <= late <= rc.window_s[1]
                     and step in rc.replan_steps and step not in done_steps
                     and active.walk.steps[i].kind in TOE_OFF_KINDS):
-                done_steps.add(step)
                 stance = active.ref.support_leg(i)
                 state = measure(plant, stance, t, rng, rc.noise_position_rad, rc.noise_velocity_rad_s)
+                force, _, _ = plant.contact_forces()
+                ready = force[1 - LEGS.index(stance), 1] < rc.unloaded_n
+                if ready:
+                    try:
+                        to_model_state(state, plant.robot, rc.tolerances)
+                    except InvalidRequestError:
+                        ready = False
+                ready = ready or late + dt > rc.window_s[1]  # the window's last step: re-plan (and be refused) anyway
+            else:
+                ready = False
+            if ready:
+                done_steps.add(step)
                 # the re-plan's remainder is of the walk being tracked, from its step i
                 new, ms, latency, outcome = replanner(active.walk, i, state, rc.tolerances)
                 lag = latency if rc.latency == "measured" else 0.0 if rc.latency == "zero" else float(rc.latency)
                 event = ReplanEvent(step, t, latency, None, outcome, dict(ms.adjusted) if ms else {},
                                     dict(ms.residuals) if ms else {})
                 events.append(event)
-                if new is not None:
+                if new is not None and lag >= new.duration_s:  # JTC drops a trajectory whose points are all past
+                    event.outcome = (f"planned, but {lag:.1f} s late: after the new walk's own end "
+                                     f"({new.duration_s:.1f} s), dropped")
+                elif new is not None:
                     ref = from_walk(new, rate_hz, ms.support_leg, hold_s=HOLD_S)
                     nxt = _Active(ref, t, float(ms.heel_world_m[0]), step, new, _boundaries(new))
                     event.t_applied_s = t + lag
