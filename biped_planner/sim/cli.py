@@ -155,7 +155,13 @@ def cmd_closed_loop_study(args: argparse.Namespace) -> int:
     from .replan_study import markdown, run_study
 
     out = Path(args.out)
-    report = run_study(out, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    if args.render:  # the tables again from OUT/closed_loop/study.json (a finished or interrupted run)
+        from ..core.config import load_planner
+
+        report = {"rows": json.loads((out / "closed_loop" / "study.json").read_text()),
+                  "rate_hz": load_planner().walk.sample_rate_hz}
+    else:
+        report = run_study(out, progress=lambda m: print(m, file=sys.stderr, flush=True))
     (out / "closed_loop.md").write_text(markdown(report, "biped-planner closed-loop-study --out " + args.out))
     print(out / "closed_loop.md")
     return 0
@@ -233,6 +239,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("closed-loop-study", help="open loop vs re-planned from the measured state -> "
                                                  "OUT/closed_loop.md")
     c.add_argument("--out", default="docs", help="folder of closed_loop.md (study.json in closed_loop/)")
+    c.add_argument("--render", action="store_true", help="only write closed_loop.md again from closed_loop/study.json")
     c.set_defaults(func=cmd_closed_loop_study)
 
     s = sub.add_parser("simulate-study", help="requests x gains x model error -> OUT/simulation.md + figures")

@@ -52,21 +52,21 @@ class Variant:
 
 def default_variants() -> list[Variant]:
     """The matrix run here: Kp x torso mass x push (contact nominal, no noise), then contact models, noise and push
-    sizes at Kp 800, torso nominal, 10 N s."""
-    out = [Variant(kp, m, push_n_s=push) for kp in (800.0, 1600.0) for m in (0.9, 1.0, 1.1) for push in (0.0, 10.0)]
-    base = Variant(800.0, 1.0, push_n_s=10.0)
+    sizes at Kp 800, torso nominal, 5 N s."""
+    out = [Variant(kp, m, push_n_s=push) for kp in (800.0, 1600.0) for m in (0.9, 1.0, 1.1) for push in (0.0, 5.0)]
+    base = Variant(800.0, 1.0, push_n_s=5.0)
     out += [dataclasses.replace(base, sphere_radius_m=0.004), dataclasses.replace(base, contact_time_constant_s=0.008),
             dataclasses.replace(base, cone="elliptic"),
-            dataclasses.replace(base, noise_position_rad=0.002, noise_velocity_rad_s=0.05),
-            dataclasses.replace(base, push_n_s=5.0), dataclasses.replace(base, push_n_s=15.0)]
+            dataclasses.replace(base, noise_position_rad=0.002, noise_velocity_rad_s=0.05)]
+    out += [dataclasses.replace(base, push_n_s=f) for f in (3.0, 10.0, 15.0)]
     return out
 
 
 STUDY_WALKS: tuple[tuple[str, str, tuple[tuple[float, float, int], ...]], ...] = (
-    ("two_phase", "one segment", ((0.55, 0.42, 4),)),
+    ("two_phase", "paper case", ((0.5119, 0.4095, 3),)),
 )
 PUSH_STEP = 2  # the push at mid single support of this step ...
-REPLAN_STEPS = (3, 4)  # ... and the re-plans at the toe-offs that start these
+REPLAN_STEPS = (3,)  # ... and the re-plan at the toe-off that starts this one (the walk's last periodic step)
 
 
 def run_study(out: Path, walks=STUDY_WALKS, variants: list[Variant] | None = None, rate_hz: float | None = None,
@@ -146,6 +146,91 @@ def summary_lines(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+# Written by hand beside the study (measured with throw-away scripts over core.state, plan_walk, replan_step and
+# simulate_replanned, on this 2-core machine shared with four other jobs: load average 7-10); shown always.
+NOTES = """## What a re-plan is
+
+A controller measures the robot (`core.state.MeasuredState`: the six joint encoders by name, the base pose and twist
+in the sagittal plane as the bags' base pose topic, x, z, pitch and their rates, and the stance: `left`, `right`,
+`both`) and asks for the rest of the walk from there. `core.state.to_model_state` checks it and converts it to the
+planner's coordinates (docs/model.md, Coordinates: absolute link angles in the support-heel frame; `ankle = tibia -
+pi/2 - foot`, `knee = femur - tibia`, `hip = torso - femur`, base pitch `= pi/2 - torso`; tests/test_state.py checks
+it against MuJoCo's model). The answer is a walk with start `walking` from that state (core.walk: its first step, a
+transition, is fixed at the start in all 7 link angles and rates): `biped-planner walk --from-state STATE.json`, the
+node's PlanWalk goal with a measured state, or in the simulation either the whole remainder (`--replan-mode walk`:
+plan_walk, its periodic steps and termination solved again) or only the measured step (`--replan-mode step`, the
+default: `core.state.replan_step`, one transition from the measured state to where that step would have ended, the
+walk's later steps, already through the gate, kept).
+
+**Why at toe-off.** Every step of the planner starts at toe-off, the start of single support (docs/model.md, One
+step): the stance foot flat, its heel the frame's origin, the rear toe just leaving. A state there is exactly a
+step's start; nothing has to be invented. At touchdown (heel strike) the step would have to start in double
+support right after the impact map, which no gait kind does today (it needs a transient kind starting at DSP1 in
+core/gaits.py and its boundary rows in core/transcription.py, owned elsewhere). Toe-off is also where the stance foot
+can be checked: flat and at rest on the ground, both its heel and toe. The simulation waits for the actual toe-off,
+not the planned one: from the planned time up to 0.2 s later, the first physics step at which the rear foot carries
+no load (a foot contact switch) and the state passes the checks below.
+
+**Checks** (typed errors, all `InvalidRequestError`; the node answers INVALID_REQUEST, UNREACHABLE for the last):
+non-finite values and malformed fields (`InvalidStateError`, kind `non_finite` / `malformed`); joints beyond their
+limits by more than 0.02 rad or 0.01 rad/s (`joint_limit`; within 0.02 rad the joint is clamped onto its limit and
+the change reported: a pushed stance knee read 3.9 mrad past straight in MuJoCo, the NLP's knee bound is 0); a
+stamped state older than 0.1 s (`StaleStateError`, the node's `measured_state_max_age_s`; 0.05 s in the future
+too); a foot said to be down whose heel or toe is more than 5 mm off the ground, whose heel moves faster than
+0.1 m/s or turns faster than 0.5 rad/s, measured through the base pose and twist, or a swing foot more than 3 mm
+below the ground (`InconsistentStateError`); double support, and a swing foot that would have to be moved more than
+0.05 rad / 1 rad/s to start from (`UnreachableStateError`). The stance foot is then set flat and at rest and the base
+follows from its leg's joints: the encoders are trusted over the base estimate, which only checks the contact.
+
+**The swing foot at toe-off** is on the ground: the planner's clearance row (swing toe above eq. 26's curve, 0 at
+t = 0) holds from the first point, so a rear toe below the ground, or on it and moving into it, cannot start a step.
+Within the tolerances it is lifted onto the ground, and its downward speed removed, by the least change of the
+swing leg's joints (least squares over hip, knee, ankle), reported as `adjusted`. Measured on the paper case's
+periodic toe-off (two-phase, robust): every joint rate and the base speed off by -0.1 rad/s and -0.05 m/s leave the
+rear toe upward (+0.055 m/s): nothing adjusted, the walk's first sample equals the measured state (positions 0,
+rates 8.9e-16 apart) and its last is at rest (1.1e-16 rad/s); off by +0.1 / +0.05 they drive it into the ground at
+-0.055 m/s: the swing hip, knee and ankle rates change by +0.224, +0.095, -0.050 rad/s, and that plan's first sample
+equals the measured state but for these. Both plan (tests/test_replan.py).
+
+## Latency: what the planner's real time does
+
+Measured here, one re-plan in `step` mode (one transition NLP, the node's default solver settings): 7.1 s (56
+iterations) and 19.9 s (129) for the two perturbed states above with the machine less loaded; 27-44 s for the
+simulated states of the study's runs (load average 7-10 on 2 cores). In `walk` mode the remainder's periodic step and
+termination are solved again: 55 s and 70 s for the same two states (termination alone 33-37 s). A step of the paper
+case lasts 0.8 s, so a re-plan answered after 7-44 s arrives 9-55 steps late: after the whole walk (3.6 s of walking
+here) is over. Such a plan is dropped, as joint_trajectory_controller drops a trajectory whose points all lie in the
+past, and the run is the open-loop run. The zero-latency runs are the bound: what re-planning does once a plan takes
+a fraction of a step. A 0.05 s latency (modelled) stood where zero latency stood on the unpushed walk. The planner's
+speed work (issue 35) is what decides whether the measured-latency column can ever differ from the open-loop one.
+
+## The node
+
+`~/plan_walk` (action and service) takes a measured state in its goal (`measured_joint_names`, `measured_position`,
+`measured_velocity`, `measured_base` = x, z, pitch, vx, vz, pitch_rate, `measured_stance`, `measured_stamp`), or
+with `use_measured_state: true` the latest `sensor_msgs/JointState` on `measured_joint_states_topic` (default
+`/joint_states`) and `nav_msgs/Odometry` on `measured_odometry_topic` (default `odom`; the pose's x, z and pitch, the
+twist rotated into the world frame when `child_frame_id` is set, as REP 105 has it), both subscribed best effort,
+volatile, depth 1 (any publisher matches; only the latest message counts), with `measured_stance`. The state's stamp
+(the older of the two messages') is checked against the node's clock (`measured_state_max_age_s`, 0.1 s). A bad
+state is refused before any solve (INVALID_REQUEST; UNREACHABLE for double support), nothing published or recorded
+(tests/test_replan_node.py); a good one is planned as a walk with start `walking`, its first step on the measured
+stance leg. `biped-planner call-walk ... --from-state STATE.json` sends a state file, `--use-measured-state LEG` the
+topics'.
+
+STATE.json: `{"joint_names": [6 names], "position": [6], "velocity": [6], "base": {"x", "z", "pitch", "vx", "vz",
+"pitch_rate"}, "stance": "left" | "right" | "both"}` (joint order by name; optional `stamp_s`).
+
+## Not run (future work)
+
+The full matrix of the issue: several walks (both gaits, speed changes), the contact variants and noise at every gain
+and mass, pushes at other phases and backwards, several re-plans per walk, and a second physics engine (PyPI
+pybullet 3.2.7): the time went to the re-plan itself; one walk x 19 variants x 3 runs fitted. A re-plan at touchdown
+(a DSP-starting transient kind) and re-plans while a pushed stance foot is rolling on its toe (the 10 and 15 N s
+pushes: no toe-off state within 0.2 s of the planned one) need new step kinds in the planner.
+"""
+
+
 def markdown(report: dict[str, Any], command: str) -> str:
     rows = report["rows"]
     lines = ["# Closing the loop: re-planning from the measured state", "",
@@ -160,7 +245,8 @@ def markdown(report: dict[str, Any], command: str) -> str:
               f"Re-plans at the toe-offs that start steps {', '.join(map(str, REPLAN_STEPS))} (each only while no "
               "other plan is in flight); noise: Gaussian on the measured joint positions and rates.", "",
               "| gait | walk | variant | open loop | re-planned, zero latency | re-planned, measured latency | "
-              "re-plans (measured latency): step, plan time, outcome |", "|---|---|---|---|---|---|---|"]
+              "re-plan (zero-latency run): when, outcome, plan time, what the conversion adjusted / measured "
+              "latency |", "|---|---|---|---|---|---|---|"]
 
     def cell(run: dict[str, Any]) -> str:
         return "stood" if run["stood"] else ("walked, not still" if run["walked"] else
@@ -168,11 +254,16 @@ def markdown(report: dict[str, Any], command: str) -> str:
 
     for r in rows:
         runs = r["runs"]
-        ev = runs["re-planned, measured latency"]["events"]
-        events = "; ".join(f"{e['step']}: {e['latency_s']:.1f} s, " + (
-            f"taken at {e['t_applied_s']:.2f} s" if e["t_applied_s"] is not None else e["outcome"][:80])
-            for e in ev) or "-"
+        zero = runs["re-planned, zero latency"]["events"]
+        late = runs["re-planned, measured latency"]["events"]
+        events = "; ".join(f"step {e['step']} at {e['t_measured_s']:.3f} s: {e['outcome'][:90]}, {e['latency_s']:.1f} s"
+                           + (f", adjusted {', '.join(f'{k} {v:+.4f}' for k, v in e['adjusted'].items())}"
+                              if e["adjusted"] else "") for e in zero) or "-"
+        events += " / measured latency: " + ("; ".join(
+            f"taken at {e['t_applied_s']:.2f} s" if e["t_applied_s"] is not None else e["outcome"][:70]
+            for e in late) or "-")
         lines.append(f"| {r['gait']} | {r['walk']} | {r['label']} | {cell(runs['open loop'])} | "
                      f"{cell(runs['re-planned, zero latency'])} | {cell(runs['re-planned, measured latency'])} | "
                      f"{events} |")
+    lines += ["", NOTES]
     return "\n".join(lines) + "\n"
