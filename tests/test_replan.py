@@ -96,5 +96,6 @@ def test_a_tiny_closed_loop_re_plans_at_a_toe_off_and_walks_on(planner, replanne
     assert len(run.events) == 1, run.events
     e = run.events[0]
     assert e.outcome == "planned" and e.t_applied_s == e.t_measured_s, e
-    assert e.t_measured_s == pytest.approx(walk.steps[0].plan.period_s, abs=1e-3)
+    # at the actual toe-off: the rear foot unloaded, within the window after the planned one
+    assert 0.0 <= e.t_measured_s - walk.steps[0].plan.period_s <= ReplanConfig().window_s[1]
     assert run.walked, run.stop_reason

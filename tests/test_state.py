@@ -170,3 +170,21 @@ def test_double_support_and_a_swing_foot_below_the_ground(robot):
     with pytest.raises(UnreachableStateError) as info:
         to_model_state(replace(m, stance="both"), robot)
     assert isinstance(info.value, UnreachableRequestError) and info.value.code == "unreachable"
+
+
+def test_walk_from_state_refuses_an_inconsistent_state_in_one_line(tmp_path, robot, state):
+    import json
+    import subprocess
+
+    from tests.ros_helpers import CLI_EXE
+
+    _, _, m = state
+    d = m.to_dict()
+    d["base"]["z"] += 0.02  # the stance heel 2 cm above the ground
+    path = tmp_path / "state.json"
+    path.write_text(json.dumps(d))
+    out = subprocess.run([CLI_EXE, "walk", "--gait", "two_phase", "--segment", "0.5119,0.4095,1", "--from-state",
+                          str(path)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert "invalid_request: stance: the left foot is said to be down but its heel height is +0.0200 m" in out.stderr
+
