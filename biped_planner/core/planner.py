@@ -69,10 +69,11 @@ RESUME_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.bound_push": 1e-3, "ipopt.bound_
 PREDICTED_MAX_ITER = 20
 PREDICTED_OPTIONS = {**WARM_START_OPTIONS, "ipopt.mu_init": 1e-9, "ipopt.max_iter": PREDICTED_MAX_ITER}
 # MUMPS ordering of a walk's transient steps by kind where planner.yaml's solver.mumps_pivot_order names no
-# "GAIT/KIND" key (other kinds: the base gait's). An initiation factors faster under AMD (0) than under MUMPS's own
-# choice (7) and takes fewer iterations (two-phase 69 against 82, three-phase 84 against 103; 0.4-0.8x per
-# iteration); a termination did not (302 against 262 iterations, per iteration within the noise): issue 35,
-# docs/benchmark.md "Walks through the node".
+# "GAIT/KIND" key (other kinds: the base gait's, i.e. AMD for three-phase, 7 for two-phase). Interleaved A/B runs
+# on a loaded 2-core machine (issue 35, docs/benchmark.md "Walks through the node"): a two-phase initiation takes
+# 69 iterations under AMD (0) against 82 under MUMPS's own choice (7), 0.5-0.8x per iteration; three-phase
+# initiations and terminations also favour AMD (84 against 103 iterations; 92 against 21-65 iterations inside the
+# same 120 s limit); a two-phase termination does not (302 against 262 iterations, per iteration within the noise).
 TRANSIENT_PIVOT_ORDERS = {"initiation": 0}
 PROGRESS_PERIOD_S = 0.1  # progress callbacks at most 10 Hz
 RESTORE_NLPS = 2  # NLPs kept apart for judging stored solutions on meshes no request solves on
