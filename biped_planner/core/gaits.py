@@ -30,11 +30,6 @@ class Phase:
     duration_fraction_bounds: tuple[float, float] | None  # of the group's duration; None = whole group
     starts_with_reset: bool = False  # heel strike + leg swap just before this phase
     swing_clearance: bool = False  # eq. 26: swing toe and heel above the clearance curve f(t)
-    # Contact points held at velocity level (J qd = 0 at every point) instead of acceleration level: a standing
-    # phase's new contacts, so that its rest state (qd = 0) is exact rather than up to the drift of integrated
-    # accelerations. A contact carried over from the phase before stays at acceleration level (a velocity row
-    # at its first point would repeat what the previous phase already determines).
-    velocity_level_points: tuple[str, ...] = ()
 
     @property
     def force_names(self) -> tuple[str, ...]:
@@ -113,14 +108,14 @@ def _dsp2_part(bounds: tuple[float, float]) -> Phase:
     )
 
 
-def _stand(name: str, velocity_level_points: tuple[str, ...], support_polygon: tuple[str, str]) -> Phase:
+def _stand(name: str, support_polygon: tuple[str, str]) -> Phase:
     # Standing: both feet flat (a walk's start: side by side; its end: the last step's swing foot flat ahead),
-    # duration free within planner.yaml walk.stand_duration_s.
+    # duration free within planner.yaml walk.stand_duration_s. Its contacts are held at acceleration level like
+    # every other phase's (position and velocity where they are made, J qdd + Jdot qd = 0 at every point).
     return Phase(
         name=name, label="STAND", group="stand",
         contacts=FLAT_SUPPORT_FOOT + (Contact("swing_heel", "xy"), Contact("swing_toe", "y")),
         support_polygon=support_polygon, duration_fraction_bounds=None,
-        velocity_level_points=velocity_level_points,
     )
 
 
@@ -145,10 +140,9 @@ def make_gait(gait_type: str, dsp1_fraction_bounds: tuple[float, float]) -> Gait
     else:
         raise ValueError(f"unknown gait type {base!r}; expected one of {GAIT_TYPES}")
     if kind == "initiation":  # feet side by side: one polygon
-        step = (_stand("stand_start", ("support_toe", "swing_heel", "swing_toe"), ("support_heel", "support_toe")),
-                ) + step
+        step = (_stand("stand_start", ("support_heel", "support_toe")),) + step
     elif kind == "termination":  # the swing foot comes down flat ahead, the support foot stays the support
-        step = (SSP, _stand("stand_end", ("swing_heel", "swing_toe"), ("support_heel", "swing_toe")))
+        step = (SSP, _stand("stand_end", ("support_heel", "swing_toe")))
     return Gait(gait_type if kind != "periodic" else base, step, kind)
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from .config import VerificationThresholds
 from .gaits import Gait, Phase, free_coordinates, relabel_point
-from .model import JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES, RELABEL, BipedModel
+from .model import JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES, RELABEL, BipedModel, Contact
 from .stability import signed_margin, transition_margin
 from .transcription import Mesh
 
@@ -426,24 +426,70 @@ class Verification:
 
 def boundary_error(plan: GaitPlan) -> float:
     """How far a step's ends are from where they must be (rad, rad/s, rad/s^2). Periodic: start state = end
-    state. A walk's transient step: a standing end at rest (qd; a start qdd too), a given end state in
-    the coordinates its phase leaves free (gaits.free_coordinates; the others are held by the contacts, whose
-    drift the gate checks); a start in all seven."""
+    state. A walk's transient step: a standing end at rest (all seven rates and accelerations zero), a given end
+    state in the coordinates its phase leaves free (gaits.free_coordinates; the others are held by the contacts,
+    whose drift the gate checks); a start in all seven."""
     first, last = plan.phases[0], plan.phases[-1]
     if plan.gait.kind == "periodic":
         return max(float(np.max(np.abs(first.q[:, 0] - last.q[:, -1]))),
                    float(np.max(np.abs(first.qd[:, 0] - last.qd[:, -1]))))
     errors = []
     for ph, col, state in ((first, 0, plan.request.start_state), (last, -1, plan.request.end_state)):
-        if state is None:  # standing: at rest (a start also static; an end's acceleration is end_acceleration)
-            errors.append(np.abs(ph.qd[:, col]))
-            if col == 0:
-                errors.append(np.abs(ph.qdd[list(free_coordinates(ph.phase)), col]))
+        if state is None:  # standing: at rest
+            errors += [np.abs(ph.qd[:, col]), np.abs(ph.qdd[:, col])]
         else:
             free = list(range(7)) if col == 0 else list(free_coordinates(ph.phase))
             target = np.asarray(state, float)
             errors += [np.abs(ph.q[free, col] - target[free]), np.abs(ph.qd[free, col] - target[[7 + i for i in free]])]
     return float(max(e.max() for e in errors))
+
+
+def friction_ratio_excess(ph: PhaseTrajectory, lam: np.ndarray, mu: float, th: VerificationThresholds
+                          ) -> np.ndarray:
+    """Per sample, the largest relative excess of a foot's friction ratio over mu, |F_x| / (mu F_y) - 1 (>= 0),
+    over the feet that carry more than th.friction_ratio_min_normal_body_weights (lam: forces in body weights)."""
+    names = ph.phase.force_names
+    excess = np.zeros(lam.shape[1])
+    for side in ("support", "swing"):
+        fx = [i for i, n in enumerate(names) if n.startswith(side) and n.endswith("_fx")]
+        fy = [i for i, n in enumerate(names) if n.startswith(side) and n.endswith("_fy")]
+        if not fx:
+            continue
+        normal = lam[fy].sum(axis=0)
+        loaded = normal > th.friction_ratio_min_normal_body_weights
+        ratio = np.abs(lam[fx].sum(axis=0)) / np.where(loaded, mu * normal, 1.0)
+        excess = np.maximum(excess, np.where(loaded, np.maximum(ratio - 1.0, 0.0), 0.0))
+    return excess
+
+
+def consistent_residual(m: BipedModel, contacts: tuple[Contact, ...], v: dict[str, np.ndarray]
+                        ) -> tuple[np.ndarray, float]:
+    """The equations of motion's residual (9 x k, N and N m) for the motion the samples publish, judged from its
+    kinematics rather than from the NLP's contact variables, as an inverse dynamics of the recorded motion would:
+    the published joint accelerations are kept and the one rotation they leave free (all seven link angles
+    together about the support heel) is the one the points in contact allow (least squares over their
+    accelerations a_c); what a_c that rotation leaves is removed by the smallest change in the mass matrix's metric,
+    dqdd = M^-1 J^T (J M^-1 J^T)^-1 a_c. Both changes stay in the residual (M times them), so a sample whose
+    contacts accelerate (a motion the ground does not allow) fails the dynamics check. Also the largest
+    contact-point acceleration of the samples (m/s^2)."""
+    k = v["q"].shape[1]
+    res = np.asarray(mapped(m.eom_residual(contacts), k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"])[0])
+    acc = np.asarray(mapped(m.contact_acceleration(contacts), k)(v["q"], v["qd"], v["qdd"]))
+    if acc.size == 0:
+        return res, 0.0
+    rows = acc.shape[0]
+    jac = np.asarray(mapped(m.contact_jacobian_pinned(contacts), k)(v["q"])).reshape(rows, k, 7).transpose(1, 0, 2)
+    mass9 = np.asarray(mapped(m.mass_matrix_floating, k)(v["q"])).reshape(9, k, 9).transpose(1, 0, 2)
+    a_c = acc.T  # k x rows
+    spin = jac.sum(axis=2)  # contact acceleration per unit angular acceleration of the whole chain, k x rows
+    rate = -np.sum(spin * a_c, axis=1) / np.maximum(np.sum(spin * spin, axis=1), 1e-12)  # k
+    left = a_c + rate[:, None] * spin
+    mass = mass9[:, 2:, 2:]
+    minv_jt = np.linalg.solve(mass, jac.transpose(0, 2, 1))  # k x 7 x rows
+    dqdd = (minv_jt @ np.linalg.solve(jac @ minv_jt, left[:, :, None]))[:, :, 0]  # k x 7
+    change = rate[:, None] - dqdd  # qdd (consistent) - qdd (published), k x 7
+    correction = np.einsum("kij,kj->ik", mass9[:, :, 2:], change)  # 9 x k
+    return res + correction, float(np.max(np.abs(acc)))
 
 
 def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray, collocation_violation: float,
@@ -460,7 +506,8 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
     effort = m.robot.joint_limits.effort_n_m
     figures = {name: 0.0 for name in set(INEQUALITY_FIGURES.values())}
     figures.update(max_unilateral_violation_body_weights=0.0, max_effort_violation_n_m=0.0, max_contact_drift_m=0.0,
-                   max_path_violation_between_points=0.0)
+                   max_path_violation_between_points=0.0, max_contact_acceleration_m_s2=0.0,
+                   max_friction_ratio_excess=0.0)
     residuals, worst_scale, local = [], 0.0, []
     for ph in plan.phases:
         fn = path_functions[ph.phase.name]
@@ -479,6 +526,9 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
             figures["max_path_violation_between_points"] = max(figures["max_path_violation_between_points"],
                                                                figures[key])
             ratio = np.maximum(ratio, violation / getattr(th, INEQUALITY_TOLERANCES[name]))
+        # Reported, not yet a check: the shipped library's periodic plans exceed it (docs/model.md, the gate).
+        ratio_excess = friction_ratio_excess(ph, v["forces"] / bw, float(p[4]), th)
+        figures["max_friction_ratio_excess"] = max(figures["max_friction_ratio_excess"], float(ratio_excess.max()))
         normal_rows = [i for i, n in enumerate(ph.phase.force_names) if n.endswith("_fy")]
         unilateral = np.max(np.maximum(-v["forces"][normal_rows] / bw, 0.0), axis=0)
         over_effort = np.max(np.maximum(np.abs(v["u"]) - effort, 0.0), axis=0)
@@ -497,8 +547,8 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
                     drift = np.maximum(drift, np.abs(pts[axis, :, j] - pts[axis, 0, j]))
         figures["max_contact_drift_m"] = max(figures["max_contact_drift_m"], float(drift.max()))
         ratio = np.maximum(ratio, drift / th.contact_drift_m)
-        eom = mapped(m.eom_residual(ph.phase.contacts), k)
-        res = np.asarray(eom(v["q"], v["qd"], v["qdd"], v["u"], v["forces"])[0])
+        res, contact_acc = consistent_residual(m, ph.phase.contacts, v)
+        figures["max_contact_acceleration_m_s2"] = max(figures["max_contact_acceleration_m_s2"], contact_acc)
         residuals.append(np.max(np.abs(res), axis=0))
         worst_scale = max(worst_scale, float(np.max(np.asarray(mapped(m.eom_scale_terms, k)(v["q"], v["qd"], v["qdd"],
                                                                                          v["u"])))))

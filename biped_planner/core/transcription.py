@@ -14,6 +14,7 @@ flat side by side) or a fixed state (q, qd of the neighbouring periodic plan at 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -22,7 +23,7 @@ import numpy as np
 
 from .config import PlannerParams, ProfileParams
 from .gaits import Gait, Phase, free_coordinates, touchdown_contacts
-from .model import JOINT_KINDS, JOINT_MATRIX, JOINT_OFFSET, N_Q, RELABEL, ROOT_CONTACT, BipedModel
+from .model import JOINT_KINDS, JOINT_MATRIX, JOINT_OFFSET, N_Q, RELABEL, ROOT_CONTACT, BipedModel, Contact
 from .request import PlanRequest
 
 # Per-point parameters of the path functions: the request's values and the friction coefficient of the
@@ -36,9 +37,6 @@ POINT_BLOCKS = ("q", "qd", "qdd", "u", "lam")
 # Typical magnitudes (rad, rad/s, rad/s^2, N m, body weights): the NLP sees value / scale. Measured on the
 # paper case: three-phase 105 -> 85 iterations, two-phase unchanged (docs/benchmark.md).
 VARIABLE_SCALES = {"q": 1.0, "qd": 5.0, "qdd": 50.0, "u": 20.0, "lam": 1.0}
-# A standing end's remaining acceleration (free coordinates, scaled), relative to the smoothing term's changes:
-# three-phase stop from 0.62 m/s x 0.45 m, 100 left 3.6 rad/s^2 (the torso swayed at Kp 800), 1e4 0.44 rad/s^2.
-STANDING_END_ACCELERATION_WEIGHT = 1.0e4
 
 
 class Layout:
@@ -283,21 +281,10 @@ class GaitTranscription:
 
         residual, contact_acc, zmp, _ = m.eom_residual(phase.contacts)(q, qd, qdd, u, forces)
         # Per constrained direction of each non-root contact: its acceleration (m/s^2, contact_acc's rows in this
-        # order), or its velocity J qd (m/s) for the phase's velocity-level points.
-        eqs, eq_names, row = [residual / bw], ["dynamics"] * 9, 0
-        for c in phase.contacts:
-            if c == ROOT_CONTACT:
-                continue
-            for i, d in enumerate("xy"):
-                if d not in c.directions:
-                    continue
-                if c.point in phase.velocity_level_points:
-                    eqs.append((ca.jacobian(m.point_expr(c.point), m.q) @ qd)[i])
-                    eq_names.append("contact_velocity")
-                else:
-                    eqs.append(contact_acc[row])
-                    eq_names.append("contact_acceleration")
-                row += 1
+        # order); its position and velocity are set where the contact is made (linkage, boundary conditions).
+        n_acc = contact_acc.shape[0]
+        eqs = [residual / bw] + ([contact_acc] if n_acc else [])
+        eq_names = ["dynamics"] * 9 + ["contact_acceleration"] * n_acc
 
         ineqs, ineq_names = [], []
         joints = ca.DM(JOINT_MATRIX) @ q + ca.DM(JOINT_OFFSET)
@@ -465,8 +452,10 @@ class GaitTranscription:
                      else self.nominal_contact_x(c.point, landing))
                 target = ca.vertcat(x, 0)
                 rows = [i for i, d in enumerate("xy") if d in c.directions]
-                # (a velocity-level phase holds the velocity at its every point, this one too)
-                at_rest = [] if c.point in ph.velocity_level_points else [vel[rows]]
+                # A walk's last phase lands at rest by its end's zero rates (_boundary_conditions) with the contact
+                # held at acceleration level since: a velocity row here too would repeat that up to the
+                # integration drift (nearly redundant rows; as rows of the end instead, its rest is exact).
+                at_rest = [] if self._ends_walk(ph) else [vel[rows]]
                 self._add_constraint(f"{link}.touchdown_{c.point}", ca.vertcat(pos[rows] - target[rows], *at_rest),
                                      "eq")
 
@@ -518,30 +507,39 @@ class GaitTranscription:
             for block in ("lam", "u", "qdd"):
                 z = sym[ph.name][block] / VARIABLE_SCALES[block]
                 total += ca.sumsqr(z[:, 1:] - z[:, :-1])
-        last = self.gait.phases[-1]
-        if last.group == "stand":  # settle: no acceleration left at a standing end
-            total += STANDING_END_ACCELERATION_WEIGHT * ca.sumsqr(
-                sym[last.name]["qdd"][list(free_coordinates(last)), -1] / VARIABLE_SCALES["qdd"])
         return weight * total
+
+    def _ends_walk(self, phase: Phase) -> bool:
+        """The standing phase that ends a walk (its end at rest fixes the velocities of the contacts it makes)."""
+        return self.gait.kind != "periodic" and phase.group == "stand" and phase is self.gait.phases[-1]
+
+    def _carried_contacts(self, phase: Phase) -> tuple[Contact, ...]:
+        """The contacts of `phase` that the phase before already held (all but those made at its start)."""
+        i = self.gait.phases.index(phase)
+        if i == 0:
+            return (ROOT_CONTACT,)
+        made = touchdown_contacts(self.gait.phases[i - 1], phase)
+        return tuple(c for c in phase.contacts if c not in made)
 
     def _boundary_conditions(self, sym: dict[str, dict[str, ca.SX]]) -> None:
         """A transient step's two ends, each fixed in the coordinates its phase's contacts leave free
         (gaits.free_coordinates; the others follow from the closed chain, and fixing them too would make the
-        constraints redundant). Standing: at rest (qd = 0; qdd = 0 in the free coordinates, so everywhere); a
-        start also puts the feet flat side by side (swing heel beside the support heel, both toes down; an end
-        is placed by its standing phase's touchdown). Otherwise the state given as parameters (the neighbouring
-        periodic plan's toe-off state, q and qd)."""
+        constraints redundant). Standing: at rest. The walk's first point has nothing before it, so all seven
+        rates are zero there, the feet flat side by side (swing heel beside the support heel, both toes down) and
+        the free coordinates' accelerations zero (the contact rows make the others zero). The last point: the free
+        coordinates' rates and accelerations zero (the contacts, held since touchdown at rest, hold the others).
+        Otherwise the state given as parameters (the neighbouring periodic plan's toe-off state, q and qd)."""
         m, n = self.model, BOUNDARY_SIZE
         for end, phase, col in (("start", self.gait.phases[0], 0), ("end", self.gait.phases[-1], -1)):
             q, qd, qdd = (sym[phase.name][b][:, col] for b in ("q", "qd", "qdd"))
             # The first point of a phase is constrained by nothing before it: all seven angles are free there.
             free = list(range(N_Q)) if end == "start" and phase.group != "stand" else list(free_coordinates(phase))
             if phase.group == "stand":
-                # The phase's velocity-level contacts hold the other coordinates at rest with these. A start is
-                # also static (qdd = 0); at an end, qdd = 0 as well made the KKT system singular (IPOPT's error in
-                # step computation), so there it is a cost (_smoothing) and a reported figure.
-                rest = ca.vertcat(qd[free], qdd[free]) if end == "start" else qd[free]
-                self._add_constraint(f"{end}.at_rest", rest, "eq")
+                # At the end: every rate but those of the contacts carried over from the phase before (held since
+                # that phase's start; the contacts made at this phase's start land by these rows, see _build).
+                rates = list(range(N_Q)) if end == "start" else list(free_coordinates(
+                    dataclasses.replace(phase, contacts=self._carried_contacts(phase))))
+                self._add_constraint(f"{end}.at_rest", ca.vertcat(qd[rates], qdd[free]), "eq")
                 if end == "start":
                     heel, toe, support_toe = (ca.substitute([m.point_expr(pt)], [m.q], [q])[0]
                                               for pt in ("swing_heel", "swing_toe", "support_toe"))

@@ -20,6 +20,7 @@ from ..core.segments import UsageError, parse_segment
 from ..core.urdf import DEFAULT_JOINT_NAMES
 from .action_client import wait_for_result
 from .cli_args import number, one_line_errors, seconds
+from .params import MAX_SAMPLE_RATE_HZ
 
 # core.walk (CasADi) is imported by the commands: `biped-planner --help` and the other commands stay fast.
 
@@ -347,9 +348,9 @@ def _walk_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clearance", type=number(above=0.0), default=None, help="swing clearance h of eq. 26 (m)")
     p.add_argument("--profile", choices=PROFILES, default=None,
                    help="constraint profile (default: planner.yaml profiles.default)")
-    p.add_argument("--rate", type=number(above=0.0), default=None,
-                   help="trajectory sample rate (Hz; default: walk planner.yaml walk.sample_rate_hz, call-walk the "
-                        "node's walk_sample_rate_hz)")
+    p.add_argument("--rate", type=number(above=0.0, maximum=MAX_SAMPLE_RATE_HZ, what="a sample rate (Hz)"),
+                   default=None, help=f"trajectory sample rate (Hz, at most {MAX_SAMPLE_RATE_HZ:g}, as the node's; "
+                   "default: walk planner.yaml walk.sample_rate_hz, call-walk the node's walk_sample_rate_hz)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 

@@ -37,9 +37,10 @@ FORMAT_VERSION = 2  # 2: multipliers and sensitivities in every verified entry
 MANIFEST = "manifest.json"
 POINTS_DIR = "points"
 DEFAULT_SPACING = 0.04  # relative grid spacing: every request within ~2 % of an entry (issue 12)
-# Parameters that change neither the NLP of a stored mesh nor the gate's verdict on it (how a plan is found,
-# which requests are accepted): a library survives their edits. Everything else is in the config hash.
-UNHASHED_PARAMS = ("reachable_step_length_m", "reachable_speed_m_s", "reachable_step_period_s",
+# Parameters that do not change the NLP of a stored mesh (how a plan is found, which requests are accepted, and
+# the gate's thresholds: every entry is gated again when it is restored, by today's gate, as code changes to the
+# gate are): a library survives their edits. Everything else is in the config hash.
+UNHASHED_PARAMS = ("verification", "reachable_step_length_m", "reachable_speed_m_s", "reachable_step_period_s",
                    "reachable_clearance_height_m", "reachable_region", "reachable_profile_regions",
                    "paper_step_length_m", "paper_speed_m_s", "intervals_per_phase", "mesh", "solver",
                    "default_profile", "profiles", "walk", "reachable_refused", "fallback_weights")

@@ -1,0 +1,95 @@
+"""What a bag says is physics (issue 34): the gate judges the dynamics from the kinematics of the published motion, so
+a plan whose contacts accelerate is refused even when its own contact forces balance its equations of motion; and
+an inverse dynamics that shares no equations with the planner (Pinocchio on the URDF, tests/audit_pinocchio.py)
+agrees with a plan's published samples at 1 kHz."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from biped_planner.core.model import JOINT_MATRIX
+from biped_planner.core.multistep import sample_steps
+from biped_planner.core.request import PlanRequest
+from biped_planner.core.solution import mapped, verify
+from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
+from tests.audit_pinocchio import audit
+
+AUDIT_RATE_HZ = 1000.0
+EFFORT_SHARE = 0.01  # inverse dynamics within 1 % of each joint's peak effort
+NEWTON_N = 1.0  # the whole robot's Newton residual (N, N m); the standing phase fixed here was 9 N and 7.9 N m off
+COP_M = 1.0e-3  # centre of pressure of the published forces vs the published ZMP
+
+
+@pytest.fixture(scope="module")
+def plan(planner, params):
+    plan = planner.plan(PlanRequest("two_phase", params.paper_speed_m_s, params.paper_step_length_m))
+    assert not plan.verification_failures
+    return plan
+
+
+def spinning(plan, amplitude: float):
+    """The plan with its SSP's support foot given the motion the old standing phase had: an angular acceleration of
+    +a at every knot and -a / 2 at every midpoint (Hermite-Simpson's silent mode: it integrates to no change of the
+    foot's angle or rate at any knot), with the torques and contact forces changed so that the plan's own equations
+    of motion still hold exactly with its own forces. Only the contact kinematics show it: the flat foot's toe
+    accelerates while its angle stays 0."""
+    m = plan.model
+    phases = list(plan.phases)
+    i = next(k for k, ph in enumerate(phases) if ph.phase.name == "ssp")
+    ph = phases[i]
+    npts = ph.qdd.shape[1]
+    spin = np.where(np.arange(npts) % 2 == 0, amplitude, -amplitude / 2)
+    qdd = ph.qdd.copy()
+    qdd[0] += spin
+    u, forces = ph.u.copy(), ph.forces.copy()
+    jac = m.contact_jacobian(ph.phase.contacts)
+    for k in range(npts):
+        mass9 = np.asarray(m.mass_matrix_floating(ph.q[:, k]))
+        extra = mass9[:, 2:] @ (qdd[:, k] - ph.qdd[:, k])  # what the spin adds to M qdd
+        actuation = np.vstack([np.zeros((2, 6)), JOINT_MATRIX.T])  # generalized forces of u (9 x 6)
+        contact = np.asarray(jac(ph.q[:, k])).T  # 9 x forces
+        change = np.linalg.solve(np.hstack([actuation, contact]), extra)
+        u[:, k] += change[:6]
+        forces[:, k] += change[6:]
+    phases[i] = dataclasses.replace(ph, qdd=qdd, u=u, forces=forces)
+    return dataclasses.replace(plan, phases=phases)
+
+
+def test_a_plan_whose_flat_foot_spins_is_refused_though_its_own_forces_balance(planner, plan):
+    tr = planner.solver_for(plan.request.gait_type, plan.mesh.counts, plan.request.profile).transcription
+    p = tr.path_parameters(plan.request, planner.params.friction_coefficient)
+    th = planner.params.verification
+    bad = spinning(plan, 0.42)  # the support foot's acceleration the audit found in the initiation's standing phase
+    ph = next(ph for ph in bad.phases if ph.phase.name == "ssp")
+    # With the plan's own variables the equations of motion still hold (what the old gate computed) ...
+    v = ph.interpolate(np.linspace(0.0, ph.duration, 400))
+    own = np.asarray(mapped(plan.model.eom_residual(ph.phase.contacts), 400)(v["q"], v["qd"], v["qdd"], v["u"],
+                                                                             v["forces"])[0])
+    scale = verify(plan, tr.path_functions, p, 0.0, th).figures["max_dynamics_residual_abs"] / \
+        verify(plan, tr.path_functions, p, 0.0, th).figures["max_dynamics_residual"]
+    assert np.max(np.abs(own)) / scale < th.dynamics_residual_rel
+    # ... and the foot's angle stays flat at every knot; but the toe accelerates, and the gate refuses it.
+    assert np.max(np.abs(ph.q[0, ::2])) < 1e-9
+    check = verify(bad, tr.path_functions, p, 0.0, th)
+    assert check.figures["max_contact_acceleration_m_s2"] > 0.05
+    assert any(f.startswith("dynamics residual") for f in check.failures), check.failures
+    assert verify(plan, tr.path_functions, p, 0.0, th).passed
+
+
+def test_an_independent_inverse_dynamics_agrees_with_a_plan_at_1_khz(plan):
+    samples = sample_steps(plan, 2, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES))
+    a = audit(samples)
+    assert a.worst_effort_share() <= EFFORT_SHARE, a.worst_effort_share()
+    assert np.max(np.abs(a.newton_residual)) <= NEWTON_N
+    assert np.max(np.abs(a.cop_error_m)) <= COP_M
+    assert a.lowest_sole_m.min() >= -1e-4
+
+
+def test_the_audit_sees_a_spinning_foot(plan):
+    """The audit can fail: the same spinning plan, sampled, misses Newton's law by newtons."""
+    samples = sample_steps(spinning(plan, 0.42), 1, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES))
+    a = audit(samples)
+    assert np.max(np.abs(a.newton_residual)) > 3 * NEWTON_N
