@@ -156,3 +156,32 @@ def test_use_measured_state_refuses_nothing_received_stale_and_inconsistent(rig)
     refused(rig, goal_of(both), PlanningErrorCode.UNREACHABLE, "toe-off")
     spin_until(rig["node"], lambda: len(rig["seen"]) > published, 1.0)
     assert len(rig["seen"]) == published
+
+
+def test_call_walk_from_state_sends_the_measured_state(rig, tmp_path):
+    import json
+    import subprocess
+
+    from tests.ros_helpers import CLI_EXE
+
+    m = measured()
+    d = m.to_dict()
+    d["base"]["z"] += 0.02  # the stance heel 2 cm up: refused by the node, not the client
+    d["stamp_s"] = time.time() + 60.0  # ... and stamped a minute ahead: the node sees the client's stamp
+    path = tmp_path / "state.json"
+    path.write_text(json.dumps(d))
+    res = subprocess.run([CLI_EXE, "call-walk", "--gait", "two_phase", "--segment", "0.5119,0.4095,1", "--json",
+                          "--action", ACTION, "--wait", "30", "--from-state", str(path)], capture_output=True,
+                         text=True, timeout=120, env=isolated_ros_env())
+    assert res.returncode == 2, res.stderr
+    out = json.loads(res.stdout)
+    assert not out["success"] and out["error_name"] == "INVALID_REQUEST" and out["steps"] == []
+    assert "stamped" in out["message"] and "in the future" in out["message"], out["message"]
+    del d["stamp_s"]
+    path.write_text(json.dumps(d))
+    res = subprocess.run([CLI_EXE, "call-walk", "--gait", "two_phase", "--segment", "0.5119,0.4095,1", "--json",
+                          "--action", ACTION, "--wait", "30", "--from-state", str(path)], capture_output=True,
+                         text=True, timeout=120, env=isolated_ros_env())
+    out = json.loads(res.stdout)
+    assert res.returncode == 2 and out["error_name"] == "INVALID_REQUEST", res.stderr
+    assert "the left foot is said to be down but its heel height is +0.0200 m" in out["message"], out["message"]
