@@ -110,6 +110,30 @@ def test_walk_samples_rest_at_both_ends_and_are_continuous(walk):
     assert abs(s.hip_position[0, -1] - 0.5 * (s.support_min_x[-1] + s.support_max_x[-1])) < 0.05
 
 
+def test_walk_is_exactly_at_rest_at_both_ends_and_agrees_with_an_independent_inverse_dynamics_at_1_khz(walk, robot):
+    """Every 1 kHz sample of the walk, the standing phases included, against Pinocchio's inverse dynamics of the
+    published motion and forces (tests/audit_pinocchio.py); the first and last sample at rest in rates and
+    accelerations, the ground reaction there the robot's weight."""
+    from tests.audit_pinocchio import audit
+    from tests.test_walk_physics import COP_M, EFFORT_SHARE, NEWTON_N
+
+    s = walk.samples(1000.0, JOINTS)
+    for i in (0, -1):
+        assert np.max(np.abs(s.velocities[:, i])) <= 1e-6 and np.max(np.abs(s.accelerations[:, i])) <= 1e-2
+        weight = robot.total_mass_kg * robot.gravity_m_s2
+        fz, fx = s.foot_forces[[1, 3], i].sum(), s.foot_forces[[0, 2], i].sum()
+        assert abs(fx) < 1e-6 * weight and abs(fz - weight) < 1e-6 * weight
+    a = audit(s)
+    kinds = np.array([walk.steps[k].kind for k in s.step_index])
+    for kind in ("initiation", "periodic", "termination"):
+        sel = kinds == kind
+        share = np.max(np.abs(a.effort_error_n_m[:, sel]) / a.peak_effort_n_m[:, None])
+        assert share <= EFFORT_SHARE, (kind, share)
+        assert np.max(np.abs(a.newton_residual[:, sel])) <= NEWTON_N, kind
+        assert np.max(np.abs(a.cop_error_m[sel])) <= COP_M, kind
+    assert a.lowest_sole_m.min() >= -1e-4
+
+
 def test_walk_trajectory_passes_jtc_default_checks(walk):
     pytest.importorskip("trajectory_msgs")
     from biped_planner.ros.conversions import joint_trajectory
