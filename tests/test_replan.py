@@ -35,6 +35,15 @@ def perturbed(robot, plan, sign: float, leg: str = "left"):
 
 
 @pytest.fixture(scope="module")
+def planner():
+    """The default planner with a 300 s solve limit (the session's 60 s cap timed a termination out on a
+    machine loaded 5x over its cores)."""
+    from biped_planner.core.planner import Planner
+
+    return Planner(ipopt_options={"ipopt.max_wall_time": 300.0})
+
+
+@pytest.fixture(scope="module")
 def periodic(planner):
     return planner.plan(PlanRequest("two_phase", *PAPER))
 
