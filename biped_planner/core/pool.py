@@ -148,12 +148,20 @@ def run_all(fn: Callable[[Planner, Job], Result], jobs: Iterable[Job], *, worker
 _PROCESS_PLANNER: Any = None  # a planner process's own Planner (PlannerProcesses)
 _PROCESS_CANCEL: Any = None  # its pool's cancel event
 _PROCESS_REPORTS: Any = None  # its pool's queue of (tag, progress) reports
+_PROCESS_BARRIER: Any = None  # its pool's barrier: one job on every process (on_every_process)
 
 
-def _start_planner_process(spec: PlannerSpec, cancel: Any, reports: Any) -> None:
-    global _PROCESS_PLANNER, _PROCESS_CANCEL, _PROCESS_REPORTS
+def _start_planner_process(spec: PlannerSpec, cancel: Any, reports: Any, barrier: Any) -> None:
+    global _PROCESS_PLANNER, _PROCESS_CANCEL, _PROCESS_REPORTS, _PROCESS_BARRIER
     os.environ.update(WORKER_ENV)  # before CasADi and OpenBLAS load
-    _PROCESS_PLANNER, _PROCESS_CANCEL, _PROCESS_REPORTS = spec.build(), cancel, reports
+    _PROCESS_PLANNER, _PROCESS_CANCEL, _PROCESS_REPORTS, _PROCESS_BARRIER = spec.build(), cancel, reports, barrier
+
+
+def _after_barrier(planner: Any, job: tuple, cancel: Any, report: Callable) -> Any:
+    """on_every_process's job: wait until every process holds one, then run it (so each process runs one)."""
+    fn, inner, timeout_s = job
+    _PROCESS_BARRIER.wait(timeout_s)
+    return fn(planner, inner, cancel, report)
 
 
 def _in_planner_process(fn: Callable[..., Any], job: Any, tag: Any) -> Any:
@@ -223,13 +231,20 @@ class PlannerProcesses:
         self.workers = workers
         self._cancel = context.Event()
         self._reports = context.Queue()
+        self._barrier = context.Barrier(workers)
         self._executor = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_planner_process,
-                                             initargs=(spec or PlannerSpec(), self._cancel, self._reports))
+                                             initargs=(spec or PlannerSpec(), self._cancel, self._reports,
+                                                       self._barrier))
 
     def submit(self, fn: Callable[..., Any], job: Any, tag: Any = None) -> Any:
         """Run fn(planner, job, cancel, report) in a planner process; returns a future (.result() raises its
         error); report(value) makes (tag, value) one of reports()."""
         return _unwrapped(self._executor.submit(_in_planner_process, fn, job, tag))
+
+    def on_every_process(self, fn: Callable[..., Any], job: Any, timeout_s: float = 600.0) -> list[Any]:
+        """fn(planner, job, cancel, report) once on each process (e.g. its NLP builds at start-up: the processes
+        start with it); the futures. A process busy for longer than timeout_s makes the others' jobs fail."""
+        return [self.submit(_after_barrier, (fn, job, timeout_s)) for _ in range(self.workers)]
 
     def reports(self) -> list[tuple[Any, Any]]:
         """The (tag, value) reports the jobs sent since the last call, oldest first."""

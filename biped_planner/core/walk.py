@@ -336,6 +336,28 @@ def solve_stripped(planner: Planner, job: TransientJob, cancel: Any = None,
     return strip_model(plan), wall
 
 
+def build_transient_nlps(planner: Planner, job: tuple[str, dict[str, tuple[int, ...]]], cancel: Any = None,
+                         report: Callable | None = None) -> float:
+    """Build the transient steps' NLPs and cold-start solvers a walk between periodic plans on these meshes needs
+    (job: profile, {gait: interval counts}, e.g. a gait library's common meshes): a planner process's warm-up
+    (core.pool.PlannerProcesses.on_every_process). Returns the build time (s)."""
+    from .gaits import make_gait
+
+    t0 = time.perf_counter()
+    profile, meshes = job
+    for gait, counts in meshes.items():
+        periodic_counts = dict(zip((ph.name for ph in make_gait(gait, planner.params.dsp1_fraction_bounds).phases),
+                                   counts))
+        for kind in ("initiation", "transition", "termination"):
+            key = f"{gait}/{kind}"
+            base = planner.base_counts(key)
+            phases = make_gait(key, planner.params.dsp1_fraction_bounds).phases
+            step_counts = tuple(base[i] if ph.group == "stand" else periodic_counts.get(ph.name, base[i])
+                                for i, ph in enumerate(phases))
+            planner.solver_for(key, step_counts, profile).variant("cold")
+    return time.perf_counter() - t0
+
+
 class _Slot:
     """A place in the walk's step sequence: periodic steps (known at once) or a transient step (pending)."""
 

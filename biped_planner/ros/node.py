@@ -289,6 +289,14 @@ class PlannerNode(StatusPublishing, Node):
             self.get_logger().info(f"gait library: {passed} of {held} entries ({', '.join(profiles)}) restored and "
                                    f"verified in {time.perf_counter() - t0:.1f} s")
         self.get_logger().info(f"{WARM_UP_DONE} in {time.perf_counter() - start:.1f} s")
+        if self.walk_pool is not None and self.library is not None:  # then the walk pool's processes, in the background
+            from ..core.walk import build_transient_nlps
+
+            meshes = self.library.meshes_of(default)
+            for f in self.walk_pool.on_every_process(build_transient_nlps, (default, meshes)):
+                f.add_done_callback(lambda f: self.get_logger().info(
+                    f"walk planner process: transient NLPs on {meshes} built in {f.result():.1f} s"
+                    if f.exception() is None else f"walk planner process: warm-up failed: {f.exception()!r}"))
 
     # --- shutdown -------------------------------------------------------------------------------
     def request_stop(self) -> None:
