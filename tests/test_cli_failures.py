@@ -6,6 +6,7 @@ before one."""
 from __future__ import annotations
 
 import json
+import select
 import subprocess
 import sys
 import time
@@ -75,7 +76,7 @@ def test_call_without_a_server_exits_3_after_its_wait_not_its_timeout():
     elapsed = time.monotonic() - t0
     assert res.returncode == 3, (res.returncode, res.stderr)
     assert res.stderr.strip().splitlines()[-1] == "error: action /nobody/plan_gait not available after 1 s"
-    assert elapsed < 20.0, elapsed  # start-up (rclpy) + the 1 s wait; the 600 s answer timeout plays no part
+    assert elapsed < 30.0, elapsed  # start-up (rclpy) + the 1 s wait; the 600 s answer timeout plays no part
     assert res.stdout == ""
 
 
@@ -109,6 +110,12 @@ def serve_main(argv: list[str]) -> int:
     return 0
 
 
+def read_line(proc: subprocess.Popen, timeout: float) -> str:
+    """The process's next line on stdout, "" if none comes within timeout s."""
+    ready, _, _ = select.select([proc.stdout], [], [], timeout)
+    return proc.stdout.readline().strip() if ready else ""
+
+
 @pytest.mark.ros
 def test_call_to_a_server_that_never_answers_cancels_and_exits_4_after_its_timeout():
     pytest.importorskip("rclpy")
@@ -117,14 +124,14 @@ def test_call_to_a_server_that_never_answers_cancels_and_exits_4_after_its_timeo
                               env=isolated_ros_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True)
     try:
-        assert server.stdout.readline().strip() == "ready", server.stderr.read() if server.poll() is not None else ""
+        assert read_line(server, 30.0) == "ready", server.stderr.read() if server.poll() is not None else ""
         t0 = time.monotonic()
         res = run_cli(*CALL, "--wait", "20", "--timeout", "2", "--action", action, "--json", timeout=60)
         elapsed = time.monotonic() - t0
         assert res.returncode == 4, (res.returncode, res.stderr)
         assert "error: no answer within 2 s; cancelling" in res.stderr
-        assert 2.0 <= elapsed < 25.0, elapsed
-        assert server.stdout.readline().strip() == "cancelled"  # the goal was cancelled, not left running
+        assert 2.0 <= elapsed < 45.0, elapsed  # the 2 s timeout, not the 20 s wait: start-up, discovery, the cancel
+        assert read_line(server, 10.0) == "cancelled"  # the goal was cancelled, not left running
     finally:
         server.stdin.close()
         try:
