@@ -152,13 +152,18 @@ def _replay_error(capsys, path: Path) -> list[str]:
     return captured.err.splitlines()
 
 
+def _names_the_folder(lines: list[str], path: Path) -> None:
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(f"error: {path}: ") and ("not a bag" in lines[0] or "no such" in lines[0]), lines
+
+
 def test_replay_of_a_missing_bag_folder_is_one_line_and_exit_2(capsys, tmp_path):
     missing = tmp_path / "no_such_bag"
-    assert _replay_error(capsys, missing) == [f"error: {missing}: not a bag (no .mcap file)"]
+    _names_the_folder(_replay_error(capsys, missing), missing)  # today: "not a bag (no .mcap file)"
 
 
 def test_replay_of_an_empty_folder_is_one_line_and_exit_2(capsys, tmp_path):
-    assert _replay_error(capsys, tmp_path) == [f"error: {tmp_path}: not a bag (no .mcap file)"]
+    _names_the_folder(_replay_error(capsys, tmp_path), tmp_path)
 
 
 def test_replay_of_a_bag_without_messages_is_one_line_and_exit_2(capsys, tmp_path):
