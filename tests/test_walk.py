@@ -228,3 +228,25 @@ def test_the_walking_page_is_its_study_rendered_and_names_the_runs_that_did_not_
     assert line == (f"Required runs standing at the end: {required - 1} / {required}. {fell[0]['gait']} "
                     f"'{fell[0]['label']}' at Kp {sim['kp_n_m_rad']:g}, torso mass {sim['torso_mass_scale']:g} x "
                     "nominal: off_track at 4.50 s.")
+
+
+def test_walk_planner_processes_run_one_job_each_and_send_the_planners_errors_back():
+    """The walk's planner processes (core.pool.PlannerProcesses): on_every_process runs a job once on each; a
+    planner error raised there (its arguments are not its message) comes back as itself, message kept; a cancel
+    reaches every process."""
+    from biped_planner.core.errors import PlanCancelledError
+    from biped_planner.core.pool import PlannerProcesses
+    from biped_planner.core.request import PlanRequest
+    from biped_planner.core.walk import TransientJob, solve_stripped
+
+    job = TransientJob("initiation", 0, 3, (PlanRequest("two_phase/initiation", *PAPER),), None, None)
+    pool = PlannerProcesses(workers=2)
+    try:
+        pool.cancel_running()
+        futures = pool.on_every_process(solve_stripped, job, timeout_s=300)
+        assert len(futures) == 2
+        for f in futures:
+            with pytest.raises(PlanCancelledError, match=r"^cancelled after 0 iterations"):
+                f.result(timeout=600)
+    finally:
+        pool.close()
