@@ -9,17 +9,21 @@ solved again from the previous plan resampled on the new mesh, up to mesh_refine
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
+import os
 import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from .config import PlannerParams, RobotParams, SolverOptions, load_planner, load_robot
-from .derivatives import nlp_derivatives
+from .derivatives import CACHE_ENV, nlp_derivatives
 from .errors import PlanCancelledError, SolverFailedError, SolverTimeoutError, VerificationError
 from .gaits import make_gait
 from .guess import GuessBuilder
@@ -142,16 +146,29 @@ class _GaitSolver:
     variants: dict[str, ca.Function] = field(default_factory=dict)
     objective_fn: ca.Function | None = None
     kkt: KKTSystem | None = None  # built on first use (a library's sensitivities)
+    derivatives: str = "casadi"  # solver.derivatives, added to `options` by solver_options() (first solver built)
+
+    def solver_options(self) -> dict:
+        """The nlpsol options, with the NLP's derivative functions (built on first call: an NLP that only judges
+        stored solutions, a restore, never needs them)."""
+        with self.build_lock:
+            if self.derivatives != "casadi":
+                t0 = time.perf_counter()
+                self.options.update(nlp_derivatives(self.transcription, self.derivatives))
+                self.derivatives = "casadi"
+                self.build_time_s += time.perf_counter() - t0
+            return self.options
 
     def variant(self, kind: str) -> ca.Function:
         """The solver for a kind of start: 'cold', 'warm' (point + multipliers), 'resume' (point only) or
         'predicted' (a predicted optimum: point + multipliers, the smallest barrier)."""
         extra = {"cold": {}, "warm": WARM_START_OPTIONS, "resume": RESUME_OPTIONS, "predicted": PREDICTED_OPTIONS}[kind]
+        options = self.solver_options()
         with self.build_lock:
             if kind not in self.variants:
                 t0 = time.perf_counter()
                 name = f"{kind}_{self.transcription.gait.ident}_{'_'.join(map(str, self.transcription.counts))}"
-                self.variants[kind] = ca.nlpsol(name, "ipopt", self.transcription.nlp, {**self.options, **extra})
+                self.variants[kind] = ca.nlpsol(name, "ipopt", self.transcription.nlp, {**options, **extra})
                 self.build_time_s += time.perf_counter() - t0
             return self.variants[kind]
 
@@ -299,13 +316,11 @@ class Planner:
             opts["ipopt.mumps_pivot_order"] = _pivot_order(s, gait_type)
         if tr.gait.kind != "periodic":
             opts.update(TRANSIENT_OPTIONS)
-        if s.derivatives != "casadi":
-            opts.update(nlp_derivatives(tr, s.derivatives))
         opts.update(self._ipopt_options)
         constraint_fn = ca.Function("g", [tr.x, tr.p], [tr.g])
         objective_fn = ca.Function("f", [tr.x, tr.p], [tr.nlp["f"]])
         return _GaitSolver(tr, GuessBuilder(tr), constraint_fn, time.perf_counter() - t0, opts, hook,
-                           objective_fn=objective_fn)
+                           objective_fn=objective_fn, derivatives=s.derivatives)
 
     def _evict(self, keep: tuple) -> None:
         """Keep at most mesh_refinement.max_cached_nlps NLPs (least recently used go; first meshes and `keep`,
@@ -396,7 +411,7 @@ class Planner:
                     x0 = gs.guesses.random(request, lbx, ubx)
                 else:
                     x0 = gs.guesses.default(request, lbx, ubx, mesh)
-            solver = (ca.nlpsol("plan_custom", "ipopt", tr.nlp, {**gs.options, **solver_options})
+            solver = (ca.nlpsol("plan_custom", "ipopt", tr.nlp, {**gs.solver_options(), **solver_options})
                       if solver_options else gs.variant(kind))
             plan = self._solve(gs, solver, run, request, mesh, x0, lbx, ubx, p, extra, tr.g_bounds(backoff))
             plan.bound_backoff = dict(backoff)
@@ -441,18 +456,40 @@ class Planner:
             raise ValueError(f"stored solution has {x.size} values, the NLP of mesh {mesh.counts} {tr.layout.size}")
         p = tr.nlp_parameters(request, mesh)
         lbx, ubx = tr.bounds(request)
+        key = self._verdict_key(request, mesh, x, bound_backoff, metrics)
+        verdict = _read_verdict(key)
         plan = GaitPlan(
             gait=tr.gait, request=request, phases=self._phases(tr, x, request, mesh), model=self.model,
             solver=SolverStats(status="Restored", success=True, iterations=0, solve_time_s=0.0, build_time_s=0.0,
                                n_variables=tr.layout.size, n_constraints=int(tr.g.numel()), objective=objective,
                                rounds=0),
-            verification={"max_constraint_violation": self._violation(gs, x, p, lbx, ubx)},
+            verification={"max_constraint_violation": self._violation(gs, x, p, lbx, ubx)} if verdict is None else {},
             raw_solution=x, raw_multipliers=dict(raw_multipliers or {}), bound_backoff=dict(bound_backoff or {}))
-        check = self._gate(plan, tr, p, metrics)
-        if not check.passed:
+        if verdict is None:  # judged here, and the verdict kept for the next process
+            check = self._gate(plan, tr, p, metrics)
+            verdict = {"passed": bool(check.passed), "figures": dict(check.figures),
+                       "failures": list(check.failures), "metrics": dict(plan.metrics) if check.passed else {}}
+            _write_verdict(key, verdict)
+        else:
+            plan.verification, plan.metrics = dict(verdict["figures"]), dict(verdict["metrics"])
+        if not verdict["passed"]:
             raise VerificationError(f"{request.gait_type}: stored plan fails the verification gate: "
-                                    + "; ".join(check.failures), check.failures, check.figures, mesh.counts)
+                                    + "; ".join(verdict["failures"]), tuple(verdict["failures"]),
+                                    verdict["figures"], mesh.counts)
         return plan
+
+    def _verdict_key(self, request: PlanRequest, mesh: Mesh, x: np.ndarray, bound_backoff: dict | None,
+                     metrics: dict | None) -> str:
+        """What a stored solution's gate verdict depends on: the solution, its request, mesh and back-off, the
+        stored metrics' names, this planner's parameters and robot, and the planning core's code and libraries."""
+        h = hashlib.sha256()
+        for part in (repr(request), repr(sorted((bound_backoff or {}).items())), repr(sorted(metrics or {})),
+                     repr(self.params), repr(self.robot), _code_fingerprint()):
+            h.update(part.encode())
+        h.update(np.ascontiguousarray(x, float).tobytes())
+        for f in mesh.fractions:
+            h.update(np.ascontiguousarray(f, float).tobytes())
+        return h.hexdigest()
 
     @_serialized
     def evaluate(self, request: PlanRequest, mesh: Mesh, x: np.ndarray
@@ -593,6 +630,45 @@ class Planner:
             t += dur
             elapsed[ph.group] += dur
         return out
+
+
+@functools.cache
+def _code_fingerprint() -> str:
+    """The planning core's sources (every module of this package folder) and the numeric libraries' versions."""
+    h = hashlib.sha256(f"{ca.__version__} {np.__version__}".encode())
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def verdict_dir() -> Path:
+    """Where restore() keeps the gate's verdicts on stored solutions ($BIPED_PLANNER_CACHE_DIR/verdicts, else
+    ~/.cache/biped_planner/verdicts): a process that restores a gait library again (the node's warm-up) reads
+    them instead of judging every entry anew (issue 35: 58 % of a restore was the gate)."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV]) / "verdicts"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "biped_planner" / "verdicts"
+
+
+def _read_verdict(key: str) -> dict | None:
+    try:
+        verdict = json.loads((verdict_dir() / f"{key}.json").read_text())
+    except (OSError, ValueError):
+        return None
+    keys = {"passed", "figures", "failures", "metrics"}
+    return verdict if isinstance(verdict, dict) and keys <= set(verdict) else None
+
+
+def _write_verdict(key: str, verdict: dict) -> None:
+    """Atomically (a concurrent reader sees the whole file or none); a cache that cannot be written is skipped."""
+    folder = verdict_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f".{key}.{os.getpid()}.tmp"
+        tmp.write_text(json.dumps(verdict, default=float))
+        os.replace(tmp, folder / f"{key}.json")
+    except OSError:
+        pass
 
 
 def _pivot_order(solver: SolverOptions, gait_type: str) -> int:
