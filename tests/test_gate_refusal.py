@@ -25,7 +25,7 @@ from biped_planner.core.gaits import Gait, free_coordinates
 from biped_planner.core.model import JOINT_KINDS, JOINT_MATRIX, JOINT_OFFSET, POINT_NAMES
 from biped_planner.core.request import PlanRequest
 from biped_planner.core.solution import verify
-from tests.test_gate import independent_check
+from tests.test_gate import assert_within_thresholds, independent_check
 
 pytestmark = pytest.mark.slow
 
@@ -161,6 +161,7 @@ def test_the_plan_passes_unmutated_with_every_figure_under_its_threshold(passed)
         if figure in check.figures:
             assert check.figures[figure] <= getattr(passed.thresholds, threshold), figure
     assert {"periodicity_error", "max_landing_cone_violation_m", "max_dynamics_residual"} <= set(check.figures)
+    assert_within_thresholds(passed.plan, passed.params)  # and on the independent re-check
 
 
 def test_a_torque_the_dynamics_do_not_balance_is_refused_as_a_dynamics_residual(passed):
