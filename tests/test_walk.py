@@ -114,7 +114,7 @@ def test_walk_is_exactly_at_rest_at_both_ends_and_agrees_with_an_independent_inv
     """Every 1 kHz sample of the walk, the standing phases included, against Pinocchio's inverse dynamics of the
     published motion and forces (tests/audit_pinocchio.py); the first and last sample at rest in rates and
     accelerations, the ground reaction there the robot's weight."""
-    from tests.audit_pinocchio import audit
+    from biped_planner.analysis.id_audit import audit
     from tests.test_walk_physics import COP_M, EFFORT_SHARE, NEWTON_N
 
     s = walk.samples(1000.0, JOINTS)

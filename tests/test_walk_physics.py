@@ -10,12 +10,12 @@ import dataclasses
 import numpy as np
 import pytest
 
+from biped_planner.analysis.id_audit import audit
 from biped_planner.core.model import JOINT_MATRIX
 from biped_planner.core.multistep import sample_steps
 from biped_planner.core.request import PlanRequest
 from biped_planner.core.solution import mapped, verify
 from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
-from tests.audit_pinocchio import audit
 
 AUDIT_RATE_HZ = 1000.0
 EFFORT_SHARE = 0.01  # inverse dynamics within 1 % of each joint's peak effort

@@ -104,8 +104,28 @@ def cmd_predictor_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_audit(args: argparse.Namespace) -> int:
+    from .audit_study import markdown, run_audit, write
+
+    rows = run_audit(args.entries, args.walks, args.rate, args.seed,
+                     progress=lambda s: print(s, file=sys.stderr, flush=True))
+    command = f"biped-planner audit --entries {args.entries} --walks {args.walks} --seed {args.seed}"
+    if args.out:
+        print(f"wrote {write(rows, Path(args.out), command + f' --out {args.out}')}")
+    else:
+        print(markdown(rows, command))
+    return 0 if rows and not any(r.failures() for r in rows) else 1
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the offline tools' sub-commands."""
+    au = sub.add_parser("audit", help="Pinocchio's inverse dynamics of published plans and walks, every 1 kHz sample")
+    au.add_argument("--entries", type=int, default=20, help="random library entries (and every slow-corner one)")
+    au.add_argument("--walks", type=int, default=0, help="random one-segment walks inside the region")
+    au.add_argument("--rate", type=float, default=1000.0, help="sample rate (Hz)")
+    au.add_argument("--seed", type=int, default=0)
+    au.add_argument("--out", default=None, help="write audit.md and audit.json here (e.g. docs/audit)")
+    au.set_defaults(func=cmd_audit)
     rep = sub.add_parser("report", help="draw the figures of recorded plan bags (no re-solving)")
     rep.add_argument("bags", nargs="+")
     rep.add_argument("--out", required=True)

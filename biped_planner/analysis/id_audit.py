@@ -1,6 +1,7 @@
 """An inverse-dynamics audit of published samples that shares no equations with the planner: Pinocchio on the
-project's URDF, with a planar root (x, z, pitch) added, fed only what a bag holds per sample (joint positions,
-rates, accelerations, efforts, the base pose, the ground reaction at each heel and toe).
+project's URDF (core/urdf.py, what urdf/biped_planner.urdf holds), with a planar root (x, z, pitch) added, fed
+only what a bag holds per sample (joint positions, rates, accelerations, efforts, the base pose, the ground
+reaction at each heel and toe).
 
 The base's rates and accelerations are not published: they follow from the points in contact (those with a
 non-zero published force) staying where they are, J_c v = 0 and J_c a + Jdot_c v = 0, solved for the base's
@@ -13,17 +14,12 @@ the centre of pressure of the published forces are compared with the published Z
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
-from biped_planner.core.multistep import CONTACT_POINT_FORCE_NAMES, SteppedSamples
-
-URDF = Path(__file__).resolve().parents[1] / "urdf" / "biped_planner.urdf"
-# Sole points in the foot link's frame (the foot link's origin is the ankle): robot.yaml, the heel 0.08 m behind
-# and the toe 0.08 m ahead of the ankle, 0.035 m below it.
-SOLE_POINTS = {"heel": (-0.08, -0.035), "toe": (0.08, -0.035)}
+from ..core.config import RobotParams, load_robot
+from ..core.multistep import CONTACT_POINT_FORCE_NAMES, SteppedSamples
+from ..core.urdf import make_urdf
 
 
 @dataclass
@@ -36,29 +32,37 @@ class Audit:
     lowest_sole_m: np.ndarray  # (n,) the lowest heel or toe height (m)
     friction_ratio: np.ndarray  # (2, n) |fx| / fz per foot (left, right); NaN where the foot carries < 1.4 N
 
-    def worst_effort_share(self) -> float:
-        """The largest |effort error| as a share of that joint's peak effort."""
-        return float(np.max(np.abs(self.effort_error_n_m) / self.peak_effort_n_m[:, None]))
+    def worst_effort_share(self, columns: np.ndarray | slice = slice(None)) -> float:
+        """The largest |effort error| as a share of that joint's peak effort (over the given samples)."""
+        return float(np.max(np.abs(self.effort_error_n_m[:, columns]) / self.peak_effort_n_m[:, None]))
 
 
-def _model() -> tuple[pin.Model, dict[str, int]]:
+def _model(robot: RobotParams):
+    import pinocchio as pin
+
     root = pin.JointModelComposite()
     for joint in (pin.JointModelPX(), pin.JointModelPZ(), pin.JointModelRY()):
         root.addJoint(joint)
-    model = pin.buildModelFromUrdf(str(URDF), root)
+    model = pin.buildModelFromXML(make_urdf(robot), root)
+    # Sole points in the foot link's frame (its origin is the ankle, robot.yaml's foot geometry).
+    f = robot.foot
+    sole = {"heel": (-f.heel_to_ankle_m, -f.ankle_height_m), "toe": (f.length_m - f.heel_to_ankle_m, -f.ankle_height_m)}
     frames = {}
     for side in ("left", "right"):
         foot = model.getFrameId(f"{side}_foot")
         parent = model.frames[foot].parentJoint
-        for point, (x, z) in SOLE_POINTS.items():
+        for point, (x, z) in sole.items():
             placement = model.frames[foot].placement * pin.SE3(np.eye(3), np.array([x, 0.0, z]))
             frames[f"{side}_{point}"] = model.addFrame(
                 pin.Frame(f"{side}_{point}", parent, foot, placement, pin.FrameType.OP_FRAME))
     return model, frames
 
 
-def audit(samples: SteppedSamples, friction_floor_n: float = 1.4) -> Audit:
-    model, frames = _model()
+def audit(samples: SteppedSamples, robot: RobotParams | None = None, friction_floor_n: float = 1.4) -> Audit:
+    """The audit of every sample (see the module's docstring); robot: robot.yaml's by default."""
+    import pinocchio as pin
+
+    model, frames = _model(robot or load_robot())
     data = model.createData()
     names = list(samples.joint_names)
     # Pinocchio's joint order after the root.

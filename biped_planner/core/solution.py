@@ -464,14 +464,13 @@ def friction_ratio_excess(ph: PhaseTrajectory, lam: np.ndarray, mu: float, th: V
 
 def consistent_residual(m: BipedModel, contacts: tuple[Contact, ...], v: dict[str, np.ndarray]
                         ) -> tuple[np.ndarray, float]:
-    """The equations of motion's residual (9 x k, N and N m) for the motion the samples publish, judged from its
-    kinematics rather than from the NLP's contact variables, as an inverse dynamics of the recorded motion would:
-    the published joint accelerations are kept and the one rotation they leave free (all seven link angles
-    together about the support heel) is the one the points in contact allow (least squares over their
-    accelerations a_c); what a_c that rotation leaves is removed by the smallest change in the mass matrix's metric,
-    dqdd = M^-1 J^T (J M^-1 J^T)^-1 a_c. Both changes stay in the residual (M times them), so a sample whose
-    contacts accelerate (a motion the ground does not allow) fails the dynamics check. Also the largest
-    contact-point acceleration of the samples (m/s^2)."""
+    """The equations of motion's residual (9 x k, N and N m) of the motion the samples publish, judged from its
+    kinematics rather than from the NLP's contact variables: the published accelerations are replaced by the
+    nearest ones, in the mass matrix's metric, that give every point in contact zero acceleration (Gauss's
+    principle: the motion the contacts would make of them), qdd - M^-1 J^T (J M^-1 J^T)^-1 a_c, and that change
+    stays in the residual (M times it). A sample whose contacts accelerate (a motion the ground does not allow,
+    which an inverse dynamics of the recorded motion sees) fails the dynamics check even when the NLP's own forces
+    balance it. Also the largest contact-point acceleration a_c of the samples (m/s^2)."""
     k = v["q"].shape[1]
     res = np.asarray(mapped(m.eom_residual(contacts), k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"])[0])
     acc = np.asarray(mapped(m.contact_acceleration(contacts), k)(v["q"], v["qd"], v["qdd"]))
@@ -480,16 +479,10 @@ def consistent_residual(m: BipedModel, contacts: tuple[Contact, ...], v: dict[st
     rows = acc.shape[0]
     jac = np.asarray(mapped(m.contact_jacobian_pinned(contacts), k)(v["q"])).reshape(rows, k, 7).transpose(1, 0, 2)
     mass9 = np.asarray(mapped(m.mass_matrix_floating, k)(v["q"])).reshape(9, k, 9).transpose(1, 0, 2)
-    a_c = acc.T  # k x rows
-    spin = jac.sum(axis=2)  # contact acceleration per unit angular acceleration of the whole chain, k x rows
-    rate = -np.sum(spin * a_c, axis=1) / np.maximum(np.sum(spin * spin, axis=1), 1e-12)  # k
-    left = a_c + rate[:, None] * spin
-    mass = mass9[:, 2:, 2:]
-    minv_jt = np.linalg.solve(mass, jac.transpose(0, 2, 1))  # k x 7 x rows
-    dqdd = (minv_jt @ np.linalg.solve(jac @ minv_jt, left[:, :, None]))[:, :, 0]  # k x 7
-    change = rate[:, None] - dqdd  # qdd (consistent) - qdd (published), k x 7
-    correction = np.einsum("kij,kj->ik", mass9[:, :, 2:], change)  # 9 x k
-    return res + correction, float(np.max(np.abs(acc)))
+    minv_jt = np.linalg.solve(mass9[:, 2:, 2:], jac.transpose(0, 2, 1))  # k x 7 x rows
+    dqdd = (minv_jt @ np.linalg.solve(jac @ minv_jt, acc.T[:, :, None]))[:, :, 0]  # k x 7
+    correction = np.einsum("kij,kj->ik", mass9[:, :, 2:], dqdd)  # 9 x k
+    return res - correction, float(np.max(np.abs(acc)))
 
 
 def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray, collocation_violation: float,
