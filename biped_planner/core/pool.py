@@ -157,7 +157,7 @@ def _start_planner_process(spec: PlannerSpec, cancel: Any, reports: Any, barrier
     _PROCESS_PLANNER, _PROCESS_CANCEL, _PROCESS_REPORTS, _PROCESS_BARRIER = spec.build(), cancel, reports, barrier
 
 
-def _after_barrier(planner: Any, job: tuple, cancel: Any, report: Callable) -> Any:
+def _after_barrier(planner: Planner, job: tuple, cancel: Any, report: Callable) -> Any:
     """on_every_process's job: wait until every process holds one, then run it (so each process runs one)."""
     fn, inner, timeout_s = job
     _PROCESS_BARRIER.wait(timeout_s)
