@@ -170,15 +170,17 @@ COLD_REFUSALS = {
     ("two_phase", 0.9779, 0.2074): ("verification_failed", "a 0.21 m step at 0.98 m/s from the default guess: after "
                                     "4 meshes (60, 60) unilateral force 0.026 body weights, ZMP 8 mm outside, landing "
                                     "cone 0.12 mm (also with the objective's fallback weights)"),
+    ("two_phase", 1.1963, 0.313): ("verification_failed", "1.2 m/s on a 0.31 m step from the default guess: the gate "
+                                   "samples the landing cone's onset (0.5 T_SSP, inside a collocation interval), where "
+                                   "the first mesh is 1.4 mm past it; after 5 meshes (60, 20) 0.117 mm past it and the "
+                                   "dynamics residual 0.00101 on this loaded machine (another run here passed there, "
+                                   "0.012 mm)"),
 }
 # Plans of the draw that the gate passes and the independent check does not, a product defect reported (issue 38), with
-# the one figure it finds past its threshold: the test xfails naming them while they are the only problem.
-KNOWN_GATE_MISSES = {
-    ("two_phase", 1.1963, 0.313): ("landing_cone", "the landing cone switches on at 0.5 T_SSP (0.0981 s) inside a "
-                                   "collocation interval (knots 0.0910 and 0.0984 s, its midpoint before the onset): "
-                                   "1.4 mm past the cone in its first 0.3 ms, where the gate's dense grid has no "
-                                   "sample"),
-}
+# the one figure it finds past its threshold: the test xfails naming them while they are the only problem. Empty: the
+# one found (two_phase 1.1963 x 0.313, 1.4 mm past the landing cone in the 0.3 ms between its onset at 0.5 T_SSP and
+# the next collocation point, where the dense grid had no sample) is refused since the gate samples every onset.
+KNOWN_GATE_MISSES: dict[tuple[str, float, float], tuple[str, str]] = {}
 
 
 @pytest.mark.slow

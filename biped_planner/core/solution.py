@@ -505,6 +505,11 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
     for ph in plan.phases:
         fn = path_functions[ph.phase.name]
         t_local = phase_dense_times(ph, th)
+        # (the rows' own time is the phase's; a nanosecond after, so that rounding cannot put it before the onset)
+        onsets = [f * ph.group_duration + 1e-9 for f in getattr(fn, "switch_fractions", ())]
+        onsets = [t for t in onsets if 0.0 < t < ph.duration]
+        if onsets:  # a row that switches on inside an interval is judged from its onset
+            t_local = np.unique(np.concatenate([t_local, onsets]))
         k = t_local.size
         v = ph.interpolate(t_local)
         _, ineq, _, _, _ = mapped(fn, k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"] / bw, t_local,

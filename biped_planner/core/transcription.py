@@ -359,6 +359,10 @@ class GaitTranscription:
             ca.cse([ca.vertcat(*eqs), ca.vertcat(*ineqs), cost, zmp, zmp_des]),
             ["q", "qd", "qdd", "u", "lam", "t_phase", "t_group", "dur_group", "p"],
             ["eq", "ineq", "cost", "zmp", "zmp_des"])
+        # Fractions of the group's duration where a row switches on (the landing cone's onset): the gate samples
+        # there too, since the onset can fall inside a collocation interval.
+        fn.switch_fractions = ((self.profile.landing_cone_from_ssp_fraction,)  # type: ignore[attr-defined]
+                               if phase.swing_clearance and cone > 0 else ())
         fn.eq_names = eq_names  # type: ignore[attr-defined]
         fn.ineq_names = ineq_names  # type: ignore[attr-defined]
         # The NLP's rows of "ineq" (the paired rows dropped) and their upper bounds.
