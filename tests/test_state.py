@@ -188,3 +188,18 @@ def test_walk_from_state_refuses_an_inconsistent_state_in_one_line(tmp_path, rob
     assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
     assert "invalid_request: stance: the left foot is said to be down but its heel height is +0.0200 m" in out.stderr
 
+
+
+def test_the_stance_foot_rotation_can_go_to_its_ankle(robot, state):
+    """stance_rate_to 'base': the links keep the absolute rates the base pitch rate gives them, the stance ankle's rate
+    takes the foot's measured rotation (reported); 'joints' (default): the joints are kept, the base follows."""
+    from biped_planner.core.state import StateTolerances
+
+    _, qd, m = state
+    turning = replace(m, base=replace(m.base, pitch_rate=m.base.pitch_rate + 0.3))  # the stance foot turns 0.3 rad/s
+    loose = StateTolerances(stance_speed_m_s=0.5)  # the heel then moves at 0.19 m/s too (0.3 rad/s about the hip)
+    kept = to_model_state(turning, robot, loose)
+    assert kept.adjusted == {} and np.allclose(kept.joints_left_right()[1], m.velocity, atol=1e-12)
+    absorbed = to_model_state(turning, robot, replace(loose, stance_rate_to="base"))
+    assert absorbed.adjusted == {"velocity[left_ankle]": pytest.approx(-0.3)}
+    assert np.allclose(absorbed.qd[1:], qd[1:] - 0.3, atol=1e-12) and absorbed.qd[0] == 0.0

@@ -90,6 +90,12 @@ class StateTolerances:
     joint_velocity_margin_rad_s: float = 1e-2
     max_age_s: float = 0.1  # a stamped state older than this (at the time it is used) is stale
     max_future_s: float = 0.05  # ... or stamped this far in the future
+    # Where the stance foot's measured rotation goes when it is set at rest: "joints" (the default): the joint rates
+    # are kept and the base's rates follow from the stance leg (the first sample equals the measured joints); "base":
+    # the links' absolute rates (from the base pitch rate) are kept and the stance ankle's rate absorbs the foot's, as
+    # the impact of a foot landing flat stops the light foot and barely changes the rest (docs/closed_loop.md: at the
+    # two-phase gait's toe-off the front toe lands; MuJoCo measured that foot still turning at 0.34-0.41 rad/s).
+    stance_rate_to: str = "joints"
 
 
 DEFAULT_TOLERANCES = StateTolerances()
@@ -358,6 +364,13 @@ def to_model_state(state: MeasuredState, robot: RobotParams, tol: StateTolerance
                                               "a double-support state is planned from at its next toe-off")
     leg = state.stance
     j, jd = model_joint_vector(pos, leg), model_joint_vector(vel, leg)
+    if tol.stance_rate_to == "base":  # the stance ankle absorbs the foot's rotation: ankle = tibia - pi/2 - foot
+        foot_rate = -(b.pitch_rate + jd[0] + jd[1] + jd[2])
+        jd[0] += foot_rate
+        if abs(foot_rate) > 1e-12:
+            clamped[f"velocity[{leg}_ankle]"] = float(foot_rate)
+    elif tol.stance_rate_to != "joints":
+        raise ValueError(f"stance_rate_to must be 'joints' or 'base', got {tol.stance_rate_to!r}")
     q, qd = link_angles(j, 0.0), link_rates(jd, 0.0)
     p = points(robot, q)
     heel_world = np.array([b.x, b.z]) - p["hip"]

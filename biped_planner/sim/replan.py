@@ -22,8 +22,7 @@ import numpy as np
 
 from ..core.errors import InvalidRequestError
 from ..core.state import (
-    DEFAULT_TOLERANCES,
-    BaseState,
+        BaseState,
     MeasuredState,
     ModelState,
     StateTolerances,
@@ -36,6 +35,8 @@ from .mjcf import LEGS
 from .reference import Reference, from_walk
 from .runner import STOP_COMPLETED, Plant, SimConfig, _fall, servo_command, start_state
 from .walking import HOLD_S, REST_PITCH_RAD, REST_TRAVEL_M, REST_WINDOW_S
+
+SIM_TOLERANCES = StateTolerances(stance_rate_to="base")
 
 # "step": only the step the measured toe-off starts is re-planned (core.state.replan_step), the walk's later steps
 # kept; "walk": the whole remainder, plan_walk with start "walking" from the measured state (its periodic steps
@@ -56,7 +57,10 @@ class ReplanConfig:
     noise_position_rad: float = 0.0  # joint-state noise (std) on the measured positions ...
     noise_velocity_rad_s: float = 0.0  # ... and rates
     seed: int = 0
-    tolerances: StateTolerances = DEFAULT_TOLERANCES
+    # The stance foot's measured rotation at toe-off (the two-phase gait's front toe is landing) is absorbed by its
+    # ankle (StateTolerances.stance_rate_to "base"): with "joints" the re-plans started 0.33-0.48 rad/s off in every
+    # link and the paper case's took 446 iterations to a wild step that fell (docs/closed_loop.md).
+    tolerances: StateTolerances = SIM_TOLERANCES
     cone: str = "pyramidal"  # MuJoCo's friction cone: "pyramidal" (the default) or "elliptic"
     # The re-plan waits for the actual toe-off: from the planned one minus window[0] to plus window[1] (s), the first
     # physics step at which the rear foot carries no load (a foot contact switch) and the measured state passes
