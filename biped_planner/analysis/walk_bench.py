@@ -132,15 +132,16 @@ def markdown(figures: dict) -> str:
              f"{f(figures.get('warm_up_s'))} s, {figures.get('walk_workers', 0)} planner processes for the transient "
              "steps.", "",
              "| gait | walks planned | round trip median / p95 (s) | first step median / p95 (s) | RTF median / p95 "
-             "/ max | smallest stream margin (s) | IPOPT transient / periodic, median (s) | rest (s) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "/ max | smallest stream margin (s) | IPOPT median (s): transient steps (summed over processes) / "
+             "periodic |",
+             "|---|---|---|---|---|---|---|"]
     for gait, g in figures["gaits"].items():
         lines.append(f"| {gait} | {g['succeeded']} of {g['walks']} | {f(g['round_trip_median_s'])} / "
                      f"{f(g['round_trip_p95_s'])} | {f(g['first_step_median_s'], '{:.2f}')} / "
                      f"{f(g['first_step_p95_s'], '{:.2f}')} | {f(g['rtf_median'], '{:.2f}')} / "
                      f"{f(g['rtf_p95'], '{:.2f}')} / {f(g['rtf_max'], '{:.2f}')} | "
                      f"{f(g['stream_min_margin_s'], '{:.2f}')} | {f(g['ipopt_transient_median_s'])} / "
-                     f"{f(g['ipopt_periodic_median_s'])} | {f(g['rest_median_s'])} |")
+                     f"{f(g['ipopt_periodic_median_s'])} |")
     return "\n".join(lines) + "\n"
 
 

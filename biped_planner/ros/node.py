@@ -639,7 +639,7 @@ class PlannerNode(StatusPublishing, Node):
         the controller topic) as one trajectory from the walk's start, every chunk with the same header.stamp (the
         first chunk's publication + STREAM_LEAD_S): a joint_trajectory_controller receiving the next chunk keeps
         its timeline, the points it has already run are the same. Chunks but the last end moving: the controller
-        needs allow_nonzero_velocity_at_trajectory_end true (docs/walking.md)."""
+        needs allow_nonzero_velocity_at_trajectory_end true (docs/benchmark.md, Walks through the node)."""
         out = _WalkStream()
         config = replace(self.walk_jtc_config(walk_request.end), allow_nonzero_velocity_at_trajectory_end=True)
 
