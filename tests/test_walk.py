@@ -242,8 +242,8 @@ def test_walk_planner_processes_run_one_job_each_and_send_the_planners_errors_ba
     job = TransientJob("initiation", 0, 3, (PlanRequest("two_phase/initiation", *PAPER),), None, None)
     pool = PlannerProcesses(workers=2)
     try:
-        pool.cancel_running()
         futures = pool.on_every_process(solve_stripped, job, timeout_s=300)
+        pool.cancel_running()  # the jobs submitted so far, queued or running
         assert len(futures) == 2
         for f in futures:
             with pytest.raises(PlanCancelledError, match=r"^cancelled after 0 iterations"):

@@ -146,7 +146,7 @@ def run_all(fn: Callable[[Planner, Job], Result], jobs: Iterable[Job], *, worker
 
 
 _PROCESS_PLANNER: Any = None  # a planner process's own Planner (PlannerProcesses)
-_PROCESS_CANCEL: Any = None  # its pool's cancel event
+_PROCESS_CANCEL: Any = None  # its pool's cancelled generation (a shared integer)
 _PROCESS_REPORTS: Any = None  # its pool's queue of (tag, progress) reports
 _PROCESS_BARRIER: Any = None  # its pool's barrier: one job on every process (on_every_process)
 
@@ -164,7 +164,17 @@ def _after_barrier(planner: Planner, job: tuple, cancel: Any, report: Callable) 
     return fn(planner, inner, cancel, report)
 
 
-def _in_planner_process(fn: Callable[..., Any], job: Any, tag: Any) -> Any:
+class _Cancelled:
+    """A job's cancel flag in a planner process (is_set, as threading.Event): its pool cancelled its generation."""
+
+    def __init__(self, cancelled: Any, generation: int) -> None:
+        self.cancelled, self.generation = cancelled, generation
+
+    def is_set(self) -> bool:
+        return self.cancelled.value >= self.generation
+
+
+def _in_planner_process(fn: Callable[..., Any], job: Any, tag: Any, generation: int = 0) -> Any:
     """fn(planner, job, cancel, report) in a planner process (report(value): (tag, value) to the pool's reports());
     an exception comes back as (class, args, attributes): the planner's errors take other arguments than their
     message, so they are rebuilt, not unpickled."""
@@ -172,7 +182,7 @@ def _in_planner_process(fn: Callable[..., Any], job: Any, tag: Any) -> Any:
         _PROCESS_REPORTS.put((tag, value))
 
     try:
-        return True, fn(_PROCESS_PLANNER, job, _PROCESS_CANCEL, report)
+        return True, fn(_PROCESS_PLANNER, job, _Cancelled(_PROCESS_CANCEL, generation), report)
     except Exception as exc:  # noqa: BLE001  sent back to the caller
         state = {k: v for k, v in vars(exc).items() if k != "plan"}
         try:
@@ -229,7 +239,8 @@ class PlannerProcesses:
 
         context = multiprocessing.get_context("spawn")  # not fork: the parent holds CasADi, DDS and threads
         self.workers = workers
-        self._cancel = context.Event()
+        self._cancel = context.Value("q", -1)  # jobs of this generation and earlier are cancelled
+        self._generation = 0
         self._reports = context.Queue()
         self._barrier = context.Barrier(workers)
         self._executor = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_planner_process,
@@ -239,7 +250,7 @@ class PlannerProcesses:
     def submit(self, fn: Callable[..., Any], job: Any, tag: Any = None) -> Any:
         """Run fn(planner, job, cancel, report) in a planner process; returns a future (.result() raises its
         error); report(value) makes (tag, value) one of reports()."""
-        return _unwrapped(self._executor.submit(_in_planner_process, fn, job, tag))
+        return _unwrapped(self._executor.submit(_in_planner_process, fn, job, tag, self._generation))
 
     def on_every_process(self, fn: Callable[..., Any], job: Any, timeout_s: float = 600.0) -> list[Any]:
         """fn(planner, job, cancel, report) once on each process (e.g. its NLP builds at start-up: the processes
@@ -258,15 +269,14 @@ class PlannerProcesses:
                 return out
 
     def cancel_running(self) -> None:
-        """Stop every running job (it raises PlanCancelledError); clear_cancel() before the next ones."""
-        self._cancel.set()
-
-    def clear_cancel(self) -> None:
-        self._cancel.clear()
+        """Cancel every job submitted so far, running or queued (a planner job raises PlanCancelledError within
+        one IPOPT iteration, a queued one when it starts); jobs submitted from now on run."""
+        self._cancel.value = self._generation
+        self._generation += 1
 
     def close(self) -> None:
         """Stop the processes (running jobs are cancelled first)."""
-        self._cancel.set()
+        self.cancel_running()
         self._executor.shutdown(wait=False, cancel_futures=True)
 
 

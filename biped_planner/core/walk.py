@@ -575,17 +575,9 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
             submit(slot)
         collect(block=True)
     except BaseException:
-        if pending and in_pool[0] is not None:  # stop the pool's other steps, let them end before answering
+        if pending and in_pool[0] is not None:  # the pool's other steps stop (within an iteration; queued: at once)
             in_pool[0].cancel_running()
-            for slot in pending:
-                try:
-                    slot.future.result()
-                except BaseException:  # noqa: BLE001  the first error is the one raised
-                    pass
         raise
-    finally:
-        if pool is not None:
-            pool.clear_cancel()
     steps = [step for slot in slots for step in slot.steps]
     return WalkPlan(request, steps, plans, toe_off_state(plans[-1]) if request.end == "walking" else None,
                     {"transient_s": float(sum(transient_times)), "periodic_s": float(sum(times)),
