@@ -625,7 +625,9 @@ class PlannerNode(StatusPublishing, Node):
         t = walk.timings_s
         message = (f"{walk_request.gait_type} walk: {len(kinds)} steps ({', '.join(kinds)}), {walk.duration_s:.2f} s "
                    f"long, planned in {t.get('total_s', math.nan):.1f} s (transient steps "
-                   f"{t.get('transient_s', math.nan):.1f} s, periodic {t.get('periodic_s', math.nan):.1f} s)")
+                   f"{t.get('transient_s', math.nan):.1f} s, periodic {t.get('periodic_s', math.nan):.1f} s)"
+                   + (f"; first steps streamed after {stream.first_step_s:.1f} s in {len(stream.chunks)} chunks"
+                      if stream.chunks else ""))
         self.get_logger().info(message + (f"; bag {bag_path}" if bag_path else ""))
         self._stats["plans"] += 1
         self._stats["last"] = (PlanningErrorCode.SUCCESS, message, metrics[-1])
