@@ -180,7 +180,8 @@ too); a foot said to be down whose heel or toe is more than 5 mm off the ground,
 0.1 m/s or turns faster than 0.5 rad/s, measured through the base pose and twist, or a swing foot more than 3 mm
 below the ground (`InconsistentStateError`); double support, and a swing foot that would have to be moved more than
 0.05 rad / 1 rad/s to start from (`UnreachableStateError`). The stance foot is then set flat and at rest and the base
-follows from its leg's joints: the encoders are trusted over the base estimate, which only checks the contact.
+follows from its leg's joints: the encoders are trusted over the base estimate, which only checks the contact (by
+default; the simulation keeps the links' absolute rates instead, below).
 
 **The swing foot at toe-off** is on the ground: the planner's clearance row (swing toe above eq. 26's curve, 0 at
 t = 0) holds from the first point, so a rear toe below the ground, or on it and moving into it, cannot start a step.
@@ -192,19 +193,34 @@ rates 8.9e-16 apart) and its last is at rest (1.1e-16 rad/s); off by +0.1 / +0.0
 -0.055 m/s: the swing hip, knee and ankle rates change by +0.224, +0.095, -0.050 rad/s, and that plan's first sample
 equals the measured state but for these. Both plan (tests/test_replan.py).
 
+**The stance foot still turning.** In the two-phase gait the step starts as the front foot's toe lands (its double
+support turns that foot down about its heel). In MuJoCo, at the first physics step after the planned toe-off at
+which the rear foot carries no load, that foot is flat within 0.3 mm but still turns at 0.34-0.41 rad/s (Kp 800 /
+1600, the paper case): its toe's impact is under way. Set at rest with the joint rates kept (`StateTolerances
+.stance_rate_to = "joints"`, the core's default, under which the first sample equals the measured joints), that
+rotation goes into the base: every link of the re-plan's start was 0.33-0.48 rad/s off the plan's toe-off state
+(positions within 9 mrad), the transition NLP took 446 iterations to a step whose feed-forward differed from the
+periodic one by up to 154 N m, and the robot fell 0.26 s after taking it (Kp 1600, torso nominal, no push). With
+`"base"` (the links keep the absolute rates the base pitch rate gives them; the stance ankle's rate absorbs the
+foot's, as the impact stops the 0.75 kg foot and barely changes the rest) the same re-plans took 28-31 iterations
+(3.7-4.1 s) and stood. The simulation uses `"base"`; the first run of this study, with `"joints"`
+(closed_loop/study_joints_policy.json), had 11 of 19 zero-latency re-planned runs stand (three unpushed runs that
+stood open loop fell or swayed after the re-plan) against 6 of 19 open loop.
+
 ## Latency: what the planner's real time does
 
 Measured here, one transition NLP (what a `step`-mode re-plan solves; the default solver settings): 7.1 s (56
 iterations) and 19.9 s (129) as the first steps of the two `walk`-mode re-plans of the perturbed states above, the
-machine less loaded; 27-44 s for the simulated states of the first study runs, and the range the summary above gives
-for this run (load average 7-10 on 2 cores: other engineers' test suites and benchmarks ran beside it). In `walk`
-mode the remainder's periodic step and termination are solved again: 55 s and 70 s for the same two states
-(termination alone 33-37 s). A step of the paper case lasts 0.8 s, so a re-plan answered after 7 s or more arrives 9
-steps late or later: after the whole walk (3.6 s of walking here, 2.6 s of it after the re-planned toe-off) is over.
-Such a plan is dropped, as joint_trajectory_controller drops a trajectory whose points all lie in the past, and the
-run is the open-loop run. The zero-latency runs are the bound: what re-planning does once a plan takes a fraction of
-a step. A 0.05 s latency (modelled) stood where zero latency stood on the unpushed walk. The planner's speed work
-(issue 35) is what decides whether the measured-latency column can ever differ from the open-loop one.
+machine less loaded; 3.2-231.4 s (median 13.5 s, 16 re-plans) for the simulated states of the study's first run
+(closed_loop/study_joints_policy.json), and the range the summary above gives for this run (load average 7-10 on 2
+cores: other engineers' test suites and benchmarks ran beside it). In `walk` mode the remainder's periodic step and
+termination are solved again: 55 s and 70 s for the same two states (termination alone 33-37 s). A step of the paper
+case lasts 0.8 s, so a re-plan answered after 7 s or more arrives 9 steps late or later: after the whole walk (3.6 s
+of walking here, 2.6 s of it after the re-planned toe-off) is over. Such a plan is dropped, as
+joint_trajectory_controller drops a trajectory whose points all lie in the past, and the run is the open-loop run.
+The zero-latency runs are the bound: what re-planning does once a plan takes a fraction of a step. A 0.05 s latency
+(modelled) stood where zero latency stood on the unpushed walk. The planner's speed work (issue 35) is what decides
+whether the measured-latency column can ever differ from the open-loop one.
 
 ## The node
 
@@ -227,7 +243,9 @@ STATE.json: `{"joint_names": [6 names], "position": [6], "velocity": [6], "base"
 
 The full matrix of the issue: several walks (both gaits, speed changes), the contact variants and noise at every gain
 and mass, pushes at other phases and backwards, several re-plans per walk, and a second physics engine (PyPI
-pybullet 3.2.7): the time went to the re-plan itself; one walk x 19 variants x 3 runs fitted. A re-plan at touchdown
+pybullet 3.2.7: PyPI has no wheel of it for this Python 3.12 / platform, only the source, a long build on this
+machine): the time went to the re-plan itself; one walk x 19 variants x 3 runs fitted, run twice (the two stance-rate
+policies). A re-plan at touchdown
 (a DSP-starting transient kind) and re-plans while a pushed stance foot is rolling on its toe (the 10 and 15 N s
 pushes: no toe-off state within 0.2 s of the planned one) need new step kinds in the planner.
 """
