@@ -505,7 +505,7 @@ def replan_step(planner, walk, step: int, state: ModelState, cancel=None):
     if plan is None:
         raise last
     took = time.perf_counter() - t0
-    steps = [WalkStep("transition", s.segment, plan, took, "re-planned from a measured state")]
+    steps = [WalkStep("transition", s.segment, plan, took, "transient")]  # answer_path, as plan_walk names it
     steps += [replace(x, plan_time_s=0.0) for x in walk.steps[step + 1:]]
     request = replace(walk.request, start="walking", start_state=state.start_state,
                       segments=walk.request.segments[s.segment:])
