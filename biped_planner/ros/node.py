@@ -382,9 +382,10 @@ class PlannerNode(StatusPublishing, Node):
     def _on_walk_goal_execute(self, goal_handle) -> PlanWalkAction.Result:
         def feedback(job: _Job) -> None:
             w = job.walk
+            if w is None:  # the walk's first step is not being planned yet (its request checked): nothing to say
+                return
             fb = PlanWalkAction.Feedback(stage=job.stage, elapsed=time.monotonic() - job.started)
-            if w is not None:
-                fb.step, fb.total, fb.kind = int(w.step), int(w.total), str(w.kind)
+            fb.step, fb.total, fb.kind = int(w.step), int(w.total), str(w.kind)
             self._solver_feedback(fb, job.progress)
             goal_handle.publish_feedback(fb)
 
