@@ -234,7 +234,11 @@ volatile, depth 1 (any publisher matches; only the latest message counts), with 
 state is refused before any solve (INVALID_REQUEST; UNREACHABLE for double support), nothing published or recorded
 (tests/test_replan_node.py); a good one is planned as a walk with start `walking`, its first step on the measured
 stance leg. `biped-planner call-walk ... --from-state STATE.json` sends a state file, `--use-measured-state LEG` the
-topics'.
+topics'. Measured once through a node (library loaded, no warm-up): `call-walk --gait two_phase --segment
+0.5119,0.4095,1 --from-state docs/closed_loop/state_example.json` (the paper case's toe-off, every joint rate off by
+-0.1 rad/s, the base speed by -0.05 m/s) answered SUCCESS after 43 s (transition 71 iterations, periodic step,
+termination); the recorded trajectory's first point equals the state's joints to 1.1e-16 rad and rad/s, its last is
+at rest (7.8e-17 rad/s). `walk --from-state` (in-process) the same in 128 s under heavier load.
 
 STATE.json: `{"joint_names": [6 names], "position": [6], "velocity": [6], "base": {"x", "z", "pitch", "vx", "vz",
 "pitch_rate"}, "stance": "left" | "right" | "both"}` (joint order by name; optional `stamp_s`).
