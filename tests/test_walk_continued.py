@@ -1,0 +1,83 @@
+"""Walks beyond one segment (issue 38): a speed change (a transition step between two periodic gaits) ending
+"walking", then a second walk continued from its end_state to standing. Every step passed the gate, each step
+starts where the one before ended, the continued walk starts at the first one's end state and ends at rest, and
+Pinocchio's inverse dynamics of every 1 kHz sample agrees with the published efforts, transition included."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from biped_planner.analysis.id_audit import audit
+from biped_planner.core.gaits import free_coordinates
+from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
+from biped_planner.core.walk import WalkRequest, WalkSegment, plan_walk, toe_off_state
+from tests.test_walk_physics import COP_M, EFFORT_SHARE, NEWTON_N
+
+pytestmark = pytest.mark.slow
+JOINTS = list(DEFAULT_JOINT_NAMES)
+# A speed change within walk.max_change_per_transition, into the paper case. (Ending at 0.56 m/s x 0.43 m instead, the
+# continued walk's termination is Infeasible_Problem_Detected, before this round's standing changes too: 69 iterations
+# then, 185 now; a stop from there is a known gap, not what this test is about.)
+FIRST = (WalkSegment(0.45, 0.38, 1), WalkSegment(0.5119, 0.4095, 1))
+
+
+@pytest.fixture(scope="module")
+def walks(planner):
+    from biped_planner.core.answer import plan_with_library
+    from biped_planner.core.library.lookup import load_library
+
+    library = load_library("default", planner.robot, planner.params).library
+
+    def periodic(r):
+        found = plan_with_library(planner, library, r)
+        return found.plan, found.answer_path
+
+    first = plan_walk(planner, WalkRequest("two_phase", FIRST, end="walking"), periodic=periodic)
+    second = plan_walk(planner, WalkRequest("two_phase", (FIRST[-1],), start="walking", start_state=first.end_state),
+                       periodic=periodic)
+    return first, second
+
+
+def test_a_speed_change_has_a_transition_and_every_step_passed_the_gate(walks, params):
+    first, second = walks
+    kinds = [s.kind for s in first.steps]
+    assert kinds[0] == "initiation" and "transition" in kinds and kinds[-1] == "periodic", kinds
+    assert first.end_state is not None and len(first.end_state) == 14
+    assert [s.kind for s in second.steps][-1] == "termination"
+    for walk in walks:
+        for s in walk.steps:
+            assert not s.plan.verification_failures, (s.kind, s.plan.verification_failures)
+            closure = s.plan.verification.get("boundary_error", s.plan.verification.get("periodicity_error"))
+            assert closure <= params.verification.periodicity, s.kind
+        # each step starts where the one before ended (the free coordinates of the ending phase)
+        for a, b in zip(walk.steps[:-1], walk.steps[1:]):
+            end, start = a.plan.phases[-1], b.plan.phases[0]
+            free = list(free_coordinates(end.phase))
+            assert np.allclose(end.q[free, -1], start.q[free, 0], atol=1e-6), (a.kind, b.kind)
+            assert np.allclose(end.qd[free, -1], start.qd[free, 0], atol=1e-6), (a.kind, b.kind)
+    # the transition lands on the second segment's periodic state, numerically (not the same object)
+    i = [s.kind for s in first.steps].index("transition")
+    assert np.allclose(toe_off_state(first.steps[i + 1].plan), toe_off_state(first.periodic_plans[-1]), atol=1e-9)
+    assert first.steps[i].plan.request.speed_m_s != first.steps[i - 1].plan.request.speed_m_s or \
+        first.steps[i].plan.request.step_length_m != first.steps[i - 1].plan.request.step_length_m
+
+
+def test_the_continued_walk_starts_at_the_end_state_and_ends_at_rest(walks):
+    first, second = walks
+    assert np.allclose(toe_off_state(second.steps[0].plan), first.end_state, atol=1e-6)
+    s = second.samples(1000.0, JOINTS)
+    assert np.max(np.abs(s.velocities[:, -1])) <= 1e-6 and np.max(np.abs(s.accelerations[:, -1])) <= 1e-2
+
+
+@pytest.mark.parametrize("which", (0, 1))
+def test_every_sample_agrees_with_an_independent_inverse_dynamics(walks, which):
+    walk = walks[which]
+    s = walk.samples(1000.0, JOINTS)
+    a = audit(s)
+    kinds = np.array([walk.steps[k].kind for k in s.step_index])
+    for kind in dict.fromkeys(kinds):
+        sel = kinds == kind
+        assert a.worst_effort_share(sel) <= EFFORT_SHARE, kind
+        assert np.max(np.abs(a.newton_residual[:, sel])) <= NEWTON_N, kind
+        assert np.max(np.abs(a.cop_error_m[sel])) <= COP_M, kind
