@@ -184,6 +184,12 @@ def cmd_walk_study(args: argparse.Namespace) -> int:
     from .walking import markdown, run_study
 
     out = Path(args.out)
+    if args.variants:
+        from . import walk_variants
+
+        report = walk_variants.run_variants(progress=lambda m: print(m, file=sys.stderr, flush=True))
+        print(walk_variants.write(report, out, f"biped-planner walk-study --variants --out {args.out}"))
+        return 0
     report = run_study(out, tuple(args.gait), args.rate, progress=lambda m: print(m, file=sys.stderr, flush=True))
     command = ("biped-planner walk-study --out " + args.out
                + (" --gait " + " ".join(args.gait) if tuple(args.gait) != ("two_phase", "three_phase") else "")
@@ -200,6 +206,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--gait", nargs="+", choices=("two_phase", "three_phase"), default=["two_phase", "three_phase"])
     w.add_argument("--rate", type=float, default=None,
                    help="trajectory sample rate (Hz; default planner.yaml walk.sample_rate_hz, the walks' default)")
+    w.add_argument("--variants", action="store_true",
+                   help="only the sample-rate and model-variant figures (OUT/walking/variants.md)")
     w.set_defaults(func=cmd_walk_study)
 
     p = sub.add_parser("simulate", help="re-simulate a plan (a bag, or a request planned now) in MuJoCo")

@@ -45,22 +45,17 @@ class WalkSimResult:
     final_pitch_range_rad: float
 
 
-# Measured by hand beside the study (throw-away scripts over plan_walk, from_walk and simulate_walk); shown always.
-SAMPLE_RATE_NOTES = """### Sample rate (measured beside the study)
+# The sample rate's section: its figures are made by `walk-study --variants` (sim/walk_variants.py); shown always.
+SAMPLE_RATE_NOTES = """### Sample rate and model variants
 
 Walks are published at planner.yaml `walk.sample_rate_hz` (the node's `walk_sample_rate_hz`), 200 Hz; single plans
 at the node's `sample_rate_hz`, 100 Hz. Where contacts switch, a plan's accelerations and torques jump, and the
 cubic Hermite interpolation of its samples (what the simulation does between points, as a spline-interpolating
-controller would) misses the plan's own joint velocity around each jump. Three-phase 'speeding up' against its
-2 kHz samples: at 100 Hz by up to 1.17 rad/s (rms 0.037 rad/s) and 1.0 mrad in position; at 200 Hz 0.44 rad/s
-(0.011) and 0.32 mrad; at 400 Hz 0.21 rad/s (0.004) and 0.11 mrad. With Kd = 18 N m s/rad at Kp 800, 1.17 rad/s
-is a 21 N m spurious damping torque. At 100 Hz that walk fell at Kp 800 with the torso nominal (off_track at 9.01
-s, in the termination), and it stood in 1 of 8 variants of the model and the simulation: torso mass 0.97, 1.01 and
-1.03 x nominal, a 0.25 ms physics step (default 0.5 ms) and a 2 ms contact time constant (default 4 ms) fell,
-0.99 walked to the end without standing still, an 8 ms contact stood. At 200 Hz all 8 stood, and so did every
-required run of the table above. Before, at 100 Hz, no planner-side variant of that walk stood in all three Kp 800
-runs (a ZMP margin, smoothing weights, more transition pieces, other stop anchors and landing fractions, cold
-periodic steps; this page's git history)."""
+controller would) misses the plan's own joint velocity around each jump; at Kp 800 that miss is a spurious damping
+torque. How far, per rate, and how three-phase 'speeding up' fares in MuJoCo at 100 and 200 Hz under variants of the
+model and the simulation (torso mass, physics step, contact time constant): [walking/variants.md](walking/variants.md),
+made by `biped-planner walk-study --variants --out docs` (today's figures; 200 Hz was chosen when that walk fell at
+Kp 800 at 100 Hz, this page's git history)."""
 
 
 def standing_at_end(run: SimRun) -> tuple[float, float, float]:
