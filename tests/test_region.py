@@ -406,17 +406,17 @@ def test_a_point_refused_at_the_default_weight_verifies_at_the_fallback_weight(p
 @pytest.mark.slow
 def test_a_joint_velocity_limit_overshot_between_points_is_backed_off_until_the_plan_passes(planner):
     """The joint-limit back-off (docs/model.md), as the map found it (map_point, `library map --retry-refused
-    --retry-all-weights`): three_phase 1.3 m/s x 0.5389 m at the default weight, refused before the back-off (dense
-    samples 0.2 rad/s past the joint velocity limit between collocation points), by continuation from its verified
-    grid neighbour 1.1667 m/s x 0.5389 m (planned through the shipped library): a refinement round tightens the
-    velocity rows at the collocation points, the answer passes the independent dense check, and at its collocation
-    points every joint rate stays the back-off inside the limit."""
+    --retry-all-weights`): three_phase 1.3 m/s x 0.4833 m at the default weight, by continuation from its verified
+    grid neighbour 1.1667 m/s x 0.4833 m (planned through the shipped library): a refinement round tightens the
+    velocity rows at the collocation points (0.49 rad/s measured), the answer passes the independent dense check, and
+    at its collocation points every joint rate stays the back-off inside the limit. (The map's own example, 1.3 m/s x
+    0.5389 m, is refused since the gate samples the landing cone's onset: 1.87 x its threshold there.)"""
     from biped_planner.core.library.continuation_map import MapJob, map_point
     from biped_planner.core.library.store import GridPoint, restore_entry
     from biped_planner.core.model import JOINT_MATRIX
 
-    target = GridPoint("three_phase", PROFILE, 1.3, 0.5389)
-    entry = map_point(planner, MapJob(target, None, start_points=(GridPoint("three_phase", PROFILE, 1.1667, 0.5389),),
+    target = GridPoint("three_phase", PROFILE, 1.3, 0.4833)
+    entry = map_point(planner, MapJob(target, None, start_points=(GridPoint("three_phase", PROFILE, 1.1667, 0.4833),),
                                       max_path_s=120.0))
     assert entry.verified, entry.binding
     assert entry.request.weight == PARAMS.weight and "objective weight" not in entry.source
