@@ -32,6 +32,21 @@ def planner():
 
 
 @pytest.fixture(scope="session")
+def library_periodic(planner):
+    """A walk's periodic steps the node's way, through the shipped gait library: request -> (plan, answer path)."""
+    from biped_planner.core.answer import plan_with_library
+    from biped_planner.core.library.lookup import load_library
+
+    library = load_library("default", planner.robot, planner.params).library
+
+    def periodic(request):
+        found = plan_with_library(planner, library, request)
+        return found.plan, found.answer_path
+
+    return periodic
+
+
+@pytest.fixture(scope="session")
 def paper_plans(planner, params):
     """Both gaits of the paper case (step 0.4095 m, 0.5119 m/s) from the default guess, the paper's NLP (the
     paper profile; the default profile's plans are tested in test_planner.py and through the node)."""

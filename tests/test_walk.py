@@ -51,18 +51,9 @@ def test_free_coordinates_leave_each_contact_set_its_degrees_of_freedom():
 
 
 @pytest.fixture(scope="module")
-def walk(planner):
+def walk(planner, library_periodic):
     """standing -> one periodic step of the paper case -> standing, three-phase (periodic step from the library)."""
-    from biped_planner.core.answer import plan_with_library
-    from biped_planner.core.library.lookup import load_library
-
-    library = load_library("default", planner.robot, planner.params).library
-
-    def periodic(r):
-        found = plan_with_library(planner, library, r)
-        return found.plan, found.answer_path
-
-    return plan_walk(planner, WalkRequest("three_phase", (WalkSegment(*PAPER, 1),)), periodic=periodic)
+    return plan_walk(planner, WalkRequest("three_phase", (WalkSegment(*PAPER, 1),)), periodic=library_periodic)
 
 
 def test_every_step_of_a_walk_passed_the_gate_and_meets_its_neighbours(walk, params):
@@ -86,7 +77,9 @@ def test_every_step_of_a_walk_passed_the_gate_and_meets_its_neighbours(walk, par
         assert np.allclose(end.q[free, -1], start.q[free, 0], atol=1e-6)
         assert np.allclose(end.qd[free, -1], start.qd[free, 0], atol=1e-6)
         assert np.allclose(end.q[:, -1], start.q[:, 0], atol=1e-3)
-    assert np.allclose(toe_off_state(walk.periodic_plans[0]), toe_off_state(walk.steps[1].plan))
+    # The initiation ends on the periodic plan's own toe-off state (the anchor it was planned to), all seven angles.
+    init_end = walk.steps[0].plan.phases[-1]
+    assert np.allclose(np.asarray(toe_off_state(walk.periodic_plans[0]))[:7], init_end.q[:, -1], atol=1e-3)
 
 
 def test_walk_samples_rest_at_both_ends_and_are_continuous(walk):

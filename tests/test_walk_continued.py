@@ -23,19 +23,10 @@ FIRST = (WalkSegment(0.45, 0.38, 1), WalkSegment(0.5119, 0.4095, 1))
 
 
 @pytest.fixture(scope="module")
-def walks(planner):
-    from biped_planner.core.answer import plan_with_library
-    from biped_planner.core.library.lookup import load_library
-
-    library = load_library("default", planner.robot, planner.params).library
-
-    def periodic(r):
-        found = plan_with_library(planner, library, r)
-        return found.plan, found.answer_path
-
-    first = plan_walk(planner, WalkRequest("two_phase", FIRST, end="walking"), periodic=periodic)
+def walks(planner, library_periodic):
+    first = plan_walk(planner, WalkRequest("two_phase", FIRST, end="walking"), periodic=library_periodic)
     second = plan_walk(planner, WalkRequest("two_phase", (FIRST[-1],), start="walking", start_state=first.end_state),
-                       periodic=periodic)
+                       periodic=library_periodic)
     return first, second
 
 

@@ -252,11 +252,11 @@ def _reading(radius: list[dict], s: dict) -> str:
             "per entry), which is not shipped.")
 
 
-def write_section(path: Path, section: str) -> None:
-    """Replace (or append) the generated section in a Markdown file."""
+def write_section(path: Path, section: str, begin: str = BEGIN, end: str = END) -> None:
+    """Replace (or append) the generated section (from `begin` to `end`, both in `section`) in a Markdown file."""
     text = path.read_text() if path.is_file() else ""
-    if BEGIN in text and END in text:
-        text = text[:text.index(BEGIN)] + section + text[text.index(END) + len(END):]
+    if begin in text and end in text:
+        text = text[:text.index(begin)] + section + text[text.index(end) + len(end):]
     else:
         text = text.rstrip("\n") + "\n\n" + section + "\n"
     path.write_text(text)

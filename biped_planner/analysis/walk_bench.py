@@ -152,11 +152,6 @@ def write_section(path, figures: dict) -> None:
     """Replace (or append) the generated rows between BEGIN and END in docs/benchmark.md."""
     from pathlib import Path
 
-    path = Path(path)
-    section = f"{BEGIN}\n{markdown(figures)}{END}"
-    text = path.read_text() if path.is_file() else ""
-    if BEGIN in text and END in text:
-        text = text[:text.index(BEGIN)] + section + text[text.index(END) + len(END):]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    path.write_text(text)
+    from .predictor_bench import write_section as replace_section
+
+    replace_section(Path(path), f"{BEGIN}\n{markdown(figures)}{END}", BEGIN, END)
