@@ -151,8 +151,21 @@ _PROCESS_REPORTS: Any = None  # its pool's queue of (tag, progress) reports
 _PROCESS_BARRIER: Any = None  # its pool's barrier: one job on every process (on_every_process)
 
 
+def _exit_with_parent() -> None:
+    """A planner process ends when the process that started it does: a node killed outright (SIGKILL) cannot shut
+    its pool down, and its processes would otherwise wait for jobs for ever (seen after the test suite: two
+    300 MB processes left with parent 1)."""
+    import multiprocessing
+    import threading
+
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=lambda: (parent.join(), os._exit(0)), name="exit-with-parent", daemon=True).start()
+
+
 def _start_planner_process(spec: PlannerSpec, cancel: Any, reports: Any, barrier: Any) -> None:
     global _PROCESS_PLANNER, _PROCESS_CANCEL, _PROCESS_REPORTS, _PROCESS_BARRIER
+    _exit_with_parent()
     os.environ.update(WORKER_ENV)  # before CasADi and OpenBLAS load
     _PROCESS_PLANNER, _PROCESS_CANCEL, _PROCESS_REPORTS, _PROCESS_BARRIER = spec.build(), cancel, reports, barrier
 
