@@ -72,20 +72,28 @@ def _draw(library: GaitLibrary, gait: str, rng: np.random.Generator, n: int) -> 
     return out
 
 
+# Requests of the draw below that the region holds and the node's path refuses, each with its error code and why.
+REGION_REFUSALS: dict[tuple[str, float, float], tuple[str, str]] = {}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("gait", GAIT_TYPES)
 def test_random_requests_inside_the_region_succeed_within_the_thresholds(planner, shipped_library, gait):
-    """Property: a request drawn inside the region and planned as the node plans it (plan_with_library) is either a
-    SUCCESS that passes an independent dense check of the gate's thresholds, or a typed refusal (no plan)."""
+    """Property: every request drawn inside the region and planned as the node plans it (plan_with_library) is a
+    SUCCESS that passes an independent dense check of the gate's thresholds, or a refusal named in REGION_REFUSALS
+    with its code and why; any other refusal fails, naming the request."""
     rng = np.random.default_rng(23 + GAIT_TYPES.index(gait))
     requests = _draw(shipped_library, gait, rng, REQUESTS_PER_GAIT)
     assert len(requests) == REQUESTS_PER_GAIT, "the region and the shipped library do not overlap"
-    answered = 0
+    answered, unnamed = 0, []
     for request in requests:
+        key = (gait, round(request.speed_m_s, 4), round(request.step_length_m, 4))
         try:
             found = plan_with_library(planner, shipped_library, request)
-        except PlannerError as exc:  # a typed refusal: the property holds (the audit lists such requests)
+        except PlannerError as exc:
             assert exc.code and str(exc)
+            if REGION_REFUSALS.get(key, (None,))[0] != exc.code:
+                unnamed.append(f"{key}: {exc.code}: {exc}")
             continue
         plan = found.plan
         assert plan.verification_failures == () and found.source in (
@@ -95,6 +103,7 @@ def test_random_requests_inside_the_region_succeed_within_the_thresholds(planner
         assert math.isclose(plan.request.step_length_m, request.step_length_m)
         assert_within_thresholds(plan, PARAMS)
         answered += 1
+    assert not unnamed, "refused inside the region: " + "; ".join(unnamed)
     assert answered, "no request inside the region was planned"
 
 
