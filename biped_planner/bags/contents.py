@@ -33,26 +33,37 @@ class BagData:
         return f"{self.metrics.gait_type} (w = {self.metrics.weight:g})"
 
 
-def load_bag(path: Path) -> BagData:
-    """Decode a plan bag. Raises BagError with a clear message on anything missing or damaged."""
-    path = Path(path)
+def _decoded(path: Path, kind: str, needed: set[str]) -> tuple[dict, list, object, np.ndarray]:
+    """A bag's latched messages by type name, its base-pose stream, its trajectory and the trajectory's sample times
+    (s). Raises BagError on a damaged message, a missing type (`kind`: what the bag should be) or a base-pose stream
+    that does not match the trajectory."""
     latched, poses = {}, []
     for m in read_bag(path):
+        if m.type_name.endswith("JointState"):
+            continue
         try:
             msg = decode(m.type_name, m.data)
         except Exception as exc:  # noqa: BLE001  (garbage CDR raises assorted errors)
             raise BagError(f"{path}: cannot decode {m.topic} ({type(exc).__name__})") from None
         if m.type_name.endswith("PoseStamped"):
             poses.append(msg)
-        elif not m.type_name.endswith("JointState"):
-            latched[m.type_name.rsplit("/", 1)[1]] = msg
-    missing = {"ResolvedPlanRequest", "JointTrajectory", "ZmpTrajectory", "GaitMetrics"} - set(latched)
+        else:
+            latched.setdefault(m.type_name.rsplit("/", 1)[1], msg)
+    missing = needed - set(latched)
     if missing:
-        raise BagError(f"{path}: not a biped_planner plan bag (missing {sorted(missing)})")
+        raise BagError(f"{path}: not a biped_planner {kind} bag (missing {sorted(missing)})")
     traj = latched["JointTrajectory"]
     t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in traj.points])
     if len(poses) != len(t):
         raise BagError(f"{path}: base_pose stream has {len(poses)} samples for {len(t)} trajectory points")
+    return latched, poses, traj, t
+
+
+def load_bag(path: Path) -> BagData:
+    """Decode a plan bag. Raises BagError with a clear message on anything missing or damaged."""
+    path = Path(path)
+    latched, poses, traj, t = _decoded(path, "plan", {"ResolvedPlanRequest", "JointTrajectory", "ZmpTrajectory",
+                                                       "GaitMetrics"})
     hip = np.array([[p.pose.position.x, p.pose.position.z] for p in poses])
     pitch = np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in poses])
     return BagData(path, latched["ResolvedPlanRequest"], traj, latched["ZmpTrajectory"], latched["GaitMetrics"], t,
@@ -79,20 +90,5 @@ class WalkBagData:
 
 def load_walk_bag(path: Path) -> WalkBagData:
     """Decode a walk bag. Raises BagError on anything missing or damaged."""
-    latched, poses = {}, []
-    for m in read_bag(Path(path)):
-        if m.type_name.endswith("JointState"):
-            continue
-        msg = decode(m.type_name, m.data)
-        if m.type_name.endswith("PoseStamped"):
-            poses.append(msg)
-        else:
-            latched.setdefault(m.type_name.rsplit("/", 1)[1], msg)
-    missing = {"ResolvedWalkRequest", "JointTrajectory", "ZmpTrajectory"} - set(latched)
-    if missing:
-        raise BagError(f"{path}: not a biped_planner walk bag (missing {sorted(missing)})")
-    traj = latched["JointTrajectory"]
-    t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in traj.points])
-    if len(poses) != len(t):
-        raise BagError(f"{path}: base_pose stream has {len(poses)} samples for {len(t)} trajectory points")
+    latched, poses, traj, t = _decoded(Path(path), "walk", {"ResolvedWalkRequest", "JointTrajectory", "ZmpTrajectory"})
     return WalkBagData(Path(path), latched["ResolvedWalkRequest"], traj, latched["ZmpTrajectory"], t, poses)
