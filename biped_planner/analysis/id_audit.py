@@ -116,3 +116,21 @@ def audit(samples: SteppedSamples, robot: RobotParams | None = None, friction_fl
             if fzs > friction_floor_n:
                 ratio[s, i] = abs(fxs) / fzs
     return Audit(effort_err, np.max(np.abs(samples.efforts), axis=1), newton, zmp_err, cop_err, lowest, ratio)
+
+
+def walk_bag_samples(path) -> SteppedSamples:
+    """What the audit needs, read back from a walk bag (its trajectory, ZMP with per-point forces, base poses)."""
+    import types
+
+    from ..bags.contents import load_walk_bag
+
+    b = load_walk_bag(path)
+    points, z = b.trajectory.points, b.zmp
+    forces = np.array([getattr(z, f"{n.rsplit('_', 1)[0]}_force_{n[-1]}") for n in CONTACT_POINT_FORCE_NAMES])
+    return types.SimpleNamespace(  # the SteppedSamples fields audit() reads
+        t=b.t, joint_names=list(b.trajectory.joint_names),
+        positions=np.array([p.positions for p in points]).T, velocities=np.array([p.velocities for p in points]).T,
+        accelerations=np.array([p.accelerations for p in points]).T, efforts=np.array([p.effort for p in points]).T,
+        hip_position=np.array([[p.pose.position.x, p.pose.position.z] for p in b.poses]).T,
+        torso_pitch=np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in b.poses]),
+        contact_point_forces=forces, zmp_x=np.asarray(z.zmp_x))
