@@ -164,7 +164,8 @@ class BipedModel:
             "point_velocities", [q, qd],
             [ca.horzcat(*[ca.jacobian(points[n], q) @ qd for n in POINT_NAMES])], ["q", "qd"], ["v"])
         self._eom_cache: dict[tuple[Contact, ...], ca.Function] = {}
-        self._acc_cache: dict[tuple, ca.Function] = {}
+        self._acc_cache: dict[tuple[Contact, ...], ca.Function] = {}
+        self._acc_jacobian_cache: dict[tuple[Contact, ...], ca.Function] = {}
 
     def _rest(self, expr: ca.SX) -> ca.SX:
         """Evaluate an expression with the base at the origin and at rest."""
@@ -256,12 +257,12 @@ class BipedModel:
 
     def contact_jacobian_pinned(self, contacts: tuple[Contact, ...]) -> ca.Function:
         """d(contact_acceleration)/d(qdd): the non-root contact rows of J_c over the 7 angles (base pinned)."""
-        key = ("jacobian",) + contacts
-        if key not in self._acc_cache:
+        if contacts not in self._acc_jacobian_cache:
             acc = self.contact_acceleration(contacts)(self.q, self.qd, self.qdd)
             jac = ca.jacobian(acc, self.qdd) if acc.shape[0] else ca.SX(0, N_Q)
-            self._acc_cache[key] = ca.Function("contact_jacobian_pinned", [self.q], [ca.densify(jac)], ["q"], ["J"])
-        return self._acc_cache[key]
+            self._acc_jacobian_cache[contacts] = ca.Function("contact_jacobian_pinned", [self.q], [ca.densify(jac)],
+                                                             ["q"], ["J"])
+        return self._acc_jacobian_cache[contacts]
 
     def point_expr(self, name: str) -> ca.SX:
         """Symbolic position of a named point as a function of self.q."""

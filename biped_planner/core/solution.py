@@ -472,8 +472,8 @@ def consistent_residual(m: BipedModel, contacts: tuple[Contact, ...], v: dict[st
     which an inverse dynamics of the recorded motion sees) fails the dynamics check even when the NLP's own forces
     balance it. Also the largest contact-point acceleration a_c of the samples (m/s^2)."""
     k = v["q"].shape[1]
-    res = np.asarray(mapped(m.eom_residual(contacts), k)(v["q"], v["qd"], v["qdd"], v["u"], v["forces"])[0])
-    acc = np.asarray(mapped(m.contact_acceleration(contacts), k)(v["q"], v["qd"], v["qdd"]))
+    res, acc, _, _ = (np.asarray(out) for out in mapped(m.eom_residual(contacts), k)(
+        v["q"], v["qd"], v["qdd"], v["u"], v["forces"]))
     if acc.size == 0:
         return res, 0.0
     rows = acc.shape[0]
