@@ -530,8 +530,9 @@ class GaitTranscription:
         (gaits.free_coordinates; the others follow from the closed chain, and fixing them too would make the
         constraints redundant). Standing: at rest. The walk's first point has nothing before it, so all seven
         rates are zero there, the feet flat side by side (swing heel beside the support heel, both toes down) and
-        the free coordinates' accelerations zero (the contact rows make the others zero). The last point: the free
-        coordinates' rates and accelerations zero (the contacts, held since touchdown at rest, hold the others).
+        the free coordinates' accelerations zero (the contact rows make the others zero). The last point: the rates of
+        every coordinate but those the carried-over contacts fix, and the free coordinates' accelerations, zero (the
+        contacts made at the standing phase's start land at rest through these rows, held at acceleration level).
         Otherwise the state given as parameters (the neighbouring periodic plan's toe-off state, q and qd)."""
         m, n = self.model, BOUNDARY_SIZE
         for end, phase, col in (("start", self.gait.phases[0], 0), ("end", self.gait.phases[-1], -1)):
