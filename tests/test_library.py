@@ -319,3 +319,126 @@ def test_region_audit_refuses_a_library_it_cannot_use(tmp_path, capsys):
 
     assert cli.main(["library", "audit", "--library", str(tmp_path / "missing"), "--workers", "1"]) == 2
     assert "error: gait library not used" in capsys.readouterr().err
+
+
+# --- the answer path's fallbacks, with real solves on the tiny library (issue 38) ------------------------------------
+# Each answer is checked by the gate it had to pass and by Pinocchio's inverse dynamics of its published samples
+# (analysis/id_audit: no equation shared with the planner), at the thresholds of tests/test_walk_physics.py.
+ON_ENTRY = PlanRequest("two_phase", 0.52, 0.40)  # the 0.52 m/s entry's own point
+BESIDE_ENTRY = PlanRequest("two_phase", 0.52005, 0.40)  # 1e-4 away: its prediction meets the collocation tolerance
+# Measured on GRID: at 0.08 grid steps the prediction is 3x more feasible than the entry (corrected in 5 iterations);
+# at 0.49 grid steps it is barely worse than the entry (3.0e-2 vs 2.3e-2, worth starting) and the corrector stops
+# at PREDICTED_MAX_ITER.
+CORRECTED = PlanRequest("two_phase", 0.518, 0.401)
+CORRECTOR_STOPS = PlanRequest("two_phase", 0.50, 0.40)
+# A gate stricter than planner.yaml's on the dynamics residual (1e-3): the 0.52 m/s entry (3.3e-4 on its mesh) fails
+# it, a finer mesh passes it (1.8e-4 at (60, 20)). verification is not in the library's config hash: the library loads.
+STRICT_DYNAMICS = 2.0e-4
+
+
+def _audited(plan) -> None:
+    from biped_planner.analysis.id_audit import audit
+    from biped_planner.core.multistep import sample_steps
+    from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
+    from tests.test_walk_physics import AUDIT_RATE_HZ, COP_M, EFFORT_SHARE, NEWTON_N
+
+    assert not plan.verification_failures, plan.verification_failures
+    a = audit(sample_steps(plan, 1, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES)))
+    assert a.worst_effort_share() <= EFFORT_SHARE, a.worst_effort_share()
+    assert np.max(np.abs(a.newton_residual)) <= NEWTON_N, np.max(np.abs(a.newton_residual))
+    assert np.max(np.abs(a.cop_error_m)) <= COP_M, np.max(np.abs(a.cop_error_m))
+    assert a.lowest_sole_m.min() >= -1e-4
+
+
+def _entry_for(library, planner, request):
+    """The entry plan_with_library predicts from (the nearest, on the common mesh preferred)."""
+    from biped_planner.core.answer import PREFER_COMMON_MESH_WITHIN
+
+    return library.nearest(_validated(planner, request), on_common_mesh_within=PREFER_COMMON_MESH_WITHIN)[0]
+
+
+def _strict_planner(params):
+    from dataclasses import replace
+
+    from biped_planner.core.planner import Planner
+
+    strict = params.with_overrides(verification=replace(params.verification, dynamics_residual_rel=STRICT_DYNAMICS))
+    return Planner(params=strict, ipopt_options={"ipopt.max_wall_time": 60.0})
+
+
+def test_a_prediction_within_the_collocation_tolerance_is_the_answer_without_a_solve(built, planner):
+    """predictor: the entry's stored sensitivities x the parameter change, judged by the gate, no IPOPT."""
+    from biped_planner.core.answer import predict_from_entry
+
+    library = GaitLibrary.load(built[0])
+    entry = _entry_for(library, planner, BESIDE_ENTRY)
+    library.start_plan(planner, entry)  # the entry's NLP is built (the answer path never builds one to predict)
+    prediction = predict_from_entry(planner, entry, _validated(planner, BESIDE_ENTRY))
+    assert prediction.violation <= planner.params.verification.collocation_violation < prediction.entry_violation
+    answer = plan_with_library(planner, library, BESIDE_ENTRY)
+    assert answer.source == "predictor" and answer.entry_key == entry.key, answer.describe()
+    assert answer.solves == 0 and answer.plan.solver.iterations == 0 and answer.plan.mesh.counts == entry.counts
+    assert answer.plan.request.speed_m_s == BESIDE_ENTRY.speed_m_s
+    _audited(answer.plan)
+
+
+def test_a_restored_entry_and_a_prediction_that_fail_the_gate_go_to_the_corrector(built, params):
+    """Under a stricter gate the grid point's entry is refused when restored; its prediction at the same point (the
+    entry itself) and one 1e-4 beside it meet the collocation tolerance but fail the dense check; both are answered
+    by the corrector (IPOPT from the prediction), which refines the mesh until the stricter gate passes."""
+    from biped_planner.core.answer import predict_from_entry
+    from biped_planner.core.errors import VerificationError
+
+    strict = _strict_planner(params)
+    library = GaitLibrary.load(built[0], params=strict.params)
+    entry = next(e for e in library.entries if e.request.speed_m_s == ON_ENTRY.speed_m_s)
+    with pytest.raises(VerificationError, match=r"dynamics residual \(relative\)"):
+        library.start_plan(strict, entry)
+    for request in (ON_ENTRY, BESIDE_ENTRY):
+        prediction = predict_from_entry(strict, entry, _validated(strict, request))
+        assert prediction.violation <= strict.params.verification.collocation_violation and prediction.worth_starting
+        with pytest.raises(VerificationError, match=r"dynamics residual \(relative\)"):
+            strict.restore(_validated(strict, request), entry.mesh, prediction.point.x, prediction.objective)
+        answer = plan_with_library(strict, library, request)
+        assert answer.source == "predictor_corrector" and answer.entry_key == entry.key, answer.describe()
+        assert answer.plan.mesh.counts != entry.counts and answer.plan.solver.rounds >= 2, answer.plan.mesh.counts
+        assert answer.plan.verification["max_dynamics_residual"] <= STRICT_DYNAMICS
+        _audited(answer.plan)
+
+
+def test_a_corrector_that_stops_drops_to_the_plain_library_start(built, planner):
+    """A prediction worth starting (not far less feasible than the entry) whose corrector needs more than
+    PREDICTED_MAX_ITER iterations: IPOPT stops it, and the plain start from the entry answers."""
+    from biped_planner.core.answer import predict_from_entry
+    from biped_planner.core.planner import PREDICTED_MAX_ITER
+
+    library = GaitLibrary.load(built[0])
+    entry = _entry_for(library, planner, CORRECTOR_STOPS)
+    library.start_plan(planner, entry)
+    prediction = predict_from_entry(planner, entry, _validated(planner, CORRECTOR_STOPS))
+    assert prediction.worth_starting and prediction.violation > planner.params.verification.collocation_violation
+    answer = plan_with_library(planner, library, CORRECTOR_STOPS)
+    assert answer.source == "library_start" and answer.entry_key == entry.key, answer.describe()
+    assert "the corrector stopped: SolverFailedError" in answer.prediction, answer.prediction
+    assert f"after {PREDICTED_MAX_ITER} iterations" in answer.prediction, answer.prediction
+    assert answer.plan.solver.iterations > 0
+    _audited(answer.plan)
+
+
+def test_without_the_predictor_a_request_starts_from_the_entry_itself(built, planner):
+    """library_predictor false (plan_with_library(predictor=False)): no prediction is tried, the plain library
+    start answers, where the predictor's corrector answers with it; both are optima of the same request."""
+    library = GaitLibrary.load(built[0])
+    with_predictor = plan_with_library(planner, library, CORRECTED)
+    without = plan_with_library(planner, library, CORRECTED, predictor=False)
+    assert with_predictor.source == "predictor_corrector", with_predictor.describe()
+    assert without.source == "library_start" and without.prediction == "", without.describe()
+    assert "predictor" not in without.describe()
+    assert without.entry_key == with_predictor.entry_key
+    assert without.plan.solver.iterations > with_predictor.plan.solver.iterations
+    relative = abs(without.plan.solver.objective / with_predictor.plan.solver.objective - 1)
+    print(f"predictor off vs on: {relative:.1e} relative objective, {without.plan.solver.iterations} vs "
+          f"{with_predictor.plan.solver.iterations} iterations")
+    assert relative <= 1e-3
+    _audited(without.plan)
+    _audited(with_predictor.plan)
