@@ -12,7 +12,8 @@ from biped_planner.core.library.build import build_library
 from biped_planner.core.library.lookup import GaitLibrary
 from biped_planner.core.library.store import LibraryGrid, default_library_dir
 from biped_planner.core.pool import PlannerSpec
-from tests.ros_helpers import call, fast_planner_yaml, isolated_ros_env, start_node, stop_node
+from biped_planner.core.request import PlanRequest, validate_request
+from tests.ros_helpers import call, fast_planner_yaml, isolated_ros_env, spin_until, start_node, stop_node
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 rclpy = pytest.importorskip("rclpy")
@@ -188,3 +189,64 @@ def test_warm_up_profiles_names_the_profiles_the_warm_up_builds(tmp_path):
         proc.wait(timeout=60)
         log = (tmp_path / "bad.log").read_text()
         assert proc.returncode != 0 and "warm_up_profiles: must be 'all' or a comma-separated list" in log, log
+
+
+# --- library_predictor through the node, with the shipped library and the real gate (issue 38) -----------------------
+PREDICTOR_NODES = {"pred": (), "nopred": ("library_predictor:=false",)}
+
+
+@pytest.fixture(scope="module")
+def predictor_rig(tmp_path_factory):
+    """Two nodes on the shipped library with planner.yaml's gate, alike but for library_predictor."""
+    tmp = tmp_path_factory.mktemp("node_predictor")
+    procs = {k: start_node(tmp / f"bags_{k}", tmp / f"{k}.log", "library_dir:=default", *extra, namespace=f"/{k}")
+             for k, extra in PREDICTOR_NODES.items()}
+    isolated_ros_env()
+    owned = not rclpy.ok()  # the module's other rig may hold rclpy already (module fixtures live to the module's end)
+    if owned:
+        rclpy.init()
+    node = rclpy.create_node("test_node_predictor")
+    clients = {k: node.create_client(PlanGait, f"/{k}/biped_planner/plan_gait") for k in PREDICTOR_NODES}
+    try:
+        for k, c in clients.items():
+            assert c.wait_for_service(timeout_sec=60), (tmp / f"{k}.log").read_text()
+        yield {"node": node, "clients": clients, "tmp": tmp}
+    finally:
+        node.destroy_node()
+        if owned:
+            rclpy.shutdown()
+        for p in procs.values():
+            stop_node(p)
+
+
+def _both(rig, speed: float, step: float) -> dict[str, PlanGait.Response]:
+    """The same request to both nodes at once (separate processes: the solves run side by side)."""
+    req = PlanGait.Request(gait_type="two_phase", speed=speed, step_length=step, num_steps=1)
+    futures = {k: c.call_async(req) for k, c in rig["clients"].items()}
+    assert spin_until(rig["node"], lambda: all(f.done() for f in futures.values()), 300), "no answer in 300 s"
+    return {k: f.result() for k, f in futures.items()}
+
+
+def test_library_predictor_false_starts_from_the_entry_where_the_default_starts_from_its_prediction(predictor_rig):
+    """Beside a shipped entry (3e-4 in speed): with library_predictor (default) the node answers from the entry's
+    predicted optimum (the answer, or IPOPT's start from it), with library_predictor:=false from the entry itself,
+    in more iterations; both through the node's real gate. The grid point first: the node's gate judges the entry
+    (building its mesh's NLP: the answer path never builds one to predict)."""
+    library = GaitLibrary.load(default_library_dir())
+    params = load_planner()
+    paper = validate_request(PlanRequest("two_phase", params.paper_speed_m_s, params.paper_step_length_m), params)
+    entry, _ = library.nearest(paper, on_common_mesh_within=1.0)
+    v, step = entry.request.speed_m_s, entry.request.step_length_m
+    for k, r in _both(predictor_rig, v, step).items():
+        assert r.success and r.answer_path == "restored", (k, r.answer_path, r.message)
+    answers = _both(predictor_rig, v * (1 + 3e-4), step)
+    pred, nopred = answers["pred"], answers["nopred"]
+    assert pred.success and nopred.success, (pred.message, nopred.message)
+    assert pred.answer_path in ("predictor", "predictor_corrector"), (pred.answer_path, pred.message)
+    assert f"predicted from library entry {entry.key}" in pred.message, pred.message
+    assert nopred.answer_path == "library_start", (nopred.answer_path, nopred.message)
+    assert f"started from library entry {entry.key}" in nopred.message and "predict" not in nopred.message, \
+        nopred.message
+    assert nopred.metrics.iterations > pred.metrics.iterations, (nopred.metrics.iterations, pred.metrics.iterations)
+    for r in answers.values():
+        assert r.metrics.speed == pytest.approx(v * (1 + 3e-4)) and r.trajectory.points and r.bag_path
