@@ -107,6 +107,8 @@ def subscriber_main(argv: list[str]) -> int:
     ap.add_argument("--clock", action="store_true", help="subscribe /clock too (as many as --expect)")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--timeout", type=float, default=60.0)
+    ap.add_argument("--idle", type=float, default=0.0,
+                    help="stop this long after the last message (0: only when every subscription has --expect)")
     args = ap.parse_args(argv)
     # A subscriber still running 20 s after its own deadline prints every thread's stack and exits (code 1).
     faulthandler.dump_traceback_later(args.timeout + 20.0, exit=True)
@@ -144,8 +146,15 @@ def subscriber_main(argv: list[str]) -> int:
     spinner.start()
     print("ready", flush=True)
     deadline = time.monotonic() + args.timeout
+    received, last_growth = 0, time.monotonic()
     while time.monotonic() < deadline and not (latched and all(len(r) >= args.expect for r in rows.values())):
         time.sleep(0.02)
+        if args.idle > 0:
+            now_received = sum(len(r) for r in rows.values()) + len(latched)
+            if now_received != received:
+                received, last_growth = now_received, time.monotonic()
+            elif received and time.monotonic() - last_growth > args.idle:
+                break
     time.sleep(0.3)  # anything extra (a duplicate) would arrive now
     # The rows first (a snapshot: the spinner may still append), then the teardown, which gets TEARDOWN_S before a
     # stack dump and exit 1: a hang there is rclpy's, after everything was received (Subscribers.finish).
@@ -169,9 +178,10 @@ def bag(tmp_path_factory):
 
 
 def start_subscriber(out: Path, expect: int, prefix: str = "", clock: bool = False,
-                     variants: str = ",".join(VARIANTS), timeout: float = 60.0) -> subprocess.Popen:
+                     variants: str = ",".join(VARIANTS), timeout: float = 60.0, idle: float = 0.0) -> subprocess.Popen:
     args = [sys.executable, "-m", "tests.test_replay", "subscribe", str(out), "--expect", str(expect),
-            "--prefix", prefix, "--variants", variants, "--timeout", str(timeout), *(["--clock"] if clock else [])]
+            "--prefix", prefix, "--variants", variants, "--timeout", str(timeout), "--idle", str(idle),
+            *(["--clock"] if clock else [])]
     proc = subprocess.Popen(args, cwd=REPO, env=isolated_ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     line = proc.stdout.readline().strip()
@@ -466,6 +476,42 @@ def test_qos_overrides_set_the_writers_qos(bag, tmp_path):
     assert warnings == ["QoS override for /not/in/the/bag: the bag has no such topic"]
     assert report.messages == 2 * len(times) + 1 and report.played_s < 0.5 * SECONDS  # --fast, nobody reading
     assert report.acked and report.stalled == 0
+
+
+def test_qos_overrides_reach_real_readers_in_other_processes(bag, tmp_path):
+    """End to end (issue 38): `biped-planner replay --qos-profile-overrides-path` in its own process, a reliable and a
+    best-effort reader process. /joint_states overridden best effort: the reliable reader cannot match it (DDS refuses
+    a reliable reader on a best-effort writer) and gets nothing, the best-effort one gets it, while the same reliable
+    reader gets every base pose (not overridden: reliable, as recorded). The trajectory overridden volatile: neither
+    transient_local reader can match it, so neither gets the latched message it gets as recorded (test_replay_keeps_
+    time_and_loses_nothing: latched == 1 in every process). The replay's matching says the same from its side."""
+    path, times = bag
+    overrides = tmp_path / "qos.yaml"
+    overrides.write_text(f"/joint_states: {{reliability: best_effort}}\n{LATCHED_TOPIC}: {{durability: volatile}}\n")
+    rate, wait_s = 2.0, 3.0
+    # The reliable /joint_states reader never fills (nor, best effort, may the others): each subscriber stops 1 s after
+    # the last message it got.
+    subs = Subscribers(tmp_path, len(times), variants=("reliable_1000", "best_effort_10"), timeout=60.0, idle=1.0)
+    try:
+        replay = subprocess.run([CLI_EXE, "replay", str(path), "--rate", f"{rate:g}", "--subscribers", "2",
+                                 "--wait-for-subscribers", f"{wait_s:g}", "--linger", "0",
+                                 "--qos-profile-overrides-path", str(overrides)],
+                                env=isolated_ros_env(), capture_output=True, text=True, timeout=120)
+        assert replay.returncode == 0, replay.stderr
+        data = subs.finish()
+    finally:
+        subs.kill()
+    rows = data["rows"]
+    assert rows["/joint_states reliable_1000"] == [], len(rows["/joint_states reliable_1000"])
+    assert [row[0] for row in rows["/biped_planner/base_pose reliable_1000"]] == times  # reliable, as recorded
+    for key in ("/joint_states best_effort_10", "/biped_planner/base_pose best_effort_10"):
+        stamps = [row[0] for row in rows[key]]  # best effort: what arrives, in order (it may lose some)
+        assert len(stamps) > 0.5 * len(times) and stamps == sorted(stamps) and set(stamps) <= set(times), key
+    assert data["latched"] == [0, 0]
+    # The replay's side: the stream readers it waited for, short on the two overridden topics.
+    warning = next(line for line in replay.stderr.splitlines() if "matched after" in line)
+    assert "/joint_states 1" in warning and f"{LATCHED_TOPIC} 0" in warning, replay.stderr
+    assert "/biped_planner/base_pose" not in warning, warning
 
 
 @pytest.mark.parametrize(("text", "error"), [
