@@ -57,8 +57,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         figures = measure_node_walks(args.node_walks, tuple(args.gait or ("two_phase", "three_phase")),
                                      progress=lambda s: print(s, file=sys.stderr, flush=True))
-        print(json.dumps({**figures, "gaits": {g: {k: v for k, v in d.items() if k != "rows"}
-                                               for g, d in figures["gaits"].items()}}, indent=1))
+        print(json.dumps({**figures, "cases": {
+            c: {g: {k: v for k, v in d.items() if k != "rows"} for g, d in case["gaits"].items()}
+            for c, case in figures["cases"].items()}}, indent=1))
         if args.json:
             Path(args.json).write_text(json.dumps(figures, indent=1))
         if args.markdown:

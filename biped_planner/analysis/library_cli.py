@@ -15,6 +15,7 @@ from ..core.gaits import GAIT_TYPES
 from ..core.library.build import build_library
 from ..core.library.lookup import GaitLibrary
 from ..core.library.maintain import add_sensitivities, merge_entries
+from ..core.library.pieces import PIECE_KINDS, build_pieces
 from ..core.library.store import (
     DEFAULT_SPACING,
     MANIFEST,
@@ -55,6 +56,25 @@ def cmd_build(args: argparse.Namespace) -> int:
         shutdown()
     print(summary.line())
     return 0 if summary.verified else 1
+
+
+def cmd_pieces(args: argparse.Namespace) -> int:
+    """Solve and store the walk pieces (initiations, terminations) of a library's entries."""
+    try:
+        library = GaitLibrary.load(args.path)
+        spec = PlannerSpec(ipopt_options={"ipopt.max_wall_time": args.max_time})
+        summary = build_pieces(library, spec=spec, workers=args.workers, address=args.address,
+                               profiles=tuple(args.profile) if args.profile else None,
+                               gaits=tuple(args.gait) if args.gait else None,
+                               kinds=tuple(args.kind) if args.kind else PIECE_KINDS,
+                               progress=progress_bar("walk pieces "))
+    except LibraryError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        shutdown()
+    print(summary.line())
+    return 0 if summary.verified == summary.total else 1
 
 
 def _in_place(job: Callable[..., Any], args: argparse.Namespace, label: str) -> Any:
@@ -324,6 +344,14 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     mg.add_argument("--region-ends", action="store_true",
                     help="with --farther-than: add the plans at either end of a planner.yaml region row all the same")
     mg.set_defaults(func=cmd_merge)
+    pc = lsub.add_parser("pieces", help="solve and store each entry's walk initiation and termination (resumable): "
+                                        "a walk of library gaits is then assembled without a solve")
+    _in_place_arguments(pc)
+    pc.add_argument("--gait", action="append", choices=GAIT_TYPES)
+    pc.add_argument("--profile", action="append", choices=PROFILES, help="default: every profile")
+    pc.add_argument("--kind", action="append", choices=PIECE_KINDS, help="default: both")
+    pc.add_argument("--max-time", type=float, default=120.0, help="IPOPT wall-time limit per piece (s)")
+    pc.set_defaults(func=cmd_pieces)
     rm = lsub.add_parser("remesh", help="move every verified entry (merged ones too) onto its gait and profile's "
                                         "common mesh where it passes the gate there (a start from it builds no NLP)")
     _in_place_arguments(rm)

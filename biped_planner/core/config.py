@@ -204,6 +204,9 @@ class WalkParams:
     termination_stand_duration_s: tuple[float, float] = (1.2, 1.5)
     # A transition that fails at both timings is split at a periodic state half-way, up to this many times.
     max_transition_splits: int = 2
+    # The largest grid_tolerance a walk request may give (relative): the grid is ~14 % apart, so 0.07 reaches
+    # the nearest entry from anywhere in it.
+    max_grid_tolerance: float = 0.1
     # A walk's trajectory / JointState rate when the request names none (Hz). At 100 Hz the cubic interpolation of
     # the samples misses the plan's velocity by up to 1.2 rad/s where contacts switch (0.44 at 200 Hz), and
     # three-phase 'speeding up' stood at Kp 800 in 1 of 8 model and simulation variants, at 200 Hz in 8

@@ -19,7 +19,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -61,6 +61,9 @@ class WalkRequest:
     weight: float | None = None
     clearance_height_m: float | None = None
     profile: str | None = None
+    # Relative tolerance (0: off) within which a segment is walked at the nearest stored gait (speed and step
+    # length each): a walk the stored pieces cover is assembled without a solve.
+    grid_tolerance: float = 0.0
 
     def periodic_request(self, i: int) -> PlanRequest:
         seg = self.segments[i]
@@ -96,6 +99,10 @@ def validate_walk(request: WalkRequest, params: PlannerParams) -> WalkRequest:
                                                      "walk's end_state (q, qd), finite")
     elif request.start_state is not None and len(request.start_state) > 0:
         raise InvalidRequestError("start_state", "only a start 'walking' takes a start state")
+    tol = request.grid_tolerance
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0.0 <= tol <= limits.max_grid_tolerance:
+        raise InvalidRequestError("grid_tolerance", f"{tol!r}: a relative tolerance in [0, "
+                                                    f"{limits.max_grid_tolerance:g}] (0: walk the segments as asked)")
     checked = []
     for i, seg in enumerate(segments):
         steps = seg.steps
@@ -112,7 +119,7 @@ def validate_walk(request: WalkRequest, params: PlannerParams) -> WalkRequest:
                 raise _segment_error(i, exc.field, exc.reason, exc.code == "unreachable") from None
             raise
         checked.append(WalkSegment(float(seg.speed_m_s), float(seg.step_length_m), int(steps)))
-    return replace(request, segments=tuple(checked),
+    return replace(request, segments=tuple(checked), grid_tolerance=float(tol),
                    start_state=None if request.start != "walking" else tuple(map(float, request.start_state)))
 
 
@@ -124,7 +131,9 @@ class WalkStep:
     segment: int
     plan: GaitPlan
     plan_time_s: float  # wall time spent planning it (0 for a repeat of a segment's periodic step)
-    answer_path: str = ""  # a periodic step: the path that answered (core.answer ANSWER_PATHS); else "transient"
+    # a periodic step: the path that answered (core.answer ANSWER_PATHS); a transient step: "transient" (planned)
+    # or "stored" (a stored walk piece, restored through the gate)
+    answer_path: str = ""
 
 
 @dataclass
@@ -250,6 +259,36 @@ def _transient_request(base: PlanRequest, kind: str, speed: float, step: float, 
                    landing_m=landing, start_state=start, end_state=end)
 
 
+def start_request(base: PlanRequest, into: GaitPlan, kind: str = "initiation",
+                  start_state: tuple[float, ...] | None = None) -> PlanRequest:
+    """The request of a walk's first transient step into a periodic plan: an initiation from standing (or a
+    transition from start_state) at that plan's timing, ending in its toe-off state."""
+    r = into.request
+    return _transient_request(base, kind, r.speed_m_s, r.step_length_m, r.step_length_m, start_state,
+                              toe_off_state(into))
+
+
+def stop_request(params: PlannerParams, base: PlanRequest, out_of: GaitPlan) -> PlanRequest:
+    """The request of a walk's termination out of a periodic plan (from its toe-off state to standing)."""
+    r = out_of.request
+    return _transient_request(base, "termination", r.speed_m_s, r.step_length_m,
+                              params.walk.termination_step_fraction * r.step_length_m, toe_off_state(out_of), None)
+
+
+class StoredSteps(Protocol):
+    """Where a walk's steps may be found instead of planned (core.library.pieces: the gait library's stored walk
+    pieces). Every answer is a plan through the gate; None: not stored, plan it."""
+
+    def snap(self, segment: WalkSegment, tolerance: float) -> WalkSegment:
+        """The stored gait within `tolerance` (relative, speed and step length) of the segment, else the segment."""
+
+    def anchor(self, default: WalkSegment, stop: bool) -> WalkSegment:
+        """A standing anchor (a start into, or stop from, a slower gait) the store covers, else `default`."""
+
+    def transient(self, request: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> GaitPlan | None:
+        """The stored transient step of this request between these periodic plans."""
+
+
 def _blend(a: WalkSegment, b: WalkSegment, s: float) -> tuple[float, float]:
     """Speed and step length a fraction s of the way from a to b (geometric)."""
     return (a.speed_m_s ** (1 - s) * b.speed_m_s ** s, a.step_length_m ** (1 - s) * b.step_length_m ** s)
@@ -370,7 +409,8 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
               periodic: Callable[[PlanRequest], tuple[GaitPlan, str]] | None = None,  # (plan, its answer path)
               progress: Callable[[WalkProgress], None] | None = None,
               cancel: threading.Event | None = None, pool: Any = None,
-              on_steps: Callable[[list[WalkStep]], None] | None = None) -> WalkPlan:
+              on_steps: Callable[[list[WalkStep]], None] | None = None,
+              stored: StoredSteps | None = None) -> WalkPlan:
     """Plan a walk: the periodic steps (through `periodic`, e.g. the gait library; default a cold Planner.plan),
     then every transient step between them. The periodic plans are the walk's anchors: each segment's, one
     half-way between two segments that differ by more than walk.max_change_per_transition, and one at
@@ -384,10 +424,15 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
     last. pool (core.pool.PlannerProcesses): the transient
     steps are solved there, side by side and beside the periodic plans here (each depends only on its two
     neighbouring periodic plans); a pool that cannot take a job leaves the rest to this process. on_steps(prefix):
-    called each time the walk's leading steps that are all planned (each through the gate) grow, with those steps."""
+    called each time the walk's leading steps that are all planned (each through the gate) grow, with those steps.
+    stored: where transient steps may be found instead of planned (answer_path "stored"); it also picks the
+    standing anchors it covers and, with the request's grid_tolerance, the stored gait nearest each segment."""
     from .errors import PlanCancelledError
 
     request = validate_walk(request, planner.params)
+    if stored is not None and request.grid_tolerance > 0:
+        request = replace(request, segments=tuple(stored.snap(seg, request.grid_tolerance)
+                                                  for seg in request.segments))
     t_walk = time.perf_counter()
     params, limits = planner.params, planner.params.walk
     base = validate_request(request.periodic_request(0), params)
@@ -401,6 +446,8 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
     # Anchors: (segment, index of the request's segment it belongs to, periodic steps there).
     anchors: list[tuple[WalkSegment, int, int]] = []
     first = _standing_anchor(params, request.gait_type, request.segments[0], request.profile)
+    if first is not None and stored is not None:
+        first = stored.anchor(first, stop=False)
     if request.start == "standing" and first is not None:
         anchors.append((first, 0, 0))
     for i, seg in enumerate(request.segments):
@@ -413,6 +460,8 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
                 anchors.append((WalkSegment(round(v, 6), round(L, 6), 0), i, 0))
         anchors.append((seg, i, seg.steps))
     last = _standing_anchor(params, request.gait_type, request.segments[-1], request.profile, stop=True)
+    if last is not None and stored is not None:
+        last = stored.anchor(last, stop=True)
     if request.end == "standing" and last is not None:
         anchors.append((last, len(request.segments) - 1, 0))
 
@@ -428,8 +477,10 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
             raise PlanCancelledError(0, time.perf_counter() - t_walk)
 
     def submit(slot: _Slot) -> None:
-        """Start a transient step: in the pool, or here and now."""
+        """Start a transient step: in the pool, or here and now (a stored one is there already)."""
         stopped()
+        if slot.steps is not None:
+            return
         job = slot.job
         if progress is not None:
             progress(WalkProgress(job.index, job.index + 1, job.kind))
@@ -474,12 +525,20 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
                                             dst.request.step_length_m, toe_off_state(src), toe_off_state(dst))
                          for t in (dst, src))
         counter[0] += 1
-        return _Slot(job=TransientJob("transition", seg, counter[0] - 1, requests, src, dst,
-                                      splittable=depth < limits.max_transition_splits), depth=depth)
+        return found(_Slot(job=TransientJob("transition", seg, counter[0] - 1, requests, src, dst,
+                                            splittable=depth < limits.max_transition_splits), depth=depth))
 
     def transient_slot(kind: str, seg: int, r: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> _Slot:
         counter[0] += 1
-        return _Slot(job=TransientJob(kind, seg, counter[0] - 1, (r,), src, dst))
+        return found(_Slot(job=TransientJob(kind, seg, counter[0] - 1, (r,), src, dst)))
+
+    def found(slot: _Slot) -> _Slot:
+        """A transient step the store holds: its step at once (submit leaves it alone)."""
+        job = slot.job
+        plan = None if stored is None else stored.transient(job.requests[0], job.src, job.dst)
+        if plan is not None:
+            slot.steps = [WalkStep(job.kind, job.segment, plan, 0.0, "stored")]
+        return slot
 
     def collect(block: bool) -> None:
         """Take the pool's finished steps (block: until none is left); hand on the grown prefix."""
@@ -544,10 +603,8 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
         _, index, n = anchors[k]
         plan = plans[k]
         if k == 0:  # the start's transient step first: the walk's first steps go out early (on_steps)
-            into = (plan.request.speed_m_s, plan.request.step_length_m, plan.request.step_length_m)
             kind = "initiation" if request.start == "standing" else "transition"
-            slot = transient_slot(kind, 0, _transient_request(base, kind, *into, request.start_state,
-                                                              toe_off_state(plan)), None, plan)
+            slot = transient_slot(kind, 0, start_request(base, plan, kind, request.start_state), None, plan)
         else:
             slot = bridge(plans[k - 1], plan, index)
         slots.append(slot)
@@ -568,9 +625,7 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
                 submit(slot)
         if request.end == "standing":
             pl = plans[-1]
-            slot = transient_slot("termination", len(request.segments) - 1, _transient_request(
-                base, "termination", pl.request.speed_m_s, pl.request.step_length_m,
-                limits.termination_step_fraction * pl.request.step_length_m, toe_off_state(pl), None), pl, None)
+            slot = transient_slot("termination", len(request.segments) - 1, stop_request(params, base, pl), pl, None)
             slots.append(slot)
             submit(slot)
         collect(block=True)

@@ -66,7 +66,8 @@ def walk_request(args: argparse.Namespace, model_state=None):
         start, start_state = "walking", model_state.start_state
     return WalkRequest(gait_type=args.gait, segments=tuple(parse_segment(s) for s in args.segment),
                        start=start, end=args.end, start_state=start_state,
-                       weight=args.weight, clearance_height_m=args.clearance, profile=args.profile)
+                       weight=args.weight, clearance_height_m=args.clearance, profile=args.profile,
+                       grid_tolerance=args.grid_tolerance)
 
 
 def _fail(message: str) -> int:
@@ -116,6 +117,7 @@ def cmd_walk(args: argparse.Namespace) -> int:
     from ..core.answer import plan_with_library
     from ..core.config import load_planner
     from ..core.library.lookup import load_library
+    from ..core.library.pieces import library_steps
     from ..core.planner import Planner
     from ..core.walk import plan_walk, validate_walk
 
@@ -157,7 +159,8 @@ def cmd_walk(args: argparse.Namespace) -> int:
     out: dict[str, Any] = {"success": False, "error_name": "", "message": "", "answer_path": "", "steps": [],
                            "bag_path": ""}
     try:
-        walk = plan_walk(planner, request, periodic=periodic, progress=None if args.json else _Progress())
+        walk = plan_walk(planner, request, periodic=periodic, progress=None if args.json else _Progress(),
+                         stored=library_steps(planner, library, request))
     except PlannerError as exc:
         if not args.json:
             print(file=sys.stderr)
@@ -245,7 +248,7 @@ def cmd_call_walk(args: argparse.Namespace) -> int:
         gait_type=request.gait_type, start=request.start, end=request.end,
         start_state=list(request.start_state or ()), use_weight=request.weight is not None,
         weight=request.weight or 0.0, clearance=request.clearance_height_m or 0.0, sample_rate=args.rate or 0.0,
-        profile=request.profile or "")
+        profile=request.profile or "", grid_tolerance=request.grid_tolerance)
     if measured is not None:
         from ..core.state import BASE_FIELDS
 
@@ -351,6 +354,9 @@ def _walk_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=number(above=0.0, maximum=MAX_SAMPLE_RATE_HZ, what="a sample rate (Hz)"),
                    default=None, help=f"trajectory sample rate (Hz, at most {MAX_SAMPLE_RATE_HZ:g}, as the node's; "
                    "default: walk planner.yaml walk.sample_rate_hz, call-walk the node's walk_sample_rate_hz)")
+    p.add_argument("--grid-tolerance", type=number(0.0, 1.0), default=0.0, metavar="REL",
+                   help="walk each segment at the nearest stored library gait within this relative tolerance of "
+                        "its speed and step length (stored walk pieces: no solve); default 0: as asked")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 

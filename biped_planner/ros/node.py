@@ -58,6 +58,7 @@ from ..core.errors import (
     VerificationError,
 )
 from ..core.library.lookup import GaitLibrary, load_library
+from ..core.library.pieces import library_steps
 from ..core.locks import FifoLock
 from ..core.multistep import SteppedSamples, concatenate_steps, validate_sample_rate
 from ..core.planner import Planner, SolveProgress
@@ -288,6 +289,11 @@ class PlannerNode(StatusPublishing, Node):
             held = sum(e.request.profile in profiles for e in self.library.entries)
             self.get_logger().info(f"gait library: {passed} of {held} entries ({', '.join(profiles)}) restored and "
                                    f"verified in {time.perf_counter() - t0:.1f} s")
+            t0 = time.perf_counter()
+            pieces = self.library.restore_pieces(self.planner, profiles=profiles, lock=self._core_lock)
+            held = sum(p.request.profile in profiles for p in self.library.pieces.values())
+            self.get_logger().info(f"gait library: {pieces} of {held} stored walk pieces restored and verified in "
+                                   f"{time.perf_counter() - t0:.1f} s")
         self.get_logger().info(f"{WARM_UP_DONE} in {time.perf_counter() - start:.1f} s")
         if self.walk_pool is not None and self.library is not None:  # then the walk pool's processes, in the background
             from ..core.walk import build_transient_nlps
@@ -540,7 +546,7 @@ class PlannerNode(StatusPublishing, Node):
             weight=float(request.weight) if request.use_weight else float(self._param("weight")),
             clearance_height_m=(float(request.clearance) if request.clearance != 0.0
                                 else float(self._param("clearance_height_m"))),
-            profile=request.profile or str(self._param("profile")))
+            profile=request.profile or str(self._param("profile")), grid_tolerance=float(request.grid_tolerance))
         checked = validate_walk(walk, self.planner.params)
         for i, seg in enumerate(checked.segments):
             try:
@@ -600,7 +606,8 @@ class PlannerNode(StatusPublishing, Node):
         frame = str(self._param("frame_id"))
         stream = self._walk_stream(job, walk_request, rate, leg, frame)
         walk = plan_walk(self.planner, walk_request, periodic=periodic, progress=self._walk_progress(job),
-                         cancel=job.cancel, pool=self.walk_pool, on_steps=stream)
+                         cancel=job.cancel, pool=self.walk_pool, on_steps=stream,
+                         stored=library_steps(self.planner, self.library, walk_request))
         job.stage = "verifying"
         samples, trajectory, zmp, metrics, resolved = conversions.walk_messages(
             walk, rate, list(self._param("joint_names")), leg, frame,

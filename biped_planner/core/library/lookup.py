@@ -17,6 +17,7 @@ from ..config import PlannerParams, RobotParams, load_planner, load_robot
 from ..errors import PlannerError
 from ..gaits import GAIT_TYPES
 from ..request import PlanRequest
+from .pieces import load_pieces
 from .store import (
     FORMAT_VERSION,
     MANIFEST,
@@ -42,8 +43,12 @@ RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore co
 class GaitLibrary:
     """A loaded library: its verified entries, nearest-entry look-up, restored start plans (cached)."""
 
-    def __init__(self, path: Path, manifest: dict, entries: list[LibraryEntry]) -> None:
+    def __init__(self, path: Path, manifest: dict, entries: list[LibraryEntry],
+                 pieces: dict[str, LibraryEntry] | None = None, pieces_message: str = "no stored walk pieces") -> None:
         self.path, self.manifest = path, manifest
+        self.pieces = dict(pieces or {})  # stored walk pieces by key (library.pieces)
+        self.pieces_message = pieces_message
+        self._piece_plans: dict[tuple[int, str], GaitPlan] = {}
         self.grid = LibraryGrid.from_json(manifest["grid"])
         self.entries = [e for e in entries if e.verified]
         self._index: dict[tuple[str, str], tuple[list[LibraryEntry], np.ndarray]] = {}
@@ -74,7 +79,8 @@ class GaitLibrary:
                                f"now hash to {digest}: rebuild it (biped-planner library build --out {path})")
         entries = [LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
                    for row in manifest["entries"]]
-        return GaitLibrary(path, manifest, entries)
+        pieces, message = load_pieces(path, manifest, params or load_planner())
+        return GaitLibrary(path, manifest, entries, pieces, message)
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -168,6 +174,31 @@ class GaitLibrary:
                 self._restored.popitem(last=False)
         return plan
 
+    def piece_plan(self, planner: Planner, piece: LibraryEntry) -> GaitPlan:
+        """A stored walk piece restored as a GaitPlan for this planner (gated once, then kept)."""
+        key = (id(planner), piece.key)
+        with self._lock:
+            if key in self._piece_plans:
+                return self._piece_plans[key]
+        plan = restore_entry(planner, piece)
+        with self._lock:
+            self._piece_plans[key] = plan
+        return plan
+
+    def restore_pieces(self, planner: Planner, profiles: tuple[str, ...] | None = None,
+                       lock: AbstractContextManager | None = None) -> int:
+        """Restore and gate every stored walk piece (of these profiles) once and keep it; the number that pass."""
+        passed = 0
+        for piece in self.pieces.values():
+            if profiles is None or piece.request.profile in profiles:
+                with lock or nullcontext():
+                    try:
+                        self.piece_plan(planner, piece)
+                        passed += 1
+                    except PlannerError:
+                        pass
+        return passed
+
     def warm_up(self, planner: Planner, gait_types: tuple[str, ...] = GAIT_TYPES) -> int:
         """Build the NLPs and start solvers of every mesh the entries use (one start per mesh: a few
         iterations), so no request pays a build; the number of meshes warmed."""
@@ -224,4 +255,4 @@ def load_library(setting: str, robot: RobotParams, params: PlannerParams) -> Lib
         library = GaitLibrary.load(path, robot, params)
     except LibraryError as exc:
         return LibraryLoad(None, f"gait library not used, plans go cold: {exc}", refused=True)
-    return LibraryLoad(library, f"gait library {path}: {len(library)} verified plans")
+    return LibraryLoad(library, f"gait library {path}: {len(library)} verified plans, {library.pieces_message}")

@@ -298,11 +298,12 @@ def stored_common_counts(path: Path) -> dict[str, tuple[int, ...]]:
     return {g: tuple(c) for g, c in stored.items()}
 
 
-def replace_manifest(path: Path, manifest: dict) -> None:
-    """Write a library folder's manifest atomically (a temporary file renamed over it)."""
-    tmp = path / f".{MANIFEST}.{os.getpid()}.tmp"
+def replace_manifest(path: Path, manifest: dict, name: str = MANIFEST) -> None:
+    """Write a library folder's manifest (or another index file in it) atomically (a temporary file renamed over
+    it)."""
+    tmp = path / f".{name}.{os.getpid()}.tmp"
     tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, path / MANIFEST)
+    os.replace(tmp, path / name)
 
 
 def write_manifest(path: Path, grid: LibraryGrid, digest: str, params: PlannerParams,

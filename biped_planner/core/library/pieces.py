@@ -1,0 +1,271 @@
+"""Stored walk pieces: each periodic library entry's initiation (standing -> its toe-off state) and termination
+(its toe-off state -> standing), solved once, stored beside the entries and restored through the gate without a
+solve. A walk whose segments (and standing anchors) are library entries is then assembled from stored steps.
+
+Layout (inside a library folder):
+    walk_pieces.json            format_version, config_hash (the library's), walk_hash (planner.yaml's walk section:
+                                the pieces' NLPs depend on it, the entries' do not), one row per piece
+    walk_pieces/<key>.npz       one file per piece (LibraryEntry's point-file format; key <entry key>-<kind>)
+A piece's request is exactly the one plan_walk makes for that step (walk.start_request / walk.stop_request), and
+its boundary state is the entry's own toe-off state, so a walk of stored pieces equals the walk planned.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..config import PlannerParams, load_planner, load_robot
+from ..errors import PlannerError
+from ..pool import PlannerSpec, ProgressFn, imap_unordered
+from ..request import PlanRequest, validate_request
+from .store import SAME_VALUE_REL, LibraryEntry, LibraryError, replace_manifest, restore_entry
+
+if TYPE_CHECKING:
+    from ..planner import Planner
+    from ..solution import GaitPlan
+    from ..walk import WalkRequest, WalkSegment
+    from .lookup import GaitLibrary
+
+PIECES_FORMAT = 1
+PIECES_MANIFEST = "walk_pieces.json"
+PIECES_DIR = "walk_pieces"
+PIECE_KINDS = ("initiation", "termination")
+STATE_MATCH = 1e-9  # a periodic plan is the entry's own when their toe-off states agree to this (rad, rad/s)
+
+
+def walk_hash(params: PlannerParams) -> str:
+    """The hash of planner.yaml's walk section (not in the library's config hash; the pieces depend on it)."""
+    return hashlib.sha256(json.dumps(asdict(params.walk), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def piece_key(entry_key: str, kind: str) -> str:
+    return f"{entry_key}-{kind}"
+
+
+def piece_kinds(params: PlannerParams, request: PlanRequest) -> tuple[str, ...]:
+    """The pieces a walk can use at this periodic gait: an initiation when a walk may start into it, a
+    termination when it may stop from it (walk.max_start_stop_speed_m_s, walk.max_stop_step_length_m)."""
+    limits = params.walk
+    slow = request.speed_m_s <= limits.max_start_stop_speed_m_s * (1 + SAME_VALUE_REL)
+    short = request.step_length_m <= limits.max_stop_step_length_m * (1 + SAME_VALUE_REL)
+    return tuple(k for k, ok in zip(PIECE_KINDS, (slow, slow and short)) if ok)
+
+
+def _tupled(request: PlanRequest) -> PlanRequest:
+    """A request read back from JSON: its boundary states as tuples."""
+    return replace(request, start_state=None if request.start_state is None else tuple(request.start_state),
+                   end_state=None if request.end_state is None else tuple(request.end_state))
+
+
+# --- build (worker side) ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PieceJob:
+    entry: LibraryEntry  # the periodic entry, arrays loaded
+    kind: str  # initiation | termination
+
+
+def piece_request(params: PlannerParams, plan: GaitPlan, kind: str) -> PlanRequest:
+    """The request plan_walk makes for this kind of step into / out of a periodic plan."""
+    from ..walk import start_request, stop_request
+
+    base = validate_request(plan.request, params, check_reachable=False)
+    return start_request(base, plan) if kind == "initiation" else stop_request(params, base, plan)
+
+
+def solve_piece(planner: Planner, job: PieceJob) -> LibraryEntry:
+    """A pool job: the entry's initiation or termination, planned as plan_walk plans it (walk.solve_transient)."""
+    from ..walk import TransientJob, solve_transient
+
+    t0 = time.perf_counter()
+    key = piece_key(job.entry.key, job.kind)
+    periodic = restore_entry(planner, job.entry)
+    request = piece_request(planner.params, periodic, job.kind)
+    src, dst = (None, periodic) if job.kind == "initiation" else (periodic, None)
+    try:
+        plan, _ = solve_transient(planner, TransientJob(job.kind, 0, 0, (request,), src, dst))
+    except PlannerError as exc:
+        return LibraryEntry(key, request, exc.code, solve_time_s=time.perf_counter() - t0, message=str(exc)[:300])
+    return LibraryEntry(key=key, request=plan.request, status="verified", objective=float(plan.solver.objective),
+                        source=job.entry.key, solve_time_s=time.perf_counter() - t0, iterations=plan.solver.iterations,
+                        counts=tuple(plan.intervals_per_phase), mesh=plan.mesh, raw_solution=plan.raw_solution,
+                        metrics={k: float(v) for k, v in plan.metrics.items() if isinstance(v, (int, float))},
+                        bound_backoff=dict(plan.bound_backoff))
+
+
+# --- build (driver side) ----------------------------------------------------------------------------
+@dataclass
+class PiecesSummary:
+    total: int
+    verified: int
+    solved: int  # by this build
+    wall_s: float
+    solve_s: float  # sum of the solves' own wall times (this build)
+    per_kind: dict[str, str]
+
+    def line(self) -> str:
+        kinds = ", ".join(f"{k} {v}" for k, v in self.per_kind.items())
+        return (f"{self.verified} / {self.total} walk pieces verified ({kinds}); this build: {self.solved} solved, "
+                f"{self.solve_s:.1f} s of solves in {self.wall_s:.1f} s")
+
+
+def _pieces_manifest(path: Path) -> dict:
+    try:
+        return json.loads((path / PIECES_MANIFEST).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def build_pieces(library: GaitLibrary, *, spec: PlannerSpec | None = None, workers: int | None = 1,
+                 address: str | None = None, profiles: tuple[str, ...] | None = None,
+                 gaits: tuple[str, ...] | None = None, kinds: tuple[str, ...] = PIECE_KINDS,
+                 progress: ProgressFn | None = None) -> PiecesSummary:
+    """Solve and store the walk pieces of every verified entry (of these profiles and gaits) not stored yet
+    (resumable: each piece file is written as it comes). Refuses a folder whose pieces were built for another
+    walk section."""
+    spec = spec or PlannerSpec()
+    robot, params = spec.robot or load_robot(), spec.params or load_planner()
+    spec = replace(spec, robot=robot, params=params)
+    path = library.path
+    folder = path / PIECES_DIR
+    folder.mkdir(exist_ok=True)
+    digest = walk_hash(params)
+    old = _pieces_manifest(path)
+    if old and (old.get("walk_hash") != digest or old.get("config_hash") != library.manifest.get("config_hash")):
+        raise LibraryError(f"{path / PIECES_MANIFEST}: pieces built for walk section {old.get('walk_hash')} and "
+                           f"library {old.get('config_hash')}; today {digest} / {library.manifest.get('config_hash')}:"
+                           f" delete {folder} and {PIECES_MANIFEST} to rebuild")
+    t0 = time.perf_counter()
+    wanted = [(e, k) for e in library.entries
+              if (profiles is None or e.request.profile in profiles) and (gaits is None or e.request.gait_type in gaits)
+              for k in piece_kinds(params, e.request) if k in kinds]
+    pieces = {p.name[:-4]: LibraryEntry.read(p) for p in folder.glob("*.npz")}
+    centre = np.log([params.paper_speed_m_s, params.paper_step_length_m])  # the most asked-for gaits first
+    jobs = sorted((PieceJob(e.load_arrays(), k) for e, k in wanted if piece_key(e.key, k) not in pieces),
+                  key=lambda j: float(np.abs(np.log([j.entry.request.speed_m_s, j.entry.request.step_length_m])
+                                             - centre).sum()))
+    solve_s = 0.0
+
+    def write_index() -> None:
+        rows = [{**p.meta(), "file": f"{PIECES_DIR}/{key}.npz"} for key, p in sorted(pieces.items())]
+        replace_manifest(path, {"format_version": PIECES_FORMAT, "config_hash": library.manifest.get("config_hash"),
+                                "walk_hash": digest, "pieces": rows}, PIECES_MANIFEST)
+
+    for _, piece in imap_unordered(solve_piece, jobs, progress=progress, workers=workers, address=address, spec=spec):
+        piece.write(folder)
+        pieces[piece.key] = piece
+        solve_s += piece.solve_time_s
+        write_index()
+    write_index()
+    mine = [pieces[piece_key(e.key, k)] for e, k in wanted if piece_key(e.key, k) in pieces]
+    per_kind = {k: f"{sum(p.verified for p in mine if p.request.step_kind == k)}/"
+                   f"{sum(kind == k for _, kind in wanted)}" for k in kinds}
+    return PiecesSummary(len(wanted), sum(p.verified for p in mine), len(jobs), time.perf_counter() - t0, solve_s,
+                         per_kind)
+
+
+# --- use --------------------------------------------------------------------------------------------
+def load_pieces(path: Path, manifest: dict, params: PlannerParams) -> tuple[dict[str, LibraryEntry], str]:
+    """A library folder's verified walk pieces by key, and a sentence for the log (none stored, or refused)."""
+    m = _pieces_manifest(path)
+    if not m:
+        return {}, "no stored walk pieces"
+    if m.get("format_version") != PIECES_FORMAT or m.get("config_hash") != manifest.get("config_hash") \
+            or m.get("walk_hash") != walk_hash(params):
+        return {}, (f"stored walk pieces not used: built for library {m.get('config_hash')}, walk section "
+                    f"{m.get('walk_hash')} (today {manifest.get('config_hash')}, {walk_hash(params)}): rebuild "
+                    f"them (biped-planner library pieces {path})")
+    out = {}
+    for row in m.get("pieces", []):
+        if row.get("status") == "verified":
+            entry = LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
+            out[entry.key] = replace(entry, request=_tupled(entry.request))
+    return out, f"{len(out)} stored walk pieces"
+
+
+class LibrarySteps:
+    """walk.StoredSteps on a gait library: its entries' stored initiations and terminations, restored through the
+    gate (kept once restored), the standing anchors they cover, and the nearest entry within a tolerance."""
+
+    def __init__(self, planner: Planner, library: GaitLibrary, gait: str, profile: str,
+                 weight: float, clearance_height_m: float) -> None:
+        self.planner, self.library = planner, library
+        self.gait, self.profile, self.weight, self.clearance = gait, profile, weight, clearance_height_m
+
+    def _covered(self, kind: str | None = None) -> list[LibraryEntry]:
+        """This walk's gait's entries (same profile, weight, clearance), with a stored piece of `kind`."""
+        def same(a: float, b: float) -> bool:
+            return abs(a - b) <= SAME_VALUE_REL * max(abs(a), abs(b), 1.0)
+
+        return [e for e in self.library.entries
+                if (e.request.gait_type, e.request.profile) == (self.gait, self.profile)
+                and same(e.request.weight, self.weight) and same(e.request.clearance_height_m, self.clearance)
+                and (kind is None or piece_key(e.key, kind) in self.library.pieces)]
+
+    def _nearest(self, entries: list[LibraryEntry], speed: float, step: float) -> LibraryEntry | None:
+        if not entries:
+            return None
+        d = self.library.distances_to(PlanRequest(self.gait, speed, step),
+                                      [(e.request.speed_m_s, e.request.step_length_m) for e in entries])
+        return entries[int(np.argmin(d))]
+
+    def snap(self, segment: WalkSegment, tolerance: float) -> WalkSegment:
+        e = self._nearest(self._covered(), segment.speed_m_s, segment.step_length_m)
+        if e is None or abs(e.request.speed_m_s / segment.speed_m_s - 1) > tolerance \
+                or abs(e.request.step_length_m / segment.step_length_m - 1) > tolerance:
+            return segment
+        return replace(segment, speed_m_s=e.request.speed_m_s, step_length_m=e.request.step_length_m)
+
+    def anchor(self, default: WalkSegment, stop: bool) -> WalkSegment:
+        limits = self.planner.params.walk
+        vmax, lmax = limits.max_start_stop_speed_m_s, limits.max_stop_step_length_m if stop else np.inf
+        fits = [e for e in self._covered("termination" if stop else "initiation")
+                if e.request.speed_m_s <= vmax * (1 + SAME_VALUE_REL)
+                and e.request.step_length_m <= lmax * (1 + SAME_VALUE_REL)]
+        e = self._nearest(fits, default.speed_m_s, default.step_length_m)
+        return default if e is None else replace(default, speed_m_s=e.request.speed_m_s,
+                                                 step_length_m=e.request.step_length_m)
+
+    def transient(self, request: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> GaitPlan | None:
+        from ..walk import toe_off_state
+
+        kind = request.step_kind
+        periodic = dst if kind == "initiation" else src if kind == "termination" else None
+        if periodic is None or (kind == "initiation" and request.start_state is not None):
+            return None
+        entry = self.library.exact(periodic.request)
+        piece = None if entry is None else self.library.pieces.get(piece_key(entry.key, kind))
+        if piece is None:
+            return None
+        state = np.asarray(toe_off_state(periodic))
+        stored_state = np.asarray(piece.request.end_state if kind == "initiation" else piece.request.start_state)
+        if stored_state.shape != state.shape or np.max(np.abs(stored_state - state)) > STATE_MATCH:
+            return None  # the walk's periodic step is not the entry's own solution (e.g. re-solved)
+        if replace(piece.request, start_state=None, end_state=None) != replace(request, start_state=None,
+                                                                                 end_state=None):
+            return None  # asked with another timing, landing or weight than the piece was solved for
+        try:
+            return self.library.piece_plan(self.planner, piece)
+        except PlannerError:
+            return None  # fails today's gate: planned instead
+
+
+
+def library_steps(planner: Planner, library: GaitLibrary | None, request: WalkRequest) -> LibrarySteps | None:
+    """The stored steps a walk request can use from this library (None: no library, or a request plan_walk will
+    refuse anyway)."""
+    from ..errors import InvalidRequestError
+
+    if library is None or not request.segments:
+        return None
+    try:
+        base = validate_request(request.periodic_request(0), planner.params, check_reachable=False)
+    except (InvalidRequestError, TypeError, ValueError):
+        return None
+    return LibrarySteps(planner, library, base.gait_type, base.profile, base.weight, base.clearance_height_m)

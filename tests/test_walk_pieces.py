@@ -1,0 +1,146 @@
+"""Stored walk pieces (core.library.pieces): a walk at a stored gait is assembled from restored steps without a
+solve and is right on every 1 kHz sample; a piece is used only where it is the walk's own step; the nearest
+stored gait within a tolerance; standing anchors the store covers; a piece index for another walk section is not
+used; a piece built here is the one the shipped library holds."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from biped_planner.core.errors import InvalidRequestError
+from biped_planner.core.gaits import free_coordinates
+from biped_planner.core.library.lookup import GaitLibrary
+from biped_planner.core.library.pieces import (
+    PIECES_MANIFEST,
+    build_pieces,
+    library_steps,
+    load_pieces,
+    piece_key,
+)
+from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
+from biped_planner.core.walk import WalkRequest, WalkSegment, plan_walk, toe_off_state, validate_walk
+
+GAIT, SPEED, STEP = "two_phase", 0.457496, 0.379355  # a robust entry: initiation and termination stored
+JOINTS = list(DEFAULT_JOINT_NAMES)
+
+
+def _request(segments=((SPEED, STEP, 2),), tolerance: float = 0.0) -> WalkRequest:
+    return WalkRequest(GAIT, tuple(WalkSegment(*s) for s in segments), profile="robust", grid_tolerance=tolerance)
+
+
+@pytest.fixture(scope="module")
+def steps(planner, shipped_library):
+    found = library_steps(planner, shipped_library, _request())
+    assert found is not None and shipped_library.pieces, shipped_library.pieces_message
+    return found
+
+
+@pytest.fixture(scope="module")
+def stored_walk(planner, shipped_library, library_periodic, steps):
+    return plan_walk(planner, _request(), periodic=library_periodic, stored=steps)
+
+
+def test_a_walk_at_a_stored_gait_is_assembled_without_a_solve(stored_walk, params):
+    kinds = [s.kind for s in stored_walk.steps]
+    assert kinds == ["initiation", "periodic", "periodic", "termination"]
+    assert [s.answer_path for s in stored_walk.steps] == ["stored", "restored", "restored", "stored"]
+    assert all(s.plan.solver.iterations == 0 for s in stored_walk.steps)
+    assert stored_walk.timings_s["transient_s"] == 0.0
+    periodic = stored_walk.steps[1].plan
+    state = np.asarray(toe_off_state(periodic))
+    init_end, term_start = stored_walk.steps[0].plan.phases[-1], stored_walk.steps[-1].plan.phases[0]
+    # the stored steps meet the periodic step where the gate holds them (its toe-off state is their boundary
+    # state): the termination's start in all seven coordinates, the initiation's end in those its last phase
+    # leaves free (the others are held by its contacts), to the gate's periodicity tolerance
+    tol = params.verification.periodicity
+    free = list(free_coordinates(init_end.phase))
+    assert np.max(np.abs(init_end.q[free, -1] - state[free])) <= tol
+    assert np.max(np.abs(init_end.qd[free, -1] - state[[7 + i for i in free]])) <= tol
+    assert np.max(np.abs(term_start.q[:, 0] - state[:7])) <= tol
+    assert np.max(np.abs(term_start.qd[:, 0] - state[7:])) <= tol
+
+
+def test_a_stored_walk_rests_at_both_ends_and_agrees_with_inverse_dynamics_at_1_khz(stored_walk, robot):
+    from biped_planner.analysis.id_audit import audit
+    from tests.test_walk_physics import COP_M, EFFORT_SHARE, NEWTON_N
+
+    s = stored_walk.samples(1000.0, JOINTS)
+    for i in (0, -1):
+        assert np.max(np.abs(s.velocities[:, i])) <= 1e-6 and np.max(np.abs(s.accelerations[:, i])) <= 1e-2
+    a = audit(s)
+    kinds = np.array([stored_walk.steps[k].kind for k in s.step_index])
+    for kind in ("initiation", "periodic", "termination"):
+        sel = kinds == kind
+        assert np.max(np.abs(a.effort_error_n_m[:, sel]) / a.peak_effort_n_m[:, None]) <= EFFORT_SHARE, kind
+        assert np.max(np.abs(a.newton_residual[:, sel])) <= NEWTON_N, kind
+        assert np.max(np.abs(a.cop_error_m[sel])) <= COP_M, kind
+    assert a.lowest_sole_m.min() >= -1e-4
+
+
+def test_a_piece_is_used_only_as_the_walks_own_step(stored_walk, steps, params):
+    from biped_planner.core.library.pieces import piece_request
+
+    periodic = stored_walk.steps[1].plan
+    request = piece_request(params, periodic, "termination")
+    assert steps.transient(request, periodic, None) is not None
+    moved = replace(periodic, phases=[replace(periodic.phases[0], qd=periodic.phases[0].qd + 1e-6),
+                                      *periodic.phases[1:]])  # not the entry's own solution: planned instead
+    assert steps.transient(piece_request(params, moved, "termination"), moved, None) is None
+    assert steps.transient(replace(request, landing_m=request.landing_m * 1.01), periodic, None) is None
+    assert steps.transient(replace(request, weight=0.2), periodic, None) is None
+
+
+def test_grid_tolerance_walks_the_nearest_stored_gait(steps, params):
+    near = WalkSegment(0.47, 0.39, 3)
+    assert steps.snap(near, 0.07) == WalkSegment(SPEED, STEP, 3)
+    assert steps.snap(near, 0.01) == near  # 2.7 % off in speed: outside 1 %
+    for bad in (-0.01, 0.5, True, float("nan")):
+        with pytest.raises(InvalidRequestError) as err:
+            validate_walk(_request(tolerance=bad), params)
+        assert err.value.field == "grid_tolerance"
+
+
+def test_standing_anchors_are_stored_gaits_within_the_start_and_stop_limits(steps, shipped_library, params):
+    limits = params.walk
+    fast = WalkSegment(limits.max_start_stop_speed_m_s, 0.5, 0)
+    for stop, kind in ((False, "initiation"), (True, "termination")):
+        a = steps.anchor(fast, stop)
+        entry = shipped_library.exact(replace(stored_request(shipped_library), speed_m_s=a.speed_m_s,
+                                              step_length_m=a.step_length_m))
+        assert entry is not None and piece_key(entry.key, kind) in shipped_library.pieces
+        assert a.speed_m_s <= limits.max_start_stop_speed_m_s
+        assert not stop or a.step_length_m <= limits.max_stop_step_length_m
+
+
+def stored_request(library: GaitLibrary):
+    return next(e.request for e in library.entries if e.request.gait_type == GAIT and e.request.profile == "robust")
+
+
+def test_pieces_built_for_another_walk_section_are_not_used(shipped_library, params, tmp_path):
+    shutil.copy(shipped_library.path / PIECES_MANIFEST, tmp_path / PIECES_MANIFEST)
+    found, _ = load_pieces(tmp_path, shipped_library.manifest, params)
+    assert found  # the same index, read from elsewhere: used
+    m = json.loads((tmp_path / PIECES_MANIFEST).read_text())
+    (tmp_path / PIECES_MANIFEST).write_text(json.dumps({**m, "walk_hash": "0" * 16}))
+    found, message = load_pieces(tmp_path, shipped_library.manifest, params)
+    assert found == {} and "rebuild" in message
+
+
+def test_a_piece_built_here_is_the_stored_one_and_the_build_resumes(planner, shipped_library, tmp_path):
+    """The build plans the step as plan_walk does (same request, same start): the objective it finds is the
+    shipped piece's; a second build solves nothing."""
+    entry = next(e for e in shipped_library.entries if e.key == f"{GAIT}-robust-v{SPEED:.6f}-L{STEP:.6f}")
+    tiny = GaitLibrary(tmp_path, shipped_library.manifest, [entry])
+    summary = build_pieces(tiny, kinds=("initiation",))
+    assert (summary.total, summary.verified, summary.solved) == (1, 1, 1)
+    built, _ = load_pieces(tmp_path, shipped_library.manifest, planner.params)
+    key = piece_key(entry.key, "initiation")
+    shipped = shipped_library.pieces[key]
+    assert built[key].request == shipped.request
+    assert abs(built[key].objective - shipped.objective) <= 1e-6 * abs(shipped.objective)
+    assert build_pieces(tiny, kinds=("initiation",)).solved == 0
