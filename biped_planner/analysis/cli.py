@@ -69,6 +69,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return 0
     if args.predictor is not None:
         return cmd_predictor_bench(args)
+    if args.cancel is not None:
+        from .cancel_bench import measure_node_cancel
+
+        figures = measure_node_cancel(args.cancel, (args.gait or ["three_phase"])[0],
+                                      progress=lambda s: print(s, file=sys.stderr, flush=True))
+        print(json.dumps({k: v for k, v in figures.items() if k != "rows"}, indent=1))
+        if args.json:
+            Path(args.json).write_text(json.dumps(figures, indent=1))
+        return 0
     if args.node_library is not None:
         from .latency import measure_node_library
 
@@ -162,6 +171,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--predictor", type=int, default=None, metavar="N",
                    help="only issue 24's figures: the predictor's radius, then N random requests per gait through "
                         "the node with and without the predictor, against cold solves (--markdown: its section)")
+    b.add_argument("--cancel", type=int, default=None, metavar="N",
+                   help="only the node's cancel latency: N goals, each cancelled at a random moment of its solve, "
+                        "against README's 200 ms (--gait: the first, default three_phase)")
     b.add_argument("--node-library-dir", default="default", help="the library of --node-library (default: shipped)")
     b.add_argument("--profile", choices=PROFILES, default=None,
                    help="the --node-library requests' profile (default: planner.yaml's default)")
