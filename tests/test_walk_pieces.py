@@ -144,3 +144,31 @@ def test_a_piece_built_here_is_the_stored_one_and_the_build_resumes(planner, shi
     assert built[key].request == shipped.request
     assert abs(built[key].objective - shipped.objective) <= 1e-6 * abs(shipped.objective)
     assert build_pieces(tiny, kinds=("initiation",)).solved == 0
+
+
+def test_an_unstored_segment_starts_and_stops_through_the_nearest_stored_gait(steps):
+    near = WalkSegment(0.47, 0.39, 2)
+    for stop in (False, True):
+        assert steps.via(WalkSegment(SPEED, STEP, 2), stop) is None  # stored itself: walked directly
+        assert steps.via(near, stop) == WalkSegment(SPEED, STEP, 0)
+    assert steps.via(WalkSegment(0.5, 0.6, 2), stop=True) is None  # every stored stop is > 10 % shorter
+
+
+def test_a_walk_between_grid_points_starts_and_stops_through_stored_steps(planner, library_periodic, steps, robot):
+    """Off the grid: the stored initiation into the nearest stored gait, a transition to the segment, its
+    periodic step, a transition back, the stored termination; every step through the gate, every 1 kHz sample
+    agreeing with inverse dynamics, both ends at rest."""
+    from biped_planner.analysis.id_audit import audit
+    from tests.test_walk_physics import EFFORT_SHARE, NEWTON_N
+
+    walk = plan_walk(planner, _request(((0.47, 0.39, 1),)), periodic=library_periodic, stored=steps)
+    assert [(s.kind, s.answer_path) for s in walk.steps] == [
+        ("initiation", "stored"), ("transition", "transient"), ("periodic", walk.steps[2].answer_path),
+        ("transition", "transient"), ("termination", "stored")]
+    assert walk.steps[2].plan.request.speed_m_s == 0.47 and walk.steps[2].answer_path != "stored"
+    s = walk.samples(1000.0, JOINTS)
+    for i in (0, -1):
+        assert np.max(np.abs(s.velocities[:, i])) <= 1e-6 and np.max(np.abs(s.accelerations[:, i])) <= 1e-2
+    a = audit(s)
+    assert np.max(np.abs(a.effort_error_n_m) / a.peak_effort_n_m[:, None]) <= EFFORT_SHARE
+    assert np.max(np.abs(a.newton_residual)) <= NEWTON_N

@@ -207,6 +207,10 @@ class WalkParams:
     # The largest grid_tolerance a walk request may give (relative): the grid is ~14 % apart, so 0.07 reaches
     # the nearest entry from anywhere in it.
     max_grid_tolerance: float = 0.1
+    # With stored walk pieces (core.library.pieces): a walk whose first (last) segment is not a stored gait
+    # starts (stops) through the stored gait within max_grid_tolerance of it, a transition in place of a solved
+    # initiation (termination): measured 6.4 s (42 iterations) against 30.4 s (143) for a termination.
+    start_stop_via_stored_gait: bool = True
     # A walk's trajectory / JointState rate when the request names none (Hz). At 100 Hz the cubic interpolation of
     # the samples misses the plan's velocity by up to 1.2 rad/s where contacts switch (0.44 at 200 Hz), and
     # three-phase 'speeding up' stood at Kp 800 in 1 of 8 model and simulation variants, at 200 Hz in 8

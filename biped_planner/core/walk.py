@@ -285,6 +285,10 @@ class StoredSteps(Protocol):
     def anchor(self, default: WalkSegment, stop: bool) -> WalkSegment:
         """A standing anchor (a start into, or stop from, a slower gait) the store covers, else `default`."""
 
+    def via(self, segment: WalkSegment, stop: bool) -> WalkSegment | None:
+        """The stored gait near a segment that is not stored itself, for a walk to start into (stop from) and
+        reach the segment by a transition (None: the segment is stored, or no stored gait is near)."""
+
     def transient(self, request: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> GaitPlan | None:
         """The stored transient step of this request between these periodic plans."""
 
@@ -446,8 +450,9 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
     # Anchors: (segment, index of the request's segment it belongs to, periodic steps there).
     anchors: list[tuple[WalkSegment, int, int]] = []
     first = _standing_anchor(params, request.gait_type, request.segments[0], request.profile)
-    if first is not None and stored is not None:
-        first = stored.anchor(first, stop=False)
+    if stored is not None and request.start == "standing":  # a start the store holds (its initiation restored)
+        first = stored.anchor(first, stop=False) if first is not None else (
+            stored.via(request.segments[0], stop=False) if limits.start_stop_via_stored_gait else None)
     if request.start == "standing" and first is not None:
         anchors.append((first, 0, 0))
     for i, seg in enumerate(request.segments):
@@ -460,8 +465,9 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
                 anchors.append((WalkSegment(round(v, 6), round(L, 6), 0), i, 0))
         anchors.append((seg, i, seg.steps))
     last = _standing_anchor(params, request.gait_type, request.segments[-1], request.profile, stop=True)
-    if last is not None and stored is not None:
-        last = stored.anchor(last, stop=True)
+    if stored is not None and request.end == "standing":  # a stop the store holds (its termination restored)
+        last = stored.anchor(last, stop=True) if last is not None else (
+            stored.via(request.segments[-1], stop=True) if limits.start_stop_via_stored_gait else None)
     if request.end == "standing" and last is not None:
         anchors.append((last, len(request.segments) - 1, 0))
 

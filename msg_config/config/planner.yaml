@@ -371,6 +371,7 @@ walk:
   termination_stand_duration_s: [1.2, 1.5]  # the standing phase that ends a walk (s): the CoM settles
   max_transition_splits: 2             # a failing transition is split at a periodic state half-way, this often
   max_grid_tolerance: 0.1              # a walk request's grid_tolerance is at most this (relative)
+  start_stop_via_stored_gait: true     # start / stop through the nearest stored gait (docs/walking.md)
   sample_rate_hz: 200.0                # a walk's trajectory rate when the request names none (Hz; docs/walking.md)
 paper_case:
   step_length_m: 0.4095

@@ -3,8 +3,9 @@
 solve. A walk whose segments (and standing anchors) are library entries is then assembled from stored steps.
 
 Layout (inside a library folder):
-    walk_pieces.json            format_version, config_hash (the library's), walk_hash (planner.yaml's walk section:
-                                the pieces' NLPs depend on it, the entries' do not), one row per piece
+    walk_pieces.json            format_version, config_hash (the library's), walk_hash (the walk settings the
+                                pieces' NLPs depend on, PIECE_WALK_SETTINGS: not in the entries' config hash), one
+                                row per piece
     walk_pieces/<key>.npz       one file per piece (LibraryEntry's point-file format; key <entry key>-<kind>)
 A piece's request is exactly the one plan_walk makes for that step (walk.start_request / walk.stop_request), and
 its boundary state is the entry's own toe-off state, so a walk of stored pieces equals the walk planned.
@@ -40,9 +41,17 @@ PIECE_KINDS = ("initiation", "termination")
 STATE_MATCH = 1e-9  # a periodic plan is the entry's own when their toe-off states agree to this (rad, rad/s)
 
 
+# planner.yaml walk settings a transient step's NLP depends on (not in the library's config hash): the others are
+# request limits and choices of which steps a walk takes, which do not change a stored step.
+PIECE_WALK_SETTINGS = ("stand_duration_s", "termination_stand_duration_s", "smoothing_weight",
+                       "standing_knee_flexion_min_rad", "termination_step_fraction")
+
+
 def walk_hash(params: PlannerParams) -> str:
-    """The hash of planner.yaml's walk section (not in the library's config hash; the pieces depend on it)."""
-    return hashlib.sha256(json.dumps(asdict(params.walk), sort_keys=True).encode()).hexdigest()[:16]
+    """The hash of the walk settings the pieces' NLPs depend on (PIECE_WALK_SETTINGS)."""
+    walk = asdict(params.walk)
+    return hashlib.sha256(json.dumps({k: walk[k] for k in PIECE_WALK_SETTINGS}, sort_keys=True).encode()
+                          ).hexdigest()[:16]
 
 
 def piece_key(entry_key: str, kind: str) -> str:
@@ -231,6 +240,25 @@ class LibrarySteps:
         e = self._nearest(fits, default.speed_m_s, default.step_length_m)
         return default if e is None else replace(default, speed_m_s=e.request.speed_m_s,
                                                  step_length_m=e.request.step_length_m)
+
+    def via(self, segment: WalkSegment, stop: bool) -> WalkSegment | None:
+        kind = "termination" if stop else "initiation"
+        if self._entry_of(segment.speed_m_s, segment.step_length_m, kind) is not None:
+            return None  # stored itself
+        near = self.anchor(replace(segment, steps=0), stop)
+        tol = self.planner.params.walk.max_grid_tolerance
+        if self._entry_of(near.speed_m_s, near.step_length_m, kind) is None \
+                or abs(near.speed_m_s / segment.speed_m_s - 1) > tol \
+                or abs(near.step_length_m / segment.step_length_m - 1) > tol:
+            return None
+        return near
+
+    def _entry_of(self, speed: float, step: float, kind: str) -> LibraryEntry | None:
+        """The entry at exactly this gait with a stored piece of this kind."""
+        e = self._nearest(self._covered(kind), speed, step)
+        same = e is not None and abs(e.request.speed_m_s - speed) <= SAME_VALUE_REL * speed \
+            and abs(e.request.step_length_m - step) <= SAME_VALUE_REL * step
+        return e if same else None
 
     def transient(self, request: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> GaitPlan | None:
         from ..walk import toe_off_state
