@@ -1,7 +1,8 @@
 """Walks through the real node (issue 22): ~/plan_walk action and service, one node for the module, gait library
 loaded (the periodic step from it), the real gate. Hostile requests are refused before any solve with the segment
-named, nothing published or recorded; a cancelled walk answers at once; one real walk (standing -> 1 step at the
-paper case -> standing) starts and ends at rest, passes JTC's default checks, and is recorded as one bag."""
+named, nothing published or recorded; a cancelled walk answers at once; one real walk of two segments (standing -> 1
+step at 0.45 m/s x 0.38 m -> a transition -> 1 step at the paper case -> standing) starts and ends at rest, passes
+JTC's default checks, and is recorded as one bag."""
 
 from __future__ import annotations
 
@@ -168,11 +169,16 @@ def test_a_cancelled_walk_answers_cancelled_at_once_and_publishes_nothing(rig):
     assert len(rig["seen"]) == published and bags(rig) == recorded
 
 
-def test_a_walk_from_standing_to_standing_is_at_rest_at_both_ends_and_recorded(rig):
+# The real walk: two segments, a speed change (issue 38). test_walk_continued.py plans the same transition in process.
+SLOWER = (0.45, 0.38)
+WALK = ((*SLOWER, 1), (*PAPER, 1))
+
+
+def test_a_two_segment_walk_from_standing_to_standing_is_at_rest_at_both_ends_and_recorded(rig):
     node = rig["node"]
     feedback: list = []
     t0 = time.monotonic()
-    _, future = send(rig, PlanWalkAction.Goal(gait_type="two_phase", segments=segments((*PAPER, 1))), feedback)
+    _, future = send(rig, PlanWalkAction.Goal(gait_type="two_phase", segments=segments(*WALK)), feedback)
     # One solve at a time: a second walk goal is rejected, the services answer BUSY.
     second = rig["client"].send_goal_async(PlanWalkAction.Goal(gait_type="two_phase", segments=segments((*PAPER, 1))))
     assert spin_until(node, second.done, 10) and not second.result().accepted
@@ -187,22 +193,31 @@ def test_a_walk_from_standing_to_standing_is_at_rest_at_both_ends_and_recorded(r
     r = wrapped.result
     print(f"\nwalk: {time.monotonic() - t0:.1f} s through the node: {r.message}")
     assert wrapped.status == STATUS_SUCCEEDED and r.success, r.message
-    assert list(r.step_kinds) == ["initiation", "periodic", "termination"] and list(r.step_segments) == [0, 0, 0]
-    assert r.answer_path == "walk" and list(r.step_answer_paths)[0::2] == ["transient", "transient"]
-    assert r.step_answer_paths[1] in ANSWER_PATHS, list(r.step_answer_paths)
-    assert len(r.metrics) == 3 and [m.gait_type for m in r.metrics] == [
-        "two_phase/initiation", "two_phase", "two_phase/termination"]
+    kinds, segs, paths = list(r.step_kinds), list(r.step_segments), list(r.step_answer_paths)
+    # From standing through each segment's periodic step, a transition between them, to standing. (Standing anchors
+    # at stored gaits may add a periodic state with no steps of its own and a transition at either end.)
+    assert kinds[0] == "initiation" and kinds[-1] == "termination", kinds
+    assert segs[0] == 0 and segs[-1] == 1 and segs == sorted(segs), segs
+    periodic = [i for i, k in enumerate(kinds) if k == "periodic"]
+    own = {seg: [i for i in periodic if (r.metrics[i].speed, r.metrics[i].step_length) == pytest.approx(WALK[seg][:2])]
+           for seg in (0, 1)}
+    assert [len(own[0]), len(own[1])] == [1, 1] and segs[own[0][0]] == 0 and segs[own[1][0]] == 1, (kinds, segs)
+    assert "transition" in kinds[own[0][0]:own[1][0]], kinds  # the speed change
+    assert r.answer_path == "walk" and len(paths) == len(kinds) == len(r.metrics) == len(segs)
+    for kind, path in zip(kinds, paths):
+        assert path in ANSWER_PATHS if kind == "periodic" else path in ("transient", "stored"), (kind, path)
+    assert all(paths[i] == "transient" for i, k in enumerate(kinds) if k == "transition"), paths  # never stored
+    assert [m.gait_type for m in r.metrics] == [f"two_phase/{k}" if k != "periodic" else "two_phase" for k in kinds]
     for m in r.metrics:
         names = list(m.verification_names)
         assert "max_dynamics_residual" in names and m.iterations >= 0 and m.period > 0
     assert "boundary_error" in list(r.metrics[0].verification_names)
     assert not list(r.end_state)
-    # Feedback: per step, with the solver's iterations of the transient steps (a periodic step answered from the
-    # library may fall between two feedback messages).
-    kinds = {f.kind for _, f in feedback}
-    assert {"initiation", "termination"} <= kinds <= {"periodic", "initiation", "termination"}, kinds
-    solving = [f for _, f in feedback if f.stage == "solving" and f.kind == "termination"]
-    assert solving and max(f.iteration for f in solving) > 0 and all(f.total == 2 for f in solving)
+    # Feedback: per step, with the solver's iterations of the transition (planned, never stored; a periodic step
+    # answered from the library may fall between two feedback messages).
+    assert {f.kind for _, f in feedback} <= {"periodic", "initiation", "transition", "termination"}
+    solving = [f for _, f in feedback if f.stage == "solving" and f.kind == "transition"]
+    assert solving and max(f.iteration for f in solving) > 0
 
     # The trajectory: one grid, at rest at both ends, accepted by JTC with its defaults.
     traj = r.trajectory
@@ -244,10 +259,10 @@ def test_a_walk_from_standing_to_standing_is_at_rest_at_both_ends_and_recorded(r
         counts[m.topic] = counts.get(m.topic, 0) + 1
         if m.topic.endswith("walk_request"):
             request = deserialize_message(m.data, message_class(m.type_name))
-    assert counts[f"{NS}/biped_planner/metrics"] == 3 and counts["/joint_states"] == len(traj.points)
+    assert counts[f"{NS}/biped_planner/metrics"] == len(kinds) and counts["/joint_states"] == len(traj.points)
     assert counts[f"{NS}/biped_planner/joint_trajectory"] == 1
     assert request is not None and list(request.step_kinds) == list(r.step_kinds)
-    assert [(s.speed, s.step_length, s.steps) for s in request.segments] == [(*PAPER, 1)]
+    assert [(s.speed, s.step_length, s.steps) for s in request.segments] == list(WALK)
     assert np.allclose(request.step_start_times, np.concatenate([[0.0], np.cumsum(periods)[:-1]]))
 
 
