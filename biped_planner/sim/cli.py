@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..core.errors import PlannerError
 from .planning import NodeLikePlanner, make_request
-from .runner import SimConfig
+from .runner import ENGINES, SimConfig
 
 DEFAULTS = SimConfig()
 
@@ -40,7 +40,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from .runner import simulate_reference
 
     config = config_from(args, kp_n_m_rad=args.kp, num_steps=args.steps, torso_mass_scale=args.torso_mass_scale,
-                         kd_inertia_kg_m2=args.kd_inertia)
+                         kd_inertia_kg_m2=args.kd_inertia, engine=args.engine)
+    if args.engine != "mujoco" and args.return_map is not None:
+        print("error: --return-map perturbs MuJoCo's state; use --engine mujoco", file=sys.stderr)
+        return 2
     if args.replan:
         return _simulate_replan(args, config)
     try:
@@ -219,6 +222,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, default=DEFAULTS.num_steps, help="steps to walk")
     p.add_argument("--kp", type=float, default=DEFAULTS.kp_n_m_rad, help="proportional gain (N m/rad)")
     p.add_argument("--torso-mass-scale", type=float, default=1.0, help="simulated torso mass / Table 1")
+    p.add_argument("--engine", choices=ENGINES, default="mujoco",
+                   help="physics engine: mujoco, or pybullet (the URDF with a planar root, PyBullet's own contact; "
+                        "docs/closed_loop.md)")
     p.add_argument("--kd-inertia", type=float, default=DEFAULTS.kd_inertia_kg_m2,
                    help="kg m^2: kd = 2 sqrt(I kp) unless --kd is given (0.1, the default, is the issue's choice)")
     add_sim_options(p)

@@ -17,7 +17,6 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
 from ..core.errors import InvalidRequestError
@@ -33,7 +32,7 @@ from ..core.urdf import DEFAULT_JOINT_NAMES
 from ..core.walk import WalkPlan, WalkSegment
 from .mjcf import LEGS
 from .reference import Reference, from_walk
-from .runner import STOP_COMPLETED, Plant, SimConfig, _fall, servo_command, start_state
+from .runner import STOP_COMPLETED, Plant, SimConfig, _fall, make_plant, servo_command, start_state
 from .walking import HOLD_S, REST_PITCH_RAD, REST_TRAVEL_M, REST_WINDOW_S
 
 SIM_TOLERANCES = StateTolerances(stance_rate_to="base")
@@ -61,7 +60,7 @@ class ReplanConfig:
     # ankle (StateTolerances.stance_rate_to "base"): with "joints" the re-plans started 0.33-0.48 rad/s off in every
     # link and the paper case's took 446 iterations to a wild step that fell (docs/closed_loop.md).
     tolerances: StateTolerances = SIM_TOLERANCES
-    cone: str = "pyramidal"  # MuJoCo's friction cone: "pyramidal" (the default) or "elliptic"
+    cone: str = "pyramidal"  # MuJoCo's friction cone: "pyramidal" (the default) or "elliptic" (PyBullet: pyramidal)
     # The re-plan waits for the actual toe-off: from the planned one minus window[0] to plus window[1] (s), the first
     # physics step at which the rear foot carries no load (a foot contact switch) and the measured state passes
     # core.state's checks (stance foot flat and at rest) is taken; none in the window: the last step's state is sent
@@ -113,12 +112,12 @@ def remaining_segments(walk: WalkPlan, step: int) -> tuple[WalkSegment, ...]:
 def measure(plant: Plant, stance: str, stamp_s: float, rng: np.random.Generator | None = None,
             noise_position_rad: float = 0.0, noise_velocity_rad_s: float = 0.0) -> MeasuredState:
     """The simulated sensors: joint encoders (with noise), the planar base pose and twist, the stance."""
-    d = plant.data
-    pos, vel = d.qpos[3:9].copy(), d.qvel[3:9].copy()
+    qpos, qvel = plant.qpos, plant.qvel
+    pos, vel = qpos[3:9].copy(), qvel[3:9].copy()
     if rng is not None:
         pos += rng.normal(0.0, noise_position_rad, 6) if noise_position_rad > 0 else 0.0
         vel += rng.normal(0.0, noise_velocity_rad_s, 6) if noise_velocity_rad_s > 0 else 0.0
-    base = BaseState(*(float(v) for v in d.qpos[:3]), *(float(v) for v in d.qvel[:3]))
+    base = BaseState(*(float(v) for v in qpos[:3]), *(float(v) for v in qvel[:3]))
     return MeasuredState(tuple(DEFAULT_JOINT_NAMES), tuple(map(float, pos)), tuple(map(float, vel)), base, stance,
                          stamp_s)
 
@@ -185,29 +184,17 @@ class _Active:
         self.commands = (servo_command(ff.T, q_ref.T, qd_ref.T, config), hip, np.interp(local, ref.t, ref.torso_pitch))
 
 
-def _body_contact(plant: Plant) -> bool:
-    """Whether a link other than a foot touches the floor (what Plant.contact_forces reports, without the forces)."""
-    d = plant.data
-    for i in range(d.ncon):
-        c = d.contact[i]
-        g1, g2 = int(c.geom1), int(c.geom2)
-        if (g2 if g1 == plant.floor else g1) not in plant.foot_geoms:
-            return True
-    return False
-
-
 def _boundaries(walk: WalkPlan) -> np.ndarray:
     return np.cumsum([0.0] + [s.plan.period_s for s in walk.steps])
 
 
 def simulate_replanned(walk: WalkPlan, config: SimConfig, rc: ReplanConfig, replanner: Replanner | None,
                        rate_hz: float) -> ReplanRun:
-    """Track `walk` (from standing still, then its last posture held HOLD_S) in MuJoCo with joint PD +
-    feed-forward; push and re-plan as `rc` says (replanner None or no replan_steps: open loop)."""
-    plant = Plant(config)
-    m, d = plant.model, plant.data
-    if rc.cone == "elliptic":
-        m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    """Track `walk` (from standing still, then its last posture held HOLD_S) in config.engine's plant (MuJoCo or
+    PyBullet) with joint PD + feed-forward; push and re-plan as `rc` says (replanner None or no replan_steps: open
+    loop)."""
+    plant = make_plant(config)
+    plant.set_cone(rc.cone)
     ref0 = from_walk(walk, rate_hz, config.first_support_leg, hold_s=HOLD_S)
     start_state(plant, ref0)
     active = _Active(ref0, 0.0, 0.0, 0, walk, _boundaries(walk))
@@ -219,7 +206,6 @@ def simulate_replanned(walk: WalkPlan, config: SimConfig, rc: ReplanConfig, repl
     b0 = _boundaries(walk)
     push_t = (b0[rc.push_step] + ref0.heel_strike_s(rc.push_step)) / 2 if rc.push_n_s and rc.push_step < len(
         walk.steps) else math.inf  # mid single support: half-way from toe-off to heel strike
-    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
     done_steps: set[int] = set()
     events: list[ReplanEvent] = []
     ts, qpos, qvel = [], [], []
@@ -275,15 +261,12 @@ def simulate_replanned(walk: WalkPlan, config: SimConfig, rc: ReplanConfig, repl
                         pending = (t + lag, nxt)
         ctrl, hip_refs, pitch_refs = active.commands
         j = min(k - active.k0, len(pitch_refs) - 1)
-        d.ctrl[:] = ctrl[j]
-        d.xfrc_applied[torso, :] = 0.0
-        if push_t <= t < push_t + rc.push_duration_s:
-            d.xfrc_applied[torso, 0] = rc.push_n_s / rc.push_duration_s
+        plant.set_push(rc.push_n_s / rc.push_duration_s if push_t <= t < push_t + rc.push_duration_s else 0.0)
         ts.append(t)
-        qpos.append(d.qpos.copy())
-        qvel.append(d.qvel.copy())
-        mujoco.mj_step(m, d)
-        reason = _fall(d.qpos, hip_refs[j], float(pitch_refs[j]), hip_floor, _body_contact(plant), config)
+        qpos.append(plant.qpos.copy())
+        qvel.append(plant.qvel.copy())
+        plant.step(ctrl[j])
+        reason = _fall(plant.qpos, hip_refs[j], float(pitch_refs[j]), hip_floor, plant.body_contact(), config)
         if reason != STOP_COMPLETED:
             break
         k += 1

@@ -21,6 +21,7 @@ from .replan import ReplanConfig, Replanner, simulate_replanned
 from .runner import SimConfig
 
 KD_INERTIA_KG_M2 = 0.1
+ENGINE_NAMES = {"mujoco": "MuJoCo", "pybullet": "PyBullet"}
 
 
 @dataclass(frozen=True)
@@ -35,9 +36,11 @@ class Variant:
     push_n_s: float = 0.0
     noise_position_rad: float = 0.0
     noise_velocity_rad_s: float = 0.0
+    engine: str = "mujoco"  # "pybullet": sim/bullet.py, PyBullet's own contact (the sphere and solref unused)
 
     def label(self) -> str:
-        parts = [f"Kp {self.kp_n_m_rad:g}", f"torso x{self.torso_mass_scale:g}"]
+        parts = ["PyBullet"] if self.engine == "pybullet" else []
+        parts += [f"Kp {self.kp_n_m_rad:g}", f"torso x{self.torso_mass_scale:g}"]
         if self.sphere_radius_m != 0.002:
             parts.append(f"sphere {self.sphere_radius_m * 1e3:g} mm")
         if self.contact_time_constant_s != 0.004:
@@ -92,7 +95,7 @@ def run_study(out: Path, walks=STUDY_WALKS, variants: list[Variant] | None = Non
         for v in variants:
             cfg = SimConfig(kp_n_m_rad=v.kp_n_m_rad, kd_inertia_kg_m2=KD_INERTIA_KG_M2, rate_hz=rate_hz,
                             torso_mass_scale=v.torso_mass_scale, sphere_radius_m=v.sphere_radius_m,
-                            contact_time_constant_s=v.contact_time_constant_s)
+                            contact_time_constant_s=v.contact_time_constant_s, engine=v.engine)
             runs = {}
             for mode, latency, steps in (("open loop", "zero", ()), ("re-planned, zero latency", "zero", REPLAN_STEPS),
                                          ("re-planned, measured latency", "measured", REPLAN_STEPS)):
@@ -133,16 +136,19 @@ def _library_periodic(planner):
 
 def summary_lines(rows: list[dict[str, Any]]) -> list[str]:
     """'re-planned: N of M runs stood' and 'open loop: N of M' (and the zero-latency bound)."""
-    def count(mode: str) -> tuple[int, int]:
-        runs = [r["runs"][mode] for r in rows if mode in r["runs"]]
+    def count(mode: str, engine: str | None = None) -> tuple[int, int]:
+        runs = [r["runs"][mode] for r in rows if mode in r["runs"]
+                and engine in (None, r["variant"].get("engine", "mujoco"))]
         return sum(1 for x in runs if x["stood"]), len(runs)
 
+    engines = [e for e in ENGINE_NAMES if any(r["variant"].get("engine", "mujoco") == e for r in rows)]
     lines = []
     for mode, name in (("re-planned, measured latency", "re-planned"), ("re-planned, zero latency",
                                                                          "re-planned with zero latency (the bound)"),
                        ("open loop", "open loop")):
         n, m = count(mode)
-        lines.append(f"{name}: {n} of {m} runs stood")
+        per = ", ".join(f"{ENGINE_NAMES[e]} {a} of {b}" for e in engines for a, b in [count(mode, e)])
+        lines.append(f"{name}: {n} of {m} runs stood" + (f" ({per})" if len(engines) > 1 else ""))
     return lines
 
 

@@ -1,4 +1,5 @@
-"""Closed-loop re-simulation: MuJoCo plant, joint PD + feed-forward servo, fall detection."""
+"""Closed-loop re-simulation: MuJoCo plant (or PyBullet's, sim/bullet.py), joint PD + feed-forward servo, fall
+detection."""
 
 from __future__ import annotations
 
@@ -40,6 +41,7 @@ class SimConfig:
     fall_torso_pitch_rad: float = 0.5  # fall when |torso pitch - planned| exceeds this
     fall_path_error_m: float = 0.2  # off track when |hip - planned hip| exceeds this
     first_support_leg: str = "left"
+    engine: str = "mujoco"  # ENGINES: the plant simulated (sim/bullet.py for "pybullet")
 
     @property
     def kd(self) -> float:
@@ -78,12 +80,18 @@ class SimRun:
         return self.stop_reason != STOP_COMPLETED
 
 
+ENGINES = ("mujoco", "pybullet")
+
 STICK_POINTS = ("torso_top", "hip", "left_knee", "left_ankle", "left_heel", "left_toe",
                 "right_knee", "right_ankle", "right_heel", "right_toe", "hip")
 
 
 class Plant:
-    """The MuJoCo model and data of one configuration, with named indices."""
+    """The MuJoCo model and data of one configuration, with named indices; the interface the runners use (qpos,
+    qvel, step, applied_torque, contact_forces, body_contact, foot_points, set_push ...) is shared with
+    sim.bullet.BulletPlant."""
+
+    engine = "mujoco"
 
     def __init__(self, config: SimConfig, robot: RobotParams | None = None) -> None:
         self.robot = robot or load_robot()
@@ -98,6 +106,7 @@ class Plant:
         self.foot_geoms = {name2id(self.model, obj.mjOBJ_GEOM, f"{leg}_{p}_contact"): (i, j)
                            for i, leg in enumerate(LEGS) for j, p in enumerate(FOOT_POINTS)}
         self.floor = name2id(self.model, obj.mjOBJ_GEOM, "floor")
+        self.torso = name2id(self.model, obj.mjOBJ_BODY, "torso")
         self.foot_sites = np.array([[name2id(self.model, obj.mjOBJ_SITE, f"{leg}_{p}") for p in FOOT_POINTS]
                                     for leg in LEGS])
         self.foot_bodies = [name2id(self.model, obj.mjOBJ_BODY, f"{leg}_foot") for leg in LEGS]
@@ -117,6 +126,53 @@ class Plant:
         d.qpos[:] = np.concatenate([hip_xz, [torso_pitch], joints])
         d.qvel[:] = np.concatenate([np.zeros(3) if base_velocity is None else base_velocity, joint_velocities])
         mujoco.mj_forward(self.model, d)
+
+    @property
+    def qpos(self) -> np.ndarray:
+        """Base x, z, pitch, then the six joints (rad, m)."""
+        return self.data.qpos
+
+    @property
+    def qvel(self) -> np.ndarray:
+        return self.data.qvel
+
+    def set_base_velocity(self, v: np.ndarray) -> None:
+        """The base rates (x, z, pitch), the joints' kept."""
+        self.data.qvel[:3] = v
+        mujoco.mj_forward(self.model, self.data)
+
+    def step(self, ctrl: np.ndarray) -> None:
+        """One physics step with the actuators' ctrl (servo_command)."""
+        self.data.ctrl[:] = ctrl
+        mujoco.mj_step(self.model, self.data)
+
+    def applied_torque(self) -> np.ndarray:
+        """The actuator torques of the last step (N m, after the effort limit)."""
+        return self.data.actuator_force.copy()
+
+    def set_push(self, force_x: float) -> None:
+        """A horizontal force on the torso (N) from now on (0: none)."""
+        self.data.xfrc_applied[self.torso, :] = 0.0
+        self.data.xfrc_applied[self.torso, 0] = force_x
+
+    def set_cone(self, cone: str) -> None:
+        """MuJoCo's friction cone: "pyramidal" (the default) or "elliptic"."""
+        if cone == "elliptic":
+            self.model.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+
+    def foot_points(self) -> np.ndarray:
+        """(2, 2, 2): [left, right] x [heel, toe] x [x, z] (m)."""
+        return self.data.site_xpos[self.foot_sites.ravel()][:, [0, 2]].reshape(2, 2, 2)
+
+    def body_contact(self) -> bool:
+        """Whether a link other than a foot touches the floor (as contact_forces reports, without the forces)."""
+        d = self.data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if (g2 if g1 == self.floor else g1) not in self.foot_geoms:
+                return True
+        return False
 
     def base_velocity_holding(self, leg: str) -> np.ndarray:
         """Base (x, z, pitch) rates that keep `leg`'s foot at rest given the joint rates (heel and angle)."""
@@ -160,6 +216,17 @@ class Plant:
         return np.array([q[2] + q[3:6].sum(), q[2] + q[6:9].sum()])
 
 
+def make_plant(config: SimConfig, robot: RobotParams | None = None):
+    """The plant of config.engine: Plant (MuJoCo) or sim.bullet.BulletPlant (PyBullet)."""
+    if config.engine == "mujoco":
+        return Plant(config, robot)
+    if config.engine == "pybullet":
+        from .bullet import BulletPlant
+
+        return BulletPlant(config, robot)
+    raise ValueError(f"engine must be one of {ENGINES}, not {config.engine!r}")
+
+
 def servo_command(ff: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray, config: SimConfig) -> np.ndarray:
     """The actuators' ctrl: the feed-forward plus the references scaled by the gains (the bias adds -kp q - kd qd)."""
     return ff + config.kp_n_m_rad * q_ref + config.kd * qd_ref
@@ -177,16 +244,13 @@ def servo_samples(ref: Reference, config: SimConfig, until_s: float | None = Non
 
 def start_state(plant: Plant, ref: Reference) -> None:
     """Put the plant at the reference's first sample, the support foot at rest."""
-    d = plant.data
     plant.set_state(ref.hip[:, 0], float(ref.torso_pitch[0]), ref.positions[:, 0], None, ref.velocities[:, 0])
-    d.qvel[:3] = plant.base_velocity_holding(ref.support_leg(0))
-    mujoco.mj_forward(plant.model, d)
+    plant.set_base_velocity(plant.base_velocity_holding(ref.support_leg(0)))
 
 
 def simulate_reference(ref: Reference, config: SimConfig, robot: RobotParams | None = None) -> SimRun:
     """Track `ref` with PD + feed-forward from its first sample until the end or a fall."""
-    plant = Plant(config, robot)
-    m, d = plant.model, plant.data
+    plant = make_plant(config, robot)
     start_state(plant, ref)
     times, q_ref, qd_ref, ff = servo_samples(ref, config)
     n = times.size - 1
@@ -198,17 +262,17 @@ def simulate_reference(ref: Reference, config: SimConfig, robot: RobotParams | N
     snap_every = max(1, int(round((ref.t[1] - ref.t[0]) / config.timestep_s)))
     reason, last = STOP_COMPLETED, n
     for k in range(n + 1):
-        rec["qpos"].append(d.qpos.copy())
-        rec["qvel"].append(d.qvel.copy())
+        rec["qpos"].append(plant.qpos.copy())
+        rec["qvel"].append(plant.qvel.copy())
         rec["pitch"].append(plant.foot_pitch())
-        d.ctrl[:] = servo_command(ff[k], q_ref[k], qd_ref[k], config)
-        # mj_step evaluates everything at state k, then integrates: forces and positions below are state k's.
-        mujoco.mj_step(m, d)
+        # mj_step evaluates everything at state k, then integrates: forces and positions below are state k's
+        # (PyBullet's: the step's mean contact forces, the feet after it).
+        plant.step(servo_command(ff[k], q_ref[k], qd_ref[k], config))
         force, cop, body_contact = plant.contact_forces()
-        rec["torque"].append(d.actuator_force.copy())
+        rec["torque"].append(plant.applied_torque())
         rec["force"].append(force)
         rec["cop"].append(cop)
-        rec["feet"].append(d.site_xpos[plant.foot_sites.ravel()][:, [0, 2]].reshape(2, 2, 2))
+        rec["feet"].append(plant.foot_points())
         if k % snap_every == 0:
             snaps.append(plant.stick_points())
             snap_t.append(times[k])
