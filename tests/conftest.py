@@ -73,7 +73,8 @@ def shipped_library():
 # The longest test files first (their wall time in a full run here, largest first): pytest-xdist's loadfile hands
 # files out in this order, so the last file to start is a short one and neither worker idles at the end.
 LONGEST_FILES = ("test_reliability.py", "test_library.py", "test_region.py", "test_simulate.py", "test_bench.py",
-                 "test_walk_node.py", "test_node.py", "test_gate.py", "test_walk.py", "test_derivatives.py",
+                 "test_walk_node.py", "test_node.py", "test_gate.py", "test_walk_continued.py", "test_walk.py",
+                 "test_derivatives.py",
                  "test_sensitivity.py", "test_continuation.py")
 
 

@@ -120,6 +120,9 @@ def test_a_request_that_fails_cold_is_planned_by_continuation(seeded_map):
     assert found.source == "continuation" and found.entry_key == SEEDED.key and found.solves >= 2
     assert found.plan.verification_failures == () and found.plan.request.speed_m_s == CONTINUED.speed_m_s
     assert "SolverFailedError" in found.fallback_reason and "continuation" in found.describe()
+    from tests.test_walk_physics import assert_audited
+
+    assert_audited(found.plan)  # the continuation's answer, re-checked by Pinocchio's inverse dynamics
     with pytest.raises(PlannerError):  # without continuation: library start, then cold, both fail
         plan_with_library(planner, library, request, continuation=False)
 

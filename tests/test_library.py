@@ -337,17 +337,9 @@ STRICT_DYNAMICS = 2.0e-4
 
 
 def _audited(plan) -> None:
-    from biped_planner.analysis.id_audit import audit
-    from biped_planner.core.multistep import sample_steps
-    from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
-    from tests.test_walk_physics import AUDIT_RATE_HZ, COP_M, EFFORT_SHARE, NEWTON_N
+    from tests.test_walk_physics import assert_audited
 
-    assert not plan.verification_failures, plan.verification_failures
-    a = audit(sample_steps(plan, 1, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES)))
-    assert a.worst_effort_share() <= EFFORT_SHARE, a.worst_effort_share()
-    assert np.max(np.abs(a.newton_residual)) <= NEWTON_N, np.max(np.abs(a.newton_residual))
-    assert np.max(np.abs(a.cop_error_m)) <= COP_M, np.max(np.abs(a.cop_error_m))
-    assert a.lowest_sole_m.min() >= -1e-4
+    assert_audited(plan)
 
 
 def _entry_for(library, planner, request):
@@ -442,3 +434,12 @@ def test_without_the_predictor_a_request_starts_from_the_entry_itself(built, pla
     assert relative <= 1e-3
     _audited(without.plan)
     _audited(with_predictor.plan)
+
+
+def test_a_restored_entry_meets_the_independent_re_check(built, planner):
+    """restored: a grid point's stored entry, judged by this process's gate (no solve), and re-checked by
+    Pinocchio's inverse dynamics of its published samples."""
+    library = GaitLibrary.load(built[0])
+    answer = plan_with_library(planner, library, ON_ENTRY)
+    assert answer.source == "restored" and answer.plan.solver.iterations == 0
+    _audited(answer.plan)

@@ -23,6 +23,17 @@ NEWTON_N = 1.0  # the whole robot's Newton residual (N, N m); the standing phase
 COP_M = 1.0e-3  # centre of pressure of the published forces vs the published ZMP
 
 
+def assert_audited(plan, steps: int = 1) -> None:
+    """A plan that passed the gate, re-checked independently: Pinocchio's inverse dynamics of its published samples
+    at 1 kHz (analysis/id_audit) within these thresholds, every sole at or above the ground."""
+    assert not plan.verification_failures, plan.verification_failures
+    a = audit(sample_steps(plan, steps, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES)))
+    assert a.worst_effort_share() <= EFFORT_SHARE, a.worst_effort_share()
+    assert np.max(np.abs(a.newton_residual)) <= NEWTON_N, np.max(np.abs(a.newton_residual))
+    assert np.max(np.abs(a.cop_error_m)) <= COP_M, np.max(np.abs(a.cop_error_m))
+    assert a.lowest_sole_m.min() >= -1e-4, a.lowest_sole_m.min()
+
+
 @pytest.fixture(scope="module")
 def plan(planner, params):
     plan = planner.plan(PlanRequest("two_phase", params.paper_speed_m_s, params.paper_step_length_m))
