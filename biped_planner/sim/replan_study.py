@@ -55,14 +55,16 @@ class Variant:
 
 def default_variants() -> list[Variant]:
     """The matrix run here: Kp x torso mass x push (contact nominal, no noise), then contact models, noise and push
-    sizes at Kp 800, torso nominal, 5 N s."""
+    sizes at Kp 800, torso nominal, 5 N s; then the second engine, PyBullet, on the first block (Kp x torso mass x
+    push)."""
     out = [Variant(kp, m, push_n_s=push) for kp in (800.0, 1600.0) for m in (0.9, 1.0, 1.1) for push in (0.0, 5.0)]
+    bullet = [dataclasses.replace(v, engine="pybullet") for v in out]
     base = Variant(800.0, 1.0, push_n_s=5.0)
     out += [dataclasses.replace(base, sphere_radius_m=0.004), dataclasses.replace(base, contact_time_constant_s=0.008),
             dataclasses.replace(base, cone="elliptic"),
             dataclasses.replace(base, noise_position_rad=0.002, noise_velocity_rad_s=0.05)]
     out += [dataclasses.replace(base, push_n_s=f) for f in (3.0, 10.0, 15.0)]
-    return out
+    return out + bullet
 
 
 STUDY_WALKS: tuple[tuple[str, str, tuple[tuple[float, float, int], ...]], ...] = (
