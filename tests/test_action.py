@@ -122,10 +122,11 @@ def test_cancel_stops_the_solve_within_200_ms_and_publishes_nothing(rig):
     # cancelled, needs more iterations than were run), and the answer came within a second.
     # Why 1 s: the node stops IPOPT at its next iteration, so the latency is at most one iteration plus the DDS round
     # trips. `biped-planner bench --cancel 20` (analysis/cancel_bench.py: the node in its own process, the full mesh,
-    # three-phase, cancels at random moments of the solve), on this 2-core machine at load average 8: median 127 ms,
-    # p95 211 ms, max 258 ms, 17 of 20 within 200 ms (iterations of ~0.1 s, slower under load). 1 s is 4x the worst
-    # of those: it fails when the cancel is not honoured at the next iteration (a solve waited for takes seconds;
-    # the iteration count below catches that too), not when a busy machine slows one iteration.
+    # three-phase, cancels at random moments of the solve), on this 2-core machine under nice 10 beside other jobs:
+    # at load average 8, median 127 ms, p95 211 ms, max 258 ms (17 of 20 within 200 ms); at load 6, median 141 ms,
+    # p95 233 ms, max 242 ms (18 of 20); iterations of ~0.1 s, slower under load. 1 s is 4x the worst of those: it
+    # fails when the cancel is not honoured at the next iteration (a solve waited for takes seconds; the iteration
+    # count below catches that too), not when a busy machine slows one iteration.
     assert latency < 1.0
     spin_until(node, lambda: len(seen) > before, 0.5)
     assert len(seen) == before
