@@ -24,7 +24,7 @@ RULES = {
              or _is_message_package(r)),
     "ros": ({"ros", "bags", "core"}, lambda r: r in {"numpy", "yaml"} or r == "rclpy" or r.startswith("rclpy.")
             or _is_message_package(r)),
-    "sim": ({"sim", "bags", "core"}, lambda r: r in {"numpy", "casadi", "mujoco", "matplotlib"}),
+    "sim": ({"sim", "bags", "core"}, lambda r: r in {"numpy", "casadi", "mujoco", "pybullet", "matplotlib"}),
     "analysis": ANYTHING,
     "cli": ANYTHING,
     "main_job": ANYTHING,
