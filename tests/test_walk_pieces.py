@@ -15,13 +15,8 @@ import pytest
 from biped_planner.core.errors import InvalidRequestError
 from biped_planner.core.gaits import free_coordinates
 from biped_planner.core.library.lookup import GaitLibrary
-from biped_planner.core.library.pieces import (
-    PIECES_MANIFEST,
-    build_pieces,
-    library_steps,
-    load_pieces,
-    piece_key,
-)
+from biped_planner.core.library.pieces import build_pieces, library_steps
+from biped_planner.core.library.store import PIECES_MANIFEST, load_pieces, piece_key
 from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
 from biped_planner.core.walk import WalkRequest, WalkSegment, plan_walk, toe_off_state, validate_walk
 
@@ -172,3 +167,30 @@ def test_a_walk_between_grid_points_starts_and_stops_through_stored_steps(planne
     a = audit(s)
     assert np.max(np.abs(a.effort_error_n_m) / a.peak_effort_n_m[:, None]) <= EFFORT_SHARE
     assert np.max(np.abs(a.newton_residual)) <= NEWTON_N
+
+
+FASTER = 0.521293  # the next grid speed: its entry's transitions from and to SPEED x STEP are stored
+
+
+def test_a_walk_between_neighbouring_stored_gaits_is_all_stored_steps(planner, library_periodic, steps, params):
+    walk = plan_walk(planner, _request(((SPEED, STEP, 1), (FASTER, STEP, 1))), periodic=library_periodic,
+                     stored=steps)
+    assert [(s.kind, s.answer_path) for s in walk.steps] == [
+        ("initiation", "stored"), ("periodic", "restored"), ("transition", "stored"), ("periodic", "restored"),
+        ("termination", "stored")]
+    assert all(s.plan.solver.iterations == 0 for s in walk.steps)
+    src, dst = walk.steps[1].plan, walk.steps[3].plan
+    trans = walk.steps[2].plan
+    # the stored transition starts in the source's toe-off state and ends in the destination's (free coordinates)
+    tol = params.verification.periodicity
+    assert np.max(np.abs(trans.phases[0].q[:, 0] - np.asarray(toe_off_state(src))[:7])) <= tol
+    free = list(free_coordinates(trans.phases[-1].phase))
+    assert np.max(np.abs(trans.phases[-1].q[free, -1] - np.asarray(toe_off_state(dst))[free])) <= tol
+    # the other way round is another piece; a transition between plans that are not the entries' own is planned
+    from biped_planner.core.request import validate_request
+    from biped_planner.core.walk import transition_requests
+
+    base = validate_request(src.request, params, check_reachable=False)
+    assert steps.transient(transition_requests(base, dst, src)[0], dst, src) is not None
+    moved = replace(dst, phases=[replace(dst.phases[0], q=dst.phases[0].q + 1e-6), *dst.phases[1:]])
+    assert steps.transient(transition_requests(base, src, moved)[0], src, moved) is None

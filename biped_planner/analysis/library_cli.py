@@ -15,7 +15,7 @@ from ..core.gaits import GAIT_TYPES
 from ..core.library.build import build_library
 from ..core.library.lookup import GaitLibrary
 from ..core.library.maintain import add_sensitivities, merge_entries
-from ..core.library.pieces import PIECE_KINDS, build_pieces
+from ..core.library.pieces import ALL_PIECE_KINDS, PIECE_KINDS, build_pieces
 from ..core.library.store import (
     DEFAULT_SPACING,
     MANIFEST,
@@ -67,6 +67,7 @@ def cmd_pieces(args: argparse.Namespace) -> int:
                                profiles=tuple(args.profile) if args.profile else None,
                                gaits=tuple(args.gait) if args.gait else None,
                                kinds=tuple(args.kind) if args.kind else PIECE_KINDS,
+                               box=tuple(args.box) if args.box else None,
                                progress=progress_bar("walk pieces "))
     except LibraryError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -349,7 +350,11 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
     _in_place_arguments(pc)
     pc.add_argument("--gait", action="append", choices=GAIT_TYPES)
     pc.add_argument("--profile", action="append", choices=PROFILES, help="default: every profile")
-    pc.add_argument("--kind", action="append", choices=PIECE_KINDS, help="default: both")
+    pc.add_argument("--kind", action="append", choices=ALL_PIECE_KINDS,
+                    help="default: initiation and termination; transition: between entries one grid step apart "
+                         "(and each to itself)")
+    pc.add_argument("--box", type=float, nargs=4, metavar=("VMIN", "VMAX", "LMIN", "LMAX"), default=None,
+                    help="only entries with speed (m/s) and step length (m) in this box")
     pc.add_argument("--max-time", type=float, default=120.0, help="IPOPT wall-time limit per piece (s)")
     pc.set_defaults(func=cmd_pieces)
     rm = lsub.add_parser("remesh", help="move every verified entry (merged ones too) onto its gait and profile's "

@@ -268,6 +268,14 @@ def start_request(base: PlanRequest, into: GaitPlan, kind: str = "initiation",
                               toe_off_state(into))
 
 
+def transition_requests(base: PlanRequest, src: GaitPlan, dst: GaitPlan) -> tuple[PlanRequest, PlanRequest]:
+    """The requests of a transition from one periodic plan's toe-off state to another's, in the order tried: at
+    the destination's timing, then at the source's (landing where the destination's steps land)."""
+    return tuple(_transient_request(base, "transition", t.request.speed_m_s, t.request.step_length_m,
+                                    dst.request.step_length_m, toe_off_state(src), toe_off_state(dst))
+                 for t in (dst, src))
+
+
 def stop_request(params: PlannerParams, base: PlanRequest, out_of: GaitPlan) -> PlanRequest:
     """The request of a walk's termination out of a periodic plan (from its toe-off state to standing)."""
     r = out_of.request
@@ -527,9 +535,7 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
         """The transition from one periodic plan's toe-off state to another's: one step at the destination's
         timing, else at the source's; one that fails both ways is split at a periodic state half-way, up to
         walk.max_transition_splits times."""
-        requests = tuple(_transient_request(base, "transition", t.request.speed_m_s, t.request.step_length_m,
-                                            dst.request.step_length_m, toe_off_state(src), toe_off_state(dst))
-                         for t in (dst, src))
+        requests = transition_requests(base, src, dst)
         counter[0] += 1
         return found(_Slot(job=TransientJob("transition", seg, counter[0] - 1, requests, src, dst,
                                             splittable=depth < limits.max_transition_splits), depth=depth))

@@ -17,7 +17,6 @@ from ..config import PlannerParams, RobotParams, load_planner, load_robot
 from ..errors import PlannerError
 from ..gaits import GAIT_TYPES
 from ..request import PlanRequest
-from .pieces import load_pieces
 from .store import (
     FORMAT_VERSION,
     MANIFEST,
@@ -28,6 +27,7 @@ from .store import (
     config_hash,
     grid_distance,
     library_path,
+    load_pieces,
     mesh_of,
     restore_entry,
 )

@@ -13,11 +13,8 @@ its boundary state is the entry's own toe-off state, so a walk of stored pieces 
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
-from dataclasses import asdict, dataclass, replace
-from pathlib import Path
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,7 +23,19 @@ from ..config import PlannerParams, load_planner, load_robot
 from ..errors import PlannerError
 from ..pool import PlannerSpec, ProgressFn, imap_unordered
 from ..request import PlanRequest, validate_request
-from .store import SAME_VALUE_REL, LibraryEntry, LibraryError, replace_manifest, restore_entry
+from .store import (
+    PIECES_DIR,
+    PIECES_FORMAT,
+    PIECES_MANIFEST,
+    SAME_VALUE_REL,
+    LibraryEntry,
+    LibraryError,
+    piece_key,
+    pieces_manifest,
+    replace_manifest,
+    restore_entry,
+    walk_hash,
+)
 
 if TYPE_CHECKING:
     from ..planner import Planner
@@ -34,28 +43,9 @@ if TYPE_CHECKING:
     from ..walk import WalkRequest, WalkSegment
     from .lookup import GaitLibrary
 
-PIECES_FORMAT = 1
-PIECES_MANIFEST = "walk_pieces.json"
-PIECES_DIR = "walk_pieces"
-PIECE_KINDS = ("initiation", "termination")
+PIECE_KINDS = ("initiation", "termination")  # built by default
+ALL_PIECE_KINDS = (*PIECE_KINDS, "transition")  # transitions between neighbouring entries on request
 STATE_MATCH = 1e-9  # a periodic plan is the entry's own when their toe-off states agree to this (rad, rad/s)
-
-
-# planner.yaml walk settings a transient step's NLP depends on (not in the library's config hash): the others are
-# request limits and choices of which steps a walk takes, which do not change a stored step.
-PIECE_WALK_SETTINGS = ("stand_duration_s", "termination_stand_duration_s", "smoothing_weight",
-                       "standing_knee_flexion_min_rad", "termination_step_fraction")
-
-
-def walk_hash(params: PlannerParams) -> str:
-    """The hash of the walk settings the pieces' NLPs depend on (PIECE_WALK_SETTINGS)."""
-    walk = asdict(params.walk)
-    return hashlib.sha256(json.dumps({k: walk[k] for k in PIECE_WALK_SETTINGS}, sort_keys=True).encode()
-                          ).hexdigest()[:16]
-
-
-def piece_key(entry_key: str, kind: str) -> str:
-    return f"{entry_key}-{kind}"
 
 
 def piece_kinds(params: PlannerParams, request: PlanRequest) -> tuple[str, ...]:
@@ -67,17 +57,16 @@ def piece_kinds(params: PlannerParams, request: PlanRequest) -> tuple[str, ...]:
     return tuple(k for k, ok in zip(PIECE_KINDS, (slow, slow and short)) if ok)
 
 
-def _tupled(request: PlanRequest) -> PlanRequest:
-    """A request read back from JSON: its boundary states as tuples."""
-    return replace(request, start_state=None if request.start_state is None else tuple(request.start_state),
-                   end_state=None if request.end_state is None else tuple(request.end_state))
-
-
 # --- build (worker side) ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class PieceJob:
-    entry: LibraryEntry  # the periodic entry, arrays loaded
-    kind: str  # initiation | termination
+    entry: LibraryEntry  # the periodic entry (a transition: its source), arrays loaded
+    kind: str  # initiation | termination | transition
+    dst: LibraryEntry | None = None  # a transition's destination entry, arrays loaded
+
+    @property
+    def key(self) -> str:
+        return piece_key(self.entry.key, self.kind, None if self.dst is None else self.dst.key)
 
 
 def piece_request(params: PlannerParams, plan: GaitPlan, kind: str) -> PlanRequest:
@@ -89,18 +78,28 @@ def piece_request(params: PlannerParams, plan: GaitPlan, kind: str) -> PlanReque
 
 
 def solve_piece(planner: Planner, job: PieceJob) -> LibraryEntry:
-    """A pool job: the entry's initiation or termination, planned as plan_walk plans it (walk.solve_transient)."""
-    from ..walk import TransientJob, solve_transient
+    """A pool job: a walk piece, planned as plan_walk plans that step (walk.solve_transient)."""
+    from ..walk import TransientJob, solve_transient, transition_requests
 
     t0 = time.perf_counter()
-    key = piece_key(job.entry.key, job.kind)
-    periodic = restore_entry(planner, job.entry)
-    request = piece_request(planner.params, periodic, job.kind)
-    src, dst = (None, periodic) if job.kind == "initiation" else (periodic, None)
+    key = job.key
     try:
-        plan, _ = solve_transient(planner, TransientJob(job.kind, 0, 0, (request,), src, dst))
+        periodic = restore_entry(planner, job.entry)
+        target = None if job.dst is None else restore_entry(planner, job.dst)
+    except PlannerError as exc:  # an entry fails today's gate: no walk is served from it, nor a piece
+        return LibraryEntry(key, job.entry.request, exc.code, solve_time_s=time.perf_counter() - t0,
+                            message=f"a periodic entry: {exc}"[:300])
+    if job.kind == "transition":
+        base = validate_request(periodic.request, planner.params, check_reachable=False)
+        requests, src, dst = transition_requests(base, periodic, target), periodic, target
+    else:
+        requests = (piece_request(planner.params, periodic, job.kind),)
+        src, dst = (None, periodic) if job.kind == "initiation" else (periodic, None)
+    try:
+        plan, _ = solve_transient(planner, TransientJob(job.kind, 0, 0, requests, src, dst))
     except PlannerError as exc:
-        return LibraryEntry(key, request, exc.code, solve_time_s=time.perf_counter() - t0, message=str(exc)[:300])
+        return LibraryEntry(key, requests[0], exc.code, solve_time_s=time.perf_counter() - t0,
+                            message=str(exc)[:300])
     return LibraryEntry(key=key, request=plan.request, status="verified", objective=float(plan.solver.objective),
                         source=job.entry.key, solve_time_s=time.perf_counter() - t0, iterations=plan.solver.iterations,
                         counts=tuple(plan.intervals_per_phase), mesh=plan.mesh, raw_solution=plan.raw_solution,
@@ -124,20 +123,37 @@ class PiecesSummary:
                 f"{self.solve_s:.1f} s of solves in {self.wall_s:.1f} s")
 
 
-def _pieces_manifest(path: Path) -> dict:
-    try:
-        return json.loads((path / PIECES_MANIFEST).read_text())
-    except (OSError, ValueError):
-        return {}
+def neighbour_pairs(library: GaitLibrary, entries: list[LibraryEntry]) -> list[tuple[LibraryEntry, LibraryEntry]]:
+    """(source, destination) of every transition between grid entries at most one grid step apart in speed and
+    in step length (same gait, profile, weight and clearance), each entry to itself included."""
+    speeds, steps = np.log(library.grid.speeds_m_s), np.log(library.grid.step_lengths_m)
+
+    def cell(e: LibraryEntry) -> tuple[int, int] | None:
+        i, j = (int(np.argmin(np.abs(grid - np.log(v)))) for grid, v in
+                ((speeds, e.request.speed_m_s), (steps, e.request.step_length_m)))
+        on = (abs(np.log(e.request.speed_m_s) - speeds[i]) < 1e-6
+              and abs(np.log(e.request.step_length_m) - steps[j]) < 1e-6)
+        return (i, j) if on else None
+
+    def group(e: LibraryEntry) -> tuple:
+        r = e.request
+        return r.gait_type, r.profile, round(r.weight, 9), round(r.clearance_height_m, 9)
+
+    cells = {e.key: cell(e) for e in entries}
+    on_grid = [e for e in entries if cells[e.key] is not None]
+    return [(a, b) for a in on_grid for b in on_grid if group(a) == group(b)
+            and max(abs(x - y) for x, y in zip(cells[a.key], cells[b.key])) <= 1]
 
 
 def build_pieces(library: GaitLibrary, *, spec: PlannerSpec | None = None, workers: int | None = 1,
                  address: str | None = None, profiles: tuple[str, ...] | None = None,
                  gaits: tuple[str, ...] | None = None, kinds: tuple[str, ...] = PIECE_KINDS,
+                 box: tuple[float, float, float, float] | None = None,
                  progress: ProgressFn | None = None) -> PiecesSummary:
-    """Solve and store the walk pieces of every verified entry (of these profiles and gaits) not stored yet
-    (resumable: each piece file is written as it comes). Refuses a folder whose pieces were built for another
-    walk section."""
+    """Solve and store the walk pieces of every verified entry (of these profiles and gaits; box: speed min, max,
+    step length min, max) not stored yet: initiations and terminations where walks may start and stop, and
+    (kind "transition") the transitions between neighbouring entries. Resumable: each piece file is written as
+    it comes. Refuses a folder whose pieces were built for other walk settings."""
     spec = spec or PlannerSpec()
     robot, params = spec.robot or load_robot(), spec.params or load_planner()
     spec = replace(spec, robot=robot, params=params)
@@ -145,18 +161,23 @@ def build_pieces(library: GaitLibrary, *, spec: PlannerSpec | None = None, worke
     folder = path / PIECES_DIR
     folder.mkdir(exist_ok=True)
     digest = walk_hash(params)
-    old = _pieces_manifest(path)
+    old = pieces_manifest(path)
     if old and (old.get("walk_hash") != digest or old.get("config_hash") != library.manifest.get("config_hash")):
         raise LibraryError(f"{path / PIECES_MANIFEST}: pieces built for walk section {old.get('walk_hash')} and "
                            f"library {old.get('config_hash')}; today {digest} / {library.manifest.get('config_hash')}:"
                            f" delete {folder} and {PIECES_MANIFEST} to rebuild")
     t0 = time.perf_counter()
-    wanted = [(e, k) for e in library.entries
+    chosen = [e for e in library.entries
               if (profiles is None or e.request.profile in profiles) and (gaits is None or e.request.gait_type in gaits)
-              for k in piece_kinds(params, e.request) if k in kinds]
+              and (box is None or (box[0] <= e.request.speed_m_s <= box[1] and box[2] <= e.request.step_length_m
+                                   <= box[3]))]
+    wanted = [PieceJob(e, k) for e in chosen for k in piece_kinds(params, e.request) if k in kinds]
+    if "transition" in kinds:
+        wanted += [PieceJob(a, "transition", b) for a, b in neighbour_pairs(library, chosen)]
     pieces = {p.name[:-4]: LibraryEntry.read(p) for p in folder.glob("*.npz")}
     centre = np.log([params.paper_speed_m_s, params.paper_step_length_m])  # the most asked-for gaits first
-    jobs = sorted((PieceJob(e.load_arrays(), k) for e, k in wanted if piece_key(e.key, k) not in pieces),
+    jobs = sorted((replace(j, entry=j.entry.load_arrays(), dst=None if j.dst is None else j.dst.load_arrays())
+                   for j in wanted if j.key not in pieces),
                   key=lambda j: float(np.abs(np.log([j.entry.request.speed_m_s, j.entry.request.step_length_m])
                                              - centre).sum()))
     solve_s = 0.0
@@ -172,32 +193,14 @@ def build_pieces(library: GaitLibrary, *, spec: PlannerSpec | None = None, worke
         solve_s += piece.solve_time_s
         write_index()
     write_index()
-    mine = [pieces[piece_key(e.key, k)] for e, k in wanted if piece_key(e.key, k) in pieces]
+    mine = [pieces[j.key] for j in wanted if j.key in pieces]
     per_kind = {k: f"{sum(p.verified for p in mine if p.request.step_kind == k)}/"
-                   f"{sum(kind == k for _, kind in wanted)}" for k in kinds}
+                   f"{sum(j.kind == k for j in wanted)}" for k in kinds}
     return PiecesSummary(len(wanted), sum(p.verified for p in mine), len(jobs), time.perf_counter() - t0, solve_s,
                          per_kind)
 
 
 # --- use --------------------------------------------------------------------------------------------
-def load_pieces(path: Path, manifest: dict, params: PlannerParams) -> tuple[dict[str, LibraryEntry], str]:
-    """A library folder's verified walk pieces by key, and a sentence for the log (none stored, or refused)."""
-    m = _pieces_manifest(path)
-    if not m:
-        return {}, "no stored walk pieces"
-    if m.get("format_version") != PIECES_FORMAT or m.get("config_hash") != manifest.get("config_hash") \
-            or m.get("walk_hash") != walk_hash(params):
-        return {}, (f"stored walk pieces not used: built for library {m.get('config_hash')}, walk section "
-                    f"{m.get('walk_hash')} (today {manifest.get('config_hash')}, {walk_hash(params)}): rebuild "
-                    f"them (biped-planner library pieces {path})")
-    out = {}
-    for row in m.get("pieces", []):
-        if row.get("status") == "verified":
-            entry = LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
-            out[entry.key] = replace(entry, request=_tupled(entry.request))
-    return out, f"{len(out)} stored walk pieces"
-
-
 class LibrarySteps:
     """walk.StoredSteps on a gait library: its entries' stored initiations and terminations, restored through the
     gate (kept once restored), the standing anchors they cover, and the nearest entry within a tolerance."""
@@ -264,19 +267,30 @@ class LibrarySteps:
         from ..walk import toe_off_state
 
         kind = request.step_kind
-        periodic = dst if kind == "initiation" else src if kind == "termination" else None
-        if periodic is None or (kind == "initiation" and request.start_state is not None):
+        ends = {"initiation": (None, dst), "termination": (src, None), "transition": (src, dst)}.get(kind)
+        needed = {"initiation": (False, True), "termination": (True, False), "transition": (True, True)}.get(kind)
+        if ends is None or any(need and p is None for need, p in zip(needed, ends)) \
+                or (kind == "initiation" and request.start_state is not None):  # e.g. a walk continued from a state
             return None
-        entry = self.library.exact(periodic.request)
-        piece = None if entry is None else self.library.pieces.get(piece_key(entry.key, kind))
+        entries = [self.library.exact(p.request) if p is not None else None for p in ends]
+        if any(p is not None and e is None for p, e in zip(ends, entries)):
+            return None
+        src_key, dst_key = (e.key if e is not None else None for e in entries)
+        key = (piece_key(dst_key, kind) if kind == "initiation" else
+               piece_key(src_key, kind, dst_key if kind == "transition" else None))
+        piece = self.library.pieces.get(key)
         if piece is None:
             return None
-        state = np.asarray(toe_off_state(periodic))
-        stored_state = np.asarray(piece.request.end_state if kind == "initiation" else piece.request.start_state)
-        if stored_state.shape != state.shape or np.max(np.abs(stored_state - state)) > STATE_MATCH:
-            return None  # the walk's periodic step is not the entry's own solution (e.g. re-solved)
-        if replace(piece.request, start_state=None, end_state=None) != replace(request, start_state=None,
-                                                                                 end_state=None):
+        for p, stored in zip(ends, (piece.request.start_state, piece.request.end_state)):
+            if p is not None:  # the walk's periodic step is the entry's own solution (not, e.g., re-solved)
+                state = np.asarray(toe_off_state(p))
+                if stored is None or np.asarray(stored).shape != state.shape \
+                        or np.max(np.abs(np.asarray(stored) - state)) > STATE_MATCH:
+                    return None
+        timings = [request] if kind != "transition" else [  # a transition: at either end's timing
+            replace(request, speed_m_s=p.request.speed_m_s, step_length_m=p.request.step_length_m) for p in ends]
+        bare = replace(piece.request, start_state=None, end_state=None)
+        if all(bare != replace(r, start_state=None, end_state=None) for r in timings):
             return None  # asked with another timing, landing or weight than the piece was solved for
         try:
             return self.library.piece_plan(self.planner, piece)

@@ -6,6 +6,9 @@ Layout of a library folder (format version 2):
                           mesh_<phase index> (interval fractions), lam_x / lam_g, and sens_x / sens_lam_g /
                           sens_lam_x (d/d(speed, step length), float32; `library sensitivities` adds them to a
                           library that lacks them)
+    walk_pieces.json      stored walk pieces (core.library.pieces): format_version, config_hash (the library's),
+                          walk_hash (the walk settings the pieces' NLPs depend on, PIECE_WALK_SETTINGS), a row each
+    walk_pieces/<key>.npz one file per piece, the point-file format (key <entry key>-<kind>)
 Sizes and the shipped library: docs/library.md.
 """
 
@@ -326,3 +329,56 @@ def grid_distance(logs: np.ndarray, unit: np.ndarray, request: PlanRequest) -> n
     return np.hypot(*((logs - np.log([request.speed_m_s, request.step_length_m])) / unit).T)
 
 
+# --- stored walk pieces (core.library.pieces builds and uses them) -------------------------------------
+PIECES_FORMAT = 1  # walk_pieces.json's format
+PIECES_MANIFEST = "walk_pieces.json"
+PIECES_DIR = "walk_pieces"
+
+# planner.yaml walk settings a transient step's NLP depends on (not in the library's config hash): the others are
+# request limits and choices of which steps a walk takes, which do not change a stored step.
+PIECE_WALK_SETTINGS = ("stand_duration_s", "termination_stand_duration_s", "smoothing_weight",
+                       "standing_knee_flexion_min_rad", "termination_step_fraction")
+
+
+def walk_hash(params: PlannerParams) -> str:
+    """The hash of the walk settings the pieces' NLPs depend on (PIECE_WALK_SETTINGS)."""
+    walk = asdict(params.walk)
+    return hashlib.sha256(json.dumps({k: walk[k] for k in PIECE_WALK_SETTINGS}, sort_keys=True).encode()
+                          ).hexdigest()[:16]
+
+
+def piece_key(entry_key: str, kind: str, dst_key: str | None = None) -> str:
+    """<entry>-initiation, <entry>-termination, <entry>-to-<destination's speed and step>-transition."""
+    return f"{entry_key}-{kind}" if dst_key is None else f"{entry_key}-to-{dst_key.split('-', 2)[2]}-{kind}"
+
+
+def _tupled(request: PlanRequest) -> PlanRequest:
+    """A request read back from JSON: its boundary states as tuples."""
+    return replace(request, start_state=None if request.start_state is None else tuple(request.start_state),
+                   end_state=None if request.end_state is None else tuple(request.end_state))
+
+
+def pieces_manifest(path: Path) -> dict:
+    """A library folder's walk-piece index ({} when it has none or it is unreadable)."""
+    try:
+        return json.loads((path / PIECES_MANIFEST).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def load_pieces(path: Path, manifest: dict, params: PlannerParams) -> tuple[dict[str, LibraryEntry], str]:
+    """A library folder's verified walk pieces by key, and a sentence for the log (none stored, or refused)."""
+    m = pieces_manifest(path)
+    if not m:
+        return {}, "no stored walk pieces"
+    if m.get("format_version") != PIECES_FORMAT or m.get("config_hash") != manifest.get("config_hash") \
+            or m.get("walk_hash") != walk_hash(params):
+        return {}, (f"stored walk pieces not used: built for library {m.get('config_hash')}, walk section "
+                    f"{m.get('walk_hash')} (today {manifest.get('config_hash')}, {walk_hash(params)}): rebuild "
+                    f"them (biped-planner library pieces {path})")
+    out = {}
+    for row in m.get("pieces", []):
+        if row.get("status") == "verified":
+            entry = LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
+            out[entry.key] = replace(entry, request=_tupled(entry.request))
+    return out, f"{len(out)} stored walk pieces"
