@@ -251,13 +251,49 @@ at rest (7.8e-17 rad/s). `walk --from-state` (in-process) the same in 128 s unde
 STATE.json: `{"joint_names": [6 names], "position": [6], "velocity": [6], "base": {"x", "z", "pitch", "vx", "vz",
 "pitch_rate"}, "stance": "left" | "right" | "both"}` (joint order by name; optional `stamp_s`).
 
+## The second engine: PyBullet
+
+`biped-planner simulate --engine pybullet` (any of its inputs: a plan, a plan or walk bag, `--replan`) and the PyBullet
+rows above run the same walk, servo and criteria in PyBullet 3.2.7 (PyPI; `biped_planner/sim/bullet.py`), a physics
+engine with a contact model of its own:
+- **The robot** is the project's URDF (`core.urdf.make_urdf`, the node's robot_description) with what a new user
+  adds: a planar root (a fixed world link, prismatic x, prismatic z and a continuous pitch joint about +y to
+  `base_link`: the same base x, z, pitch as MuJoCo's root) and collision shapes, as the URDF has visuals only: each
+  foot a box the size of its sole (its heel and toe edges where the plan's point contacts are), the torso, femurs and
+  tibias capsules as in MuJoCo, colliding with the floor only. Inertia from the file (`URDF_USE_INERTIA_FROM_FILE`),
+  PyBullet's link damping (0.04 by default) set to 0, the joints' default velocity motors off.
+- **Contact** is PyBullet's own: rigid constraints through its sequential-impulse solver with its defaults (contact
+  ERP, split impulse, 50 iterations), no contact stiffness or damping set; Coulomb friction along two directions,
+  mu 0.7 from planner.yaml on the feet (the floor 1: Bullet multiplies the two coefficients). No sphere radius,
+  time constant or cone: the contact variants of the matrix are MuJoCo's (an elliptic cone is refused).
+- **The servo** is the same law and gains as MuJoCo's actuators: tau = clip(effort + kp (q_ref - q) + kd (qd_ref -
+  qd)), kd = 2 sqrt(0.1 kp), the 200 N m limit, the command held over each 0.5 ms control step. MuJoCo integrates
+  the damping implicitly (`implicitfast`); PyBullet applies it as an explicit torque, and kd = 25 N m s/rad (Kp 1600)
+  on the free foot (0.0034 kg m^2 about its ankle) needs a step below 0.27 ms to be stable: PyBullet steps at 0.1 ms,
+  the PD recomputed at each of the 5 sub-steps; contact forces are their mean over the control step.
+- **The same criteria**: the runs' fall checks (hip height, torso pitch, a link on the ground, 0.2 m off the path),
+  "stood" over the last second of the 2 s hold, the push as a force at the torso's centre of mass, the re-plan at
+  the actual toe-off (rear foot unloaded, state through core.state's checks).
+- **Checked** by tests/test_sim_engine.py (10-18 s): standing straight under the PD the ground carries the weight
+  (291.8 N) within 2 % in both engines; a 10 N push is held by friction, the mean ground force -10 N within 3 %
+  (Newton over the run); dropped 5 cm the robot falls as g says (0.5 mm at 50 ms, no contact force in flight) and
+  lands standing; limp it falls. A broken adapter (mass, joint axis, friction sign, contact) fails one of these.
+- **Measured on this walk, open loop, no push** (Kp 800 / 1600, torso nominal; throw-away loop over
+  `simulate_walk`): both engines stand; largest hip path error 6.7 / 4.1 mm in PyBullet against 18.6 / 15.1 mm in
+  MuJoCo, joint errors 14 / 7.5 mrad against 14 / 8.7 mrad; the landing heel slides 0.04-0.33 mm in a double
+  support against 1.8-3.3 mm in MuJoCo (`sim.metrics`, the walk's four double supports before the termination). A
+  seven-step two-phase walk bag of the node's (`simulate --from-bag walk_... --engine pybullet`) stands at both gains
+  too. At
+  the re-planned toe-off the stance foot turns at 0.016 rad/s (Kp 1600) where MuJoCo's still turns at 0.34-0.41
+  rad/s (the landing toe's impact, above): the rigid contact stops it at once.
+- **Cost**: about 1.2 s of wall time per simulated second (MuJoCo 0.25 s), 10 000 PyBullet steps per second.
+
 ## Not run (future work)
 
 The full matrix of the issue: several walks (both gaits, speed changes), the contact variants and noise at every gain
-and mass, pushes at other phases and backwards, several re-plans per walk, and a second physics engine (PyPI
-pybullet 3.2.7: PyPI has no wheel of it for this Python 3.12 / platform, only the source, a long build on this
-machine): the time went to the re-plan itself; one walk x 19 variants x 3 runs fitted, run twice (the two stance-rate
-policies). A re-plan at touchdown
+and mass, pushes at other phases and backwards, several re-plans per walk, and PyBullet beyond the Kp x torso mass x
+push block (Kp 400, noise, the push sizes; Drake not tried): the time went to the re-plan itself; one walk x 31
+variants x 3 runs fitted. A re-plan at touchdown
 (a DSP-starting transient kind) and re-plans while a pushed stance foot is rolling on its toe (the 10 and 15 N s
 pushes: no toe-off state within 0.2 s of the planned one) need new step kinds in the planner.
 """
@@ -266,7 +302,8 @@ pushes: no toe-off state within 0.2 s of the planned one) need new step kinds in
 def markdown(report: dict[str, Any], command: str) -> str:
     rows = report["rows"]
     lines = ["# Closing the loop: re-planning from the measured state", "",
-             f"Generated by `{command}` (MuJoCo, the planner in the same process). How re-planning works, what is "
+             f"Generated by `{command}` (MuJoCo, and PyBullet in the rows that say so; the planner in the same "
+             "process). How re-planning works, what is "
              "measured and when: see the sections after the tables.", "", "## Summary", ""]
     lines += [f"- {x}" for x in summary_lines(rows)]
     lat = sorted(e["latency_s"] for r in rows for e in r["runs"]["re-planned, zero latency"]["events"]
