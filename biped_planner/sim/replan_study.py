@@ -288,6 +288,24 @@ engine with a contact model of its own:
   rad/s (the landing toe's impact, above): the rigid contact stops it at once.
 - **Cost**: about 1.2 s of wall time per simulated second (MuJoCo 0.25 s), 10 000 PyBullet steps per second.
 
+**The PyBullet falls, and why** (traced with throw-away loops over `simulate_replanned`, the same runs):
+- *Open loop, 5 of 12 fall*, every one pushed: Kp 800 torso x0.9 and x1 (5.07, 5.39 s), Kp 1600 torso x0.9, x1 and
+  x1.1 (3.81, 3.95, 3.69 s); all "off_track" (traced at Kp 800 and 1600, torso x1: the hip 0.2 m behind its planned
+  path). The push at mid single support of step 2 (2.2 s) puts the body 22-23 mm ahead and its torso 0.05-0.06 rad
+  forward at the next heel strike (2.5 s); the time-indexed reference then holds it back, and from the next toe-off
+  on the hip falls behind the plan and the torso tips backwards (-0.10 rad at 3.0 s, -0.28 rad at the stop, Kp 1600
+  torso x1). MuJoCo's pushed runs go the same way (-0.10 rad at 3.0 s), later at Kp 1600 (4.47 s); only Kp 800 torso
+  x1.1 stands in PyBullet (MuJoCo: falls at 5.04 s) and Kp 1600 torso x0.9 in MuJoCo (PyBullet: falls).
+- *Re-planned with zero latency, 2 of 12 fall*: Kp 800 and 1600 with the torso x1.1 and pushed (4.82, 4.39 s,
+  "off_track"; the same two cells fall in MuJoCo, 4.82 and 4.12 s). The re-plan from the pushed toe-off (2.70 s) is
+  a hard step: its transition swings the torso back to -0.48 / -0.50 rad within 0.2-0.4 s (the original walk: -0.03
+  rad), which the PD follows within 0.02-0.06 rad; in the termination (from 3.5 s) the 10 % heavier torso the
+  planner does not know takes the robot off the plan, behind it at Kp 800 (hip 0.15 m behind at 4.7 s, torso -0.51
+  rad against -0.29 planned) and ahead of it at Kp 1600 (0.17 m ahead at 4.3 s, torso +0.05 against -0.34). Kp 800
+  torso x1.1 pushed stood open loop: there the re-plan made it worse.
+- *Re-planned with the measured latency = open loop*, 7 of 12: each re-plan took 2.9-31.5 s in this run, the re-
+  planned walk lasts 2.6 s from its toe-off, so every answer came after its own end and was dropped (below).
+
 ## Not run (future work)
 
 The full matrix of the issue: several walks (both gaits, speed changes), the contact variants and noise at every gain
