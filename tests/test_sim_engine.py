@@ -89,3 +89,15 @@ def test_pybullet_limp_robot_collapses_and_the_fall_check_says_so():
         if reason != "completed":
             break
     assert reason != "completed"
+
+
+def test_simulate_takes_the_engine_and_refuses_what_only_mujoco_does(capsys):
+    from biped_planner.cli import build_parser
+
+    args = build_parser().parse_args(["simulate", "--engine", "pybullet", "--return-map", "2"])
+    assert args.engine == "pybullet"
+    assert args.func(args) == 2 and "--return-map" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="elliptic"):
+        make_plant(SimConfig(engine="pybullet")).set_cone("elliptic")
+    with pytest.raises(ValueError, match="engine"):
+        make_plant(SimConfig(engine="drake"))
