@@ -393,6 +393,8 @@ def test_a_restored_entry_and_a_prediction_that_fail_the_gate_go_to_the_correcto
             strict.restore(_validated(strict, request), entry.mesh, prediction.point.x, prediction.objective)
         answer = plan_with_library(strict, library, request)
         assert answer.source == "predictor_corrector" and answer.entry_key == entry.key, answer.describe()
+        # on the grid point the answer says its own entry was refused, and why
+        assert ("own entry was refused" in answer.describe()) == (request is ON_ENTRY), answer.describe()
         assert answer.plan.mesh.counts != entry.counts and answer.plan.solver.rounds >= 2, answer.plan.mesh.counts
         assert answer.plan.verification["max_dynamics_residual"] <= STRICT_DYNAMICS
         _audited(answer.plan)
@@ -434,6 +436,16 @@ def test_without_the_predictor_a_request_starts_from_the_entry_itself(built, pla
     assert relative <= 1e-3
     _audited(without.plan)
     _audited(with_predictor.plan)
+
+
+def test_the_predictor_runs_in_a_fresh_process_too(built):
+    """A fresh planner (no NLP built on the entry's mesh yet) predicts all the same: the entry's restore builds the
+    NLP the prediction is judged on (before, the first request beside an entry silently went to the plain start)."""
+    from biped_planner.core.planner import Planner
+
+    fresh = Planner(ipopt_options={"ipopt.max_wall_time": 60.0})
+    answer = plan_with_library(fresh, GaitLibrary.load(built[0]), CORRECTED)
+    assert answer.source == "predictor_corrector", answer.describe()
 
 
 def test_a_restored_entry_meets_the_independent_re_check(built, planner):

@@ -54,7 +54,8 @@ class LibraryPlan:
     source: str
     entry_key: str | None = None
     distance: float | None = None  # grid steps from the entry used
-    fallback_reason: str = ""  # why the library start was not used, when source is "continuation" or "cold"
+    fallback_reason: str = ""  # continuation / cold: why the library start was not used; else why the grid
+    # point's own entry was refused (it failed the gate)
     solves: int = 1  # planner.plan calls of the path that answered (continuation: its steps; restored: 0)
     prediction: str = ""  # the predictor's figures when it was tried (violation, active set, why not used)
     weight_hint: str = ""  # why the weight was tried before the default one (map_weight_hint), when it answered
@@ -66,6 +67,12 @@ class LibraryPlan:
 
     def describe(self) -> str:
         """How the plan was found, in one phrase (for a response message or a log)."""
+        refused = (f"; the grid point's own entry was refused: {self.fallback_reason[:160]}"
+                   if self.fallback_reason and self.source in ("predictor", "predictor_corrector", "library_start")
+                   else "")
+        return self._how() + refused
+
+    def _how(self) -> str:
         if self.source == "restored":
             return f"answered from library entry {self.entry_key} (no solve)"
         if self.source == "predictor":
@@ -157,24 +164,34 @@ def plan_with_library(planner: Planner, library: GaitLibrary | None, request: Pl
                 reason = f"{type(exc).__name__}: {exc}"[:300]
         try:
             entry, distance = library.nearest(validated, on_common_mesh_within=PREFER_COMMON_MESH_WITHIN)
+            if predictor:  # the entry restored (kept) builds the NLP of its mesh the prediction is judged on; the
+                try:       # plain start below needs it all the same
+                    library.start_plan(planner, entry)
+                except VerificationError:
+                    pass  # refused by the gate: its prediction may still pass (the NLP is built before the gate)
             prediction = predict_from_entry(planner, entry, validated) if predictor else None
             if prediction is not None and prediction.violation <= planner.params.verification.collocation_violation:
                 try:
                     plan = planner.restore(validated, entry.mesh, prediction.point.x, prediction.objective,
                                            {"lam_x": prediction.point.lam_x, "lam_g": prediction.point.lam_g})
                     return LibraryPlan(plan, "predictor", entry.key, distance, solves=0,
-                                       prediction=prediction.phrase())
+                                       prediction=prediction.phrase(), fallback_reason=reason)
                 except VerificationError:
                     pass  # the dense check failed: correct it
-            phrase = prediction.phrase() if prediction is not None else ""
+            phrase = prediction.phrase() if prediction is not None else "" if not predictor else (
+                "no prediction: the entry holds no sensitivities" if entry.load_arrays().sensitivity is None else
+                f"no prediction: the NLP of the entry's mesh {list(entry.counts)} is not built yet (the warm-up "
+                "builds the common meshes)")
             if prediction is not None and prediction.worth_starting:
                 try:
                     plan = planner.plan(request, initial_point=prediction.point, mesh=entry.mesh, **plan_kwargs)
-                    return LibraryPlan(plan, "predictor_corrector", entry.key, distance, prediction=phrase)
+                    return LibraryPlan(plan, "predictor_corrector", entry.key, distance, prediction=phrase,
+                                       fallback_reason=reason)
                 except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
                     phrase += f"; the corrector stopped: {type(exc).__name__}: {exc}"[:200]  # the plain start below
             plan = planner.plan(request, start_from=library.start_plan(planner, entry), **plan_kwargs)
-            return LibraryPlan(plan, "library_start", entry.key, distance, prediction=phrase)
+            return LibraryPlan(plan, "library_start", entry.key, distance, prediction=phrase,
+                               fallback_reason=reason)
         except (SolverFailedError, SolverTimeoutError, VerificationError) as exc:
             reason = "; ".join(filter(None, (reason, f"{type(exc).__name__}: {exc}"[:300])))
         if continuation:  # the library start failed: continuation, the map's weight first where it has one
