@@ -303,6 +303,9 @@ engine with a contact model of its own:
   planner does not know takes the robot off the plan, behind it at Kp 800 (hip 0.15 m behind at 4.7 s, torso -0.51
   rad against -0.29 planned) and ahead of it at Kp 1600 (0.17 m ahead at 4.3 s, torso +0.05 against -0.34). Kp 800
   torso x1.1 pushed stood open loop: there the re-plan made it worse.
+- *From the command line*: `biped-planner simulate --replan --engine pybullet --kp 800 --segment 0.5119,0.4095,3
+  --push 5 --latency zero` plans the walk again and gives the study's cell: open loop off_track at 5.39 s,
+  re-planned (8.3 s of planning, taken at the measured toe-off, 2.70 s) stood.
 - *Re-planned with the measured latency = open loop*, 7 of 12: each re-plan took 2.9-31.5 s in this run, the
   re-planned walk lasts 2.6 s from its toe-off, so every answer came after its own end and was dropped (below).
 
