@@ -283,9 +283,8 @@ engine with a contact model of its own:
   MuJoCo, joint errors 14 / 7.5 mrad against 14 / 8.7 mrad; the landing heel slides 0.04-0.33 mm in a double
   support against 1.8-3.3 mm in MuJoCo (`sim.metrics`, the walk's four double supports before the termination). A
   seven-step two-phase walk bag of the node's (`simulate --from-bag walk_... --engine pybullet`) stands at both gains
-  too. At
-  the re-planned toe-off the stance foot turns at 0.016 rad/s (Kp 1600) where MuJoCo's still turns at 0.34-0.41
-  rad/s (the landing toe's impact, above): the rigid contact stops it at once.
+  too. At the re-planned toe-off the stance foot turns at 0.016 rad/s (Kp 1600) where MuJoCo's still turns at
+  0.34-0.41 rad/s (the landing toe's impact, above): the rigid contact stops it at once.
 - **Cost**: about 1.2 s of wall time per simulated second (MuJoCo 0.25 s), 10 000 PyBullet steps per second.
 
 **The PyBullet falls, and why** (traced with throw-away loops over `simulate_replanned`, the same runs):
