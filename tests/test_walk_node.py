@@ -111,6 +111,7 @@ HOSTILE = [
     ({"segments": segments((*PAPER, 1)), "start": "walking"}, PlanningErrorCode.INVALID_REQUEST, "start_state"),
     ({"segments": segments((*PAPER, 1)), "sample_rate": 3.0}, PlanningErrorCode.INVALID_REQUEST, "sample_rate"),
     ({"segments": segments((*PAPER, 1)), "gait_type": "four_phase"}, PlanningErrorCode.INVALID_REQUEST, "gait_type"),
+    ({"segments": segments((*PAPER, 1)), "grid_tolerance": 0.5}, PlanningErrorCode.INVALID_REQUEST, "grid_tolerance"),
 ]
 
 
@@ -264,6 +265,24 @@ def test_a_two_segment_walk_from_standing_to_standing_is_at_rest_at_both_ends_an
     assert request is not None and list(request.step_kinds) == list(r.step_kinds)
     assert [(s.speed, s.step_length, s.steps) for s in request.segments] == list(WALK)
     assert np.allclose(request.step_start_times, np.concatenate([[0.0], np.cumsum(periods)[:-1]]))
+
+
+def test_a_walk_with_a_grid_tolerance_is_answered_from_stored_steps_and_recorded(rig):
+    """grid_tolerance: the segment is walked at the nearest stored gait; every step is restored (no solve), the
+    answer names each path, the walk is recorded (a too large tolerance: HOSTILE)."""
+    goal = PlanWalkAction.Goal(gait_type="two_phase", segments=segments((0.47, 0.39, 2)), grid_tolerance=0.07)
+    before = len(bags(rig))
+    t0 = time.monotonic()
+    _, future = send(rig, goal)
+    wrapped = result_of(rig, future, 120)
+    r = wrapped.result
+    print(f"\nstored walk: {time.monotonic() - t0:.2f} s through the node (pieces gated on first use): {r.message}")
+    assert wrapped.status == STATUS_SUCCEEDED and r.success, r.message
+    assert list(r.step_kinds) == ["initiation", "periodic", "periodic", "termination"]
+    assert list(r.step_answer_paths) == ["stored", "restored", "restored", "stored"]
+    assert all(m.iterations == 0 for m in r.metrics)
+    assert abs(r.metrics[1].speed - 0.457496) < 1e-4  # the stored gait's, not the 0.47 m/s asked
+    assert len(bags(rig)) == before + 1 and r.bag_path
 
 
 @pytest.mark.parametrize(("args", "text"), [
