@@ -45,35 +45,37 @@ def cmd_build(args: argparse.Namespace) -> int:
     print(f"{len(grid.points(load_planner()))} grid points ({len(grid.speeds_m_s)} speeds x "
           f"{len(grid.step_lengths_m)} step lengths x {len(grid.gaits)} gaits x {len(grid.profiles)} profiles, "
           "reachable ones) -> " + args.out, file=sys.stderr)
-    try:
-        summary = build_library(args.out, grid, spec=spec, workers=args.workers, address=args.address,
-                                neighbour_passes=args.neighbour_passes, multipliers=not args.no_sensitivities,
-                                progress=lambda label: progress_bar(label + " "))
-    except LibraryError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    summary = _pool_run(lambda: build_library(args.out, grid, spec=spec, workers=args.workers, address=args.address,
+                                              neighbour_passes=args.neighbour_passes,
+                                              multipliers=not args.no_sensitivities,
+                                              progress=lambda label: progress_bar(label + " ")))
+    if summary is None:
         return 2
-    finally:
-        shutdown()
     print(summary.line())
     return 0 if summary.verified else 1
 
 
-def cmd_pieces(args: argparse.Namespace) -> int:
-    """Solve and store the walk pieces (initiations, terminations) of a library's entries."""
+def _pool_run(job: Callable[[], Any]) -> Any:
+    """A build on the pool: its summary, or None after printing a LibraryError; Ray shut down after."""
     try:
-        library = GaitLibrary.load(args.path)
-        spec = PlannerSpec(ipopt_options={"ipopt.max_wall_time": args.max_time})
-        summary = build_pieces(library, spec=spec, workers=args.workers, address=args.address,
-                               profiles=tuple(args.profile) if args.profile else None,
-                               gaits=tuple(args.gait) if args.gait else None,
-                               kinds=tuple(args.kind) if args.kind else PIECE_KINDS,
-                               box=tuple(args.box) if args.box else None,
-                               progress=progress_bar("walk pieces "))
+        return job()
     except LibraryError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return None
     finally:
         shutdown()
+
+
+def cmd_pieces(args: argparse.Namespace) -> int:
+    """Solve and store the walk pieces (initiations, terminations) of a library's entries."""
+    spec = PlannerSpec(ipopt_options={"ipopt.max_wall_time": args.max_time})
+    summary = _pool_run(lambda: build_pieces(
+        GaitLibrary.load(args.path), spec=spec, workers=args.workers, address=args.address,
+        profiles=tuple(args.profile) if args.profile else None, gaits=tuple(args.gait) if args.gait else None,
+        kinds=tuple(args.kind) if args.kind else PIECE_KINDS, box=tuple(args.box) if args.box else None,
+        progress=progress_bar("walk pieces ")))
+    if summary is None:
+        return 2
     print(summary.line())
     return 0 if summary.verified == summary.total else 1
 
