@@ -1,16 +1,19 @@
 """What a bag says is physics (issue 34): the gate judges the dynamics from the kinematics of the published motion, so
 a plan whose contacts accelerate is refused even when its own contact forces balance its equations of motion; and
 an inverse dynamics that shares no equations with the planner (Pinocchio on the URDF, tests/audit_pinocchio.py)
-agrees with a plan's published samples at 1 kHz."""
+agrees with a plan's published samples at 1 kHz. assert_audited re-checks, from the published samples alone, every
+figure the gate checks (issue 38: analysis/id_audit.violations; tests/test_audit_criteria.py breaks each on purpose)."""
 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
 
-from biped_planner.analysis.id_audit import audit
+from biped_planner.analysis.id_audit import COP_M, EFFORT_SHARE, NEWTON_N, REPORTED_ONLY, audit, violations
+from biped_planner.core.config import load_planner
 from biped_planner.core.model import JOINT_MATRIX
 from biped_planner.core.multistep import sample_steps
 from biped_planner.core.request import PlanRequest
@@ -18,20 +21,45 @@ from biped_planner.core.solution import mapped, verify
 from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
 
 AUDIT_RATE_HZ = 1000.0
-EFFORT_SHARE = 0.01  # inverse dynamics within 1 % of each joint's peak effort
-NEWTON_N = 1.0  # the whole robot's Newton residual (N, N m); the standing phase fixed here was 9 N and 7.9 N m off
-COP_M = 1.0e-3  # centre of pressure of the published forces vs the published ZMP
+__all__ = ["COP_M", "EFFORT_SHARE", "NEWTON_N", "assert_audited", "assert_walk_audited"]  # (the thresholds: id_audit)
 
 
-def assert_audited(plan, steps: int = 1) -> None:
-    """A plan that passed the gate, re-checked independently: Pinocchio's inverse dynamics of its published samples
-    at 1 kHz (analysis/id_audit) within these thresholds, every sole at or above the ground."""
+class AuditReport(UserWarning):
+    """A criterion beyond the gate's checks (id_audit.REPORTED_ONLY) that an audited plan fails: shown, not failed."""
+
+
+def _judged(a, params, what: str) -> None:
+    failed = violations(a, params)
+    required = [f for f in failed if f.split(":")[0] not in REPORTED_ONLY]
+    assert not required, (what, required)
+    for f in failed:
+        if f not in required:
+            warnings.warn(AuditReport(f"{what}: {f}"), stacklevel=3)
+
+
+def assert_audited(plan, steps: int = 1, params=None) -> None:
+    """A plan that passed the gate, re-checked independently on its published samples at 1 kHz (analysis/id_audit):
+    Pinocchio's inverse dynamics (efforts, Newton's law, centre of pressure) and every figure the gate checks
+    (clearance, ground, landing cone, effort / position / rate limits, contact drift and height, ZMP in the loaded
+    points' hull, friction cone, unilateral forces; a periodic step's closure, a standing end's rest), at
+    planner.yaml's tolerances."""
     assert not plan.verification_failures, plan.verification_failures
-    a = audit(sample_steps(plan, steps, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES)))
-    assert a.worst_effort_share() <= EFFORT_SHARE, a.worst_effort_share()
-    assert np.max(np.abs(a.newton_residual)) <= NEWTON_N, np.max(np.abs(a.newton_residual))
-    assert np.max(np.abs(a.cop_error_m)) <= COP_M, np.max(np.abs(a.cop_error_m))
-    assert a.lowest_sole_m.min() >= -1e-4, a.lowest_sole_m.min()
+    params = params or load_planner()
+    a = audit(sample_steps(plan, steps, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES)), params=params,
+              clearance_height_m=plan.request.clearance_height_m, profile=plan.request.profile,
+              ends_at_rest=(plan.gait.starts_standing, plan.gait.ends_standing), periodic=plan.gait.kind == "periodic")
+    _judged(a, params, f"{plan.gait.name} {plan.request.speed_m_s} m/s x {plan.request.step_length_m} m")
+
+
+def assert_walk_audited(walk, params=None) -> None:
+    """A whole walk's published samples at 1 kHz, every step kind, under the same criteria (its ends at rest where
+    it starts or ends standing)."""
+    params = params or load_planner()
+    r = walk.request
+    a = audit(walk.samples(AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES)), params=params,
+              clearance_height_m=r.clearance_height_m, profile=r.profile,
+              ends_at_rest=(r.start == "standing", r.end == "standing"))
+    _judged(a, params, f"walk {r.gait_type} {[s.kind for s in walk.steps]}")
 
 
 @pytest.fixture(scope="module")
@@ -92,11 +120,12 @@ def test_a_plan_whose_flat_foot_spins_is_refused_though_its_own_forces_balance(p
 
 def test_an_independent_inverse_dynamics_agrees_with_a_plan_at_1_khz(plan):
     samples = sample_steps(plan, 2, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES))
-    a = audit(samples)
+    a = audit(samples, profile=plan.request.profile, periodic=True)
     assert a.worst_effort_share() <= EFFORT_SHARE, a.worst_effort_share()
     assert np.max(np.abs(a.newton_residual)) <= NEWTON_N
     assert np.max(np.abs(a.cop_error_m)) <= COP_M
     assert a.lowest_sole_m.min() >= -1e-4
+    _judged(a, load_planner(), "two steps of the paper case")  # and every gate figure, across the step boundary
 
 
 def test_the_audit_sees_a_spinning_foot(plan):
