@@ -18,6 +18,8 @@ setup(
         (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
         (f"share/{PACKAGE}/library", glob("library/manifest.json")),
         (f"share/{PACKAGE}/library/points", glob("library/points/*.npz")),
+        (f"share/{PACKAGE}/library", glob("library/walk_pieces.json")),
+        (f"share/{PACKAGE}/library/walk_pieces", glob("library/walk_pieces/*.npz")),
     ],
     install_requires=["setuptools", "numpy", "casadi>=3.6", "PyYAML"],
     zip_safe=True,
