@@ -62,7 +62,7 @@ def test_a_walk_at_a_stored_gait_is_assembled_without_a_solve(stored_walk, param
 
 def test_a_stored_walk_rests_at_both_ends_and_agrees_with_inverse_dynamics_at_1_khz(stored_walk, robot):
     from biped_planner.analysis.id_audit import audit
-    from tests.test_walk_physics import COP_M, EFFORT_SHARE, NEWTON_N
+    from tests.test_walk_physics import COP_M, EFFORT_SHARE, NEWTON_N, assert_walk_audited
 
     s = stored_walk.samples(1000.0, JOINTS)
     for i in (0, -1):
@@ -74,7 +74,7 @@ def test_a_stored_walk_rests_at_both_ends_and_agrees_with_inverse_dynamics_at_1_
         assert np.max(np.abs(a.effort_error_n_m[:, sel]) / a.peak_effort_n_m[:, None]) <= EFFORT_SHARE, kind
         assert np.max(np.abs(a.newton_residual[:, sel])) <= NEWTON_N, kind
         assert np.max(np.abs(a.cop_error_m[sel])) <= COP_M, kind
-    assert a.lowest_sole_m.min() >= -1e-4
+    assert_walk_audited(stored_walk)  # every gate criterion, re-checked from the samples
 
 
 def test_a_piece_is_used_only_as_the_walks_own_step(stored_walk, steps, params):
@@ -153,8 +153,7 @@ def test_a_walk_between_grid_points_starts_and_stops_through_stored_steps(planne
     """Off the grid: the stored initiation into the nearest stored gait, a transition to the segment, its
     periodic step, a transition back, the stored termination; every step through the gate, every 1 kHz sample
     agreeing with inverse dynamics, both ends at rest."""
-    from biped_planner.analysis.id_audit import audit
-    from tests.test_walk_physics import EFFORT_SHARE, NEWTON_N
+    from tests.test_walk_physics import assert_walk_audited
 
     walk = plan_walk(planner, _request(((0.47, 0.39, 1),)), periodic=library_periodic, stored=steps)
     assert [(s.kind, s.answer_path) for s in walk.steps] == [
@@ -164,9 +163,7 @@ def test_a_walk_between_grid_points_starts_and_stops_through_stored_steps(planne
     s = walk.samples(1000.0, JOINTS)
     for i in (0, -1):
         assert np.max(np.abs(s.velocities[:, i])) <= 1e-6 and np.max(np.abs(s.accelerations[:, i])) <= 1e-2
-    a = audit(s)
-    assert np.max(np.abs(a.effort_error_n_m) / a.peak_effort_n_m[:, None]) <= EFFORT_SHARE
-    assert np.max(np.abs(a.newton_residual)) <= NEWTON_N
+    assert_walk_audited(walk)  # effort, Newton, CoP and every gate criterion, re-checked from the samples
 
 
 FASTER = 0.521293  # the next grid speed: its entry's transitions from and to SPEED x STEP are stored
