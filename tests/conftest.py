@@ -74,7 +74,7 @@ def shipped_library():
 # files out in this order, so the last file to start is a short one and neither worker idles at the end.
 LONGEST_FILES = ("test_reliability.py", "test_library.py", "test_region.py", "test_simulate.py", "test_bench.py",
                  "test_walk_node.py", "test_node.py", "test_gate.py", "test_walk_continued.py", "test_walk.py",
-                 "test_derivatives.py", "test_sensitivity.py", "test_continuation.py")
+                 "test_walk_pieces.py", "test_derivatives.py", "test_sensitivity.py", "test_continuation.py")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

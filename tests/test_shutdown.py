@@ -45,7 +45,9 @@ def start_background(tmp: Path, name: str, yaml: Path, env: dict | None = None) 
     ns = f"/{name}"
     log = tmp / f"{name}.log"
     bags = tmp / f"{name}_bags"
-    cmd = (f"'{NODE_EXE}' --ros-args -r __ns:={ns} -p bag_dir:={bags} -p warm_up:=false "
+    # No library: every request is a solve for a signal to land in (from the library the paper case is predicted
+    # with no solve at all).
+    cmd = (f"'{NODE_EXE}' --ros-args -r __ns:={ns} -p bag_dir:={bags} -p warm_up:=false -p library_dir:=none "
            f"-p planner_yaml:={yaml} > '{log}' 2>&1 & echo $!")
     out = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=10,
                          env={**isolated_ros_env(), **(env or {})})

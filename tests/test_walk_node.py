@@ -157,7 +157,8 @@ def test_a_cancelled_walk_answers_cancelled_at_once_and_publishes_nothing(rig):
     published, recorded = len(rig["seen"]), bags(rig)
     feedback: list = []
     handle, future = send(rig, PlanWalkAction.Goal(gait_type="two_phase", segments=segments((*PAPER, 1))), feedback)
-    assert spin_until(node, lambda: any(f.stage == "solving" and f.kind == "initiation" for _, f in feedback), 300), \
+    # a transient step solving (the initiation is stored: the transition from the stored gait into the segment)
+    assert spin_until(node, lambda: any(f.stage == "solving" and f.kind != "periodic" for _, f in feedback), 300), \
         [(f.kind, f.stage) for _, f in feedback][-5:]
     t0 = time.monotonic()
     handle.cancel_goal_async()

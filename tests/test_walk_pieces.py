@@ -191,3 +191,37 @@ def test_a_walk_between_neighbouring_stored_gaits_is_all_stored_steps(planner, l
     assert steps.transient(transition_requests(base, dst, src)[0], dst, src) is not None
     moved = replace(dst, phases=[replace(dst.phases[0], q=dst.phases[0].q + 1e-6), *dst.phases[1:]])
     assert steps.transient(transition_requests(base, src, moved)[0], src, moved) is None
+
+
+def test_a_transition_infeasible_at_both_timings_is_split_at_a_periodic_state_half_way(planner, library_periodic,
+                                                                                         steps):
+    """Two-phase 0.594 -> 0.521 m/s at 0.379 m: the direct transition is infeasible at either end's timing (the
+    pieces build found it so: it is not stored), so plan_walk splits it at the periodic gait half-way (geometric)
+    and plans the two halves; every step through the gate and the independent re-check."""
+    from tests.test_walk_physics import assert_walk_audited
+
+    fast = 0.593987
+    assert steps.transient(*_transition(planner, library_periodic, fast, FASTER)) is None  # not stored
+    walk = plan_walk(planner, _request(((fast, STEP, 1), (FASTER, STEP, 1))), periodic=library_periodic, stored=steps)
+    kinds = [s.kind for s in walk.steps]
+    i = next(k for k, s in enumerate(walk.steps) if s.kind == "periodic" and s.plan.request.speed_m_s == fast)
+    assert kinds[i + 1:i + 3] == ["transition", "transition"] and walk.steps[i + 3].kind == "periodic", kinds
+    left, right = walk.steps[i + 1].plan.request, walk.steps[i + 2].plan.request
+    # the halves meet in one state, the half-way gait's toe-off state: neither end's
+    assert left.start_state == toe_off_state(walk.steps[i].plan) and right.end_state == toe_off_state(
+        walk.steps[i + 3].plan)
+    assert left.end_state == right.start_state
+    assert left.end_state not in (left.start_state, right.end_state)
+    mid = round((fast * FASTER) ** 0.5, 6)  # at the half-way gait's timing, or the neighbour's
+    assert {round(left.speed_m_s, 6), round(right.speed_m_s, 6)} <= {fast, mid, FASTER}, (left, right)
+    assert_walk_audited(walk)
+
+
+def _transition(planner, periodic, src_speed: float, dst_speed: float):
+    """(request, src, dst) of the transition between the two library gaits at STEP (their own plans)."""
+    from biped_planner.core.request import PlanRequest, validate_request
+    from biped_planner.core.walk import transition_requests
+
+    src, dst = (periodic(PlanRequest(GAIT, v, STEP, profile="robust"))[0] for v in (src_speed, dst_speed))
+    base = validate_request(src.request, planner.params, check_reachable=False)
+    return transition_requests(base, src, dst)[0], src, dst
