@@ -1,14 +1,16 @@
 """Stored walk pieces: each periodic library entry's initiation (standing -> its toe-off state) and termination
-(its toe-off state -> standing), solved once, stored beside the entries and restored through the gate without a
-solve. A walk whose segments (and standing anchors) are library entries is then assembled from stored steps.
+(its toe-off state -> standing), and on request the transitions between neighbouring entries, solved once, stored
+beside the entries and restored through the gate without a solve. A walk whose segments (and standing anchors) are
+library entries is then assembled from stored steps.
 
 Layout (inside a library folder):
     walk_pieces.json            format_version, config_hash (the library's), walk_hash (the walk settings the
                                 pieces' NLPs depend on, PIECE_WALK_SETTINGS: not in the entries' config hash), one
                                 row per piece
     walk_pieces/<key>.npz       one file per piece (LibraryEntry's point-file format; key <entry key>-<kind>)
-A piece's request is exactly the one plan_walk makes for that step (walk.start_request / walk.stop_request), and
-its boundary state is the entry's own toe-off state, so a walk of stored pieces equals the walk planned.
+A piece's request is exactly the one plan_walk makes for that step (walk.start_request, stop_request,
+transition_requests), and its boundary states are the entries' own toe-off states, so a walk of stored pieces
+equals the walk planned.
 """
 
 from __future__ import annotations
@@ -202,8 +204,8 @@ def build_pieces(library: GaitLibrary, *, spec: PlannerSpec | None = None, worke
 
 # --- use --------------------------------------------------------------------------------------------
 class LibrarySteps:
-    """walk.StoredSteps on a gait library: its entries' stored initiations and terminations, restored through the
-    gate (kept once restored), the standing anchors they cover, and the nearest entry within a tolerance."""
+    """walk.StoredSteps on a gait library: its entries' stored walk pieces, restored through the gate (kept once
+    restored), the standing anchors and start / stop gaits they cover, and the nearest entry within a tolerance."""
 
     def __init__(self, planner: Planner, library: GaitLibrary, gait: str, profile: str,
                  weight: float, clearance_height_m: float) -> None:
