@@ -178,10 +178,8 @@ def plan_with_library(planner: Planner, library: GaitLibrary | None, request: Pl
                                        prediction=prediction.phrase(), fallback_reason=reason)
                 except VerificationError:
                     pass  # the dense check failed: correct it
-            phrase = prediction.phrase() if prediction is not None else "" if not predictor else (
-                "no prediction: the entry holds no sensitivities" if entry.load_arrays().sensitivity is None else
-                f"no prediction: the NLP of the entry's mesh {list(entry.counts)} is not built yet (the warm-up "
-                "builds the common meshes)")
+            phrase = (prediction.phrase() if prediction is not None else
+                      "no prediction: the entry holds no multipliers or sensitivities" if predictor else "")
             if prediction is not None and prediction.worth_starting:
                 try:
                     plan = planner.plan(request, initial_point=prediction.point, mesh=entry.mesh, **plan_kwargs)

@@ -188,16 +188,8 @@ class GaitLibrary:
     def restore_pieces(self, planner: Planner, profiles: tuple[str, ...] | None = None,
                        lock: AbstractContextManager | None = None) -> int:
         """Restore and gate every stored walk piece (of these profiles) once and keep it; the number that pass."""
-        passed = 0
-        for piece in self.pieces.values():
-            if profiles is None or piece.request.profile in profiles:
-                with lock or nullcontext():
-                    try:
-                        self.piece_plan(planner, piece)
-                        passed += 1
-                    except PlannerError:
-                        pass
-        return passed
+        return _restore_each([p for p in self.pieces.values() if profiles is None or p.request.profile in profiles],
+                             lambda piece: self.piece_plan(planner, piece), lock)
 
     def warm_up(self, planner: Planner, gait_types: tuple[str, ...] = GAIT_TYPES) -> int:
         """Build the NLPs and start solvers of every mesh the entries use (one start per mesh: a few
@@ -221,20 +213,26 @@ class GaitLibrary:
         lock: held for each entry, not for the whole pass (a request waits for one restore at most).
         first_profile: that profile's entries go first (the node's default). profiles: only these (default
         all); the others are restored when first requested."""
-        passed = 0
-        for entry in sorted(self.entries, key=lambda e: e.request.profile != first_profile):
-            if entry.request.gait_type in gait_types and (profiles is None or entry.request.profile in profiles):
-                with lock or nullcontext():
-                    try:
-                        self.start_plan(planner, entry)
-                        passed += 1
-                    except PlannerError:
-                        pass
-        return passed
+        chosen = [e for e in sorted(self.entries, key=lambda e: e.request.profile != first_profile)
+                  if e.request.gait_type in gait_types and (profiles is None or e.request.profile in profiles)]
+        return _restore_each(chosen, lambda entry: self.start_plan(planner, entry), lock)
 
     def size_bytes(self) -> int:
         """Bytes on disk: manifest and point files."""
         return sum(f.stat().st_size for f in self.path.rglob("*") if f.is_file())
+
+
+def _restore_each(entries: list[LibraryEntry], restore, lock: AbstractContextManager | None) -> int:
+    """restore(entry) for each, the lock held for each one (not the whole pass); the number that pass the gate."""
+    passed = 0
+    for entry in entries:
+        with lock or nullcontext():
+            try:
+                restore(entry)
+                passed += 1
+            except PlannerError:
+                pass
+    return passed
 
 
 @dataclass(frozen=True)

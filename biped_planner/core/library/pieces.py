@@ -270,17 +270,16 @@ class LibrarySteps:
 
         kind = request.step_kind
         ends = {"initiation": (None, dst), "termination": (src, None), "transition": (src, dst)}.get(kind)
-        needed = {"initiation": (False, True), "termination": (True, False), "transition": (True, True)}.get(kind)
-        if ends is None or any(need and p is None for need, p in zip(needed, ends)) \
-                or (kind == "initiation" and request.start_state is not None):  # e.g. a walk continued from a state
+        if ends is None or (kind == "initiation" and request.start_state is not None):  # a walk continued from a state
             return None
-        entries = [self.library.exact(p.request) if p is not None else None for p in ends]
-        if any(p is not None and e is None for p, e in zip(ends, entries)):
+        wanted = [p for p in ends if p is not None]
+        if len(wanted) != (2 if kind == "transition" else 1):
             return None
-        src_key, dst_key = (e.key if e is not None else None for e in entries)
-        key = (piece_key(dst_key, kind) if kind == "initiation" else
-               piece_key(src_key, kind, dst_key if kind == "transition" else None))
-        piece = self.library.pieces.get(key)
+        entries = [self.library.exact(p.request) for p in wanted]
+        if None in entries:
+            return None
+        keys = [e.key for e in entries]
+        piece = self.library.pieces.get(piece_key(keys[0], kind, keys[1] if kind == "transition" else None))
         if piece is None:
             return None
         for p, stored in zip(ends, (piece.request.start_state, piece.request.end_state)):
@@ -290,7 +289,7 @@ class LibrarySteps:
                         or np.max(np.abs(np.asarray(stored) - state)) > STATE_MATCH:
                     return None
         timings = [request] if kind != "transition" else [  # a transition: at either end's timing
-            replace(request, speed_m_s=p.request.speed_m_s, step_length_m=p.request.step_length_m) for p in ends]
+            replace(request, speed_m_s=p.request.speed_m_s, step_length_m=p.request.step_length_m) for p in wanted]
         bare = replace(piece.request, start_state=None, end_state=None)
         if all(bare != replace(r, start_state=None, end_state=None) for r in timings):
             return None  # asked with another timing, landing or weight than the piece was solved for
@@ -298,7 +297,6 @@ class LibrarySteps:
             return self.library.piece_plan(self.planner, piece)
         except PlannerError:
             return None  # fails today's gate: planned instead
-
 
 
 def library_steps(planner: Planner, library: GaitLibrary | None, request: WalkRequest) -> LibrarySteps | None:
