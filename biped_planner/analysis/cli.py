@@ -56,7 +56,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .walk_bench import measure_node_walks
 
         figures = measure_node_walks(args.node_walks, tuple(args.gait or ("two_phase", "three_phase")),
-                                     progress=lambda s: print(s, file=sys.stderr, flush=True))
+                                     progress=lambda s: print(s, file=sys.stderr, flush=True),
+                                     cases=tuple(args.cases) if args.cases else None)
         print(json.dumps({**figures, "cases": {
             c: {g: {k: v for k, v in d.items() if k != "rows"} for g, d in case["gaits"].items()}
             for c, case in figures["cases"].items()}}, indent=1))
@@ -165,6 +166,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="only measure the node's resident memory (gaits built, paper case, largest request, N plans)")
     b.add_argument("--node-walks", type=int, default=None, metavar="N",
                    help="only the node's walk round trip: N seeded two-segment walks per gait through ~/plan_walk")
+    b.add_argument("--cases", nargs="+", choices=("stored", "nearest", "asked"), default=None,
+                   help="--node-walks: only these cases (stored gaits, nearest stored gait, as asked; default all)")
     b.add_argument("--node-library", type=int, default=None, metavar="N",
                    help="only measure the node's round trip with its gait library: N random reachable requests "
                         "per gait and N grid points (needs rclpy)")

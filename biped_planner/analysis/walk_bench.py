@@ -72,13 +72,18 @@ def _stats(rows: list[dict]) -> dict:
             "ipopt_periodic_median_s": median("ipopt_periodic_s"), "rows": rows}
 
 
-def measure_node_walks(n: int, gaits: tuple[str, ...], seed: int = 0, progress=print) -> dict:
+CASES = {"stored": "stored gaits", "nearest": "nearest stored gait", "asked": "as asked"}  # --cases: short names
+
+
+def measure_node_walks(n: int, gaits: tuple[str, ...], seed: int = 0, progress=print,
+                       cases: tuple[str, ...] | None = None) -> dict:
     """Per gait: n seeded walks through the node's service (bags recorded), in three cases: random two-segment
     walks as asked, the same walks at the nearest stored gait (grid_tolerance SNAP_TOLERANCE: stored initiations
     and terminations, transitions planned), and one-segment walks at stored gaits (every step stored). Per walk:
     the round trip, the time until its first step arrived on ~/walk_stream, each streamed chunk's margin before the
     previous one ran out (< 0: a controller following the stream would have reached the end of what it had),
-    the real-time factor (round trip / the walk's duration) and how many of its steps were stored."""
+    the real-time factor (round trip / the walk's duration) and how many of its steps were stored. cases: only
+    these (CASES' short names; default all three)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from trajectory_msgs.msg import JointTrajectory
 
@@ -98,8 +103,17 @@ def measure_node_walks(n: int, gaits: tuple[str, ...], seed: int = 0, progress=p
                                         QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         t0 = time.perf_counter()
         node.warm_up()
-        progress(f"node warm-up (as at its start-up): {time.perf_counter() - t0:.1f} s")
-        out: dict = {"walks_per_gait": n, "seed": seed, "warm_up_s": time.perf_counter() - t0,
+        warm_up_s = time.perf_counter() - t0
+        progress(f"node warm-up (as at its start-up): {warm_up_s:.1f} s")
+        t0 = time.perf_counter()
+        for f in node.walk_pool_warm_up:  # then the planner processes' NLP builds: no walk competes with them
+            try:
+                f.result(timeout=600)
+            except Exception:  # noqa: BLE001  the node logs it; the walks are planned all the same
+                pass
+        pool_s = time.perf_counter() - t0
+        progress(f"planner processes' warm-up: {pool_s:.1f} s more")
+        out: dict = {"walks_per_gait": n, "seed": seed, "warm_up_s": warm_up_s, "pool_warm_up_s": pool_s,
                      "walk_workers": getattr(node.walk_pool, "workers", 0),
                      "stored_pieces": len(node.library.pieces) if node.library is not None else 0,
                      "box": {"speed_m_s": SPEEDS_M_S, "step_length_m": STEP_LENGTHS_M},
@@ -148,10 +162,11 @@ def measure_node_walks(n: int, gaits: tuple[str, ...], seed: int = 0, progress=p
                      + ("" if resp.success else f": {resp.message[:120]}"))
             return r
 
-        cases = [("stored gaits", 0.0, lambda gait: stored_walks(node, n, gait, seed)),
+        every = [("stored gaits", 0.0, lambda gait: stored_walks(node, n, gait, seed)),
                  ("nearest stored gait", SNAP_TOLERANCE, lambda gait: random_walks(n, seed)),
                  ("as asked", 0.0, lambda gait: random_walks(n, seed))]
-        for name, tolerance, walks in cases:
+        wanted = {CASES[c] for c in cases} if cases else {name for name, _, _ in every}
+        for name, tolerance, walks in (c for c in every if c[0] in wanted):
             out["cases"][name] = {"tolerance": tolerance,
                                   "gaits": {gait: _stats([one_walk(gait, segments, tolerance)
                                                           for segments in walks(gait)]) for gait in gaits}}

@@ -4,6 +4,7 @@ per-sample streams: bags/streams.py)."""
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,19 +62,63 @@ def resolved_request(plan: GaitPlan, num_steps: int, sample_rate_hz: float) -> R
 
 def joint_trajectory(samples: SteppedSamples, frame_id: str,
                      content: TrajectoryContent = TrajectoryContent()) -> JointTrajectory:
-    """joint_trajectory_controller-ready: positions, and the optional fields `content` asks for; stamp zero."""
+    """joint_trajectory_controller-ready: positions, and the optional fields `content` asks for; stamp zero.
+
+    Built in bulk from the sample arrays (points_from_arrays): the same message as one JointTrajectoryPoint(...)
+    per sample, in a quarter of the time."""
     msg = JointTrajectory()
     msg.header.frame_id = frame_id
     msg.joint_names = list(samples.joint_names)
-    n = len(samples.t)
-    empty = [[]] * n
-    pos = samples.positions.T.tolist()
-    vel = samples.velocities.T.tolist() if content.velocities else empty
-    acc = samples.accelerations.T.tolist() if content.accelerations else empty
-    eff = samples.efforts.T.tolist() if content.efforts else empty
-    msg.points = [JointTrajectoryPoint(positions=pos[i], velocities=vel[i], accelerations=acc[i], effort=eff[i],
-                                       time_from_start=duration(float(t))) for i, t in enumerate(samples.t)]
+    msg.points = points_from_arrays(samples.t, samples.positions,
+                                    samples.velocities if content.velocities else None,
+                                    samples.accelerations if content.accelerations else None,
+                                    samples.efforts if content.efforts else None)
     return msg
+
+
+_POINT_SLOTS = ("_positions", "_velocities", "_accelerations", "_effort", "_time_from_start", "_check_fields")
+_DURATION_SLOTS = ("_sec", "_nanosec", "_check_fields")
+# The generated classes' storage (rosidl_generator_py, Jazzy): filled directly when it is what is expected, else
+# through the constructors (the same message either way; tests/test_ros_conversions.py compares the two).
+_DIRECT = (tuple(JointTrajectoryPoint.__slots__) == _POINT_SLOTS and tuple(Duration.__slots__) == _DURATION_SLOTS)
+
+
+def _rows(values: np.ndarray | None, n: int) -> list[array]:
+    """Each column of a (joints, n) array as an array('d') (None: n empty arrays)."""
+    if values is None:
+        return [array("d") for _ in range(n)]
+    blob = np.ascontiguousarray(np.asarray(values, dtype=np.float64).T).tobytes()
+    width = 8 * int(np.shape(values)[0])
+    return [array("d", blob[i:i + width]) for i in range(0, width * n, width)] if width else \
+        [array("d") for _ in range(n)]
+
+
+def points_from_arrays(t: np.ndarray, positions: np.ndarray, velocities: np.ndarray | None = None,
+                       accelerations: np.ndarray | None = None, efforts: np.ndarray | None = None,
+                       ) -> list[JointTrajectoryPoint]:
+    """JointTrajectoryPoints of samples at times t (s from the start; rounded to the nanosecond as duration()
+    rounds) with (joints, n) arrays (None: the field left empty). The values are float64 already, which is what
+    the generated setters would check and convert to, so the points are filled without a setter per field."""
+    t = np.asarray(t, dtype=np.float64)
+    n = int(t.size)
+    ns = np.round(t * 1e9).astype(np.int64)
+    secs, nanos = (ns // 1_000_000_000).tolist(), (ns % 1_000_000_000).tolist()
+    fields = [_rows(v, n) for v in (positions, velocities, accelerations, efforts)]
+    if not _DIRECT:
+        return [JointTrajectoryPoint(positions=p, velocities=v, accelerations=a, effort=e,
+                                     time_from_start=Duration(sec=s, nanosec=q))
+                for p, v, a, e, s, q in zip(*fields, secs, nanos)]
+    points = []
+    new_point, new_duration = JointTrajectoryPoint.__new__, Duration.__new__
+    check = JointTrajectoryPoint().__getattribute__("_check_fields")  # what the constructor would set
+    for p, v, a, e, s, q in zip(*fields, secs, nanos):
+        d = new_duration(Duration)
+        d._sec, d._nanosec, d._check_fields = s, q, check
+        point = new_point(JointTrajectoryPoint)
+        point._positions, point._velocities, point._accelerations, point._effort = p, v, a, e
+        point._time_from_start, point._check_fields = d, check
+        points.append(point)
+    return points
 
 
 def zmp_trajectory(samples: SteppedSamples, plan: GaitPlan | list[GaitPlan], frame_id: str,
@@ -132,12 +177,17 @@ def gait_metrics(plan: GaitPlan, frame_id: str) -> GaitMetrics:
 
 
 def walk_messages(walk: WalkPlan, sample_rate_hz: float, joint_names: list[str], first_support_leg: str,
-                  frame_id: str, friction_coefficient: float, content: TrajectoryContent = TrajectoryContent()):
-    """Everything a walk becomes on the wire: (samples, trajectory, zmp, per-step metrics, resolved request)."""
-    samples = walk.samples(sample_rate_hz, joint_names, first_support_leg)
+                  frame_id: str, friction_coefficient: float, content: TrajectoryContent = TrajectoryContent(),
+                  sampled: tuple[SteppedSamples, JointTrajectory] | None = None):
+    """Everything a walk becomes on the wire: (samples, trajectory, zmp, per-step metrics, resolved request).
+    sampled: the walk's samples and trajectory built already (at these settings: the node's last streamed chunk,
+    when it was the whole walk), used as they are."""
+    samples, trajectory = sampled if sampled is not None else (None, None)
+    if samples is None:
+        samples = walk.samples(sample_rate_hz, joint_names, first_support_leg)
+        trajectory = joint_trajectory(samples, frame_id, content)
     plans = [s.plan for s in walk.steps]
-    return (samples, joint_trajectory(samples, frame_id, content),
-            zmp_trajectory(samples, plans, frame_id, friction_coefficient),
+    return (samples, trajectory, zmp_trajectory(samples, plans, frame_id, friction_coefficient),
             [gait_metrics(p, frame_id) for p in plans], resolved_walk_request(walk, sample_rate_hz))
 
 

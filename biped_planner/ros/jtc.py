@@ -8,8 +8,10 @@ Mirrors `JointTrajectoryController::validate_trajectory_msg` / `validate_traject
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 
+import numpy as np
 from trajectory_msgs.msg import JointTrajectory
 
 FLT_EPSILON = 1.1920928955078125e-07  # std::numeric_limits<float>::epsilon(), JTC's "zero" end velocity
@@ -52,6 +54,37 @@ def _seconds(d) -> float:
     return d.sec + d.nanosec * 1e-9
 
 
+def _points_acceptable(points, n: int, config: JtcConfig) -> bool:
+    """True when no point breaks a per-point rule of trajectory_problems (times strictly increasing, field sizes,
+    effort fields, finite values), checked over all points at once; False: maybe one does (the per-point loop
+    then says which)."""
+    times = np.fromiter((p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points), float,
+                        len(points))
+    if len(points) > 1 and not np.all(np.diff(times) > 0.0):
+        return False
+    sizes = np.array([(len(p.positions), len(p.velocities), len(p.accelerations), len(p.effort)) for p in points],
+                     dtype=np.int64).reshape(-1, 4)
+    fields = sizes[:, :3]
+    if config.allow_integration_in_goal_trajectories:
+        if not np.all(fields.max(axis=1) > 0) or not np.all((fields == 0) | (fields == n)):
+            return False
+    elif not np.all(fields[:, 0] == n) or not np.all((fields[:, 1:] == 0) | (fields[:, 1:] == n)):
+        return False
+    effort = sizes[:, 3]
+    allowed = (effort == 0) | (effort == n) if config.has_effort_command_interface else effort == 0
+    if not np.all(allowed):
+        return False
+    values = b"".join(b for p in points for b in (_raw(p.positions), _raw(p.velocities), _raw(p.accelerations),
+                                                  _raw(p.effort)))
+    return bool(np.all(np.isfinite(np.frombuffer(values, dtype=np.float64))))
+
+
+def _raw(values) -> bytes:
+    """A float64[] field's values as bytes (the generated messages hold array('d'))."""
+    return values.tobytes() if isinstance(values, array) and values.typecode == "d" else \
+        np.asarray(values, dtype=np.float64).tobytes()
+
+
 def trajectory_problems(msg: JointTrajectory, config: JtcConfig) -> list[str]:
     """Why a JTC configured as `config` would reject `msg` (empty list: it accepts it)."""
     problems: list[str] = []
@@ -74,6 +107,8 @@ def trajectory_problems(msg: JointTrajectory, config: JtcConfig) -> list[str]:
     if msg.header.stamp.sec != 0 or msg.header.stamp.nanosec != 0:
         # JTC drops a stamped trajectory that ends before its clock's now; only a zero stamp is always safe.
         problems.append("header.stamp is not zero: JTC rejects it if stamp + duration is already in the past")
+    if _points_acceptable(msg.points, len(names), config):
+        return problems  # what the per-point rules below would find: nothing
     n = len(names)
     previous = 0.0
     for i, p in enumerate(msg.points):

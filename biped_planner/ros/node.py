@@ -106,17 +106,69 @@ class NodeNameInUse(RuntimeError):
 
 @dataclass
 class _WalkStream:
-    """A walk's streamed chunks (PlannerNode._walk_stream); called by plan_walk with the planned leading steps."""
+    """A walk's streamed chunks (PlannerNode._walk_stream); called by plan_walk with the planned leading steps.
+
+    A prefix is held (`pending`) while the walk's next steps come from this process without a solve, and sent
+    by flush(): at the walk's next step (its progress), before a periodic step is looked up or planned, and when
+    plan_walk returns; a prefix that arrives while a step is being solved in the planner processes goes out at
+    once. A walk whose steps are all stored is then one chunk, the whole walk: its samples and message are the
+    walk's own (`last`), not built again."""
 
     stamp: object = None  # builtin_interfaces/Time: the walk's start on the stream, once a chunk went out
     start_ns: int = 0
     duration_s: float = 0.0  # walk time the chunks sent so far cover
     first_step_s: float = math.nan  # from the job's start to the first chunk out
     chunks: list = field(default_factory=list)  # (s after the job's start, steps, walk s covered, slack s)
-    callback: object = None
+    callback: object = None  # sends a prefix
+    pending: list | None = None  # a prefix not sent yet
+    hold: object = None  # () -> bool: whether a prefix may wait for the next flush
+    last: tuple | None = None  # (steps, samples, chunk message) of the last chunk sent
 
     def __call__(self, prefix) -> None:
-        self.callback(prefix)
+        if self.hold is not None and self.hold():
+            self.pending = list(prefix)
+        else:
+            self.pending = None
+            self.callback(prefix)
+
+    def flush(self) -> None:
+        prefix, self.pending = self.pending, None
+        if prefix is not None:
+            self.callback(prefix)
+
+    def whole(self, steps) -> tuple | None:
+        """(samples, message) of the last chunk sent when it is exactly these steps, else None."""
+        if self.last is None or len(self.last[0]) != len(steps) or \
+                any(a.plan is not b.plan for a, b in zip(self.last[0], steps)):
+            return None
+        return self.last[1], self.last[2]
+
+
+class _TrackedPool:
+    """The walk pool as plan_walk sees it, telling whether a step it was given is still being solved."""
+
+    def __init__(self, pool) -> None:
+        self._pool = pool
+        self._futures: list = []
+
+    def submit(self, *args, **kwargs):
+        future = self._pool.submit(*args, **kwargs)
+        self._futures.append(future)
+        return future
+
+    def solving(self) -> bool:
+        """A submitted step not finished, or finished with an error (plan_walk then plans it here)."""
+        def open_(f) -> bool:
+            if not f.done():
+                return True
+            try:
+                return f.exception(timeout=0) is not None
+            except BaseException:  # noqa: BLE001  cancelled
+                return True
+        return any(open_(f) for f in self._futures)
+
+    def __getattr__(self, name: str):
+        return getattr(self._pool, name)
 
 
 @dataclass
@@ -209,6 +261,7 @@ class PlannerNode(StatusPublishing, Node):
                                  callback_group=group)
         self.walk_stream_pub = self.create_publisher(JointTrajectory, "~/walk_stream", STREAM_QOS)
         self.walk_pool = None
+        self.walk_pool_warm_up: list = []  # the planner processes' background NLP builds (futures), once started
         if WALK_WORKERS > 0:
             from ..core.pool import PlannerProcesses, PlannerSpec
 
@@ -299,7 +352,8 @@ class PlannerNode(StatusPublishing, Node):
             from ..core.walk import build_transient_nlps
 
             meshes = self.library.meshes_of(default)
-            for f in self.walk_pool.on_every_process(build_transient_nlps, (default, meshes)):
+            self.walk_pool_warm_up = self.walk_pool.on_every_process(build_transient_nlps, (default, meshes))
+            for f in self.walk_pool_warm_up:
                 f.add_done_callback(lambda f: self.get_logger().info(
                     f"walk planner process: transient NLPs on {meshes} built in {f.result():.1f} s"
                     if f.exception() is None else f"walk planner process: warm-up failed: {f.exception()!r}"))
@@ -579,8 +633,10 @@ class PlannerNode(StatusPublishing, Node):
             job.stage, job.progress = "solving", p
         return on_progress
 
-    def _walk_progress(self, job: _Job):
+    def _walk_progress(self, job: _Job, stream: _WalkStream | None = None):
         def on_progress(w: WalkProgress) -> None:
+            if stream is not None and w.solver is None:  # the walk's next step starts (not a solver iteration)
+                stream.flush()  # it may take time: a held prefix goes out first
             job.walk = w
             if w.solver is None:  # a new step: its NLP is built (or taken from the library) first
                 job.stage, job.progress = "building", None
@@ -598,20 +654,28 @@ class PlannerNode(StatusPublishing, Node):
         self.get_logger().info(f"planning a {walk_request.gait_type} walk ({walk_request.profile} profile): "
                                f"{walk_request.start}, {segments}, {walk_request.end}")
 
+        frame, names, content = str(self._param("frame_id")), list(self._param("joint_names")), self._content()
+        pool = _TrackedPool(self.walk_pool) if self.walk_pool is not None else None
+        stream = self._walk_stream(job, walk_request, rate, leg, frame, names, content)
+        stream.hold = (lambda: not pool.solving()) if pool is not None else (lambda: True)
+
         def periodic(r: PlanRequest) -> tuple[GaitPlan, str]:
+            stream.flush()  # a periodic step may be planned here
             found = plan_with_library(self.planner, self.library, r, progress=self._progress(job), cancel=job.cancel,
                                       predictor=bool(self._param("library_predictor")))
             return found.plan, found.answer_path
 
-        frame = str(self._param("frame_id"))
-        stream = self._walk_stream(job, walk_request, rate, leg, frame)
-        walk = plan_walk(self.planner, walk_request, periodic=periodic, progress=self._walk_progress(job),
-                         cancel=job.cancel, pool=self.walk_pool, on_steps=stream,
+        walk = plan_walk(self.planner, walk_request, periodic=periodic, progress=self._walk_progress(job, stream),
+                         cancel=job.cancel, pool=pool, on_steps=stream,
                          stored=library_steps(self.planner, self.library, walk_request))
+        stream.flush()
+        job.trim_memory = not all(s.answer_path in ("restored", "stored") for s in walk.steps)
         job.stage = "verifying"
+        streamed = stream.whole(walk.steps)  # the last chunk was the whole walk: its samples and message
         samples, trajectory, zmp, metrics, resolved = conversions.walk_messages(
-            walk, rate, list(self._param("joint_names")), leg, frame,
-            self.planner.params.friction_coefficient, self._content())
+            walk, rate, names, leg, frame, self.planner.params.friction_coefficient, content,
+            sampled=streamed)
+        trajectory.header.stamp = Time().to_msg()
         resolved.header.stamp = received
         problems = trajectory_problems(trajectory, self.walk_jtc_config(walk_request.end))
         if problems:
@@ -625,8 +689,8 @@ class PlannerNode(StatusPublishing, Node):
             bag_path = str(record_walk(Path(str(self._param("bag_dir"))), resolved, trajectory, zmp, metrics,
                                        samples, frame, self._topic_names(), abort=self._recording_aborted))
         self._publish(samples, trajectory, zmp, metrics[-1], frame, stream.stamp)
-        if stream.stamp is not None:  # the whole walk on the streamed timeline
-            trajectory.header.stamp = stream.stamp
+        if stream.stamp is not None and streamed is None:  # the whole walk on the streamed timeline (unless the
+            trajectory.header.stamp = stream.stamp          # last chunk was the whole walk already)
             self.walk_stream_pub.publish(trajectory)
             trajectory.header.stamp = Time().to_msg()
         kinds = [s.kind for s in walk.steps]
@@ -644,20 +708,22 @@ class PlannerNode(StatusPublishing, Node):
                            step_metrics=metrics, step_kinds=kinds, step_segments=[int(s.segment) for s in walk.steps],
                            end_state=list(walk.end_state or ()), step_answer_paths=[s.answer_path for s in walk.steps])
 
-    def _walk_stream(self, job: _Job, walk_request: WalkRequest, rate: float, leg: str, frame: str) -> _WalkStream:
+    def _walk_stream(self, job: _Job, walk_request: WalkRequest, rate: float, leg: str, frame: str,
+                     names: list[str], content: conversions.TrajectoryContent) -> _WalkStream:
         """plan_walk's on_steps: each time the walk's leading planned steps grow, they go out on ~/walk_stream (and
         the controller topic) as one trajectory from the walk's start, every chunk with the same header.stamp (the
         first chunk's publication + STREAM_LEAD_S): a joint_trajectory_controller receiving the next chunk keeps
         its timeline, the points it has already run are the same. Chunks but the last end moving: the controller
-        needs allow_nonzero_velocity_at_trajectory_end true (docs/benchmark.md, Walks through the node)."""
+        needs allow_nonzero_velocity_at_trajectory_end true (docs/benchmark.md, Walks through the node). A prefix
+        that the walk's next steps follow at once (taken from the store) waits for them (_WalkStream)."""
         out = _WalkStream()
         config = replace(self.walk_jtc_config(walk_request.end), allow_nonzero_velocity_at_trajectory_end=True)
 
-        def on_steps(prefix) -> None:
+        def send(prefix) -> None:
             if job.cancel.is_set():
                 return
-            samples = concatenate_steps([s.plan for s in prefix], rate, list(self._param("joint_names")), leg)
-            chunk = conversions.joint_trajectory(samples, frame, self._content())
+            samples = concatenate_steps([s.plan for s in prefix], rate, names, leg)
+            chunk = conversions.joint_trajectory(samples, frame, content)
             problems = trajectory_problems(chunk, config)
             if problems:
                 self.get_logger().warning("walk stream: chunk not sent: " + "; ".join(problems[:3]))
@@ -672,13 +738,14 @@ class PlannerNode(StatusPublishing, Node):
             self.walk_stream_pub.publish(chunk)
             if self.controller_pub is not None:
                 self.controller_pub.publish(chunk)
+            out.last = (list(prefix), samples, chunk)
             out.duration_s = float(samples.t[-1])
             out.chunks.append((time.monotonic() - job.started, len(prefix), out.duration_s, slack))
             self.get_logger().info(f"walk stream: steps 1-{len(prefix)} ({out.duration_s:.2f} s of walk) out "
                                    f"{out.chunks[-1][0]:.2f} s after the goal, {slack:.2f} s before the previous "
                                    "chunk ran out")
 
-        out.callback = on_steps
+        out.callback = send
         return out
 
     def _publish(self, samples: SteppedSamples, trajectory: JointTrajectory, zmp: ZmpTrajectory,

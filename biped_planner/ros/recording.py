@@ -13,21 +13,37 @@ import numpy as np
 from rclpy.serialization import serialize_message
 
 from ..bags.rosbag import BagMessage, TopicSpec, write_bag
-from ..bags.streams import DEFAULT_TOPICS, LATCHED_SPEC, STREAM_SPEC, base_pose, joint_state, sample_times_ns
+from ..bags.streams import (
+    DEFAULT_TOPICS,
+    LATCHED_SPEC,
+    STREAM_SPEC,
+    base_pose_records,
+    joint_state_records,
+    stream_stamps_ns,
+)
 from ..core.multistep import SteppedSamples
 
 _sequence = count(1)
 
 
+STREAM_BLOCK = 2048  # samples serialized at once: the bytes of a block's messages are held, never a walk's
+
+
 def _stream(samples: SteppedSamples, start_ns: int, names: dict[str, str], frame_id: str,
             at_sample: dict[int, list[tuple[str, object]]]) -> Iterator[BagMessage]:
-    """The per-sample JointState / PoseStamped streams, generated one message at a time; at_sample[i]'s messages
-    are logged at sample i's time, before its stream messages."""
-    for i, t_ns in sample_times_ns(samples, start_ns):
-        for topic, msg in at_sample.get(i, ()):
-            yield BagMessage(topic, t_ns, serialize_message(msg))
-        yield BagMessage(names["joint_states"], t_ns, serialize_message(joint_state(samples, i, t_ns)))
-        yield BagMessage(names["base_pose"], t_ns, serialize_message(base_pose(samples, i, t_ns, frame_id)))
+    """The per-sample JointState / PoseStamped streams (bags/streams.py: serialized in bulk, a block of samples at
+    a time); at_sample[i]'s messages are logged at sample i's time, before its stream messages."""
+    stamps = stream_stamps_ns(samples, start_ns)
+    for first in range(0, len(stamps), STREAM_BLOCK):
+        block = range(first, min(first + STREAM_BLOCK, len(stamps)))
+        times = stamps[block.start:block.stop]
+        states = joint_state_records(samples, block, times)
+        poses = base_pose_records(samples, block, times, frame_id)
+        for i, t_ns, state, pose in zip(block, times.tolist(), states, poses):
+            for topic, msg in at_sample.get(i, ()):
+                yield BagMessage(topic, t_ns, serialize_message(msg))
+            yield BagMessage(names["joint_states"], t_ns, state)
+            yield BagMessage(names["base_pose"], t_ns, pose)
 
 
 def _topic_specs(names: dict[str, str], request_key: str, request_type: str) -> list[TopicSpec]:
