@@ -216,6 +216,18 @@ class WalkParams:
     # three-phase 'speeding up' stood at Kp 800 in 1 of 8 model and simulation variants, at 200 Hz in 8
     # (docs/walking.md, Sample rate).
     sample_rate_hz: float = 200.0
+    # A transient step's IPOPT solve (each attempt, each refinement round) stops after this many iterations per
+    # kind, and the next attempt (timing, mesh) starts: a shipped piece's solve took at most 780 / 149 / 475
+    # iterations (initiation / transition / termination), a three-phase transition that failed ran 1115
+    # iterations into the 120 s wall-time limit before the next attempt succeeded in 55 (docs/benchmark.md).
+    max_transient_iterations: tuple[tuple[str, int], ...] = (
+        ("initiation", 1500), ("termination", 1000), ("transition", 300))
+    # ... and gives up (status Stalled) after this many iterations without progress (core.planner._Run.stalled).
+    transient_stall_iterations: int = 25
+
+    def transient_iteration_cap(self, kind: str) -> int | None:
+        """The iteration cap of a transient step of this kind (initiation, transition, termination)."""
+        return dict(self.max_transient_iterations).get(kind)
 
 
 @dataclass(frozen=True)
@@ -415,9 +427,16 @@ def _walk_params(d: dict) -> WalkParams:
     for key in ("stand_duration_s", "termination_stand_duration_s"):
         if key in d:
             d[key] = _interval(f"walk.{key}", d[key])
+    if "max_transient_iterations" in d:
+        caps = d["max_transient_iterations"] or {}
+        if not isinstance(caps, dict) or any(k not in ("initiation", "transition", "termination") or
+                                             not isinstance(v, int) or v < 1 for k, v in caps.items()):
+            raise ConfigError("walk.max_transient_iterations maps initiation / transition / termination to a "
+                              f"positive iteration count, got {caps!r}")
+        d["max_transient_iterations"] = tuple(sorted(caps.items()))
     walk = WalkParams(**d)
     if walk.stand_duration_s[0] <= 0 or walk.termination_stand_duration_s[0] <= 0 or walk.max_stop_step_length_m <= 0 \
-            or walk.max_segments < 1 or walk.max_steps_per_segment < 1 \
+            or walk.max_segments < 1 or walk.max_steps_per_segment < 1 or walk.transient_stall_iterations < 1 \
             or not 0 < walk.max_change_per_transition <= 1 or not 0 < walk.sample_rate_hz <= 10_000:
         raise ConfigError(f"walk: invalid values {walk}")
     return walk

@@ -80,6 +80,13 @@ PREDICTED_OPTIONS = {**WARM_START_OPTIONS, "ipopt.mu_init": 1e-9, "ipopt.max_ite
 # same 120 s limit); a two-phase termination does not (302 against 262 iterations, per iteration within the noise).
 TRANSIENT_PIVOT_ORDERS = {"initiation": 0}
 PROGRESS_PERIOD_S = 0.1  # progress callbacks at most 10 Hz
+# A solve given stall_iterations (a walk's transient attempts) is stalled when its primal infeasibility, while
+# above STALL_MIN_PRIMAL, has not fallen by STALL_PRIMAL_REL (relative) and its objective has not moved by
+# STALL_OBJECTIVE_REL (relative) for that many iterations: a failing three-phase transition sat at 2.339e-4 (to
+# 10 digits) and objective 183.3388 (to 1e-8) from iteration 53 to 1115.
+STALL_MIN_PRIMAL = 1e-6
+STALL_PRIMAL_REL = 1e-3
+STALL_OBJECTIVE_REL = 1e-6
 RESTORE_NLPS = 2  # NLPs kept apart for judging stored solutions on meshes no request solves on
 
 
@@ -182,8 +189,13 @@ class _Run:
     """Book-keeping of one plan() call across refinement rounds: progress, cancel, deadline."""
 
     def __init__(self, progress: Callable[[SolveProgress], None] | None, cancel: threading.Event | None,
-                 deadline_s: float) -> None:
+                 deadline_s: float, max_iterations: int | None = None, stall_iterations: int | None = None) -> None:
         self.progress, self.cancel, self.deadline_s = progress, cancel, deadline_s
+        self.max_iterations = max_iterations  # per solve (None: IPOPT's max_iter only)
+        self.stall_iterations = stall_iterations  # per solve: give up when stalled this long (None: never)
+        self.capped = False  # the last solve stopped by max_iterations or stall_iterations ("why": capped_status)
+        self.capped_status = ""
+        self.stall_reference: tuple[int, float, float] = (0, np.inf, np.inf)  # (iteration, primal, objective)
         self.t0 = time.perf_counter()
         self.solved_s = 0.0  # IPOPT time of the finished rounds (NLP builds do not count)
         self.solve_start = self.t0
@@ -205,18 +217,38 @@ class _Run:
         if self.solved_s + time.perf_counter() - self.solve_start > self.deadline_s:
             self.timed_out = True
             return True
+        if self.max_iterations is not None and self.iteration > self.max_iterations:
+            self.capped, self.capped_status = True, "Maximum_Iterations_Exceeded"
+            return True
         now = self.elapsed()  # since plan() started (builds included), as reported
-        if self.progress is not None and now - self.last_report >= PROGRESS_PERIOD_S:
-            self.last_report = now
+        report = self.progress is not None and now - self.last_report >= PROGRESS_PERIOD_S
+        if report or self.stall_iterations is not None:
             x = np.asarray(values["x"]).ravel()
             g = np.asarray(values["g"]).ravel()
             primal = float(max(np.max(np.maximum(self.lbg - g, 0) + np.maximum(g - self.ubg, 0), initial=0.0),
                                np.max(np.maximum(self.lbx - x, 0) + np.maximum(x - self.ubx, 0), initial=0.0)))
+            if self.stalled(primal, float(values["f"])):
+                self.capped, self.capped_status = True, "Stalled"
+                return True
+        if report:
+            self.last_report = now
             grad = np.asarray(self.grad(x, self.p, 1.0, values["lam_g"])[2]).ravel()
             dual = float(np.max(np.abs(grad + np.asarray(values["lam_x"]).ravel()), initial=0.0))
             self.progress(SolveProgress(self.iteration, float(values["f"]), primal, dual, self.round, self.counts,
                                         now))
         return False
+
+    def stalled(self, primal: float, objective: float) -> bool:
+        """No progress for stall_iterations iterations: the primal infeasibility, above STALL_MIN_PRIMAL, has not
+        fallen by STALL_PRIMAL_REL and the objective has not moved by STALL_OBJECTIVE_REL since the reference."""
+        if self.stall_iterations is None:
+            return False
+        start, ref_primal, ref_objective = self.stall_reference
+        if (primal < ref_primal * (1 - STALL_PRIMAL_REL) or primal <= STALL_MIN_PRIMAL
+                or abs(objective - ref_objective) > STALL_OBJECTIVE_REL * max(abs(ref_objective), 1.0)):
+            self.stall_reference = (self.iteration, primal, objective)
+            return False
+        return self.iteration - start >= self.stall_iterations
 
 
 def _serialized(method: Callable) -> Callable:
@@ -354,7 +386,8 @@ class Planner:
              cancel: threading.Event | None = None, refine_mesh: bool = True,
              check_reachable: bool = True, mesh: Mesh | None = None,
              guess: Callable[[GuessBuilder, Mesh, np.ndarray, np.ndarray], np.ndarray] | None = None,
-             initial_point: PrimalDual | None = None) -> GaitPlan:
+             initial_point: PrimalDual | None = None, max_iterations: int | None = None,
+             stall_iterations: int | None = None) -> GaitPlan:
         """Validate, solve, verify (refining the mesh as needed) one periodic step.
 
         Raises a PlannerError subclass: InvalidRequestError / UnreachableRequestError before any solve,
@@ -369,9 +402,12 @@ class Planner:
         guess: builds the cold start instead of the default guess, (the NLP's GuessBuilder, mesh, lbx, ubx) -> x0 (a
         walk's transient steps start from their neighbouring periodic plans so). initial_point: a predicted
         optimum on `mesh` (point and multipliers, core.sensitivity.predict) to start from with the smallest barrier.
+        max_iterations: each solve (refinement round) fails with Maximum_Iterations_Exceeded after this many
+        iterations (a walk's transient attempts: walk.max_transient_iterations; no solver is rebuilt for it);
+        stall_iterations: ... with status Stalled after this many iterations without progress (_Run.stalled).
         """
         request = validate_request(request, self.params, check_reachable)
-        run = _Run(progress, cancel, self.max_wall_time_s)
+        run = _Run(progress, cancel, self.max_wall_time_s, max_iterations, stall_iterations)
         for start in (warm_start, start_from):
             if start is not None and (start.gait.name != request.gait_type or start.raw_solution is None):
                 raise ValueError("warm_start / start_from must be a plan of the same gait")
@@ -565,6 +601,7 @@ class Planner:
         tr = gs.transcription
         lbg, ubg = g_bounds if g_bounds is not None else (tr.lbg, tr.ubg)
         run.lbg, run.ubg, run.lbx, run.ubx, run.p, run.iteration = lbg, ubg, lbx, ubx, p, 0
+        run.capped, run.stall_reference = False, (0, np.inf, np.inf)
         if run.progress is not None:
             run.grad = solver.get_function("nlp_grad")  # for the dual infeasibility
         with gs.lock:
@@ -584,6 +621,8 @@ class Planner:
         if run.timed_out:
             raise SolverTimeoutError("Maximum_WallTime_Exceeded", iterations, run.solved_s,
                                      f"the solves of all refinement rounds together exceed {run.deadline_s:g} s")
+        if run.capped:
+            raise SolverFailedError(run.capped_status, iterations, solve_time)
         accepted = SUCCESS_STATUSES if tr.gait.kind == "periodic" else TRANSIENT_SUCCESS_STATUSES
         if status not in accepted:
             err = SolverTimeoutError if status in TIMEOUT_STATUSES else SolverFailedError

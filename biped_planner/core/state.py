@@ -498,7 +498,8 @@ def replan_step(planner, walk, step: int, state: ModelState, cancel=None):
                                (None, Mesh.uniform(planner.base_counts(r.gait_type)))):
         try:
             plan = planner.plan(r, guess=transient_guess(guess_source, target), cancel=cancel, check_reachable=False,
-                                mesh=mesh)
+                                mesh=mesh, max_iterations=planner.params.walk.transient_iteration_cap("transition"),
+                                stall_iterations=planner.params.walk.transient_stall_iterations)
             break
         except (SolverFailedError, VerificationError) as exc:
             last = exc

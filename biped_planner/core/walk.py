@@ -367,7 +367,10 @@ def solve_transient(planner: Planner, job: TransientJob, progress: Callable | No
                 raise PlanCancelledError(0, time.perf_counter() - t0)
             try:
                 return planner.plan(r, guess=transient_guess(job.src, job.dst), progress=progress, cancel=cancel,
-                                    check_reachable=False, mesh=mesh), time.perf_counter() - t0
+                                    check_reachable=False, mesh=mesh,
+                                    max_iterations=planner.params.walk.transient_iteration_cap(job.kind),
+                                    stall_iterations=planner.params.walk.transient_stall_iterations
+                                    ), time.perf_counter() - t0
             except (SolverFailedError, VerificationError) as exc:
                 last = exc
             except PlannerError as exc:
