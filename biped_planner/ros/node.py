@@ -347,6 +347,10 @@ class PlannerNode(StatusPublishing, Node):
             held = sum(p.request.profile in profiles for p in self.library.pieces.values())
             self.get_logger().info(f"gait library: {pieces} of {held} stored walk pieces restored and verified in "
                                    f"{time.perf_counter() - t0:.1f} s")
+        # What the warm-up built (NLPs, solvers, the library's restored plans) lives as long as the node: out of the
+        # cyclic collector's way, so that a full collection during a request (60-100 ms with all of it, measured
+        # in a warm node) walks only what requests allocate. It stays collectable by reference counting.
+        gc.freeze()
         self.get_logger().info(f"{WARM_UP_DONE} in {time.perf_counter() - start:.1f} s")
         if self.walk_pool is not None and self.library is not None:  # then the walk pool's processes, in the background
             from ..core.walk import build_transient_nlps
