@@ -47,3 +47,17 @@ def test_bench_library_rows_tiny_configuration():
     assert r["library"]["iterations_median"] < r["cold"]["iterations_median"]
     text = markdown(report)
     assert "## Gait library" in text and "grid point restored" in text and "Projected 10,000 points" in text
+
+
+def test_replan_bench_tiny_configuration_reports_its_row():
+    """bench --replan: one perturbed toe-off state re-planned through the gate, its row in the markdown."""
+    from biped_planner.analysis.replan_bench import markdown as replan_markdown
+    from biped_planner.analysis.replan_bench import measure_replan
+
+    figures = measure_replan(1, ("two_phase",), progress=lambda s: None)
+    g = figures["gaits"]["two_phase"]
+    assert g["planned"] + g["failed"] + g["refused"] == 1 and g["step_duration_s"] > 0
+    row = g["rows"][0]  # seed 0's first state: rates off by at most 0.13 rad/s, plannable
+    assert row["outcome"] == "planned", row
+    assert row["iterations"] > 0 and row["wall_s"] >= row["ipopt_s"] > 0
+    assert "| two_phase |" in replan_markdown(figures, "biped-planner bench --replan 1")

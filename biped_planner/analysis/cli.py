@@ -79,6 +79,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if args.json:
             Path(args.json).write_text(json.dumps(figures, indent=1))
         return 0
+    if args.replan is not None:
+        from .replan_bench import measure_replan, write_section
+
+        figures = measure_replan(args.replan, tuple(args.gait or ("two_phase", "three_phase")),
+                                 progress=lambda s: print(s, file=sys.stderr, flush=True))
+        print(json.dumps({**figures, "gaits": {g: {k: v for k, v in d.items() if k != "rows"}
+                                               for g, d in figures["gaits"].items()}}, indent=1))
+        if args.json:
+            Path(args.json).write_text(json.dumps(figures, indent=1))
+        if args.markdown:
+            write_section(Path(args.markdown), figures, "biped-planner " + " ".join(sys.argv[1:]))
+        return 0
     if args.node_library is not None:
         from .latency import measure_node_library
 
@@ -177,6 +189,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--cancel", type=int, default=None, metavar="N",
                    help="only the node's cancel latency: N goals, each cancelled at a random moment of its solve, "
                         "against README's 200 ms (--gait: the first, default three_phase)")
+    b.add_argument("--replan", type=int, default=None, metavar="N",
+                   help="only the latency of one re-plan from a measured state (issue 36): N perturbed toe-off "
+                        "states per gait, core.state.replan_step each, in-process (--markdown: its section)")
     b.add_argument("--node-library-dir", default="default", help="the library of --node-library (default: shipped)")
     b.add_argument("--profile", choices=PROFILES, default=None,
                    help="the --node-library requests' profile (default: planner.yaml's default)")
