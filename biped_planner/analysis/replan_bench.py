@@ -1,12 +1,13 @@
 """The latency of one re-plan from a measured state (issue 36): `biped-planner bench --replan N`.
 
 Per gait: a walk at the stored gait nearest the paper case (its steps restored from the library, no solve), then N
-measured toe-off states at the start of its first periodic step: the plan's toe-off state as a perfect sensor reads it,
-every joint rate and the base's forward speed then off by Gaussian noise (seeded; sigma 0.1 rad/s and 0.05 m/s, the
-issue's perturbation as one sigma). Each state goes through `core.state.to_model_state` (its checks may refuse it) and
-`core.state.replan_step` (the closed-loop study's `step` mode: one transition from the state to where that step ends,
-through the gate), in this process, after one untimed re-plan from the unperturbed state (the NLP built, as a warm
-node has it). The figure is replan_step's wall time against the step it replaces. Nothing is asserted.
+measured toe-off states at the start of its first periodic step: the plan's toe-off state with each link's absolute
+rate but the stance foot's off by Gaussian noise (seeded, sigma 0.1 rad/s: the issue's perturbation as one sigma),
+as a perfect sensor reads it (the base twist follows from the flat stance foot at rest). Each state goes through
+`core.state.to_model_state` (its checks may refuse it) and `core.state.replan_step` (the closed-loop study's `step`
+mode: one transition from the state to where that step ends, through the gate), in this process, after one untimed
+re-plan from the unperturbed state (the NLP built, as a warm node has it). The figure is replan_step's wall time
+against the step it replaces. Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -14,14 +15,12 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 RATE_SIGMA_RAD_S = 0.1
-BASE_SPEED_SIGMA_M_S = 0.05
 BEGIN, END = "<!-- replan-latency:begin -->", "<!-- replan-latency:end -->"
 
 
@@ -43,8 +42,7 @@ def measure_replan(n: int, gaits: tuple[str, ...] = ("two_phase", "three_phase")
     library = load_library("default", planner.robot, planner.params).library
     params = planner.params
     rng = np.random.default_rng(seed)
-    out: dict[str, Any] = {"replans_per_gait": n, "seed": seed, "rate_sigma_rad_s": RATE_SIGMA_RAD_S,
-                           "base_speed_sigma_m_s": BASE_SPEED_SIGMA_M_S, "gaits": {}}
+    out: dict[str, Any] = {"replans_per_gait": n, "seed": seed, "rate_sigma_rad_s": RATE_SIGMA_RAD_S, "gaits": {}}
     for gait in gaits:
         request = WalkRequest(gait, (WalkSegment(params.paper_speed_m_s, params.paper_step_length_m, 3),),
                               grid_tolerance=params.walk.max_grid_tolerance)
@@ -60,12 +58,12 @@ def measure_replan(n: int, gaits: tuple[str, ...] = ("two_phase", "three_phase")
                  f"step {step} ({plan.period_s:.3f} s); warm-up re-plan {time.perf_counter() - t0:.1f} s")
         rows = []
         for k in range(n):
-            rates = rng.normal(0.0, RATE_SIGMA_RAD_S, len(nominal.velocity))
-            dv = float(rng.normal(0.0, BASE_SPEED_SIGMA_M_S))
-            measured = replace(nominal, velocity=tuple(np.asarray(nominal.velocity) + rates),
-                               base=replace(nominal.base, vx=nominal.base.vx + dv))
+            qd = x[7:].copy()  # the links' absolute rates; the stance foot's (index 0) stays 0: flat, at rest
+            qd[1:] += rng.normal(0.0, RATE_SIGMA_RAD_S, 6)
+            measured = measured_from_model(x[:7], qd, "left", planner.robot, (0.0, 0.0))
+            rates = np.asarray(measured.velocity) - np.asarray(nominal.velocity)
             row: dict[str, Any] = {"k": k, "max_rate_change_rad_s": float(np.max(np.abs(rates))),
-                                   "base_speed_change_m_s": dv}
+                                   "base_speed_change_m_s": measured.base.vx - nominal.base.vx}
             try:
                 state = to_model_state(measured, planner.robot)
             except PlannerError as exc:
@@ -100,8 +98,9 @@ def measure_replan(n: int, gaits: tuple[str, ...] = ("two_phase", "three_phase")
 
 def markdown(figures: dict[str, Any], command: str) -> str:
     lines = [f"`{command}` (seed {figures['seed']}): {figures['replans_per_gait']} measured toe-off states per gait, "
-             f"joint rates and base speed off by Gaussian noise (sigma {figures['rate_sigma_rad_s']} rad/s, "
-             f"{figures['base_speed_sigma_m_s']} m/s); one `replan_step` each, in-process, warm.", "",
+             f"the links' absolute rates (the stance foot's kept at 0) off by Gaussian noise (sigma "
+             f"{figures['rate_sigma_rad_s']} rad/s), read by a perfect sensor; one `replan_step` each, in-process, "
+             "warm (an untimed re-plan from the unperturbed state first).", "",
              "| gait | gait walked | step lasts (s) | planned / failed / refused | re-plan median / p95 / max (s) | "
              "iterations (median) | within one step |", "|---|---|---|---|---|---|---|"]
     for gait, g in figures["gaits"].items():
