@@ -36,7 +36,9 @@ if TYPE_CHECKING:
     from ..planner import Planner
     from ..solution import GaitPlan
 
-RESTORED_CACHE_SIZE = 256  # restored start plans kept per library (a restore costs one gate check)
+# Restored start plans kept per library, at least every entry (a restore costs one gate check): at 256 the
+# node's warm-up (395 entries, default profile first) evicted the entries walks then restored again, 0.17 s each.
+RESTORED_CACHE_SIZE = 256
 
 
 # --- use ---------------------------------------------------------------------------------------------
@@ -170,7 +172,7 @@ class GaitLibrary:
         plan = restore_entry(planner, entry)
         with self._lock:
             self._restored[key] = plan
-            while len(self._restored) > RESTORED_CACHE_SIZE:
+            while len(self._restored) > max(RESTORED_CACHE_SIZE, len(self.entries)):
                 self._restored.popitem(last=False)
         return plan
 
