@@ -193,6 +193,30 @@ def test_a_walk_between_neighbouring_stored_gaits_is_all_stored_steps(planner, l
     assert steps.transient(transition_requests(base, src, moved)[0], src, moved) is None
 
 
+def test_a_walk_between_stored_gaits_passes_through_stored_gaits_when_their_transitions_are_stored(
+        planner, library_periodic, steps):
+    """0.457 x 0.379 -> 0.594 x 0.434 (two grid steps in speed): no transition between them is stored, but one into
+    0.521 x 0.379 and one from there: the walk passes through that gait (no steps of its own) and solves nothing;
+    the route is the shortest; every step through the gate and the independent re-check."""
+    from tests.test_walk_physics import assert_walk_audited
+
+    fast, long_step = 0.593987, 0.434023
+    a, b = WalkSegment(SPEED, STEP, 1), WalkSegment(fast, long_step, 1)
+    assert steps.route(a, b) == (WalkSegment(FASTER, STEP, 0),)
+    assert steps.route(a, WalkSegment(FASTER, STEP, 1)) == ()  # a stored transition itself: nothing between
+    assert steps.route(a, WalkSegment(0.5, STEP, 1)) is None  # not a stored gait
+    walk = plan_walk(planner, _request(((SPEED, STEP, 1), (fast, long_step, 1))), periodic=library_periodic,
+                     stored=steps)
+    assert [(s.kind, s.answer_path) for s in walk.steps][:5] == [
+        ("initiation", "stored"), ("periodic", "restored"), ("transition", "stored"), ("transition", "stored"),
+        ("periodic", "restored")]
+    assert all(s.plan.solver.iterations == 0 for s in walk.steps) and walk.timings_s["transient_s"] == 0.0
+    through = walk.steps[2].plan.request
+    assert (through.speed_m_s, through.step_length_m) == (FASTER, STEP)  # the first hop, at its destination's timing
+    assert walk.steps[2].plan.request.end_state == walk.steps[3].plan.request.start_state
+    assert_walk_audited(walk)
+
+
 def test_a_transition_infeasible_at_both_timings_is_split_at_a_periodic_state_half_way(planner, library_periodic,
                                                                                          steps):
     """Two-phase 0.594 -> 0.521 m/s at 0.379 m: the direct transition is infeasible at either end's timing (the

@@ -300,6 +300,10 @@ class StoredSteps(Protocol):
     def transient(self, request: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> GaitPlan | None:
         """The stored transient step of this request between these periodic plans."""
 
+    def route(self, a: WalkSegment, b: WalkSegment) -> tuple[WalkSegment, ...] | None:
+        """The stored gaits (0 steps each) to pass through from gait a to gait b so that every transition on the
+        way is stored (): a -> b is; None: no such route, plan the transition)."""
+
 
 def _blend(a: WalkSegment, b: WalkSegment, s: float) -> tuple[float, float]:
     """Speed and step length a fraction s of the way from a to b (geometric)."""
@@ -441,7 +445,9 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
     neighbouring periodic plans); a pool that cannot take a job leaves the rest to this process. on_steps(prefix):
     called each time the walk's leading steps that are all planned (each through the gate) grow, with those steps.
     stored: where transient steps may be found instead of planned (answer_path "stored"); it also picks the
-    standing anchors it covers and, with the request's grid_tolerance, the stored gait nearest each segment."""
+    standing anchors it covers and, with the request's grid_tolerance, the stored gait nearest each segment; between
+    two stored gaits whose transition is not stored, the stored gaits whose stored transitions join them (anchors
+    without steps of their own)."""
     from .errors import PlanCancelledError
 
     request = validate_walk(request, planner.params)
@@ -466,12 +472,20 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
             stored.via(request.segments[0], stop=False) if limits.start_stop_via_stored_gait else None)
     if request.start == "standing" and first is not None:
         anchors.append((first, 0, 0))
+
+    def route(a: WalkSegment, b: WalkSegment) -> tuple[WalkSegment, ...] | None:
+        """Between two stored gaits: the stored gaits whose stored transitions join them (StoredSteps.route)."""
+        return None if stored is None else stored.route(a, b)
+
     for i, seg in enumerate(request.segments):
         if anchors:
             a = anchors[-1][0]
             change = max(abs(a.speed_m_s - seg.speed_m_s) / max(a.speed_m_s, seg.speed_m_s),
                          abs(a.step_length_m - seg.step_length_m) / max(a.step_length_m, seg.step_length_m))
-            if change > limits.max_change_per_transition:
+            via_store = route(a, seg)
+            if via_store is not None:
+                anchors += [(mid, i, 0) for mid in via_store]
+            elif change > limits.max_change_per_transition:
                 v, L = _blend(a, seg, 0.5)
                 anchors.append((WalkSegment(round(v, 6), round(L, 6), 0), i, 0))
         anchors.append((seg, i, seg.steps))
@@ -480,6 +494,7 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
         last = stored.anchor(last, stop=True) if last is not None else (
             stored.via(request.segments[-1], stop=True) if limits.start_stop_via_stored_gait else None)
     if request.end == "standing" and last is not None:
+        anchors += [(mid, len(request.segments) - 1, 0) for mid in route(request.segments[-1], last) or ()]
         anchors.append((last, len(request.segments) - 1, 0))
 
     slots: list[_Slot] = []  # the walk's steps in order
@@ -518,10 +533,10 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
     def resolve(slot: _Slot, plan: GaitPlan | None, wall: float) -> None:
         """A transient step's answer: its step, or (a transition failing every timing) a split half-way."""
         job = slot.job
+        transient_times.append(wall)  # a split transition's failed timings too
         if plan is not None:
             if plan.model is None:
                 plan.model = planner.model
-            transient_times.append(wall)
             slot.steps = [WalkStep(job.kind, job.segment, plan, wall, "transient")]
             return
         src, dst = job.src, job.dst

@@ -48,6 +48,7 @@ if TYPE_CHECKING:
 PIECE_KINDS = ("initiation", "termination")  # built by default
 ALL_PIECE_KINDS = (*PIECE_KINDS, "transition")  # transitions between neighbouring entries on request
 STATE_MATCH = 1e-9  # a periodic plan is the entry's own when their toe-off states agree to this (rad, rad/s)
+MAX_ROUTE_HOPS = 4  # a walk between stored gaits passes through at most 3 others to keep every transition stored
 
 
 def piece_kinds(params: PlannerParams, request: PlanRequest) -> tuple[str, ...]:
@@ -258,9 +259,36 @@ class LibrarySteps:
             return None
         return near
 
-    def _entry_of(self, speed: float, step: float, kind: str) -> LibraryEntry | None:
-        """The entry at exactly this gait with a stored piece of this kind."""
-        e = self._nearest(self._covered(kind), speed, step)
+    def route(self, a: WalkSegment, b: WalkSegment) -> tuple[WalkSegment, ...] | None:
+        """The stored gaits to pass through from gait a to gait b so that every transition on the way is stored:
+        () when a -> b is stored itself, None when a or b is not an entry or no route of at most MAX_ROUTE_HOPS
+        stored transitions joins them (the shortest, breadth first)."""
+        from ..walk import WalkSegment
+
+        entries = self._covered()
+        start, goal = (self._entry_of(seg.speed_m_s, seg.step_length_m, None, entries) for seg in (a, b))
+        if start is None or goal is None or start.key == goal.key:
+            return None
+        by_key = {e.key: e for e in entries}
+        paths = {start.key: (start.key,)}
+        frontier = [start.key]
+        for _ in range(MAX_ROUTE_HOPS):
+            grown = []
+            for key in frontier:
+                for other in by_key:
+                    if other not in paths and piece_key(key, "transition", other) in self.library.pieces:
+                        paths[other] = paths[key] + (other,)
+                        grown.append(other)
+            if goal.key in paths:
+                return tuple(WalkSegment(by_key[k].request.speed_m_s, by_key[k].request.step_length_m, 0)
+                             for k in paths[goal.key][1:-1])
+            frontier = grown
+        return None
+
+    def _entry_of(self, speed: float, step: float, kind: str | None,
+                  entries: list[LibraryEntry] | None = None) -> LibraryEntry | None:
+        """The entry at exactly this gait with a stored piece of this kind (None: any entry, of `entries`)."""
+        e = self._nearest(self._covered(kind) if entries is None else entries, speed, step)
         same = e is not None and abs(e.request.speed_m_s - speed) <= SAME_VALUE_REL * speed \
             and abs(e.request.step_length_m - step) <= SAME_VALUE_REL * step
         return e if same else None
