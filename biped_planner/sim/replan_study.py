@@ -228,7 +228,9 @@ of walking here, 2.6 s of it after the re-planned toe-off) is over. Such a plan 
 joint_trajectory_controller drops a trajectory whose points all lie in the past, and the run is the open-loop run.
 The zero-latency runs are the bound: what re-planning does once a plan takes a fraction of a step. A 0.05 s latency
 (modelled) stood where zero latency stood on the unpushed walk. The planner's speed work (issue 35) is what decides
-whether the measured-latency column can ever differ from the open-loop one.
+whether the measured-latency column can ever differ from the open-loop one. On an idle machine, `biped-planner bench
+--replan 10` (docs/benchmark.md, Re-planning from a measured state) measures one re-plan at 1.31-1.99 s two-phase and
+2.15-45.6 s three-phase against a 0.83 s step: none within the step it replaces.
 
 ## The node
 
