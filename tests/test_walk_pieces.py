@@ -220,12 +220,19 @@ def test_a_walk_between_stored_gaits_passes_through_stored_gaits_when_their_tran
 def test_a_transition_infeasible_at_both_timings_is_split_at_a_periodic_state_half_way(planner, library_periodic,
                                                                                          steps):
     """Two-phase 0.594 -> 0.521 m/s at 0.379 m: the direct transition is infeasible at either end's timing (the
-    pieces build found it so: it is not stored), so plan_walk splits it at the periodic gait half-way (geometric)
-    and plans the two halves; every step through the gate and the independent re-check."""
+    pieces build found it so: it is not stored, and recorded as infeasible), so plan_walk splits it at the periodic
+    gait half-way (geometric) without trying it again and plans the two halves; every step through the gate and the
+    independent re-check."""
     from tests.test_walk_physics import assert_walk_audited
 
     fast = 0.593987
-    assert steps.transient(*_transition(planner, library_periodic, fast, FASTER)) is None  # not stored
+    asked = _transition(planner, library_periodic, fast, FASTER)
+    assert steps.transient(*asked) is None  # not stored
+    # the pieces build found it infeasible: the walk splits it at once; the other way round is stored, not infeasible
+    assert steps.infeasible(*asked) and not steps.infeasible(*_transition(planner, library_periodic, FASTER, fast))
+    request, src, dst = asked
+    moved = replace(dst, phases=[replace(dst.phases[0], q=dst.phases[0].q + 1e-6), *dst.phases[1:]])
+    assert not steps.infeasible(request, src, moved)  # not the entry's own plan: tried as usual
     walk = plan_walk(planner, _request(((fast, STEP, 1), (FASTER, STEP, 1))), periodic=library_periodic, stored=steps)
     kinds = [s.kind for s in walk.steps]
     i = next(k for k, s in enumerate(walk.steps) if s.kind == "periodic" and s.plan.request.speed_m_s == fast)

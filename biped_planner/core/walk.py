@@ -304,6 +304,10 @@ class StoredSteps(Protocol):
         """The stored gaits (0 steps each) to pass through from gait a to gait b so that every transition on the
         way is stored (): a -> b is; None: no such route, plan the transition)."""
 
+    def infeasible(self, request: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> bool:
+        """The store's build tried this transient step between these periodic plans at every timing and mesh, and
+        the solver failed on each: a transition is split at once."""
+
 
 def _blend(a: WalkSegment, b: WalkSegment, s: float) -> tuple[float, float]:
     """Speed and step length a fraction s of the way from a to b (geometric)."""
@@ -514,6 +518,9 @@ def plan_walk(planner: Planner, request: WalkRequest, *,
         if slot.steps is not None:
             return
         job = slot.job
+        if job.splittable and stored is not None and stored.infeasible(job.requests[0], job.src, job.dst):
+            resolve(slot, None, 0.0)  # known to fail at both timings (the store's build): split at once
+            return
         if progress is not None:
             progress(WalkProgress(job.index, job.index + 1, job.kind))
         if in_pool[0] is not None:

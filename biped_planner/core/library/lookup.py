@@ -26,6 +26,7 @@ from .store import (
     LibraryGrid,
     config_hash,
     grid_distance,
+    infeasible_transitions,
     library_path,
     load_pieces,
     mesh_of,
@@ -49,6 +50,7 @@ class GaitLibrary:
                  pieces: dict[str, LibraryEntry] | None = None, pieces_message: str = "no stored walk pieces") -> None:
         self.path, self.manifest = path, manifest
         self.pieces = dict(pieces or {})  # stored walk pieces by key (library.pieces)
+        self.infeasible: dict[str, LibraryEntry] = {}  # transitions the pieces build found infeasible, by key
         self.pieces_message = pieces_message
         self._piece_plans: dict[tuple[int, str], GaitPlan] = {}
         self.grid = LibraryGrid.from_json(manifest["grid"])
@@ -82,7 +84,9 @@ class GaitLibrary:
         entries = [LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
                    for row in manifest["entries"]]
         pieces, message = load_pieces(path, manifest, params or load_planner())
-        return GaitLibrary(path, manifest, entries, pieces, message)
+        library = GaitLibrary(path, manifest, entries, pieces, message)
+        library.infeasible = infeasible_transitions(path, manifest, params or load_planner())
+        return library
 
     def __len__(self) -> int:
         return len(self.entries)

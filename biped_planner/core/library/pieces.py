@@ -294,6 +294,21 @@ class LibrarySteps:
         return e if same else None
 
     def transient(self, request: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> GaitPlan | None:
+        piece = self._piece(self.library.pieces, request, src, dst)
+        if piece is None:
+            return None
+        try:
+            return self.library.piece_plan(self.planner, piece)
+        except PlannerError:
+            return None  # fails today's gate: planned instead
+
+    def infeasible(self, request: PlanRequest, src: GaitPlan | None, dst: GaitPlan | None) -> bool:
+        return self._piece(self.library.infeasible, request, src, dst) is not None
+
+    def _piece(self, pieces: dict[str, LibraryEntry], request: PlanRequest, src: GaitPlan | None,
+               dst: GaitPlan | None) -> LibraryEntry | None:
+        """The piece of `pieces` that is this transient step: between the entries' own plans (toe-off states equal
+        to STATE_MATCH), at its timing (a transition: either end's), landing and weight."""
         from ..walk import toe_off_state
 
         kind = request.step_kind
@@ -307,7 +322,7 @@ class LibrarySteps:
         if None in entries:
             return None
         keys = [e.key for e in entries]
-        piece = self.library.pieces.get(piece_key(keys[0], kind, keys[1] if kind == "transition" else None))
+        piece = pieces.get(piece_key(keys[0], kind, keys[1] if kind == "transition" else None))
         if piece is None:
             return None
         for p, stored in zip(ends, (piece.request.start_state, piece.request.end_state)):
@@ -321,10 +336,7 @@ class LibrarySteps:
         bare = replace(piece.request, start_state=None, end_state=None)
         if all(bare != replace(r, start_state=None, end_state=None) for r in timings):
             return None  # asked with another timing, landing or weight than the piece was solved for
-        try:
-            return self.library.piece_plan(self.planner, piece)
-        except PlannerError:
-            return None  # fails today's gate: planned instead
+        return piece
 
 
 def library_steps(planner: Planner, library: GaitLibrary | None, request: WalkRequest) -> LibrarySteps | None:

@@ -368,17 +368,38 @@ def pieces_manifest(path: Path) -> dict:
 
 def load_pieces(path: Path, manifest: dict, params: PlannerParams) -> tuple[dict[str, LibraryEntry], str]:
     """A library folder's verified walk pieces by key, and a sentence for the log (none stored, or refused)."""
-    m = pieces_manifest(path)
-    if not m:
-        return {}, "no stored walk pieces"
-    if m.get("format_version") != PIECES_FORMAT or m.get("config_hash") != manifest.get("config_hash") \
-            or m.get("walk_hash") != walk_hash(params):
-        return {}, (f"stored walk pieces not used: built for library {m.get('config_hash')}, walk section "
-                    f"{m.get('walk_hash')} (today {manifest.get('config_hash')}, {walk_hash(params)}): rebuild "
-                    f"them (biped-planner library pieces {path})")
+    rows, refusal = _piece_rows(path, manifest, params)
+    if refusal is not None:
+        return {}, refusal
     out = {}
-    for row in m.get("pieces", []):
+    for row in rows:
         if row.get("status") == "verified":
             entry = LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
             out[entry.key] = replace(entry, request=_tupled(entry.request))
     return out, f"{len(out)} stored walk pieces"
+
+
+def infeasible_transitions(path: Path, manifest: dict, params: PlannerParams) -> dict[str, LibraryEntry]:
+    """The transitions the pieces build found the solver failing on at every timing and mesh (status
+    solver_failed), by key: a walk between those entries' own plans splits them at once (walk.StoredSteps)."""
+    rows, _ = _piece_rows(path, manifest, params)
+    out = {}
+    for row in rows:
+        if row.get("status") == "solver_failed" and str(row.get("request", {}).get("gait_type", "")).endswith(
+                "/transition"):
+            entry = LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"})
+            out[entry.key] = replace(entry, request=_tupled(entry.request))
+    return out
+
+
+def _piece_rows(path: Path, manifest: dict, params: PlannerParams) -> tuple[list[dict], str | None]:
+    """The walk-piece index's rows when it belongs to this library and walk section (else none, and why)."""
+    m = pieces_manifest(path)
+    if not m:
+        return [], "no stored walk pieces"
+    if m.get("format_version") != PIECES_FORMAT or m.get("config_hash") != manifest.get("config_hash") \
+            or m.get("walk_hash") != walk_hash(params):
+        return [], (f"stored walk pieces not used: built for library {m.get('config_hash')}, walk section "
+                    f"{m.get('walk_hash')} (today {manifest.get('config_hash')}, {walk_hash(params)}): rebuild "
+                    f"them (biped-planner library pieces {path})")
+    return list(m.get("pieces", [])), None
