@@ -176,7 +176,9 @@ def test_replay_republishes_recorded_topics(ros_session):
     from sensor_msgs.msg import JointState
 
     states, trajs = [], []
-    subs = [node.create_subscription(JointState, "/joint_states", states.append, 100),
+    # History for the whole replay (a plan's samples at 4x their rate), as in the replays below: with 100, a spin
+    # slowed by the machine's load let the reader's own queue overwrite samples (the test, not replay, lost them).
+    subs = [node.create_subscription(JointState, "/joint_states", states.append, 1000),
             node.create_subscription(JointTrajectory, "/biped_planner/joint_trajectory", trajs.append, LATCHED)]
     trajs.clear()
     proc = subprocess.Popen([CLI_EXE, "replay", r.bag_path, "--rate", "4"], env=isolated_ros_env(),

@@ -122,7 +122,7 @@ def test_a_walk_stream_holds_a_prefix_its_next_steps_follow_at_once():
     latest; a prefix that arrives while a step is solving goes out at once."""
     from concurrent.futures import Future
 
-    from biped_planner.ros.node import _TrackedPool, _WalkStream
+    from biped_planner.ros.node_walk import _TrackedPool, _WalkStream
 
     class Pool:
         def submit(self, *args, **kwargs):
