@@ -62,3 +62,33 @@ def test_the_caps_come_from_planner_yaml_and_bad_ones_are_refused():
             _walk_params({"max_transient_iterations": bad})
     with pytest.raises(ConfigError):
         _walk_params({"transient_stall_iterations": 0})
+
+
+def test_a_transition_tries_every_timing_on_the_neighbours_meshes_before_the_uniform_mesh(planner, library_periodic,
+                                                                                             monkeypatch):
+    """solve_transient's order: the destination's timing, then the source's, on the neighbours' meshes; then both
+    on the uniform first mesh; every one failing leaves a splittable transition to be split (None), each attempt
+    with the transition's iteration cap and the stall window."""
+    from biped_planner.core.request import validate_request
+    from biped_planner.core.transcription import Mesh
+    from biped_planner.core.walk import TransientJob, solve_transient, transient_mesh, transition_requests
+
+    src, dst = (library_periodic(PlanRequest("two_phase", v, 0.379355, profile="robust"))[0]
+                for v in (0.457496, 0.521293))
+    base = validate_request(src.request, planner.params, check_reachable=False)
+    requests = transition_requests(base, src, dst)
+    tried = []
+
+    def failing(request, **kw):
+        tried.append((request.speed_m_s, kw["mesh"].counts, kw["max_iterations"], kw["stall_iterations"]))
+        raise SolverFailedError("Infeasible_Problem_Detected", 1, 0.0)
+
+    monkeypatch.setattr(planner, "plan", failing)
+    plan, _ = solve_transient(planner, TransientJob("transition", 0, 1, requests, src, dst, splittable=True))
+    neighbours = transient_mesh(planner, requests[0].gait_type, src, dst).counts
+    uniform = Mesh.uniform(planner.base_counts(requests[0].gait_type)).counts
+    assert neighbours != uniform
+    walk = planner.params.walk
+    cap, stall = walk.transient_iteration_cap("transition"), walk.transient_stall_iterations
+    assert plan is None and tried == [(0.521293, neighbours, cap, stall), (0.457496, neighbours, cap, stall),
+                                      (0.521293, uniform, cap, stall), (0.457496, uniform, cap, stall)]

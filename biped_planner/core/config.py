@@ -219,9 +219,10 @@ class WalkParams:
     # A transient step's IPOPT solve (each attempt, each refinement round) stops after this many iterations per
     # kind, and the next attempt (timing, mesh) starts: a shipped piece's solve took at most 780 / 149 / 475
     # iterations (initiation / transition / termination), a three-phase transition that failed ran 1115
-    # iterations into the 120 s wall-time limit before the next attempt succeeded in 55 (docs/benchmark.md).
+    # iterations into the 120 s wall-time limit before the next attempt succeeded in 55, another ran 296 of 300
+    # (35 s) before the next answered in 57 (docs/benchmark.md, levers 11 and 16).
     max_transient_iterations: tuple[tuple[str, int], ...] = (
-        ("initiation", 1500), ("termination", 1000), ("transition", 300))
+        ("initiation", 1500), ("termination", 1000), ("transition", 200))
     # ... and gives up (status Stalled) after this many iterations without progress (core.planner._Run.stalled).
     transient_stall_iterations: int = 25
 

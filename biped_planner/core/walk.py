@@ -341,7 +341,7 @@ def _standing_anchor(params: PlannerParams, gait: str, seg: WalkSegment, profile
 @dataclass
 class TransientJob:
     """One transient step to plan: the timings to try in turn (a transition: the destination's, then the source's),
-    each first on the neighbours' meshes, then on the uniform first mesh. Sent to a planner process as it is
+    all on the neighbours' meshes first, then on the uniform first mesh. Sent to a planner process as it is
     (its plans without their model: strip_model)."""
 
     kind: str
@@ -367,23 +367,25 @@ def solve_transient(planner: Planner, job: TransientJob, progress: Callable | No
     t0 = time.perf_counter()
     name = f"walk step {job.index} ({job.kind} into segment {job.segment})"
     last: PlannerError | None = None
-    for r in job.requests:
-        meshes = (transient_mesh(planner, r.gait_type, job.src, job.dst),
-                  Mesh.uniform(planner.base_counts(r.gait_type)))
-        for mesh in meshes:
-            if cancel is not None and cancel.is_set():
-                raise PlanCancelledError(0, time.perf_counter() - t0)
-            try:
-                return planner.plan(r, guess=transient_guess(job.src, job.dst), progress=progress, cancel=cancel,
-                                    check_reachable=False, mesh=mesh,
-                                    max_iterations=planner.params.walk.transient_iteration_cap(job.kind),
-                                    stall_iterations=planner.params.walk.transient_stall_iterations
-                                    ), time.perf_counter() - t0
-            except (SolverFailedError, VerificationError) as exc:
-                last = exc
-            except PlannerError as exc:
-                exc.args = (f"{name}: {exc}",) + exc.args[1:]
-                raise
+    # Every timing on the neighbours' meshes first, then on the uniform first mesh: in the three-phase walks measured
+    # (docs/benchmark.md, lever 16) the uniform mesh's solves passed IPOPT but missed the landing cone and failed
+    # their refinement (4 of 4), where the other timing on the neighbours' meshes answered.
+    attempts = [(r, transient_mesh(planner, r.gait_type, job.src, job.dst)) for r in job.requests] + [
+        (r, Mesh.uniform(planner.base_counts(r.gait_type))) for r in job.requests]
+    for r, mesh in attempts:
+        if cancel is not None and cancel.is_set():
+            raise PlanCancelledError(0, time.perf_counter() - t0)
+        try:
+            return planner.plan(r, guess=transient_guess(job.src, job.dst), progress=progress, cancel=cancel,
+                                check_reachable=False, mesh=mesh,
+                                max_iterations=planner.params.walk.transient_iteration_cap(job.kind),
+                                stall_iterations=planner.params.walk.transient_stall_iterations
+                                ), time.perf_counter() - t0
+        except (SolverFailedError, VerificationError) as exc:
+            last = exc
+        except PlannerError as exc:
+            exc.args = (f"{name}: {exc}",) + exc.args[1:]
+            raise
     if job.splittable:
         return None, time.perf_counter() - t0
     assert last is not None

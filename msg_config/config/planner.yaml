@@ -375,7 +375,7 @@ walk:
   sample_rate_hz: 200.0                # a walk's trajectory rate when the request names none (Hz; docs/walking.md)
   max_transient_iterations:            # a transient step's solve gives up after this many iterations (next attempt)
     initiation: 1500                   #   shipped pieces took at most 780 / 149 / 475 (initiation / transition /
-    transition: 300                    #   termination); a failing transition ran 1115 into the 120 s wall limit
+    transition: 200                    #   termination); a failing transition ran 1115 into the 120 s wall limit
     termination: 1000
   transient_stall_iterations: 25       # ... and after this many iterations without progress (core.planner._Run.stalled)
 paper_case:
