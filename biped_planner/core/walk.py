@@ -369,7 +369,7 @@ def solve_transient(planner: Planner, job: TransientJob, progress: Callable | No
     last: PlannerError | None = None
     # Every timing on the neighbours' meshes first, then on the uniform first mesh: in the three-phase walks measured
     # (docs/benchmark.md, lever 16) the uniform mesh's solves passed IPOPT but missed the landing cone and failed
-    # their refinement (4 of 4), where the other timing on the neighbours' meshes answered.
+    # their refinement (3 of 3), where the other timing on the neighbours' meshes answered.
     attempts = [(r, transient_mesh(planner, r.gait_type, job.src, job.dst)) for r in job.requests] + [
         (r, Mesh.uniform(planner.base_counts(r.gait_type))) for r in job.requests]
     for r, mesh in attempts:
