@@ -64,11 +64,11 @@ def test_the_caps_come_from_planner_yaml_and_bad_ones_are_refused():
         _walk_params({"transient_stall_iterations": 0})
 
 
-def test_a_transition_tries_every_timing_on_the_neighbours_meshes_before_the_uniform_mesh(planner, library_periodic,
-                                                                                             monkeypatch):
-    """solve_transient's order: the destination's timing, then the source's, on the neighbours' meshes; then both
-    on the uniform first mesh; every one failing leaves a splittable transition to be split (None), each attempt
-    with the transition's iteration cap and the stall window."""
+def test_a_transition_tries_each_timing_on_the_neighbours_mesh_then_the_uniform_mesh(planner, library_periodic,
+                                                                                        monkeypatch):
+    """solve_transient's order: the destination's timing on the neighbours' meshes, then on the uniform first mesh,
+    then the source's the same way; every one failing leaves a splittable transition to be split (None), each
+    attempt with the transition's iteration cap and the stall window."""
     from biped_planner.core.request import validate_request
     from biped_planner.core.transcription import Mesh
     from biped_planner.core.walk import TransientJob, solve_transient, transient_mesh, transition_requests
@@ -90,5 +90,5 @@ def test_a_transition_tries_every_timing_on_the_neighbours_meshes_before_the_uni
     assert neighbours != uniform
     walk = planner.params.walk
     cap, stall = walk.transient_iteration_cap("transition"), walk.transient_stall_iterations
-    assert plan is None and tried == [(0.521293, neighbours, cap, stall), (0.457496, neighbours, cap, stall),
-                                      (0.521293, uniform, cap, stall), (0.457496, uniform, cap, stall)]
+    assert plan is None and tried == [(0.521293, neighbours, cap, stall), (0.521293, uniform, cap, stall),
+                                      (0.457496, neighbours, cap, stall), (0.457496, uniform, cap, stall)]

@@ -341,7 +341,7 @@ def _standing_anchor(params: PlannerParams, gait: str, seg: WalkSegment, profile
 @dataclass
 class TransientJob:
     """One transient step to plan: the timings to try in turn (a transition: the destination's, then the source's),
-    all on the neighbours' meshes first, then on the uniform first mesh. Sent to a planner process as it is
+    each first on the neighbours' meshes, then on the uniform first mesh. Sent to a planner process as it is
     (its plans without their model: strip_model)."""
 
     kind: str
@@ -367,11 +367,10 @@ def solve_transient(planner: Planner, job: TransientJob, progress: Callable | No
     t0 = time.perf_counter()
     name = f"walk step {job.index} ({job.kind} into segment {job.segment})"
     last: PlannerError | None = None
-    # Every timing on the neighbours' meshes first, then on the uniform first mesh: in the three-phase walks measured
-    # (docs/benchmark.md, lever 16) the uniform mesh's solves passed IPOPT but missed the landing cone and failed
-    # their refinement (3 of 3), where the other timing on the neighbours' meshes answered.
-    attempts = [(r, transient_mesh(planner, r.gait_type, job.src, job.dst)) for r in job.requests] + [
-        (r, Mesh.uniform(planner.base_counts(r.gait_type))) for r in job.requests]
+    # Each timing on the neighbours' meshes, then on the uniform first mesh (all timings on the neighbours' meshes
+    # first helped one three-phase walk and hurt two others: docs/benchmark.md, lever 16).
+    attempts = [(r, mesh) for r in job.requests for mesh in (transient_mesh(planner, r.gait_type, job.src, job.dst),
+                                                              Mesh.uniform(planner.base_counts(r.gait_type)))]
     for r, mesh in attempts:
         if cancel is not None and cancel.is_set():
             raise PlanCancelledError(0, time.perf_counter() - t0)
