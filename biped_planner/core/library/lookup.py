@@ -26,10 +26,9 @@ from .store import (
     LibraryGrid,
     config_hash,
     grid_distance,
-    infeasible_transitions,
     library_path,
-    load_pieces,
     mesh_of,
+    read_pieces,
     restore_entry,
 )
 
@@ -47,10 +46,11 @@ class GaitLibrary:
     """A loaded library: its verified entries, nearest-entry look-up, restored start plans (cached)."""
 
     def __init__(self, path: Path, manifest: dict, entries: list[LibraryEntry],
-                 pieces: dict[str, LibraryEntry] | None = None, pieces_message: str = "no stored walk pieces") -> None:
+                 pieces: dict[str, LibraryEntry] | None = None, pieces_message: str = "no stored walk pieces",
+                 infeasible: dict[str, LibraryEntry] | None = None) -> None:
         self.path, self.manifest = path, manifest
         self.pieces = dict(pieces or {})  # stored walk pieces by key (library.pieces)
-        self.infeasible: dict[str, LibraryEntry] = {}  # transitions the pieces build found infeasible, by key
+        self.infeasible = dict(infeasible or {})  # transitions the pieces build found infeasible, by key
         self.pieces_message = pieces_message
         self._piece_plans: dict[tuple[int, str], GaitPlan] = {}
         self.grid = LibraryGrid.from_json(manifest["grid"])
@@ -83,10 +83,8 @@ class GaitLibrary:
                                f"now hash to {digest}: rebuild it (biped-planner library build --out {path})")
         entries = [LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
                    for row in manifest["entries"]]
-        pieces, message = load_pieces(path, manifest, params or load_planner())
-        library = GaitLibrary(path, manifest, entries, pieces, message)
-        library.infeasible = infeasible_transitions(path, manifest, params or load_planner())
-        return library
+        pieces, infeasible, message = read_pieces(path, manifest, params or load_planner())
+        return GaitLibrary(path, manifest, entries, pieces, message, infeasible)
 
     def __len__(self) -> int:
         return len(self.entries)

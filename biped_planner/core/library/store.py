@@ -368,28 +368,29 @@ def pieces_manifest(path: Path) -> dict:
 
 def load_pieces(path: Path, manifest: dict, params: PlannerParams) -> tuple[dict[str, LibraryEntry], str]:
     """A library folder's verified walk pieces by key, and a sentence for the log (none stored, or refused)."""
+    verified, _, message = read_pieces(path, manifest, params)
+    return verified, message
+
+
+def read_pieces(path: Path, manifest: dict, params: PlannerParams
+                ) -> tuple[dict[str, LibraryEntry], dict[str, LibraryEntry], str]:
+    """The walk-piece index read once: its verified pieces by key; the transitions its build found the solver
+    failing on at every timing and mesh (status solver_failed), by key (a walk between those entries' own plans
+    splits them at once: walk.StoredSteps.infeasible); a sentence for the log."""
     rows, refusal = _piece_rows(path, manifest, params)
     if refusal is not None:
-        return {}, refusal
-    out = {}
+        return {}, {}, refusal
+    verified, infeasible = {}, {}
     for row in rows:
+        meta = {k: v for k, v in row.items() if k != "file"}
         if row.get("status") == "verified":
-            entry = LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
-            out[entry.key] = replace(entry, request=_tupled(entry.request))
-    return out, f"{len(out)} stored walk pieces"
-
-
-def infeasible_transitions(path: Path, manifest: dict, params: PlannerParams) -> dict[str, LibraryEntry]:
-    """The transitions the pieces build found the solver failing on at every timing and mesh (status
-    solver_failed), by key: a walk between those entries' own plans splits them at once (walk.StoredSteps)."""
-    rows, _ = _piece_rows(path, manifest, params)
-    out = {}
-    for row in rows:
-        if row.get("status") == "solver_failed" and str(row.get("request", {}).get("gait_type", "")).endswith(
+            entry = LibraryEntry.from_meta(meta, path / row["file"])
+            verified[entry.key] = replace(entry, request=_tupled(entry.request))
+        elif row.get("status") == "solver_failed" and str(meta["request"].get("gait_type", "")).endswith(
                 "/transition"):
-            entry = LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"})
-            out[entry.key] = replace(entry, request=_tupled(entry.request))
-    return out
+            entry = LibraryEntry.from_meta(meta)
+            infeasible[entry.key] = replace(entry, request=_tupled(entry.request))
+    return verified, infeasible, f"{len(verified)} stored walk pieces"
 
 
 def _piece_rows(path: Path, manifest: dict, params: PlannerParams) -> tuple[list[dict], str | None]:
