@@ -42,12 +42,16 @@ def measure_replan(n: int, gaits: tuple[str, ...] = ("two_phase", "three_phase")
     library = load_library("default", planner.robot, planner.params).library
     params = planner.params
     rng = np.random.default_rng(seed)
+
+    def periodic(r):  # a walk's periodic steps from the library, as the node plans them
+        found = plan_with_library(planner, library, r)
+        return found.plan, found.answer_path
+
     out: dict[str, Any] = {"replans_per_gait": n, "seed": seed, "rate_sigma_rad_s": RATE_SIGMA_RAD_S, "gaits": {}}
     for gait in gaits:
         request = WalkRequest(gait, (WalkSegment(params.paper_speed_m_s, params.paper_step_length_m, 3),),
                               grid_tolerance=params.walk.max_grid_tolerance)
-        walk = plan_walk(planner, request, periodic=lambda r: (lambda f: (f.plan, f.answer_path))(
-            plan_with_library(planner, library, r)), stored=library_steps(planner, library, request))
+        walk = plan_walk(planner, request, periodic=periodic, stored=library_steps(planner, library, request))
         step = next(i for i, s in enumerate(walk.steps) if s.kind == "periodic")
         plan = walk.steps[step].plan
         x = np.asarray(toe_off_state(plan))
