@@ -183,16 +183,21 @@ def test_replay_republishes_recorded_topics(ros_session):
     trajs.clear()
     proc = subprocess.Popen([CLI_EXE, "replay", r.bag_path, "--rate", "4"], env=isolated_ros_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    n = len(r.trajectory.points)
     try:
-        assert spin_until(node, lambda: proc.poll() is not None and len(states) >= len(r.trajectory.points), 30)
+        # The replay's own waits are bounded (matching 10 s, its barrier 3 s, then n / 4 samples' time): 60 s covers
+        # a start-up slowed by both xdist workers solving (at CI one run reached 30 s; which part was slow is now said).
+        done = spin_until(node, lambda: proc.poll() is not None and len(states) >= n, 60)
+        exited = proc.poll() is not None
     finally:
         if proc.poll() is None:
             proc.kill()
         out = proc.communicate()[0]
         for s in subs:
             node.destroy_subscription(s)
+    assert done, f"replay exited: {exited}, {len(states)} of {n} samples; its output:\n{out}"
     assert proc.returncode == 0, out
-    assert len(states) == len(r.trajectory.points)
+    assert len(states) == n, out
     assert np.allclose([s.position for s in states], [p.positions for p in r.trajectory.points])
     assert any(t == r.trajectory for t in trajs)
 
