@@ -34,6 +34,7 @@ pytestmark = pytest.mark.slow
 FIGURES = {
     "max_dynamics_residual": ("dynamics residual (relative)", "dynamics_residual_rel"),
     "max_friction_violation_body_weights": ("friction cone (body weights)", "force_tolerance_body_weights"),
+    "max_friction_ratio_excess": ("friction ratio over mu (relative)", "friction_ratio_excess"),
     "max_unilateral_violation_body_weights": ("unilateral force (body weights)", "force_tolerance_body_weights"),
     "max_clearance_violation_m": ("clearance / ground (m)", "distance_tolerance_m"),
     "max_joint_position_violation_rad": ("joint position limit (rad)", "joint_position_tolerance_rad"),
@@ -194,6 +195,29 @@ def test_a_force_past_the_friction_cone_is_refused(passed, params):
 
     check = assert_refused(passed, mutated(passed.plan, 0, forces=edit), "max_friction_violation_body_weights")
     assert check.figures["max_friction_violation_body_weights"] == pytest.approx(0.01, rel=0.05)
+
+
+def test_a_lightly_loaded_foot_past_mu_is_refused_by_its_friction_ratio(passed, params):
+    """A lightly loaded foot (the rear foot late in double support, 6-30 N) given a tangential force of 1.01 mu its
+    normal force over one interval: within the cone's absolute tolerance (0.29 N), so only the ratio sees it."""
+    dsp = next(i for i, ph in enumerate(passed.plan.phases) if ph.phase.name != "ssp" and any(
+        n.startswith("swing") and n.endswith("_fx") for n in ph.phase.force_names))
+    ph = passed.plan.phases[dsp]
+    names = ph.phase.force_names
+    fx = next(i for i, n in enumerate(names) if n.startswith("swing") and n.endswith("_fx"))
+    fy = [i for i, n in enumerate(names) if n.startswith("swing") and n.endswith("_fy")]
+    normal = ph.forces[fy].sum(axis=0)
+    light = [k for k in range(ph.n_intervals) if 6.0 <= normal[interval_columns(k)].min()
+             and normal[interval_columns(k)].max() <= 30.0]
+    assert light, normal
+    cols = interval_columns(light[0])
+
+    def edit(forces):
+        forces[fx, cols] = 1.01 * params.friction_coefficient * forces[fy][:, cols].sum(axis=0)
+
+    check = assert_refused(passed, mutated(passed.plan, dsp, forces=edit), "max_friction_ratio_excess")
+    assert check.figures["max_friction_ratio_excess"] == pytest.approx(0.01, rel=0.05)
+    assert check.figures["max_friction_violation_body_weights"] <= passed.thresholds.force_tolerance_body_weights
 
 
 def test_a_pulling_contact_force_is_refused_as_unilateral(passed):

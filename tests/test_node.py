@@ -176,18 +176,19 @@ def test_replay_republishes_recorded_topics(ros_session):
     from sensor_msgs.msg import JointState
 
     states, trajs = [], []
-    # History for the whole replay (a plan's samples at 4x their rate), as in the replays below: with 100, a spin
-    # slowed by the machine's load let the reader's own queue overwrite samples (the test, not replay, lost them).
-    subs = [node.create_subscription(JointState, "/joint_states", states.append, 1000),
-            node.create_subscription(JointTrajectory, "/biped_planner/joint_trajectory", trajs.append, LATCHED)]
-    trajs.clear()
-    proc = subprocess.Popen([CLI_EXE, "replay", r.bag_path, "--rate", "4"], env=isolated_ros_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # Under a namespace of its own: on /joint_states the planner node (its measured state) is a reader too, and the
+    # replay starts once one reader has matched, so it played to the node's alone while this one was still being
+    # discovered (0 of 161 samples here, all acknowledged). History for the whole replay (a plan's samples at 4x
+    # their rate): with 100, a spin slowed by the machine's load let the reader's own queue overwrite samples.
+    subs = [node.create_subscription(JointState, "/replay_one/joint_states", states.append, 1000),
+            node.create_subscription(JointTrajectory, "/replay_one/biped_planner/joint_trajectory", trajs.append,
+                                     LATCHED)]
+    proc = subprocess.Popen([CLI_EXE, "replay", r.bag_path, "--rate", "4", "--namespace", "/replay_one"],
+                            env=isolated_ros_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     n = len(r.trajectory.points)
     try:
-        # The replay's own waits are bounded (matching 10 s, its barrier 3 s, then n / 4 samples' time): 60 s covers
-        # a start-up slowed by both xdist workers solving (at CI one run reached 30 s; which part was slow is now said).
-        done = spin_until(node, lambda: proc.poll() is not None and len(states) >= n, 60)
+        # The replay's own waits are bounded (matching 10 s, its barrier 3 s, then n / 4 samples' time).
+        done = spin_until(node, lambda: proc.poll() is not None and len(states) >= n and trajs, 60)
         exited = proc.poll() is not None
     finally:
         if proc.poll() is None:

@@ -203,11 +203,13 @@ def test_the_nlp_cache_never_evicts_the_nlp_it_hands_out(params):
 def test_two_sided_limits_are_one_nlp_row_each_bounding_what_the_gate_checks(planner, params, gait):
     """Joint position and velocity limits reach IPOPT as one range row per pair (half the slacks), and each
     row bounds exactly the gate's two rows: at random points the kept row is the first, width minus it the
-    second, and nothing else of the gate's rows is left out of the NLP."""
+    second, and nothing else of the gate's rows is left out of the NLP. The friction cones' midpoint rows are the
+    middle Bernstein coefficient of their quadratic, 2 g_m - (g_0 + g_1) / 2 (between_points_rows); every other
+    row is the gate's at its point."""
     import casadi as ca
 
     from biped_planner.core.request import PlanRequest, validate_request
-    from biped_planner.core.transcription import Mesh
+    from biped_planner.core.transcription import WHOLE_INTERVAL_ROWS, Mesh
 
     gs = planner.solver_for(gait)
     tr = gs.transcription
@@ -227,7 +229,14 @@ def test_two_sided_limits_are_one_nlp_row_each_bounding_what_the_gate_checks(pla
             x = rng.uniform(np.maximum(lbx, -2.0), np.minimum(ubx, 2.0))
             gate = np.asarray(gate_rows(x, p))
             nlp = np.asarray(gs.constraint_fn(x, p)).ravel()[offsets[k]:offsets[k + 1]].reshape(gate.shape[1], -1).T
-            np.testing.assert_allclose(nlp, gate[kept, :], atol=1e-9)
+            expected = gate.copy()
+            cones = [i for i, name in enumerate(fn.ineq_names) if name in WHOLE_INTERVAL_ROWS]
+            assert len(cones) >= 2
+            mid = np.arange(1, gate.shape[1], 2)
+            expected[np.ix_(cones, mid)] = 2 * gate[np.ix_(cones, mid)] - 0.5 * (gate[np.ix_(cones, mid - 1)]
+                                                                                + gate[np.ix_(cones, mid + 1)])
+            assert not np.allclose(expected[cones], gate[cones])  # (so the rows below are the combination)
+            np.testing.assert_allclose(nlp, expected[kept, :], atol=1e-9)
             for row, width in enumerate(widths):
                 if np.isfinite(width):  # a range row: its pair is width - row
                     pair = kept[row] + 1

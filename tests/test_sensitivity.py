@@ -102,4 +102,10 @@ def test_a_request_answered_by_the_predictor_alone_passes_the_gate(tmp_path, par
     farther = PlanRequest("two_phase", 0.5119 * 1.01, 0.4095, profile="paper")
     corrected = plan_with_library(planner, library, farther, check_reachable=False)
     assert corrected.source == "predictor_corrector", corrected.describe()
-    assert corrected.plan.solver.iterations < 15
+    # Against the start it replaces (IPOPT from the entry itself, same request): fewer iterations to the same
+    # optimum. Measured: 15 against 21 since the cones hold between collocation points (10 before; the benchmark's
+    # radius rows have the other offsets).
+    start = planner.plan(farther, start_from=library.start_plan(planner, entry), check_reachable=False)
+    assert corrected.plan.solver.iterations < start.solver.iterations, (corrected.plan.solver.iterations,
+                                                                        start.solver.iterations)
+    assert corrected.plan.solver.objective == pytest.approx(start.solver.objective, rel=1e-6)

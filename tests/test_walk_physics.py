@@ -133,3 +133,50 @@ def test_the_audit_sees_a_spinning_foot(plan):
     samples = sample_steps(spinning(plan, 0.42), 1, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES))
     a = audit(samples)
     assert np.max(np.abs(a.newton_residual)) > 3 * NEWTON_N
+
+
+def test_the_friction_cones_hold_between_collocation_points(plan, params):
+    """The NLP holds each cone on the whole of every interval (transcription.between_points_rows: a quadratic's
+    Bernstein coefficients), so the published forces stay inside the planned cone mu (1 - backoff) at every dense
+    sample, lightly loaded heel strikes and lift-offs included, not only at the knots and midpoints."""
+    from biped_planner.core.solution import friction_ratio_excess
+
+    planned_mu = params.friction_coefficient * (1.0 - params.friction_backoff_fraction)
+    worst = 0.0
+    for ph in plan.phases:
+        v = ph.interpolate(np.linspace(0.0, ph.duration, 40 * ph.n_intervals + 1))
+        worst = max(worst, float(friction_ratio_excess(ph, v["forces"] / plan.model.body_weight_n, planned_mu,
+                                                       params.verification).max()))
+    # The rows hold to IPOPT's constraint tolerance, 1e-9 body weights: under 3e-7 of the ratio at the gate's 1.4 N
+    # floor. (Without them the shipped entries left mu itself by up to 10.8 % between the points.)
+    assert worst <= 1e-6, worst
+
+
+def test_an_interval_whose_quadratic_leaves_the_cone_breaks_its_nlp_row():
+    """The row behind it: knot values 1 and 0 with a midpoint of 0.1 are all >= 0, yet the quadratic through them
+    dips below 0 near the second knot; the NLP's midpoint row (2 g_m - (g_0 + g_1) / 2) is negative. A quadratic
+    whose rows are all >= 0 stays >= 0 on the whole interval."""
+    import casadi as ca
+
+    from biped_planner.core.transcription import between_points_rows
+
+    class Rows:  # a path function's row names, as between_points_rows reads them
+        ineq_names = ["friction_cone", "above_ground"]
+        whole_interval_linear = True
+
+        @staticmethod
+        def name():
+            return "rows"
+
+    s = np.linspace(0.0, 1.0, 1001)
+    rng = np.random.default_rng(3)
+    for g0, gm, g1 in [(1.0, 0.1, 0.0), *rng.uniform(-0.2, 1.0, (200, 3))]:
+        values = ca.DM([[g0, gm, g1], [g0, gm, g1]])
+        rows = np.asarray(ca.evalf(between_points_rows(ca.SX(values), Rows)))
+        dense = g0 + (-3 * g0 + 4 * gm - g1) * s + (2 * g0 - 4 * gm + 2 * g1) * s**2
+        assert rows[1].tolist() == [g0, gm, g1]  # other rows keep their point values
+        assert rows[0, 1] == pytest.approx(2 * gm - 0.5 * (g0 + g1))
+        if rows[0].min() >= 0:
+            assert dense.min() >= -1e-12
+    dips = np.asarray(ca.evalf(between_points_rows(ca.SX(ca.DM([[1.0, 0.1, 0.0], [1.0, 0.1, 0.0]])), Rows)))
+    assert dips[0, 1] < 0 and 1.0 - 2.6 * 0.75 + 1.6 * 0.75**2 < 0  # the row refuses it; g(0.75) = -0.05

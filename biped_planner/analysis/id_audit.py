@@ -46,11 +46,11 @@ CRITERIA = ("inverse dynamics effort", "Newton residual", "centre of pressure", 
             "swing clearance", "landing cone", "effort limit", "joint position limit", "joint rate limit",
             "contact drift", "contact height", "ZMP in support polygon", "friction cone", "friction ratio",
             "unilateral force", "boundary rest", "periodicity")
-# Criteria stricter than any check of the gate, reported rather than required by tests' assert_audited: the gate
-# reports each foot's friction ratio without checking it (docs/model.md: shipped entries exceed mu by up to 10.8 %
-# between collocation points at light loads, the absolute cone within its 0.29 N); the ZMP of the motion within 1 mm
-# of the published one (audit_study's criterion) asks more of the dynamics than the gate's relative residual does.
-REPORTED_ONLY = ("friction ratio", "ZMP of the motion")
+# Criteria stricter than any check of the gate, reported rather than required by tests' assert_audited: the ZMP of
+# the motion within 1 mm of the published one (audit_study's criterion) asks more of the dynamics than the gate's
+# relative residual does. (Each foot's friction ratio is a gate check since the cones hold between collocation
+# points: transcription.between_points_rows.)
+REPORTED_ONLY = ("ZMP of the motion",)
 
 
 @dataclass

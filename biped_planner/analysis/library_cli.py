@@ -101,6 +101,16 @@ def cmd_sensitivities(args: argparse.Namespace) -> int:
     return 0 if missing == 0 else 1
 
 
+def cmd_refresh(args: argparse.Namespace) -> int:
+    from ..core.library.maintain import refresh_entries, refresh_pieces
+
+    solved, refused, wall = _in_place(refresh_entries, args, "entries ")
+    print(f"{args.path}: {solved} entries re-solved under today's gate, {refused} refused, in {wall:.0f} s")
+    p_solved, p_refused, p_wall = _in_place(refresh_pieces, args, "pieces ")
+    print(f"{args.path}: {p_solved} walk pieces planned again, {p_refused} refused, in {p_wall:.0f} s")
+    return 0 if refused + p_refused == 0 else 1
+
+
 def cmd_remesh(args: argparse.Namespace) -> int:
     from ..core.library.maintain import remesh_entries
 
@@ -359,6 +369,11 @@ def add_library_commands(sub: argparse._SubParsersAction) -> None:
                     help="only entries with speed (m/s) and step length (m) in this box")
     pc.add_argument("--max-time", type=float, default=120.0, help="IPOPT wall-time limit per piece (s)")
     pc.set_defaults(func=cmd_pieces)
+    rf = lsub.add_parser("refresh", help="judge every verified entry and walk piece by today's gate (after a change "
+                                         "of the NLP or the gate); re-solve from itself each one that fails, then "
+                                         "the pieces that no longer meet their entries")
+    _in_place_arguments(rf)
+    rf.set_defaults(func=cmd_refresh)
     rm = lsub.add_parser("remesh", help="move every verified entry (merged ones too) onto its gait and profile's "
                                         "common mesh where it passes the gate there (a start from it builds no NLP)")
     _in_place_arguments(rm)

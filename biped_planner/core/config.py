@@ -152,9 +152,10 @@ class VerificationThresholds:
     effort_tolerance_n_m: float = 0.1
     zmp_outside_support_m: float = 1e-3
     contact_drift_m: float = 1e-4
-    # Each foot's friction ratio |F_x| / (mu F_y) - 1 is reported (figure max_friction_ratio_excess) over the
-    # samples where that foot carries more than this load; the cone's check is the absolute excess above.
+    # Each foot's friction ratio |F_x| / (mu F_y) - 1 (figure max_friction_ratio_excess) over the samples where
+    # that foot carries more than this load, besides the cone's absolute excess above.
     friction_ratio_min_normal_body_weights: float = 0.005
+    friction_ratio_excess: float = 1e-3
     periodicity: float = 1e-6
     collocation_violation: float = 1e-6
 

@@ -29,7 +29,13 @@ import numpy as np
 
 from .config import DERIVATIVE_MODES
 from .gaits import Phase
-from .transcription import POINT_BLOCKS, GaitTranscription, point_time_matrix, simpson_weight_matrix
+from .transcription import (
+    POINT_BLOCKS,
+    WHOLE_INTERVAL_ROWS,
+    GaitTranscription,
+    point_time_matrix,
+    simpson_weight_matrix,
+)
 
 CACHE_ENV = "BIPED_PLANNER_CACHE_DIR"  # where compiled pieces are kept (default ~/.cache/biped_planner)
 COMPILE_FLAGS = ("-O2", "-shared", "-fPIC")
@@ -146,6 +152,28 @@ class _Pieces:
         return ca.MX(pattern, ca.mtimes(adder, ca.vertcat(*self.values)))
 
 
+def _between_points(values: ca.MX, jac_nz: ca.MX, whole: list[int], local_rows: np.ndarray,
+                    global_rows: np.ndarray, global_cols: np.ndarray, jac: _Pieces) -> tuple[ca.MX, ca.MX]:
+    """transcription.between_points_rows on the compiled pieces: the midpoint value of each row in `whole` (NLP
+    ineq rows) becomes 2 g_m - (g_0 + g_1) / 2, and so does its Jacobian (the knots' entries added to `jac` at the
+    midpoint's row, its own doubled). Those rows are linear in the variables (GaitTranscription checks), so the
+    Lagrangian's Hessian is unchanged. Returns the values and the per-point Jacobian entries to add."""
+    n_in, npts = values.shape
+    k0, km, k1 = np.arange(0, npts - 1, 2), np.arange(1, npts, 2), np.arange(2, npts, 2)
+    combine = np.eye(npts)  # values @ combine: column m = 2 g_m - (g_0 + g_1) / 2
+    combine[km, km], combine[k0, km], combine[k1, km] = 2.0, -0.5, -0.5
+    mask = np.zeros((n_in, 1))
+    mask[whole] = 1.0
+    out = values + ca.mtimes(ca.DM(mask) * values, ca.DM(combine - np.eye(npts)))
+    entries = np.flatnonzero(np.isin(local_rows, whole))
+    scale = np.ones((len(local_rows), npts))
+    scale[np.ix_(entries, km)] = 2.0
+    for knots in (k0, k1):
+        jac.add(-0.5 * jac_nz[entries.tolist(), knots.tolist()], global_rows[np.ix_(entries, km)],
+                global_cols[entries][:, knots])
+    return out, jac_nz * ca.DM(scale)
+
+
 def nlp_derivatives(tr: GaitTranscription, mode: str = "compiled",
                     directory: Path | None = None) -> dict[str, ca.Function]:
     """nlpsol options `jac_g` ((x, p) -> g, its Jacobian), `grad_f` ((x, p) -> f, its gradient) and `hess_lag`
@@ -193,11 +221,18 @@ def nlp_derivatives(tr: GaitTranscription, mode: str = "compiled",
         # Constraints and their Jacobian: row r of point i is path_eq row eq_off + i n_eq + r, or path_ineq's.
         rows_values, jac_nz = fns["jac"].map(npts)(v, tau, p_points)
         g_blocks[f"{ph.name}.path_eq"] = ca.vec(rows_values[:n_eq, :])
-        g_blocks[f"{ph.name}.path_ineq"] = ca.vec(rows_values[n_eq:, :])
         r, c = (np.asarray(a) for a in fns["jac"].local_sparsity.get_triplet())
         point = np.arange(npts)[None, :]
         global_rows = np.where(r[:, None] < n_eq, eq_off + point * n_eq + r[:, None],
                                in_off + point * n_in + (r[:, None] - n_eq))
+        fn = tr.path_functions[ph.name]
+        whole = [j for j, i in enumerate(fn.nlp_ineq_rows) if fn.ineq_names[i] in WHOLE_INTERVAL_ROWS]
+        if whole and npts >= 3:
+            g_in, jac_nz = _between_points(rows_values[n_eq:, :], jac_nz, whole, r - n_eq, global_rows,
+                                           index[c], jac)
+        else:
+            g_in = rows_values[n_eq:, :]
+        g_blocks[f"{ph.name}.path_ineq"] = ca.vec(g_in)
         jac.add(jac_nz, global_rows, index[c])
         # Objective and gradient.
         cost, cost_grad = fns["grad"].map(npts)(v, simpson, tau, p_points)

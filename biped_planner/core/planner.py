@@ -511,7 +511,7 @@ class Planner:
         if not verdict["passed"]:
             raise VerificationError(f"{request.gait_type}: stored plan fails the verification gate: "
                                     + "; ".join(verdict["failures"]), tuple(verdict["failures"]),
-                                    verdict["figures"], mesh.counts)
+                                    verdict["figures"], mesh.counts, plan=plan)
         return plan
 
     def _verdict_key(self, request: PlanRequest, mesh: Mesh, x: np.ndarray, bound_backoff: dict | None,

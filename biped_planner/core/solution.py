@@ -577,6 +577,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
     checks = (
         ("max_dynamics_residual", th.dynamics_residual_rel, "dynamics residual (relative)"),
         ("max_friction_violation_body_weights", th.force_tolerance_body_weights, "friction cone (body weights)"),
+        ("max_friction_ratio_excess", th.friction_ratio_excess, "friction ratio over mu (relative)"),
         ("max_unilateral_violation_body_weights", th.force_tolerance_body_weights, "unilateral force (body weights)"),
         ("max_clearance_violation_m", th.distance_tolerance_m, "clearance / ground (m)"),
         ("max_joint_position_violation_rad", th.joint_position_tolerance_rad, "joint position limit (rad)"),

@@ -126,6 +126,28 @@ def point_fractions(fractions: np.ndarray) -> np.ndarray:
     return out
 
 
+# Rows held on the whole interval, not only at its points: linear in the forces (quadratic between knot, midpoint
+# and knot), a row is >= 0 all over an interval when its quadratic's Bernstein coefficients are (convex hull), and
+# those are the knot values and 2 g_m - (g_0 + g_1) / 2. The NLP's midpoint row is that middle coefficient (which
+# implies g_m >= 0), so the friction cones hold between collocation points with the same row count.
+WHOLE_INTERVAL_ROWS = ("friction_cone",)
+
+
+def between_points_rows(ineq: ca.SX, fn: ca.Function) -> ca.SX:
+    """A phase's path inequalities (rows x 2N + 1 points) with the midpoint columns of WHOLE_INTERVAL_ROWS replaced
+    by their quadratic's middle Bernstein coefficient."""
+    rows = [i for i, name in enumerate(fn.ineq_names) if name in WHOLE_INTERVAL_ROWS]
+    if not rows or ineq.shape[1] < 3:
+        return ineq
+    if not fn.whole_interval_linear:
+        raise ValueError(f"{fn.name()}: rows {WHOLE_INTERVAL_ROWS} must be linear in the point's variables")
+    npts = ineq.shape[1]
+    k0, km, k1 = list(range(0, npts - 1, 2)), list(range(1, npts, 2)), list(range(2, npts, 2))
+    out = ca.SX(ineq)
+    out[rows, km] = 2 * ineq[rows, km] - 0.5 * (ineq[rows, k0] + ineq[rows, k1])
+    return out
+
+
 def point_time_matrix(n: int) -> np.ndarray:
     """(2n + 1) x n: the points' times as fractions of the phase, linear in the interval fractions (knots at the
     cumulated fractions, midpoints halfway): times = this @ fractions (point_fractions, symbolically)."""
@@ -364,6 +386,11 @@ class GaitTranscription:
         fn.switch_fractions = ((self.profile.landing_cone_from_ssp_fraction,)  # type: ignore[attr-defined]
                                if phase.swing_clearance and cone > 0 else ())
         fn.eq_names = eq_names  # type: ignore[attr-defined]
+        # between_points_rows and the compiled derivatives rely on it (their Hessian is then zero)
+        whole = ca.vertcat(*[row for row, name in zip(ineqs, ineq_names) if name in WHOLE_INTERVAL_ROWS])
+        point_vars = ca.vertcat(q, qd, qdd, u, lam, t_phase, t_group, dur_group)
+        fn.whole_interval_linear = (whole.numel() == 0  # type: ignore[attr-defined]
+                                    or ca.jacobian(ca.jacobian(whole, point_vars), point_vars).nnz() == 0)
         fn.ineq_names = ineq_names  # type: ignore[attr-defined]
         # The NLP's rows of "ineq" (the paired rows dropped) and their upper bounds.
         fn.nlp_ineq_rows = [i for i in range(len(ineqs)) if i not in paired]  # type: ignore[attr-defined]
@@ -399,7 +426,7 @@ class GaitTranscription:
                 ca.repmat(self.group_duration(ph, self.p_request, dur), 1, npts), ca.repmat(self.p_request, 1, npts))
             self._add_constraint(f"{ph.name}.path_eq", eq, "eq")
             self.path_inequalities[ph.name] = ineq
-            self._add_constraint(f"{ph.name}.path_ineq", ineq[fn.nlp_ineq_rows, :], "ineq",
+            self._add_constraint(f"{ph.name}.path_ineq", between_points_rows(ineq, fn)[fn.nlp_ineq_rows, :], "ineq",
                                  np.tile(fn.nlp_ineq_upper, npts))
             group_elapsed[ph.group] = group_elapsed[ph.group] + dur
 

@@ -34,8 +34,8 @@ verification:
   effort_tolerance_n_m: 0.1              # joint effort limit (robot.yaml, the URDF's limit)
   zmp_outside_support_m: 1.0e-3          # ZMP outside its support polygon
   contact_drift_m: 1.0e-4                # a contact point's motion while it is held on the ground
-  friction_ratio_min_normal_body_weights: 0.005  # each foot's |F_x| / (mu F_y) - 1 is reported where it carries
-                                                 # more than this (1.4 N here): max_friction_ratio_excess
+  friction_ratio_min_normal_body_weights: 0.005  # each foot's |F_x| / (mu F_y) - 1 is checked where it carries
+  friction_ratio_excess: 1.0e-3                  # more than this (1.4 N here): at most this (|F_x| <= 1.001 mu F_y)
   periodicity: 1.0e-6                    # |state at the step end - state at the step start| (rad, rad/s)
   collocation_violation: 1.0e-6          # every NLP constraint and bound at the collocation points
 timing:

@@ -7,16 +7,16 @@ import json
 import os
 import shutil
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..config import PlannerParams, RobotParams, load_planner, load_robot
-from ..errors import PlannerError
+from ..errors import PlannerError, VerificationError
 from ..pool import PlannerSpec, ProgressFn, imap_unordered
-from ..request import PlanRequest
+from ..request import PlanRequest, validate_request
 from ..sensitivity import SensitivityError
 from .build import one_mesh_step, solve_point
 from .store import (
@@ -28,6 +28,7 @@ from .store import (
     LibraryError,
     LibraryGrid,
     config_hash,
+    entry_from_plan,
     grid_distance,
     mesh_of,
     replace_manifest,
@@ -36,6 +37,7 @@ from .store import (
 
 if TYPE_CHECKING:
     from ..planner import Planner
+    from ..solution import GaitPlan
 
 
 # --- sensitivities (format 2) -----------------------------------------------------------------------------
@@ -189,3 +191,177 @@ def merge_entries(path: str | Path, sources: list[str | Path], *, robot: RobotPa
     replace_manifest(path, manifest)
     return added
 
+
+
+# --- refresh: entries and pieces re-judged by today's gate, re-solved from themselves where they fail ---------------
+def _gated_or_start(planner: Planner, entry: LibraryEntry) -> tuple[GaitPlan | None, GaitPlan | None, str]:
+    """(its plan when today's gate passes it, else None; its plan either way, a start; the failures)."""
+    try:
+        plan = restore_entry(planner, entry)
+        return plan, plan, ""
+    except VerificationError as exc:
+        return None, exc.plan, "; ".join(exc.failures)
+
+
+def refresh_entry_job(planner: Planner, entry: LibraryEntry) -> tuple[LibraryEntry, bool]:
+    """A pool job: (the entry, unchanged) when today's gate passes it; else (it re-solved from its own plan on its
+    mesh, then with refinement, with multipliers and sensitivities; or refused with both reasons, True)."""
+    t0 = time.perf_counter()
+    entry.load_arrays()
+    passed, start, failures = _gated_or_start(planner, entry)
+    if passed is not None:
+        return entry, False
+    r = entry.request
+    point = GridPoint(r.gait_type, r.profile, r.speed_m_s, r.step_length_m)
+    error: PlannerError | None = None
+    for refine in (False, True):
+        try:
+            plan = planner.plan(r, start_from=start, mesh=entry.mesh, refine_mesh=refine, check_reachable=False)
+        except PlannerError as exc:
+            error = exc
+            continue
+        new = entry_from_plan(point, plan, entry.source, entry.solve_time_s + time.perf_counter() - t0, True, planner)
+        return replace(new, neighbour_pass=entry.neighbour_pass, found_in_pass=entry.found_in_pass,
+                       own_mesh_reason=entry.own_mesh_reason if new.counts == entry.counts else
+                       f"refined when re-solved under today's gate ({failures})"[:300]), True
+    return LibraryEntry(entry.key, r, error.code if error else "verification_failed",
+                        solve_time_s=entry.solve_time_s + time.perf_counter() - t0,
+                        message=f"fails today's gate ({failures}); re-solved from itself: {error}"[:300]), True
+
+
+def refresh_entries(path: str | Path, *, spec: PlannerSpec | None = None, workers: int | None = 1,
+                    address: str | None = None, progress: ProgressFn | None = None) -> tuple[int, int, float]:
+    """Every verified entry of a library folder judged by today's gate (e.g. after a change of the NLP's rows or
+    of the gate); each one that fails is re-solved from its own plan (its mesh first) and kept when the re-solve
+    passes, else marked refused. In place, each result written as it comes. Returns (re-solved and verified,
+    refused, wall time s). Run `refresh_pieces` after it: a piece meets its entries' own states."""
+    path = Path(path)
+    t0 = time.perf_counter()
+    manifest = json.loads((path / MANIFEST).read_text())
+    rows = {row["key"]: row for row in manifest["entries"]}
+    todo = [LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
+            for row in manifest["entries"] if row.get("status") == "verified"]
+    solved = refused = 0
+    for _, (entry, changed) in imap_unordered(refresh_entry_job, todo, progress=progress, workers=workers,
+                                              address=address, spec=spec or PlannerSpec()):
+        if not changed:
+            continue
+        entry.write(path / POINTS_DIR)
+        rows[entry.key].update({**entry.meta(), "file": rows[entry.key]["file"]})
+        replace_manifest(path, manifest)
+        solved += entry.verified
+        refused += not entry.verified
+    return solved, refused, time.perf_counter() - t0
+
+
+@dataclass(frozen=True)
+class PieceRefresh:
+    piece: LibraryEntry  # arrays loaded (a verified piece)
+    kind: str  # initiation | termination | transition
+    src: LibraryEntry | None  # the periodic entries it runs between (today's), arrays loaded
+    dst: LibraryEntry | None
+
+
+def refresh_piece_job(planner: Planner, job: PieceRefresh) -> tuple[LibraryEntry, bool]:
+    """A pool job: (the piece, unchanged) when today's gate passes it and it meets its entries' plans; else (it
+    planned again between them: from its own plan on its mesh, then as the pieces build plans it; True). A piece
+    the build could not plan (refused, infeasible, timed out) is planned again as the build plans it."""
+    from ..walk import TransientJob, solve_transient, start_request, stop_request, transition_requests
+    from .pieces import PieceJob, solve_piece
+
+    t0 = time.perf_counter()
+    piece, kind = job.piece, job.kind
+    if not piece.verified:  # between today's plans of its entries, as the build tried it
+        periodic_entry = job.dst if kind == "initiation" else job.src
+        return solve_piece(planner, PieceJob(periodic_entry, kind, job.dst if kind == "transition" else None)), True
+    try:
+        src = None if job.src is None else restore_entry(planner, job.src)
+        dst = None if job.dst is None else restore_entry(planner, job.dst)
+    except PlannerError as exc:
+        return LibraryEntry(piece.key, piece.request, exc.code, solve_time_s=time.perf_counter() - t0,
+                            message=f"a periodic entry: {exc}"[:300]), True
+    periodic = src if src is not None else dst
+    base = validate_request(periodic.request, planner.params, check_reachable=False)
+    if kind == "initiation":
+        requests = (start_request(base, dst),)
+    elif kind == "termination":
+        requests = (stop_request(planner.params, base, src),)
+    else:
+        requests = tuple(transition_requests(base, src, dst))
+    old = piece.request
+    same_timing = [q for q in requests if np.isclose(q.speed_m_s, old.speed_m_s, rtol=1e-9)
+                   and np.isclose(q.step_length_m, old.step_length_m, rtol=1e-9)]
+    request = (same_timing or list(requests))[0]
+    passed, start, _ = _gated_or_start(planner, piece)
+    meets = all(np.array_equal(np.asarray(a if a is not None else ()), np.asarray(b if b is not None else ()))
+                for a, b in ((old.start_state, request.start_state), (old.end_state, request.end_state)))
+    if passed is not None and meets:
+        return piece, False
+    limits = planner.params.walk
+    try:
+        plan = planner.plan(request, start_from=start, mesh=piece.mesh, check_reachable=False,
+                            max_iterations=limits.transient_iteration_cap(kind),
+                            stall_iterations=limits.transient_stall_iterations)
+    except PlannerError:
+        try:
+            plan, _ = solve_transient(planner, TransientJob(kind, 0, 0, (request, *[q for q in requests
+                                                                                  if q is not request]), src, dst))
+        except PlannerError as exc:
+            return LibraryEntry(piece.key, request, exc.code, solve_time_s=time.perf_counter() - t0,
+                                message=str(exc)[:300]), True
+    return LibraryEntry(key=piece.key, request=plan.request, status="verified", objective=float(plan.solver.objective),
+                        source=piece.source, solve_time_s=time.perf_counter() - t0, iterations=plan.solver.iterations,
+                        counts=tuple(plan.intervals_per_phase), mesh=plan.mesh, raw_solution=plan.raw_solution,
+                        metrics={k: float(v) for k, v in plan.metrics.items() if isinstance(v, (int, float))},
+                        bound_backoff=dict(plan.bound_backoff)), True
+
+
+def piece_ends(key: str) -> tuple[str, str, str | None]:
+    """(kind, the periodic entry's key, a transition's destination key) of a piece key (store.piece_key)."""
+    stem, kind = key.rsplit("-", 1)
+    if kind != "transition":
+        return kind, stem, None
+    source, _, middle = stem.partition("-to-")
+    return kind, source, "-".join(source.split("-")[:2]) + "-" + middle
+
+
+def refresh_pieces(path: str | Path, *, spec: PlannerSpec | None = None, workers: int | None = 1,
+                   address: str | None = None, progress: ProgressFn | None = None) -> tuple[int, int, float]:
+    """Every verified walk piece of a library folder judged by today's gate and against its entries' plans today
+    (after refresh_entries); each one that fails, or no longer meets them, planned again. In place. Returns
+    (planned again and verified, refused, wall time s)."""
+    from .lookup import GaitLibrary
+    from .store import PIECES_DIR, PIECES_MANIFEST, pieces_manifest
+
+    path = Path(path)
+    t0 = time.perf_counter()
+    spec = spec or PlannerSpec()
+    library = GaitLibrary.load(path, spec.robot, spec.params)
+    index = pieces_manifest(path)
+    rows = {row["key"]: row for row in index.get("pieces", [])}
+    by_key = {e.key: e for e in library.entries}
+    todo = []
+    for key, row in rows.items():
+        piece = LibraryEntry.from_meta({k: v for k, v in row.items() if k != "file"}, path / row["file"])
+        kind, source_key, dst_key = piece_ends(key)
+        source = by_key.get(source_key)
+        if kind == "transition":
+            pair = needed = (source, by_key.get(dst_key))
+        else:
+            pair, needed = ((None, source) if kind == "initiation" else (source, None)), (source,)
+        if any(e is None for e in needed):
+            continue  # an entry it runs between is not verified: the piece is not served
+        todo.append(PieceRefresh(piece.load_arrays() if piece.verified else piece, kind,
+                                 *(None if e is None else e.load_arrays() for e in pair)))
+    solved = refused = 0
+    for _, (piece, changed) in imap_unordered(refresh_piece_job, todo, progress=progress, workers=workers,
+                                              address=address, spec=spec):
+        if not changed:
+            continue
+        piece.write(path / PIECES_DIR)
+        rows[piece.key] = {**piece.meta(), "file": rows[piece.key]["file"]}
+        index["pieces"] = [rows[k] for k in sorted(rows)]
+        replace_manifest(path, index, PIECES_MANIFEST)
+        solved += piece.verified
+        refused += not piece.verified
+    return solved, refused, time.perf_counter() - t0
