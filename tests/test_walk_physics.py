@@ -178,5 +178,7 @@ def test_an_interval_whose_quadratic_leaves_the_cone_breaks_its_nlp_row():
         assert rows[0, 1] == pytest.approx(2 * gm - 0.5 * (g0 + g1))
         if rows[0].min() >= 0:
             assert dense.min() >= -1e-12
-    dips = np.asarray(ca.evalf(between_points_rows(ca.SX(ca.DM([[1.0, 0.1, 0.0], [1.0, 0.1, 0.0]])), Rows)))
-    assert dips[0, 1] < 0 and 1.0 - 2.6 * 0.75 + 1.6 * 0.75**2 < 0  # the row refuses it; g(0.75) = -0.05
+    g0, gm, g1 = 1.0, 0.1, 0.0  # inside at its three points, outside between them (g(0.75) = -0.05) ...
+    assert min(g0, gm, g1) >= 0 > (g0 + (-3 * g0 + 4 * gm - g1) * s + (2 * g0 - 4 * gm + 2 * g1) * s**2).min()
+    dips = np.asarray(ca.evalf(between_points_rows(ca.SX(ca.DM([[g0, gm, g1], [g0, gm, g1]])), Rows)))
+    assert dips[0, 1] < 0  # ... and its NLP row refuses it
