@@ -16,7 +16,7 @@ import numpy as np
 from ..config import PlannerParams, RobotParams, load_planner, load_robot
 from ..errors import PlannerError, VerificationError
 from ..pool import PlannerSpec, ProgressFn, imap_unordered
-from ..request import PlanRequest, validate_request
+from ..request import PlanRequest
 from ..sensitivity import SensitivityError
 from .build import one_mesh_step, solve_point
 from .store import (
@@ -266,8 +266,8 @@ def refresh_piece_job(planner: Planner, job: PieceRefresh) -> tuple[LibraryEntry
     """A pool job: (the piece, unchanged) when today's gate passes it and it meets its entries' plans; else (it
     planned again between them: from its own plan on its mesh, then as the pieces build plans it; True). A piece
     the build could not plan (refused, infeasible, timed out) is planned again as the build plans it."""
-    from ..walk import TransientJob, solve_transient, start_request, stop_request, transition_requests
-    from .pieces import PieceJob, solve_piece
+    from ..walk import TransientJob, solve_transient
+    from .pieces import PieceJob, piece_entry, piece_requests, solve_piece
 
     t0 = time.perf_counter()
     piece, kind = job.piece, job.kind
@@ -280,14 +280,7 @@ def refresh_piece_job(planner: Planner, job: PieceRefresh) -> tuple[LibraryEntry
     except PlannerError as exc:
         return LibraryEntry(piece.key, piece.request, exc.code, solve_time_s=time.perf_counter() - t0,
                             message=f"a periodic entry: {exc}"[:300]), True
-    periodic = src if src is not None else dst
-    base = validate_request(periodic.request, planner.params, check_reachable=False)
-    if kind == "initiation":
-        requests = (start_request(base, dst),)
-    elif kind == "termination":
-        requests = (stop_request(planner.params, base, src),)
-    else:
-        requests = tuple(transition_requests(base, src, dst))
+    requests = piece_requests(planner.params, kind, src, dst)
     old = piece.request
     same_timing = [q for q in requests if np.isclose(q.speed_m_s, old.speed_m_s, rtol=1e-9)
                    and np.isclose(q.step_length_m, old.step_length_m, rtol=1e-9)]
@@ -309,11 +302,7 @@ def refresh_piece_job(planner: Planner, job: PieceRefresh) -> tuple[LibraryEntry
         except PlannerError as exc:
             return LibraryEntry(piece.key, request, exc.code, solve_time_s=time.perf_counter() - t0,
                                 message=str(exc)[:300]), True
-    return LibraryEntry(key=piece.key, request=plan.request, status="verified", objective=float(plan.solver.objective),
-                        source=piece.source, solve_time_s=time.perf_counter() - t0, iterations=plan.solver.iterations,
-                        counts=tuple(plan.intervals_per_phase), mesh=plan.mesh, raw_solution=plan.raw_solution,
-                        metrics={k: float(v) for k, v in plan.metrics.items() if isinstance(v, (int, float))},
-                        bound_backoff=dict(plan.bound_backoff)), True
+    return piece_entry(piece.key, plan, piece.source, time.perf_counter() - t0), True
 
 
 def piece_ends(key: str) -> tuple[str, str, str | None]:

@@ -80,9 +80,29 @@ def piece_request(params: PlannerParams, plan: GaitPlan, kind: str) -> PlanReque
     return start_request(base, plan) if kind == "initiation" else stop_request(params, base, plan)
 
 
+def piece_requests(params: PlannerParams, kind: str, src: GaitPlan | None, dst: GaitPlan | None
+                   ) -> tuple[PlanRequest, ...]:
+    """The requests plan_walk makes for this kind of step between these periodic plans, in the order tried."""
+    from ..walk import transition_requests
+
+    if kind == "transition":
+        base = validate_request(src.request, params, check_reachable=False)
+        return tuple(transition_requests(base, src, dst))
+    return (piece_request(params, dst if kind == "initiation" else src, kind),)
+
+
+def piece_entry(key: str, plan: GaitPlan, source: str, solve_time_s: float) -> LibraryEntry:
+    """A verified walk piece's entry (no multipliers: a piece is restored, never predicted from)."""
+    return LibraryEntry(key=key, request=plan.request, status="verified", objective=float(plan.solver.objective),
+                        source=source, solve_time_s=solve_time_s, iterations=plan.solver.iterations,
+                        counts=tuple(plan.intervals_per_phase), mesh=plan.mesh, raw_solution=plan.raw_solution,
+                        metrics={k: float(v) for k, v in plan.metrics.items() if isinstance(v, (int, float))},
+                        bound_backoff=dict(plan.bound_backoff))
+
+
 def solve_piece(planner: Planner, job: PieceJob) -> LibraryEntry:
     """A pool job: a walk piece, planned as plan_walk plans that step (walk.solve_transient)."""
-    from ..walk import TransientJob, solve_transient, transition_requests
+    from ..walk import TransientJob, solve_transient
 
     t0 = time.perf_counter()
     key = job.key
@@ -93,21 +113,16 @@ def solve_piece(planner: Planner, job: PieceJob) -> LibraryEntry:
         return LibraryEntry(key, job.entry.request, exc.code, solve_time_s=time.perf_counter() - t0,
                             message=f"a periodic entry: {exc}"[:300])
     if job.kind == "transition":
-        base = validate_request(periodic.request, planner.params, check_reachable=False)
-        requests, src, dst = transition_requests(base, periodic, target), periodic, target
+        src, dst = periodic, target
     else:
-        requests = (piece_request(planner.params, periodic, job.kind),)
         src, dst = (None, periodic) if job.kind == "initiation" else (periodic, None)
+    requests = piece_requests(planner.params, job.kind, src, dst)
     try:
         plan, _ = solve_transient(planner, TransientJob(job.kind, 0, 0, requests, src, dst))
     except PlannerError as exc:
         return LibraryEntry(key, requests[0], exc.code, solve_time_s=time.perf_counter() - t0,
                             message=str(exc)[:300])
-    return LibraryEntry(key=key, request=plan.request, status="verified", objective=float(plan.solver.objective),
-                        source=job.entry.key, solve_time_s=time.perf_counter() - t0, iterations=plan.solver.iterations,
-                        counts=tuple(plan.intervals_per_phase), mesh=plan.mesh, raw_solution=plan.raw_solution,
-                        metrics={k: float(v) for k, v in plan.metrics.items() if isinstance(v, (int, float))},
-                        bound_backoff=dict(plan.bound_backoff))
+    return piece_entry(key, plan, job.entry.key, time.perf_counter() - t0)
 
 
 # --- build (driver side) ----------------------------------------------------------------------------
