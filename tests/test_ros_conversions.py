@@ -35,7 +35,8 @@ def fake_samples(n: int = 257, seed: int = 0) -> SteppedSamples:
         step_index=np.zeros(n, int), support_leg=["left"] * n, foot_forces=rng.normal(size=(4, n)),
         contact_point_forces=rng.normal(size=(8, n)), hip_position=rng.normal(size=(2, n)),
         torso_pitch=rng.normal(size=n), com_position=rng.normal(size=(2, n)),
-        swing_toe_position=rng.normal(size=(2, n)), clearance_floor=rng.normal(size=n))
+        swing_toe_position=rng.normal(size=(2, n)), clearance_floor=rng.normal(size=n),
+        base_velocity=rng.normal(size=(3, n)), base_acceleration=rng.normal(size=(3, n)))
 
 
 def one_by_one(samples: SteppedSamples, content: conversions.TrajectoryContent) -> JointTrajectory:

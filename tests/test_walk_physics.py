@@ -129,10 +129,18 @@ def test_an_independent_inverse_dynamics_agrees_with_a_plan_at_1_khz(plan):
 
 
 def test_the_audit_sees_a_spinning_foot(plan):
-    """The audit can fail: the same spinning plan, sampled, misses Newton's law by newtons."""
-    samples = sample_steps(spinning(plan, 0.42), 1, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES))
-    a = audit(samples)
-    assert np.max(np.abs(a.newton_residual)) > 3 * NEWTON_N
+    """The audit can fail: the spinning plan, sampled, shows its contacts accelerating, and the motion the ground
+    makes of it (Gauss's principle: the recorded accelerations with the contacts' removed) misses Newton's law with the
+    plan's forces, in proportion to the spin. At the old standing phase's 0.42 rad/s^2 it is 1.0 N, the audit's
+    tolerance (the gate refuses it: the test above); at twice that the audit's Newton criterion fails."""
+    def audited(amplitude: float):
+        return audit(sample_steps(spinning(plan, amplitude), 1, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES)))
+
+    still, spun, twice = audited(0.0), audited(0.42), audited(0.84)
+    assert spun.contact_acceleration_m_s2.max() > 5 * still.contact_acceleration_m_s2.max()
+    assert np.max(np.abs(spun.newton_residual)) > 5 * np.max(np.abs(still.newton_residual))
+    assert not any(f.startswith("Newton residual") for f in violations(still))
+    assert any(f.startswith("Newton residual") for f in violations(twice)), violations(twice)
 
 
 def test_the_friction_cones_hold_between_collocation_points(plan, params):

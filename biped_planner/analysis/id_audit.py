@@ -1,14 +1,21 @@
 """An inverse-dynamics audit of published samples that shares no equations with the planner: Pinocchio on the
 project's URDF (core/urdf.py, what urdf/biped_planner.urdf holds), with a planar root (x, z, pitch) added, fed
-only what a bag holds per sample (joint positions, rates, accelerations, efforts, the base pose, the ground
+only what a bag holds per sample (joint positions, rates, accelerations, efforts, the base pose and motion, the ground
 reaction at each heel and toe, the phase labels).
 
-The base's rates and accelerations are not published: they follow from the points in contact (those with a
-non-zero published force) staying where they are, J_c v = 0 and J_c a + Jdot_c v = 0, solved for the base's
-three coordinates by least squares. Then RNEA(q, v, a) - sum J_p^T f_p gives the joint torques the motion and
-forces need (compared with the published efforts) and, on the root, Newton's law for the whole robot (the base
-rows must be zero). The ZMP of the motion (where the ground reaction that the motion needs has no moment) and
-the centre of pressure of the published forces are compared with the published ZMP.
+The base's rates and accelerations are the published ones (ZmpTrajectory's base motion). The points in contact
+(those with a non-zero published force) must not move: the recorded motion's accelerations a are replaced by the
+nearest ones in the mass matrix's metric (Gauss's principle; Pinocchio's CRBA and frame Jacobians) that give those
+points zero acceleration, a - M^-1 J^T (J M^-1 J^T)^+ (J a + Jdot v), so a motion whose contacts accelerate is judged
+as the motion the ground would make of it (the largest contact acceleration is reported). Then RNEA(q, v, a) -
+sum J_p^T f_p gives the joint torques the motion and forces need (compared with the published efforts) and, on the
+root, Newton's law for the whole robot (the base rows must be zero). The ZMP of the motion (where the ground
+reaction that the motion needs has no moment) and the centre of pressure of the published forces are compared with
+the published ZMP.
+
+(Reconstructing the base's accelerations from the contacts alone, by least squares, is ill-conditioned where the
+points in contact lie close together: a short step's rear toe and front heel 10 mm apart turn a 0.008 m/s^2
+contact inconsistency into a pitch acceleration 5 rad/s^2 off, a ZMP of the motion 283 mm off; docs/model.md.)
 
 Every figure the verification gate checks is re-checked from the same samples (issue 38), with the limits as data
 (robot.yaml through load_robot, planner.yaml through load_planner: the limits, tolerances, mu, the clearance height
@@ -46,11 +53,10 @@ CRITERIA = ("inverse dynamics effort", "Newton residual", "centre of pressure", 
             "swing clearance", "landing cone", "effort limit", "joint position limit", "joint rate limit",
             "contact drift", "contact height", "ZMP in support polygon", "friction cone", "friction ratio",
             "unilateral force", "boundary rest", "periodicity")
-# Criteria stricter than any check of the gate, reported rather than required by tests' assert_audited: the ZMP of
-# the motion within 1 mm of the published one (audit_study's criterion) asks more of the dynamics than the gate's
-# relative residual does. (Each foot's friction ratio is a gate check since the cones hold between collocation
-# points: transcription.between_points_rows.)
-REPORTED_ONLY = ("ZMP of the motion",)
+# Criteria reported rather than required by tests' assert_audited (none today: the ZMP of the motion within 1 mm was,
+# while the audit reconstructed the base's accelerations from the contacts, an ill-conditioned reading; see the
+# module's docstring).
+REPORTED_ONLY: tuple[str, ...] = ()
 
 
 @dataclass
@@ -79,6 +85,10 @@ class Audit:
     boundary_rate_rad_s: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))  # first, last sample
     boundary_acceleration_rad_s2: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     periodicity_error: float = float("nan")  # a periodic step: end state, legs swapped, - start state
+    # (n,) the largest acceleration of a point in contact in the recorded motion (m/s^2; removed before the RNEA)
+    contact_acceleration_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # (n,) the largest change of an acceleration that removal makes (m/s^2 on the base, rad/s^2 on the joints)
+    acceleration_correction: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def worst_effort_share(self, columns: np.ndarray | slice = slice(None)) -> float:
         """The largest |effort error| as a share of that joint's peak effort (over the given samples)."""
@@ -167,6 +177,8 @@ def audit(samples: SteppedSamples, robot: RobotParams | None = None, friction_fl
     sole = np.zeros((4, 2, n))  # x, z of each sole point
     sole_v = np.zeros((4, 2, n))  # their velocities
     ratio = np.full((2, n), np.nan)
+    contact_acc, correction_max = np.zeros(n), np.zeros(n)
+    base_v, base_a = np.asarray(samples.base_velocity, float), np.asarray(samples.base_acceleration, float)
     frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
     for i in range(n):
         q = np.concatenate([[samples.hip_position[0, i], samples.hip_position[1, i], samples.torso_pitch[i]],
@@ -176,18 +188,24 @@ def audit(samples: SteppedSamples, robot: RobotParams | None = None, friction_fl
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         jac = np.vstack([pin.getFrameJacobian(model, data, frames[pt], frame)[[0, 2], :] for pt in touching])
-        v = np.concatenate([np.zeros(3), qd_j])
-        v[:3] = -np.linalg.lstsq(jac[:, :3], jac[:, 3:] @ qd_j, rcond=None)[0]
-        # Jdot v: each point's classical acceleration with the joint accelerations and no base acceleration.
-        a = np.concatenate([np.zeros(3), qdd_j])
+        v = np.concatenate([base_v[:, i], qd_j])
+        a = np.concatenate([base_a[:, i], qdd_j])
         pin.forwardKinematics(model, data, q, v, a)
         pin.updateFramePlacements(model, data)
-        acc0 = np.concatenate([pin.getFrameClassicalAcceleration(model, data, frames[pt], frame).linear[[0, 2]]
-                               for pt in touching])
+        # The recorded motion's contact accelerations J a + Jdot v (each point's classical acceleration) ...
+        acc_c = np.concatenate([pin.getFrameClassicalAcceleration(model, data, frames[pt], frame).linear[[0, 2]]
+                                for pt in touching])
+        contact_acc[i] = float(np.max(np.abs(acc_c)))
         for p, pt in enumerate(point_names):
             sole[p, :, i] = data.oMf[frames[pt]].translation[[0, 2]]
             sole_v[p, :, i] = pin.getFrameVelocity(model, data, frames[pt], frame).linear[[0, 2]]
-        a[:3] = -np.linalg.lstsq(jac[:, :3], acc0, rcond=None)[0]
+        # ... removed in the mass matrix's metric (a flat foot's heel and toe rows are redundant: the pseudo-inverse).
+        mass = pin.crba(model, data, q)
+        mass = np.triu(mass) + np.triu(mass, 1).T
+        minv_jt = np.linalg.solve(mass, jac.T)
+        correction = minv_jt @ np.linalg.lstsq(jac @ minv_jt, acc_c, rcond=1e-12)[0]
+        correction_max[i] = float(np.max(np.abs(correction)))
+        a = a - correction
         tau = pin.rnea(model, data, q, v, a).copy()
         for pt in touching:
             jp = pin.getFrameJacobian(model, data, frames[pt], frame)[[0, 2], :]
@@ -212,7 +230,8 @@ def audit(samples: SteppedSamples, robot: RobotParams | None = None, friction_fl
             if fzs > floor_n:
                 ratio[s, i] = abs(fxs) / fzs
     out = Audit(effort_err, np.max(np.abs(samples.efforts), axis=1), newton, zmp_err, cop_err, lowest, ratio,
-                body_weight_n=bw, friction_coefficient=mu)
+                body_weight_n=bw, friction_coefficient=mu, contact_acceleration_m_s2=contact_acc,
+                acceleration_correction=correction_max)
     fx_all = np.array([forces[pt][0] for pt in point_names])  # (4, n)
     fz_all = np.array([forces[pt][1] for pt in point_names])
     loaded = fz_all != 0.0
@@ -366,6 +385,8 @@ def walk_bag_samples(path) -> SteppedSamples:
         hip_position=np.array([[p.pose.position.x, p.pose.position.z] for p in b.poses]).T,
         torso_pitch=np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in b.poses]),
         contact_point_forces=forces, zmp_x=np.asarray(z.zmp_x),
+        base_velocity=np.array([z.base_velocity_x, z.base_velocity_z, z.base_pitch_rate]),
+        base_acceleration=np.array([z.base_acceleration_x, z.base_acceleration_z, z.base_pitch_acceleration]),
         phase_index=np.asarray(z.phase, int), phase_names=list(z.phase_names),
         # what the audit's criteria take from the walk's request (audit() reads them when not given)
         clearance_height_m=float(b.request.clearance), profile=b.request.profile or None,

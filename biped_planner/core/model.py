@@ -122,6 +122,13 @@ class BipedModel:
         self._points = points
         self.points = ca.Function("points", [q], [ca.horzcat(*[points[n] for n in POINT_NAMES])],
                                   ["q"], ["points"])
+        # The hip's velocity and acceleration (base pinned at the support heel): the base motion a bag records.
+        hip = points["hip"]
+        hip_jac = ca.jacobian(hip, q)
+        hip_vel = hip_jac @ qd
+        self.hip_motion = ca.Function("hip_motion", [q, qd, qdd],
+                                      [hip_vel, hip_jac @ qdd + ca.jacobian(hip_vel, q) @ qd],
+                                      ["q", "qd", "qdd"], ["velocity", "acceleration"])
         coms = [self._rest(com) for _, _, com, _ in self._links]
         self.link_coms = ca.Function("link_coms", [q], [ca.horzcat(*coms)], ["q"], ["coms"])
         self.mass_matrix = ca.Function("mass_matrix", [q], [self._mass_matrix9[2:, 2:]], ["q"], ["M"])

@@ -59,6 +59,8 @@ class SteppedSamples:
     com_position: np.ndarray  # (2, n) m: centre of mass, x forward, z up, same frame as the ZMP
     swing_toe_position: np.ndarray  # (2, n) m: the swing foot's toe in single support (NaN elsewhere)
     clearance_floor: np.ndarray  # (n,) m: eq. 26's clearance curve under the swing foot in SSP (NaN elsewhere)
+    base_velocity: np.ndarray  # (3, n): the hip's x, z rates (m/s) and the torso pitch rate (rad/s), as hip_position
+    base_acceleration: np.ndarray  # (3, n): their accelerations (m/s^2, rad/s^2)
 
 
 def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: list[str],
@@ -119,7 +121,7 @@ def sample_steps(plan: GaitPlan, num_steps: int, rate_hz: float, joint_names: li
         support_leg=[first_support_leg if k % 2 == 0 else other[first_support_leg] for k in step],
         foot_forces=foot_forces, contact_point_forces=point_forces, hip_position=hip,
         torso_pitch=-(smp.link_angles[3] - np.pi / 2), com_position=com, swing_toe_position=swing_toe,
-        clearance_floor=smp.clearance_floor,
+        clearance_floor=smp.clearance_floor, base_velocity=smp.base_velocity, base_acceleration=smp.base_acceleration,
     )
 
 

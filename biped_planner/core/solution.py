@@ -115,6 +115,9 @@ class PlanSample:
     mechanical_energy_j: np.ndarray  # kinetic + potential (ground at y = 0) (J)
     com: np.ndarray  # (2, n) m, step frame: centre of mass of the whole robot
     clearance_floor: np.ndarray  # (n,) m: the clearance curve f(t) of eq. 26 in SSP phases, NaN elsewhere
+    # The base (hip, torso pitch about +y as in the base pose): x, z rates (m/s) and pitch rate (rad/s) ...
+    base_velocity: np.ndarray  # (3, n)
+    base_acceleration: np.ndarray  # (3, n) ... and their accelerations (m/s^2, rad/s^2)
 
 
 @dataclass
@@ -183,7 +186,7 @@ class GaitPlan:
         out = {k: np.zeros(s) for k, s in (
             ("q", (7, n)), ("qd", (7, n)), ("qdd", (7, n)), ("u", (6, n)), ("forces", (8, n)),
             ("zmp", n), ("zmp_des", n), ("sp_lo", n), ("sp_hi", n), ("points", (2, 10, n)),
-            ("energy", n), ("com", (2, n)), ("floor", n))}
+            ("energy", n), ("com", (2, n)), ("floor", n), ("hip_v", (2, n)), ("hip_a", (2, n)))}
         m = self.model
         for i, ph in enumerate(self.phases):
             sel = np.nonzero(idx == i)[0]
@@ -207,6 +210,8 @@ class GaitPlan:
             out["forces"][:, sel] = self._foot_forces(ph, v["forces"])
             out["zmp"][sel] = zmp + ph.frame_offset_x
             out["energy"][sel] = np.asarray(mapped(m.energy, k)(v["q"], v["qd"])).ravel()
+            hip_v, hip_a = mapped(m.hip_motion, k)(v["q"], v["qd"], v["qdd"])
+            out["hip_v"][:, sel], out["hip_a"][:, sel] = np.asarray(hip_v), np.asarray(hip_a)
             coms = np.asarray(mapped(m.link_coms, k)(v["q"])).reshape(2, k, 7)
             masses = self._link_masses()
             out["com"][:, sel] = coms @ masses / masses.sum() + np.array([[ph.frame_offset_x], [0.0]])
@@ -224,7 +229,9 @@ class GaitPlan:
             joint_torques=out["u"][_MODEL_TO_LEG], link_angles=out["q"], link_rates=out["qd"],
             contact_forces=out["forces"], zmp_x=out["zmp"], zmp_desired_x=out["zmp_des"],
             support_min_x=out["sp_lo"], support_max_x=out["sp_hi"], points=out["points"],
-            mechanical_energy_j=out["energy"], com=out["com"], clearance_floor=out["floor"])
+            mechanical_energy_j=out["energy"], com=out["com"], clearance_floor=out["floor"],
+            base_velocity=np.vstack([out["hip_v"], -out["qd"][3]]),
+            base_acceleration=np.vstack([out["hip_a"], -out["qdd"][3]]))
 
     def _link_masses(self) -> np.ndarray:
         """Masses of the seven links in model order (kg)."""

@@ -140,6 +140,9 @@ def zmp_trajectory(samples: SteppedSamples, plan: GaitPlan | list[GaitPlan], fra
     (msg.left_heel_force_x, msg.left_heel_force_z, msg.left_toe_force_x, msg.left_toe_force_z,
      msg.right_heel_force_x, msg.right_heel_force_z, msg.right_toe_force_x,
      msg.right_toe_force_z) = (row.tolist() for row in samples.contact_point_forces)
+    (msg.base_velocity_x, msg.base_velocity_z, msg.base_pitch_rate) = (row.tolist() for row in samples.base_velocity)
+    (msg.base_acceleration_x, msg.base_acceleration_z,
+     msg.base_pitch_acceleration) = (row.tolist() for row in samples.base_acceleration)
     msg.friction_coefficient = float(friction_coefficient)
     msg.transition_margin = min(float(p.metrics["transition_margin_m"]) for p in plans)
     msg.min_margin = min(float(p.metrics["min_margin_m"]) for p in plans)

@@ -23,6 +23,15 @@ float64[] right_heel_force_x
 float64[] right_heel_force_z
 float64[] right_toe_force_x
 float64[] right_toe_force_z
+# The base motion these forces act on, per sample: base_link (the hip, the torso's pitch about +y, as in the base
+# pose stream) x and z rates (m/s), pitch rate (rad/s), and their accelerations (m/s^2, rad/s^2). With the joint
+# trajectory's positions, rates and accelerations it is the whole motion an inverse dynamics needs.
+float64[] base_velocity_x
+float64[] base_velocity_z
+float64[] base_pitch_rate
+float64[] base_acceleration_x
+float64[] base_acceleration_z
+float64[] base_pitch_acceleration
 float64 friction_coefficient    # mu of the friction cones the plan respects
 float64 transition_margin       # ZMP margin at the DSP -> SSP switch (m), negative outside
 float64 min_margin              # smallest ZMP margin over the step (m)
