@@ -33,6 +33,7 @@ pytestmark = pytest.mark.slow
 # (planner.yaml verification:). The figures the gate has today; a test ignores failures of figures not listed.
 FIGURES = {
     "max_dynamics_residual": ("dynamics residual (relative)", "dynamics_residual_rel"),
+    "max_effort_residual_share": ("effort residual (share of the joint's peak)", "effort_residual_share"),
     "max_friction_violation_body_weights": ("friction cone (body weights)", "force_tolerance_body_weights"),
     "max_friction_ratio_excess": ("friction ratio over mu (relative)", "friction_ratio_excess"),
     "max_unilateral_violation_body_weights": ("unilateral force (body weights)", "force_tolerance_body_weights"),
@@ -166,11 +167,42 @@ def test_the_plan_passes_unmutated_with_every_figure_under_its_threshold(passed)
 
 
 def test_a_torque_the_dynamics_do_not_balance_is_refused_as_a_dynamics_residual(passed):
-    """+2 N m on the support ankle over one mid-SSP interval (1 % of the effort limit; nothing else changes)."""
+    """+2 N m on the support ankle over one mid-SSP interval (1 % of the effort limit; nothing else changes): the
+    relative residual fails, and the torque is missing from the motion, a share of the ankle's peak effort too."""
     def edit(u):
         u[0, interval_columns(mid_ssp(passed))] += 2.0
 
-    assert_refused(passed, mutated(passed.plan, 0, u=edit), "max_dynamics_residual", only=True)
+    check = assert_refused(passed, mutated(passed.plan, 0, u=edit), "max_dynamics_residual")
+    others = [f for f in FIGURES if f not in ("max_dynamics_residual", "max_effort_residual_share") and named(check, f)]
+    assert not others, check.failures
+
+
+def test_a_torque_the_motion_does_not_need_is_refused_by_its_share_of_the_joints_peak(passed):
+    """The check behind an inverse dynamics of the bag (analysis/id_audit: efforts within 1 % of each joint's peak):
+    on the joint kind with the smallest peak effort, 1.5 x the tolerated share of that peak over one mid-SSP
+    interval. Against the largest generalized-force term that is under the relative residual's tolerance, so only
+    this check refuses it; the audit of the mutant's samples finds the same share."""
+    from biped_planner.analysis.id_audit import audit
+    from biped_planner.core.multistep import sample_steps
+    from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
+
+    th, plan = passed.thresholds, passed.plan
+    u_all = np.abs(np.concatenate([ph.u for ph in plan.phases], axis=1))  # model order: JOINT_IDS
+    peaks = np.maximum(u_all[[2, 1, 0]].max(axis=1), u_all[[3, 4, 5]].max(axis=1))  # hip, knee, ankle
+    kind = int(np.argmin(peaks))
+    joint = (2, 1, 0)[kind]  # the support leg's joint of that kind
+    torque = 1.5 * th.effort_residual_share * peaks[kind]
+    scale = passed.check.figures["max_dynamics_residual_abs"] / passed.check.figures["max_dynamics_residual"]
+    assert torque / scale < 0.5 * th.dynamics_residual_rel, (torque, scale)  # the premise: the old check passes it
+
+    def edit(u):
+        u[joint, interval_columns(mid_ssp(passed))] += torque
+
+    bad = mutated(plan, 0, u=edit)
+    check = assert_refused(passed, bad, "max_effort_residual_share", only=True)
+    assert check.figures["max_effort_residual_share"] == pytest.approx(1.5 * th.effort_residual_share, rel=0.1)
+    seen = audit(sample_steps(bad, 2, 1000.0, list(DEFAULT_JOINT_NAMES)), profile=plan.request.profile)  # both roles
+    assert seen.worst_effort_share() == pytest.approx(check.figures["max_effort_residual_share"], rel=0.1)
 
 
 def test_a_zmp_pushed_out_of_the_support_polygon_is_refused(passed):

@@ -156,6 +156,10 @@ class VerificationThresholds:
     # that foot carries more than this load, besides the cone's absolute excess above.
     friction_ratio_min_normal_body_weights: float = 0.005
     friction_ratio_excess: float = 1e-3
+    # The joint torques the published motion misses (its residual in the bag's coordinates: base_link and the six
+    # joints), each over the step's peak |effort| of that joint kind (hip, knee, ankle; figure
+    # max_effort_residual_share): an inverse dynamics of the bag agrees with its efforts to this share.
+    effort_residual_share: float = 1e-2
     periodicity: float = 1e-6
     collocation_violation: float = 1e-6
 

@@ -129,6 +129,13 @@ class BipedModel:
         self.hip_motion = ca.Function("hip_motion", [q, qd, qdd],
                                       [hip_vel, hip_jac @ qdd + ca.jacobian(hip_vel, q) @ qd],
                                       ["q", "qd", "qdd"], ["velocity", "acceleration"])
+        # The bag's coordinates (base_link x, z, pitch, the six joints) over the floating chain's (base, angles):
+        # T = d(bag)/d(chain). A residual r of the chain's equations of motion is T^-T r in the bag's coordinates,
+        # whose joint rows are the torques the motion misses (what an inverse dynamics of the bag compares with).
+        q9 = ca.vertcat(self._base, q)
+        bag = ca.vertcat(self._points_world["hip"], -q[3], ca.DM(JOINT_MATRIX) @ q)
+        self.bag_coordinates_jacobian = ca.Function("bag_coordinates_jacobian", [q], [self._rest(ca.jacobian(bag, q9))],
+                                                    ["q"], ["T"])
         coms = [self._rest(com) for _, _, com, _ in self._links]
         self.link_coms = ca.Function("link_coms", [q], [ca.horzcat(*coms)], ["q"], ["coms"])
         self.mass_matrix = ca.Function("mass_matrix", [q], [self._mass_matrix9[2:, 2:]], ["q"], ["M"])

@@ -509,6 +509,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
                    max_path_violation_between_points=0.0, max_contact_acceleration_m_s2=0.0,
                    max_friction_ratio_excess=0.0)
     residuals, worst_scale, local = [], 0.0, []
+    joint_errors, peak_effort = [], np.zeros(3)  # per phase (3 kinds x k) N m; per kind over the step (N m)
     for ph in plan.phases:
         fn = path_functions[ph.phase.name]
         t_local = phase_dense_times(ph, th)
@@ -555,12 +556,23 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
         res, contact_acc = consistent_residual(m, ph.phase.contacts, v)
         figures["max_contact_acceleration_m_s2"] = max(figures["max_contact_acceleration_m_s2"], contact_acc)
         residuals.append(np.max(np.abs(res), axis=0))
+        # The same residual in the bag's coordinates: its joint rows are the torques an inverse dynamics of the bag
+        # would find missing (per joint kind: hip, knee, ankle, both legs).
+        bag_t = np.asarray(mapped(m.bag_coordinates_jacobian, k)(v["q"])).reshape(9, k, 9).transpose(1, 0, 2)
+        missing = np.abs(np.linalg.solve(bag_t.transpose(0, 2, 1), res.T[:, :, None])[:, 3:, 0].T)[_MODEL_TO_LEG]
+        efforts = np.abs(v["u"])[_MODEL_TO_LEG]
+        joint_errors.append(np.maximum(missing[:3], missing[3:]))
+        peak_effort = np.maximum(peak_effort, np.maximum(efforts[:3], efforts[3:]).max(axis=1))
         worst_scale = max(worst_scale, float(np.max(np.asarray(mapped(m.eom_scale_terms, k)(v["q"], v["qd"], v["qdd"],
                                                                                          v["u"])))))
         local.append((ph, t_local, ratio))
     interval_errors = []
-    for (ph, t_local, ratio), res in zip(local, residuals):
-        ratio = np.maximum(ratio, res / worst_scale / th.dynamics_residual_rel)
+    effort_share = 0.0
+    for (ph, t_local, ratio), res, missing in zip(local, residuals, joint_errors):
+        share = np.max(missing / np.maximum(peak_effort, 1e-9)[:, None], axis=0)
+        effort_share = max(effort_share, float(share.max()))
+        ratio = np.maximum(ratio, np.maximum(res / worst_scale / th.dynamics_residual_rel,
+                                             share / th.effort_residual_share))
         idx = ph.interval_of(t_local)
         errors = np.zeros(ph.n_intervals)
         np.maximum.at(errors, idx, ratio)
@@ -573,6 +585,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
     closure = "periodicity_error" if plan.gait.kind == "periodic" else "boundary_error"
     figures.update(
         max_dynamics_residual=worst_res / worst_scale, max_dynamics_residual_abs=worst_res,
+        max_effort_residual_share=effort_share,
         max_constraint_violation=collocation_violation,
         **{closure: boundary_error(plan)},
         **({"end_acceleration_rad_s2": float(np.max(np.abs(plan.phases[-1].qdd[:, -1])))}
@@ -583,6 +596,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
     )
     checks = (
         ("max_dynamics_residual", th.dynamics_residual_rel, "dynamics residual (relative)"),
+        ("max_effort_residual_share", th.effort_residual_share, "effort residual (share of the joint's peak)"),
         ("max_friction_violation_body_weights", th.force_tolerance_body_weights, "friction cone (body weights)"),
         ("max_friction_ratio_excess", th.friction_ratio_excess, "friction ratio over mu (relative)"),
         ("max_unilateral_violation_body_weights", th.force_tolerance_body_weights, "unilateral force (body weights)"),

@@ -36,6 +36,8 @@ verification:
   contact_drift_m: 1.0e-4                # a contact point's motion while it is held on the ground
   friction_ratio_min_normal_body_weights: 0.005  # each foot's |F_x| / (mu F_y) - 1 is checked where it carries
   friction_ratio_excess: 1.0e-3                  # more than this (1.4 N here): at most this (|F_x| <= 1.001 mu F_y)
+  effort_residual_share: 1.0e-2         # the joint torques the published motion misses (the residual in the bag's
+                                         # coordinates), per joint, / the step's peak effort of that joint kind
   periodicity: 1.0e-6                    # |state at the step end - state at the step start| (rad, rad/s)
   collocation_violation: 1.0e-6          # every NLP constraint and bound at the collocation points
 timing:
