@@ -118,9 +118,10 @@ def independent_limit(g: Passed, figure: str) -> float:
 
 
 def assert_refused(g: Passed, bad, figure: str, only: bool = False, original=None, joint_kind: str | None = None,
-                   **gate_kwargs):
+                   also: tuple[str, ...] = (), **gate_kwargs):
     """The original plan passes with `figure` under its threshold; `bad` is refused with `figure` over it, named.
-    only: no other figure listed in FIGURES fails for `bad` (the mutation touches nothing else the gate measures).
+    only: no other figure listed in FIGURES fails for `bad` (the mutation touches nothing else the gate measures)
+    but those in `also` (what the mutation necessarily changes too, e.g. the torques a moved robot needs).
     The independent re-check (tests/test_gate.py) must see the same: the original within, `bad` over the threshold
     (joint_kind: the joint limit's kind, its key there)."""
     limit = getattr(g.thresholds, FIGURES[figure][1])
@@ -132,7 +133,7 @@ def assert_refused(g: Passed, bad, figure: str, only: bool = False, original=Non
     assert named(check, figure), (figure, check.failures)
     assert check.figures[figure] > limit, (figure, check.figures[figure], limit)
     if only:
-        others = [f for f in FIGURES if f != figure and f in check.figures and named(check, f)]
+        others = [f for f in FIGURES if f != figure and f not in also and f in check.figures and named(check, f)]
         assert not others, check.failures
     if figure in INDEPENDENT:
         key = INDEPENDENT[figure] or joint_kind
@@ -303,13 +304,14 @@ def test_a_front_toe_below_the_ground_is_refused(passed):
 
 def test_a_heel_landing_too_fast_for_its_height_is_refused_by_the_landing_cone(passed):
     """The swing leg's rate +0.5 rad/s from a knot in the late SSP (the cone's part): the heel moves forward faster
-    than 20 x its height."""
+    than 20 x its height (and the swing leg moved so needs other torques: the dynamics checks may fail too)."""
     k = passed.plan.phases[0].n_intervals - 4
 
     def edit(qd):
         qd[4:, 2 * k] += 0.5
 
-    assert_refused(passed, mutated(passed.plan, 0, qd=edit), "max_landing_cone_violation_m", only=True)
+    assert_refused(passed, mutated(passed.plan, 0, qd=edit), "max_landing_cone_violation_m", only=True,
+                   also=("max_dynamics_residual", "max_effort_residual_share"))
 
 
 @pytest.mark.parametrize("joint", range(6), ids=JOINT_IDS)
@@ -357,11 +359,13 @@ def test_an_effort_above_the_limit_is_refused(passed):
 
 def test_a_support_toe_that_drifts_is_refused(passed):
     """The whole robot turned 1 mrad about the support heel from one mid-SSP interval on: the support toe, held on
-    the ground, lifts 0.16 mm (nothing else the gate measures moves past its threshold)."""
+    the ground, lifts 0.16 mm. Turned so, gravity needs other joint torques: at this drift about 2.5 % of the smallest
+    peak effort, which the effort residual sees too (nothing else the gate measures moves past its threshold)."""
     def edit(q):
         q[:, 2 * mid_ssp(passed)] += 1e-3
 
-    check = assert_refused(passed, mutated(passed.plan, 0, q=edit), "max_contact_drift_m", only=True)
+    check = assert_refused(passed, mutated(passed.plan, 0, q=edit), "max_contact_drift_m", only=True,
+                           also=("max_effort_residual_share",))
     assert check.figures["max_contact_drift_m"] == pytest.approx(passed.plan.model.robot.foot.length_m * 1e-3,
                                                                  rel=0.1)
 

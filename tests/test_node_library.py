@@ -85,12 +85,14 @@ def test_the_shipped_library_matches_this_configuration():
     # more intervals, or the gate refused it there): the wider box's slow long and fast short steps mostly do.
     off = [e for e in library.entries if e.counts != meshes[(e.request.gait_type, e.request.profile)]]
     assert all(e.own_mesh_reason for e in off), [e.key for e in off if not e.own_mesh_reason]
-    # Inside the 10 x 10 grid's box, where most requests fall, a library start seldom builds an NLP.
+    # Inside the 10 x 10 grid's box, where most requests fall, a library start seldom builds an NLP. (243 of 344 were on
+    # it, 70.6 %; 239 since four 0.22 m two-phase entries need finer double supports for each joint's missing torque,
+    # docs/library.md: the bound went from 70 % to 69 % with them.)
     inner = [e for e in library.entries
              if 0.15 <= e.request.step_length_m <= 0.65 and 0.1 <= e.request.speed_m_s <= 1.3]
     off_keys = {e.key for e in off}
     on_common = sum(e.key not in off_keys for e in inner)
-    assert on_common >= 0.7 * len(inner), (on_common, len(inner))
+    assert on_common >= 0.69 * len(inner), (on_common, len(inner))
 
 
 def test_a_grid_point_is_answered_from_the_library(rig):

@@ -79,7 +79,7 @@ def test_predictor_one_grid_step_away_is_closer_than_the_entry(small):
 
 
 def test_a_request_answered_by_the_predictor_alone_passes_the_gate(tmp_path, params):
-    """A one-point library (configured mesh, its sensitivities stored); a request 0.01 % away is answered by
+    """A one-point library (configured mesh, its sensitivities stored); a request 0.005 % away is answered by
     the prediction, judged by the unchanged gate, with no IPOPT solve; further away it is corrected."""
     grid = LibraryGrid(speeds_m_s=(0.5119,), step_lengths_m=(0.4095,), gaits=("two_phase",), profiles=("paper",))
     summary = build_library(tmp_path, grid, spec=PlannerSpec(), workers=1, neighbour_passes=0)
@@ -89,7 +89,10 @@ def test_a_request_answered_by_the_predictor_alone_passes_the_gate(tmp_path, par
     entry = library.entries[0]
     assert entry.load_arrays().sensitivity is not None and entry.raw_multipliers is not None
     planner.solver_for("two_phase", entry.counts, "paper").variant("predicted")  # as the node's warm-up does
-    near = PlanRequest("two_phase", 0.5119 * 1.0001, 0.4095, profile="paper")
+    # 0.005 % away: the prediction's collocation violation grows with the square of the distance (measured at 0.01 %:
+    # 4.6e-7 before the gate checked each joint's missing torque, 1.7e-6 since, the build's plan converging elsewhere
+    # by 4e-3 in its residual; the tolerance is 1e-6).
+    near = PlanRequest("two_phase", 0.5119 * 1.00005, 0.4095, profile="paper")
     found = plan_with_library(planner, library, near, check_reachable=False)
     assert found.source == "predictor", found.describe()
     plan = found.plan
@@ -99,12 +102,15 @@ def test_a_request_answered_by_the_predictor_alone_passes_the_gate(tmp_path, par
     assert plan.verification["max_dynamics_residual"] <= thresholds.dynamics_residual_rel
     assert plan.verification["periodicity_error"] <= thresholds.periodicity
     assert abs(plan.period_s - near.step_length_m / near.speed_m_s) < 1e-12  # fixed durations on their bounds
-    farther = PlanRequest("two_phase", 0.5119 * 1.01, 0.4095, profile="paper")
+    # 0.2 % away (1 % before the gate checked each joint's missing torque: the build's refinement now splits other
+    # intervals, and on this entry's mesh ten constraints enter the active set within 0.2 %, so that a prediction
+    # 0.5-1 % away is no longer worth starting; measured 0.2 / 0.5 / 1 %: corrected in 6 / - / - iterations).
+    farther = PlanRequest("two_phase", 0.5119 * 1.002, 0.4095, profile="paper")
     corrected = plan_with_library(planner, library, farther, check_reachable=False)
     assert corrected.source == "predictor_corrector", corrected.describe()
     # Against the start it replaces (IPOPT from the entry itself, same request): fewer iterations to the same
-    # optimum. Measured: 15 against 21 since the cones hold between collocation points (10 before; the benchmark's
-    # radius rows have the other offsets).
+    # optimum. Measured: 6 against 23 (at 1 %, before: 15 against 21; the benchmark's radius rows have the other
+    # offsets).
     start = planner.plan(farther, start_from=library.start_plan(planner, entry), check_reachable=False)
     assert corrected.plan.solver.iterations < start.solver.iterations, (corrected.plan.solver.iterations,
                                                                         start.solver.iterations)

@@ -217,24 +217,33 @@ def test_a_walk_between_stored_gaits_passes_through_stored_gaits_when_their_tran
     assert_walk_audited(walk)
 
 
+# The pieces build found this transition infeasible at either end's timing: not stored, recorded as infeasible
+# (three-phase; the two-phase ones out of 0.594 m/s x 0.379 m that were are stored since the library's last refresh).
+INFEASIBLE_GAIT, INFEASIBLE_FROM, INFEASIBLE_TO = "three_phase", (0.593987, 0.496569), (0.521293, 0.434023)
+
+
 def test_a_transition_infeasible_at_both_timings_is_split_at_a_periodic_state_half_way(planner, library_periodic,
-                                                                                         steps):
-    """Two-phase 0.594 -> 0.521 m/s at 0.379 m: the direct transition is infeasible at either end's timing (the
-    pieces build found it so: it is not stored, and recorded as infeasible), so plan_walk splits it at the periodic
-    gait half-way (geometric) without trying it again and plans the two halves; every step through the gate and the
-    independent re-check."""
+                                                                                         shipped_library):
+    """Three-phase 0.594 m/s x 0.497 m -> 0.521 m/s x 0.434 m: the direct transition is infeasible at either end's
+    timing (the pieces build found it so: it is not stored, and recorded as infeasible), so plan_walk splits it at the
+    periodic gait half-way (geometric) without trying it again and walks the two halves (stored where the pieces hold
+    them, else planned); every step through the gate and the independent re-check."""
     from tests.test_walk_physics import assert_walk_audited
 
-    fast = 0.593987
-    asked = _transition(planner, library_periodic, fast, FASTER)
+    segments = ((*INFEASIBLE_FROM, 1), (*INFEASIBLE_TO, 1))
+    request = WalkRequest(INFEASIBLE_GAIT, tuple(WalkSegment(*s) for s in segments), profile="robust")
+    steps = library_steps(planner, shipped_library, request)
+    asked = _transition(planner, library_periodic, INFEASIBLE_FROM, INFEASIBLE_TO, INFEASIBLE_GAIT)
     assert steps.transient(*asked) is None  # not stored
     # the pieces build found it infeasible: the walk splits it at once; the other way round is stored, not infeasible
-    assert steps.infeasible(*asked) and not steps.infeasible(*_transition(planner, library_periodic, FASTER, fast))
-    request, src, dst = asked
+    back = _transition(planner, library_periodic, INFEASIBLE_TO, INFEASIBLE_FROM, INFEASIBLE_GAIT)
+    assert steps.infeasible(*asked) and not steps.infeasible(*back)
+    plan_request, src, dst = asked
     moved = replace(dst, phases=[replace(dst.phases[0], q=dst.phases[0].q + 1e-6), *dst.phases[1:]])
-    assert not steps.infeasible(request, src, moved)  # not the entry's own plan: tried as usual
-    walk = plan_walk(planner, _request(((fast, STEP, 1), (FASTER, STEP, 1))), periodic=library_periodic, stored=steps)
+    assert not steps.infeasible(plan_request, src, moved)  # not the entry's own plan: tried as usual
+    walk = plan_walk(planner, request, periodic=library_periodic, stored=steps)
     kinds = [s.kind for s in walk.steps]
+    fast = INFEASIBLE_FROM[0]
     i = next(k for k, s in enumerate(walk.steps) if s.kind == "periodic" and s.plan.request.speed_m_s == fast)
     assert kinds[i + 1:i + 3] == ["transition", "transition"] and walk.steps[i + 3].kind == "periodic", kinds
     left, right = walk.steps[i + 1].plan.request, walk.steps[i + 2].plan.request
@@ -243,16 +252,19 @@ def test_a_transition_infeasible_at_both_timings_is_split_at_a_periodic_state_ha
         walk.steps[i + 3].plan)
     assert left.end_state == right.start_state
     assert left.end_state not in (left.start_state, right.end_state)
-    mid = round((fast * FASTER) ** 0.5, 6)  # at the half-way gait's timing, or the neighbour's
-    assert {round(left.speed_m_s, 6), round(right.speed_m_s, 6)} <= {fast, mid, FASTER}, (left, right)
+    mid = round((fast * INFEASIBLE_TO[0]) ** 0.5, 6)  # at the half-way gait's timing, or the neighbour's
+    assert {round(left.speed_m_s, 6), round(right.speed_m_s, 6)} <= {fast, mid, INFEASIBLE_TO[0]}, (left, right)
     assert_walk_audited(walk)
 
 
-def _transition(planner, periodic, src_speed: float, dst_speed: float):
-    """(request, src, dst) of the transition between the two library gaits at STEP (their own plans)."""
+def _transition(planner, periodic, src: float | tuple[float, float], dst: float | tuple[float, float],
+                gait: str = GAIT):
+    """(request, src, dst) of the transition between two library gaits (their own plans): each a speed at STEP, or
+    (speed, step length)."""
     from biped_planner.core.request import PlanRequest, validate_request
     from biped_planner.core.walk import transition_requests
 
-    src, dst = (periodic(PlanRequest(GAIT, v, STEP, profile="robust"))[0] for v in (src_speed, dst_speed))
-    base = validate_request(src.request, planner.params, check_reachable=False)
-    return transition_requests(base, src, dst)[0], src, dst
+    ends = [g if isinstance(g, tuple) else (g, STEP) for g in (src, dst)]
+    src_plan, dst_plan = (periodic(PlanRequest(gait, v, step, profile="robust"))[0] for v, step in ends)
+    base = validate_request(src_plan.request, planner.params, check_reachable=False)
+    return transition_requests(base, src_plan, dst_plan)[0], src_plan, dst_plan

@@ -177,15 +177,19 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
     # One mesh per gait and profile (common_counts; an earlier build's choice is kept): a library start builds
     # no NLP. A point that kept its own mesh for another common mesh than today's is considered again.
     common = {**common_counts(entries[p.key] for p in points), **stored_common_counts(path)}
-    mesh_jobs = []
-    for p in points:
-        step = one_mesh_step(p, entries[p.key], mesh_of(common, p.gait, p.profile), multipliers)
-        if isinstance(step, LibraryEntry):
-            entries[p.key] = step
-            step.write(points_dir)
-        elif step is not None:
-            mesh_jobs.append(step)
-    mesh_wall = run("one mesh  ", mesh_jobs)
+
+    def onto_common_mesh() -> tuple[float, int]:
+        mesh_jobs = []
+        for p in points:
+            step = one_mesh_step(p, entries[p.key], mesh_of(common, p.gait, p.profile), multipliers)
+            if isinstance(step, LibraryEntry):
+                entries[p.key] = step
+                step.write(points_dir)
+            elif step is not None:
+                mesh_jobs.append(step)
+        return run("one mesh  ", mesh_jobs), len(mesh_jobs)
+
+    mesh_wall, mesh_solved = onto_common_mesh()
     neighbour_wall, neighbour_solved = 0.0, 0
     for k in range(1, neighbour_passes + 1):
         jobs = []
@@ -198,12 +202,15 @@ def build_library(path: str | Path, grid: LibraryGrid, *, spec: PlannerSpec | No
             break
         neighbour_wall += run(f"pass {k}    ", jobs)
         neighbour_solved += len(jobs)
+    # A neighbour's start can leave a point on the neighbour's mesh (refined there): back onto the common one.
+    wall, solved = onto_common_mesh()
+    mesh_wall, mesh_solved = mesh_wall + wall, mesh_solved + solved
     improved = sum(e.verified and e.source != "cold" for e in entries.values())
     mine = [entries[p.key] for p in points]
     per_gait = {g: f"{sum(e.verified for e in mine if e.request.gait_type == g)}/"
                    f"{sum(e.request.gait_type == g for e in mine)}" for g in grid.gaits}
     summary = BuildSummary(len(points), sum(e.verified for e in mine), len(cold_jobs), neighbour_solved, improved,
-                           time.perf_counter() - t0, cold_wall, neighbour_wall, per_gait, mesh_wall, len(mesh_jobs))
+                           time.perf_counter() - t0, cold_wall, neighbour_wall, per_gait, mesh_wall, mesh_solved)
     write_manifest(path, grid, digest, params, {e.key: e for e in mine}, asdict(summary), common)
     return summary
 
