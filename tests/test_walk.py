@@ -164,21 +164,20 @@ def test_a_walk_bag_simulates_from_standing_and_stands(walk, tmp_path):
     from biped_planner.sim.walking import HOLD_S, simulate_walk
 
     samples, trajectory, zmp, metrics, resolved = conversions.walk_messages(
-        walk, RATE_HZ, JOINTS, "left", "world", 0.6)
+        walk, RATE_HZ, JOINTS, "left", "world", load_planner().friction_coefficient)
     bag = recording.record_walk(tmp_path, resolved, trajectory, zmp, metrics, samples, "world")
     assert is_walk_bag(bag)
     ref = from_walk_bag(bag, HOLD_S)
     assert ref.num_steps == len(walk.steps) and abs(ref.t[-1] - walk.duration_s - HOLD_S) < 0.02
     assert np.allclose(ref.positions[:, 0], samples.positions[:, 0])
     # The bag as read back, sample by sample, against Pinocchio's inverse dynamics (standing phases included).
-    from biped_planner.analysis.id_audit import audit, walk_bag_samples
-    from tests.test_walk_physics import COP_M, EFFORT_SHARE, NEWTON_N
+    from biped_planner.analysis.id_audit import audit, bag_samples, violations
 
-    recorded = walk_bag_samples(bag)
+    recorded = bag_samples(bag)
     assert recorded.t.size == samples.t.size
-    a = audit(recorded)
-    assert a.worst_effort_share() <= EFFORT_SHARE and np.max(np.abs(a.newton_residual)) <= NEWTON_N
-    assert np.max(np.abs(a.cop_error_m)) <= COP_M
+    a = audit(recorded)  # every criterion, its ends at rest (the bag's request says it starts and ends standing)
+    assert np.isfinite(a.boundary_rate_rad_s).all()
+    assert not violations(a), violations(a)
     result, _ = simulate_walk(ref, SimConfig(kp_n_m_rad=800.0))
     assert result.walked and result.stood, result
 

@@ -190,3 +190,25 @@ def test_an_interval_whose_quadratic_leaves_the_cone_breaks_its_nlp_row():
     assert min(g0, gm, g1) >= 0 > (g0 + (-3 * g0 + 4 * gm - g1) * s + (2 * g0 - 4 * gm + 2 * g1) * s**2).min()
     dips = np.asarray(ca.evalf(between_points_rows(ca.SX(ca.DM([[g0, gm, g1], [g0, gm, g1]])), Rows)))
     assert dips[0, 1] < 0  # ... and its NLP row refuses it
+
+
+def test_audit_of_a_recorded_plan_bag_passes_and_fails_on_a_wrong_effort(plan, tmp_path, capsys):
+    """`biped-planner audit --bag`: the bag the node records, read back (ROS messages, MCAP), every 1 kHz sample under
+    every criterion; the same bag with one joint's recorded effort 2 N m off over 20 ms fails the effort criterion."""
+    pytest.importorskip("trajectory_msgs")
+    from biped_planner.analysis.cli import audit_bags
+    from biped_planner.ros import conversions, recording
+
+    def bag(folder, offset_n_m: float):
+        samples, trajectory, zmp, metrics, resolved = conversions.plan_messages(
+            plan, 2, AUDIT_RATE_HZ, list(DEFAULT_JOINT_NAMES), "left", "world", load_planner().friction_coefficient)
+        for point in trajectory.points[300:320]:
+            effort = list(point.effort)
+            effort[1] += offset_n_m  # the left knee
+            point.effort = effort
+        return recording.record_plan(folder, resolved, trajectory, zmp, metrics, samples, "world")
+
+    assert audit_bags([str(bag(tmp_path / "right", 0.0))]) == 0
+    assert "within every criterion" in capsys.readouterr().out
+    assert audit_bags([str(bag(tmp_path / "wrong", 2.0))]) == 1
+    assert "inverse dynamics effort" in capsys.readouterr().out

@@ -127,7 +127,35 @@ def cmd_predictor_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def audit_bags(paths: list[str]) -> int:
+    """`audit --bag`: each recorded plan or walk bag, every sample, under every criterion (id_audit.violations)."""
+    import numpy as np
+
+    from ..bags.rosbag import BagError
+    from .id_audit import audit, bag_samples, violations
+
+    failed = 0
+    for path in paths:
+        try:
+            a = audit(bag_samples(path))
+        except (BagError, OSError) as exc:
+            print(f"{path}: not read ({exc})")
+            failed += 1
+            continue
+        problems = violations(a)
+        failed += bool(problems)
+        newton, cop = np.max(np.abs(a.newton_residual)), 1e3 * np.max(np.abs(a.cop_error_m))
+        print(f"{path}: {a.effort_error_n_m.shape[1]} samples; effort within {100 * a.worst_effort_share():.3f} % "
+              f"of peak, Newton {newton:.3f} N, CoP {cop:.3f} mm, ZMP of the motion "
+              f"{1e3 * np.nanmax(np.abs(a.zmp_motion_error_m)):.3f} mm, contacts accelerating "
+              f"{np.max(a.contact_acceleration_m_s2, initial=0.0):.4f} m/s^2: "
+              + ("; ".join(problems) if problems else "within every criterion"))
+    return 1 if failed else 0
+
+
 def cmd_audit(args: argparse.Namespace) -> int:
+    if args.bag:
+        return audit_bags(args.bag)
     from .audit_study import markdown, run_audit, write
 
     rows = run_audit(args.entries, args.walks, args.rate, args.seed,
@@ -148,6 +176,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     au.add_argument("--rate", type=float, default=1000.0, help="sample rate (Hz)")
     au.add_argument("--seed", type=int, default=0)
     au.add_argument("--out", default=None, help="write audit.md and audit.json here (e.g. docs/audit)")
+    au.add_argument("--bag", action="append", default=[], metavar="BAG",
+                    help="audit this recorded plan or walk bag instead (repeatable); exit 1 when one fails")
     au.set_defaults(func=cmd_audit)
     rep = sub.add_parser("report", help="draw the figures of recorded plan bags (no re-solving)")
     rep.add_argument("bags", nargs="+")

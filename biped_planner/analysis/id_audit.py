@@ -126,12 +126,15 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _crossing(t: float, z: float, vz: float, lo: float, hi: float) -> list[float]:
-    """Where a point at height z, vertical speed vz, at time t meets the ground, if that lies in [lo, hi] (a Newton
-    step from the sample next to it); else the bracket's two ends (unknown inside it)."""
+    """Where a point at height z, vertical speed vz, at time t may meet the ground: the bracket [lo, hi] between the
+    two samples around it, its two ends and, if it lies inside, a Newton step from the sample next to it. The step
+    is only an estimate (the foot's path curves: at 100 Hz it put a three-phase plan's SSP end where the clearance
+    curve stood 0.36 mm above a foot that the 1 kHz samples of the same plan show above it), so the criterion takes
+    the lowest floor of all three."""
     if abs(vz) > 0.05:
         tc = t - z / vz
         if lo - 1e-9 <= tc <= hi + 1e-9:
-            return [tc]
+            return [lo, tc, hi]
     return [lo, hi]
 
 
@@ -149,7 +152,7 @@ def audit(samples: SteppedSamples, robot: RobotParams | None = None, friction_fl
 
     robot = robot or load_robot()
     params = params or load_planner()
-    # A bag's samples carry their request's clearance, profile, mu and ends (walk_bag_samples).
+    # A bag's samples carry their request's clearance, profile, mu and ends (bag_samples).
     if clearance_height_m is None:
         clearance_height_m = getattr(samples, "clearance_height_m", None)
     profile = profile or getattr(samples, "profile", None)
@@ -269,9 +272,9 @@ def audit(samples: SteppedSamples, robot: RobotParams | None = None, friction_fl
     out.friction_cone_excess_n = cone
     out.min_normal_force_n = np.min(fz_all, axis=0)
     # Swing clearance (eq. 26's curve, h (4 (t - s)(e - t) / (e - s)^2)^2 over each SSP [s, e] seen in the labels)
-    # and the profile's landing cone. The SSP's ends are where the swing foot leaves and meets the ground: from the
-    # samples next to them (a Newton step of its lowest point's height), else anywhere between two samples, where
-    # the lowest floor of the bracket is used (the clearance is not judged stricter than the plan could know).
+    # and the profile's landing cone. The SSP's ends are where the swing foot leaves and meets the ground, anywhere
+    # between the two samples around each (_crossing: the bracket's ends and a Newton step inside it); the lowest
+    # floor of those is used (the clearance is not judged stricter than the samples can tell).
     h = clearance_height_m if clearance_height_m is not None else params.clearance_height_m
     cone_profile = params.profile(profile)
     clearance, landing = np.full(n, np.nan), np.full(n, np.nan)
@@ -369,26 +372,31 @@ def violations(result: Audit, params: PlannerParams | None = None) -> list[str]:
     return out
 
 
-def walk_bag_samples(path) -> SteppedSamples:
-    """What the audit needs, read back from a walk bag (its trajectory, ZMP with per-point forces, base poses)."""
+def bag_samples(path) -> SteppedSamples:
+    """What the audit needs, read back from a plan's or a walk's bag (its trajectory, ZMP with per-point forces and
+    the base motion, base poses) and what its criteria take from the bag's request."""
     import types
 
-    from ..bags.contents import load_walk_bag
+    from ..bags.contents import is_walk_bag, load_bag, load_walk_bag
 
-    b = load_walk_bag(path)
+    if is_walk_bag(path):
+        b = load_walk_bag(path)
+        hip = np.array([[p.pose.position.x, p.pose.position.z] for p in b.poses]).T
+        pitch = np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in b.poses])
+        ends = (b.request.start == "standing", b.request.end == "standing")
+    else:  # a plan: periodic steps, neither end at rest
+        b = load_bag(path)
+        hip, pitch, ends = b.hip.T, b.torso_pitch, (False, False)
     points, z = b.trajectory.points, b.zmp
     forces = np.array([getattr(z, f"{n.rsplit('_', 1)[0]}_force_{n[-1]}") for n in CONTACT_POINT_FORCE_NAMES])
     return types.SimpleNamespace(  # the SteppedSamples fields audit() reads
         t=b.t, joint_names=list(b.trajectory.joint_names),
         positions=np.array([p.positions for p in points]).T, velocities=np.array([p.velocities for p in points]).T,
         accelerations=np.array([p.accelerations for p in points]).T, efforts=np.array([p.effort for p in points]).T,
-        hip_position=np.array([[p.pose.position.x, p.pose.position.z] for p in b.poses]).T,
-        torso_pitch=np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in b.poses]),
-        contact_point_forces=forces, zmp_x=np.asarray(z.zmp_x),
+        hip_position=hip, torso_pitch=pitch, contact_point_forces=forces, zmp_x=np.asarray(z.zmp_x),
         base_velocity=np.array([z.base_velocity_x, z.base_velocity_z, z.base_pitch_rate]),
         base_acceleration=np.array([z.base_acceleration_x, z.base_acceleration_z, z.base_pitch_acceleration]),
         phase_index=np.asarray(z.phase, int), phase_names=list(z.phase_names),
-        # what the audit's criteria take from the walk's request (audit() reads them when not given)
+        # what the audit's criteria take from the request (audit() reads them when not given)
         clearance_height_m=float(b.request.clearance), profile=b.request.profile or None,
-        friction_coefficient=float(z.friction_coefficient),
-        ends_at_rest=(b.request.start == "standing", b.request.end == "standing"))
+        friction_coefficient=float(z.friction_coefficient), ends_at_rest=ends)
