@@ -381,19 +381,17 @@ def bag_samples(path) -> SteppedSamples:
 
     if is_walk_bag(path):
         b = load_walk_bag(path)
-        hip = np.array([[p.pose.position.x, p.pose.position.z] for p in b.poses]).T
-        pitch = np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in b.poses])
         ends = (b.request.start == "standing", b.request.end == "standing")
     else:  # a plan: periodic steps, neither end at rest
         b = load_bag(path)
-        hip, pitch, ends = b.hip.T, b.torso_pitch, (False, False)
+        ends = (False, False)
     points, z = b.trajectory.points, b.zmp
     forces = np.array([getattr(z, f"{n.rsplit('_', 1)[0]}_force_{n[-1]}") for n in CONTACT_POINT_FORCE_NAMES])
     return types.SimpleNamespace(  # the SteppedSamples fields audit() reads
         t=b.t, joint_names=list(b.trajectory.joint_names),
         positions=np.array([p.positions for p in points]).T, velocities=np.array([p.velocities for p in points]).T,
         accelerations=np.array([p.accelerations for p in points]).T, efforts=np.array([p.effort for p in points]).T,
-        hip_position=hip, torso_pitch=pitch, contact_point_forces=forces, zmp_x=np.asarray(z.zmp_x),
+        hip_position=b.hip.T, torso_pitch=b.torso_pitch, contact_point_forces=forces, zmp_x=np.asarray(z.zmp_x),
         base_velocity=np.array([z.base_velocity_x, z.base_velocity_z, z.base_pitch_rate]),
         base_acceleration=np.array([z.base_acceleration_x, z.base_acceleration_z, z.base_pitch_acceleration]),
         phase_index=np.asarray(z.phase, int), phase_names=list(z.phase_names),

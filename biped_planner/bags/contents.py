@@ -59,13 +59,19 @@ def _decoded(path: Path, kind: str, needed: set[str]) -> tuple[dict, list, objec
     return latched, poses, traj, t
 
 
+def base_poses(poses: list) -> tuple[np.ndarray, np.ndarray]:
+    """The base-pose stream's hip positions ((n, 2) m, x forward / z up) and torso pitches (rad, about +y)."""
+    hip = np.array([[p.pose.position.x, p.pose.position.z] for p in poses]).reshape(-1, 2)
+    pitch = np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in poses])
+    return hip, pitch
+
+
 def load_bag(path: Path) -> BagData:
     """Decode a plan bag. Raises BagError with a clear message on anything missing or damaged."""
     path = Path(path)
     latched, poses, traj, t = _decoded(path, "plan", {"ResolvedPlanRequest", "JointTrajectory", "ZmpTrajectory",
                                                        "GaitMetrics"})
-    hip = np.array([[p.pose.position.x, p.pose.position.z] for p in poses])
-    pitch = np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in poses])
+    hip, pitch = base_poses(poses)
     return BagData(path, latched["ResolvedPlanRequest"], traj, latched["ZmpTrajectory"], latched["GaitMetrics"], t,
                    np.array([p.positions for p in traj.points]), np.array([p.velocities for p in traj.points]),
                    np.array([p.effort for p in traj.points]), hip, pitch)
@@ -85,10 +91,12 @@ class WalkBagData:
     trajectory: object
     zmp: object
     t: np.ndarray  # trajectory sample times (s)
-    poses: list  # PoseStamped, one per trajectory sample
+    hip: np.ndarray  # (n, 2) m, x forward / z up: the base-pose stream, one per trajectory sample
+    torso_pitch: np.ndarray  # rad
 
 
 def load_walk_bag(path: Path) -> WalkBagData:
     """Decode a walk bag. Raises BagError on anything missing or damaged."""
     latched, poses, traj, t = _decoded(Path(path), "walk", {"ResolvedWalkRequest", "JointTrajectory", "ZmpTrajectory"})
-    return WalkBagData(Path(path), latched["ResolvedWalkRequest"], traj, latched["ZmpTrajectory"], t, poses)
+    return WalkBagData(Path(path), latched["ResolvedWalkRequest"], traj, latched["ZmpTrajectory"], t,
+                       *base_poses(poses))

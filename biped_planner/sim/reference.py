@@ -162,7 +162,7 @@ def from_walk_bag(path: Path, hold_s: float = 2.0) -> Reference:
     from ..bags.contents import load_walk_bag
 
     d = load_walk_bag(Path(path))
-    walk, traj, z, t, poses = d.request, d.trajectory, d.zmp, d.t, d.poses
+    walk, traj, z, t = d.request, d.trajectory, d.zmp, d.t
     labels = [z.phase_names[i] for i in np.frombuffer(bytes(z.phase), dtype=np.uint8)]
     starts = list(walk.step_start_times) + [float(t[-1])]
     strikes = []
@@ -179,8 +179,7 @@ def from_walk_bag(path: Path, hold_s: float = 2.0) -> Reference:
         velocities=np.array([p.velocities for p in traj.points]).T,
         accelerations=np.array([p.accelerations for p in traj.points]).T,
         efforts=np.array([p.effort for p in traj.points]).T,
-        hip=np.array([[p.pose.position.x, p.pose.position.z] for p in poses]).T,
-        torso_pitch=np.array([2 * np.arctan2(p.pose.orientation.y, p.pose.orientation.w) for p in poses]),
+        hip=d.hip.T, torso_pitch=d.torso_pitch,
         zmp_x=np.asarray(z.zmp_x), support_min_x=np.asarray(z.support_min_x),
         support_max_x=np.asarray(z.support_max_x), foot_forces=forces, period_s=float(t[-1]) / len(strikes),
         ssp_duration_s=strikes[0], num_steps=len(strikes), first_support_leg=first, speed_m_s=float(seg.speed),
