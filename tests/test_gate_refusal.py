@@ -42,6 +42,7 @@ FIGURES = {
     "max_joint_velocity_violation_rad_s": ("joint velocity limit (rad/s)", "joint_velocity_tolerance_rad_s"),
     "max_effort_violation_n_m": ("effort limit (N m)", "effort_tolerance_n_m"),
     "max_zmp_outside_support_m": ("ZMP outside the support polygon (m)", "zmp_outside_support_m"),
+    "max_zmp_cop_gap_m": ("ZMP off the centre of pressure (m)", "zmp_cop_gap_m"),
     "max_landing_cone_violation_m": ("landing cone (m)", "distance_tolerance_m"),
     "max_contact_drift_m": ("contact drift (m)", "contact_drift_m"),
     "periodicity_error": ("periodicity", "periodicity"),
@@ -204,6 +205,34 @@ def test_a_torque_the_motion_does_not_need_is_refused_by_its_share_of_the_joints
     assert check.figures["max_effort_residual_share"] == pytest.approx(1.5 * th.effort_residual_share, rel=0.1)
     seen = audit(sample_steps(bad, 2, 1000.0, list(DEFAULT_JOINT_NAMES)), profile=plan.request.profile)  # both roles
     assert seen.worst_effort_share() == pytest.approx(check.figures["max_effort_residual_share"], rel=0.1)
+
+
+def test_forces_whose_centre_of_pressure_leaves_the_zmp_are_refused(passed):
+    """In mid-SSP, normal force moved from the support heel to its toe so that the centre of pressure lies 1.5 x the
+    tolerance ahead of the published ZMP (the totals unchanged): refused by that gap (the moment the move adds shows in
+    the dynamics checks too), and the audit of the samples finds the same gap between CoP and ZMP."""
+    from biped_planner.analysis.id_audit import audit
+    from biped_planner.core.multistep import sample_steps
+    from biped_planner.core.urdf import DEFAULT_JOINT_NAMES
+
+    ph = passed.plan.phases[0]
+    names = ph.phase.force_names
+    heel, toe = names.index("support_heel_fy"), names.index("support_toe_fy")
+    cols = interval_columns(mid_ssp(passed))
+    shift = 1.5 * passed.thresholds.zmp_cop_gap_m
+    moved = shift / passed.plan.model.robot.foot.length_m  # share of the foot's normal force moved heel -> toe
+
+    def edit(forces):
+        total = forces[heel, cols] + forces[toe, cols]
+        forces[heel, cols] -= moved * total
+        forces[toe, cols] += moved * total
+
+    bad = mutated(passed.plan, 0, forces=edit)
+    check = assert_refused(passed, bad, "max_zmp_cop_gap_m", only=True,
+                           also=("max_dynamics_residual", "max_effort_residual_share"))
+    assert check.figures["max_zmp_cop_gap_m"] == pytest.approx(shift, rel=0.1)
+    seen = audit(sample_steps(bad, 1, 1000.0, list(DEFAULT_JOINT_NAMES)), profile=passed.plan.request.profile)
+    assert np.max(np.abs(seen.cop_error_m)) == pytest.approx(shift, rel=0.15)
 
 
 def test_a_zmp_pushed_out_of_the_support_polygon_is_refused(passed):

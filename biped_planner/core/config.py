@@ -151,6 +151,7 @@ class VerificationThresholds:
     joint_velocity_tolerance_rad_s: float = 1e-2
     effort_tolerance_n_m: float = 0.1
     zmp_outside_support_m: float = 1e-3
+    zmp_cop_gap_m: float = 1e-3  # the published ZMP (eq. 21) from the centre of pressure of the published forces
     contact_drift_m: float = 1e-4
     # Each foot's friction ratio |F_x| / (mu F_y) - 1 (figure max_friction_ratio_excess) over the samples where
     # that foot carries more than this load, besides the cone's absolute excess above.

@@ -507,7 +507,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
     figures = {name: 0.0 for name in set(INEQUALITY_FIGURES.values())}
     figures.update(max_unilateral_violation_body_weights=0.0, max_effort_violation_n_m=0.0, max_contact_drift_m=0.0,
                    max_path_violation_between_points=0.0, max_contact_acceleration_m_s2=0.0,
-                   max_friction_ratio_excess=0.0)
+                   max_friction_ratio_excess=0.0, max_zmp_cop_gap_m=0.0)
     residuals, worst_scale, local = [], 0.0, []
     joint_errors, peak_effort = [], np.zeros(3)  # per phase (3 kinds x k) N m; per kind over the step (N m)
     for ph in plan.phases:
@@ -553,6 +553,15 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
                     drift = np.maximum(drift, np.abs(pts[axis, :, j] - pts[axis, 0, j]))
         figures["max_contact_drift_m"] = max(figures["max_contact_drift_m"], float(drift.max()))
         ratio = np.maximum(ratio, drift / th.contact_drift_m)
+        # The published ZMP (eq. 21, of the motion) against the centre of pressure of the published forces.
+        zmp = np.asarray(mapped(m.zmp, k)(v["q"], v["qd"], v["qdd"])[0]).ravel()
+        normal = [(row, POINT_NAMES.index(name.rsplit("_", 1)[0])) for row, name in enumerate(ph.phase.force_names)
+                  if name.endswith("_fy")]
+        fz = v["forces"][[row for row, _ in normal]]
+        cop = np.sum(pts[0][:, [j for _, j in normal]].T * fz, axis=0) / np.sum(fz, axis=0)
+        gap = np.abs(cop - zmp)
+        figures["max_zmp_cop_gap_m"] = max(figures["max_zmp_cop_gap_m"], float(gap.max()))
+        ratio = np.maximum(ratio, gap / th.zmp_cop_gap_m)
         res, contact_acc = consistent_residual(m, ph.phase.contacts, v)
         figures["max_contact_acceleration_m_s2"] = max(figures["max_contact_acceleration_m_s2"], contact_acc)
         residuals.append(np.max(np.abs(res), axis=0))
@@ -605,6 +614,7 @@ def verify(plan: GaitPlan, path_functions: dict[str, ca.Function], p: np.ndarray
         ("max_joint_velocity_violation_rad_s", th.joint_velocity_tolerance_rad_s, "joint velocity limit (rad/s)"),
         ("max_effort_violation_n_m", th.effort_tolerance_n_m, "effort limit (N m)"),
         ("max_zmp_outside_support_m", th.zmp_outside_support_m, "ZMP outside the support polygon (m)"),
+        ("max_zmp_cop_gap_m", th.zmp_cop_gap_m, "ZMP off the centre of pressure (m)"),
         ("max_landing_cone_violation_m", th.distance_tolerance_m, "landing cone (m)"),
         ("max_contact_drift_m", th.contact_drift_m, "contact drift (m)"),
         (closure, th.periodicity, "periodicity" if closure == "periodicity_error" else "boundary states"),

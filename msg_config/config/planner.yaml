@@ -8,7 +8,7 @@ transcription:
 # moves up the count ladder. Interval fractions are NLP parameters, so one NLP serves every mesh of a count.
 mesh_refinement:
   max_rounds: 4                  # re-solves after the first mesh, at most
-  count_factors: [1.0, 1.5, 2.0, 3.0]  # interval counts a phase may take, x intervals_per_phase
+  count_factors: [1.0, 1.5, 2.0, 3.0, 4.0]  # interval counts a phase may take, x intervals_per_phase
   error_order: 3.0               # local error assumed ~ h^order when predicting a new mesh's error
   target_fraction: 0.3           # aim each interval's predicted error at this fraction of its threshold
   max_interval_growth: 2.0       # an interval may grow at most by this factor in one round
@@ -33,6 +33,7 @@ verification:
   joint_velocity_tolerance_rad_s: 1.0e-2 # joint velocity limit (robot.yaml, the URDF's limit)
   effort_tolerance_n_m: 0.1              # joint effort limit (robot.yaml, the URDF's limit)
   zmp_outside_support_m: 1.0e-3          # ZMP outside its support polygon
+  zmp_cop_gap_m: 1.0e-3                  # the ZMP of the motion (eq. 21) from the centre of pressure of the forces
   contact_drift_m: 1.0e-4                # a contact point's motion while it is held on the ground
   friction_ratio_min_normal_body_weights: 0.005  # each foot's |F_x| / (mu F_y) - 1 is checked where it carries
   friction_ratio_excess: 1.0e-3                  # more than this (1.4 N here): at most this (|F_x| <= 1.001 mu F_y)
