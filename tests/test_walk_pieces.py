@@ -6,12 +6,14 @@ used; a piece built here is the one the shipped library holds."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from biped_planner.core.config import load_planner
 from biped_planner.core.errors import InvalidRequestError
 from biped_planner.core.gaits import free_coordinates
 from biped_planner.core.library.lookup import GaitLibrary
@@ -217,34 +219,45 @@ def test_a_walk_between_stored_gaits_passes_through_stored_gaits_when_their_tran
     assert_walk_audited(walk)
 
 
-# The pieces build found this transition infeasible at either end's timing: not stored, recorded as infeasible
-# (three-phase; the two-phase ones out of 0.594 m/s x 0.379 m that were are stored since the library's last refresh).
-INFEASIBLE_GAIT, INFEASIBLE_FROM, INFEASIBLE_TO = "three_phase", (0.593987, 0.496569), (0.521293, 0.434023)
+def _recorded_infeasible(library) -> tuple[str, tuple[float, float], tuple[float, float]]:
+    """A transition the pieces build (or a refresh) found infeasible at either end's timing, whose way back is stored:
+    (gait, (speed, step) from, (speed, step) to), read from the library's own record (which ones stay infeasible
+    changes as the library is refreshed)."""
+    from biped_planner.core.library.store import read_pieces
+
+    verified, failed, _ = read_pieces(library.path, library.manifest, load_planner())
+    ends = re.compile(r"(\w+)-robust-v([\d.]+)-L([\d.]+)-to-v([\d.]+)-L([\d.]+)-transition")
+    for key in sorted(failed):
+        gait, v0, l0, v1, l1 = ends.fullmatch(key).groups()
+        if f"{gait}-robust-v{v1}-L{l1}-to-v{v0}-L{l0}-transition" in verified:
+            return gait, (float(v0), float(l0)), (float(v1), float(l1))
+    pytest.skip("the shipped library records no infeasible transition whose way back is stored")
 
 
 def test_a_transition_infeasible_at_both_timings_is_split_at_a_periodic_state_half_way(planner, library_periodic,
                                                                                          shipped_library):
-    """Three-phase 0.594 m/s x 0.497 m -> 0.521 m/s x 0.434 m: the direct transition is infeasible at either end's
-    timing (the pieces build found it so: it is not stored, and recorded as infeasible), so plan_walk splits it at the
-    periodic gait half-way (geometric) without trying it again and walks the two halves (stored where the pieces hold
-    them, else planned); every step through the gate and the independent re-check."""
+    """A transition the library records as infeasible at either end's timing (not stored; today three-phase 0.457 m/s
+    x 0.434 m -> 0.521 m/s x 0.497 m): plan_walk splits it at the periodic gait half-way (geometric) without trying it
+    again and walks the two halves (stored where the pieces hold them, else planned); every step through the gate and
+    the independent re-check."""
     from tests.test_walk_physics import assert_walk_audited
 
-    segments = ((*INFEASIBLE_FROM, 1), (*INFEASIBLE_TO, 1))
-    request = WalkRequest(INFEASIBLE_GAIT, tuple(WalkSegment(*s) for s in segments), profile="robust")
+    gait, start, end = _recorded_infeasible(shipped_library)
+    segments = ((*start, 1), (*end, 1))
+    request = WalkRequest(gait, tuple(WalkSegment(*s) for s in segments), profile="robust")
     steps = library_steps(planner, shipped_library, request)
-    asked = _transition(planner, library_periodic, INFEASIBLE_FROM, INFEASIBLE_TO, INFEASIBLE_GAIT)
+    asked = _transition(planner, library_periodic, start, end, gait)
     assert steps.transient(*asked) is None  # not stored
     # the pieces build found it infeasible: the walk splits it at once; the other way round is stored, not infeasible
-    back = _transition(planner, library_periodic, INFEASIBLE_TO, INFEASIBLE_FROM, INFEASIBLE_GAIT)
+    back = _transition(planner, library_periodic, end, start, gait)
     assert steps.infeasible(*asked) and not steps.infeasible(*back)
     plan_request, src, dst = asked
     moved = replace(dst, phases=[replace(dst.phases[0], q=dst.phases[0].q + 1e-6), *dst.phases[1:]])
     assert not steps.infeasible(plan_request, src, moved)  # not the entry's own plan: tried as usual
     walk = plan_walk(planner, request, periodic=library_periodic, stored=steps)
     kinds = [s.kind for s in walk.steps]
-    fast = INFEASIBLE_FROM[0]
-    i = next(k for k, s in enumerate(walk.steps) if s.kind == "periodic" and s.plan.request.speed_m_s == fast)
+    first = start[0]
+    i = next(k for k, s in enumerate(walk.steps) if s.kind == "periodic" and s.plan.request.speed_m_s == first)
     assert kinds[i + 1:i + 3] == ["transition", "transition"] and walk.steps[i + 3].kind == "periodic", kinds
     left, right = walk.steps[i + 1].plan.request, walk.steps[i + 2].plan.request
     # the halves meet in one state, the half-way gait's toe-off state: neither end's
@@ -252,8 +265,8 @@ def test_a_transition_infeasible_at_both_timings_is_split_at_a_periodic_state_ha
         walk.steps[i + 3].plan)
     assert left.end_state == right.start_state
     assert left.end_state not in (left.start_state, right.end_state)
-    mid = round((fast * INFEASIBLE_TO[0]) ** 0.5, 6)  # at the half-way gait's timing, or the neighbour's
-    assert {round(left.speed_m_s, 6), round(right.speed_m_s, 6)} <= {fast, mid, INFEASIBLE_TO[0]}, (left, right)
+    mid = round((first * end[0]) ** 0.5, 6)  # at the half-way gait's timing, or the neighbour's
+    assert {round(left.speed_m_s, 6), round(right.speed_m_s, 6)} <= {first, mid, end[0]}, (left, right)
     assert_walk_audited(walk)
 
 

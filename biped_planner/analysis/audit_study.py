@@ -74,7 +74,7 @@ def _row(what: str, request, a: Audit, columns, mu: float, n: int) -> AuditRow:
 
 
 def run_audit(entries: int, walks: int, rate_hz: float = 1000.0, seed: int = 0,
-              progress: Callable[[str], None] = print) -> list[AuditRow]:
+              progress: Callable[[str], None] = print, study_walks: bool = False) -> list[AuditRow]:
     from ..core.answer import plan_with_library
     from ..core.errors import PlannerError
     from ..core.library.lookup import load_library
@@ -102,29 +102,35 @@ def run_audit(entries: int, walks: int, rate_hz: float = 1000.0, seed: int = 0,
             samples = sample_steps(plan, 2, rate_hz, joints)
             rows.append(_row("entry", plan.request, audit(samples, planner.robot), slice(None), mu, samples.t.size))
             progress(f"[audit] entry {k + 1}/{len(picked)} {entry.key}: {rows[-1].failures() or 'within'}")
+    asked: list[tuple[str, str, WalkRequest]] = []  # (progress label, row label, request)
     for w in range(walks):
         gait = ("two_phase", "three_phase")[w % 2]
-        speed = float(rng.uniform(0.35, 0.55))
-        step = float(rng.uniform(0.3, 0.45))
-        request = WalkRequest(gait, (WalkSegment(speed, step, 1),))
+        speed, step = float(rng.uniform(0.35, 0.55)), float(rng.uniform(0.3, 0.45))
+        asked.append((f"{gait} {speed:.3f} x {step:.3f}", "walk", WalkRequest(gait, (WalkSegment(speed, step, 1),))))
+    if study_walks:  # docs/walking.md's walks (sim/walking.py)
+        from ..sim.walking import STUDY_WALKS
+
+        asked += [(f"{gait} '{name}'", f"walk '{name}'", WalkRequest(gait, tuple(WalkSegment(*s) for s in segments)))
+                  for gait in ("two_phase", "three_phase") for name, segments in STUDY_WALKS]
+    for label, what, request in asked:
         t0 = time.monotonic()
         try:
             walk = plan_walk(planner, request, periodic=lambda r: (
                 (found := plan_with_library(planner, library, r)).plan, found.describe()))
         except PlannerError as exc:
-            progress(f"[audit] walk {gait} {speed:.3f} x {step:.3f}: not planned ({exc})")
+            progress(f"[audit] walk {label}: not planned ({exc})")
             continue
         samples = walk.samples(rate_hz, joints)
         a = audit(samples, planner.robot)
         kinds = np.array([walk.steps[k].kind for k in samples.step_index])
         for kind in dict.fromkeys(kinds):
             step_plan = next(s.plan for s in walk.steps if s.kind == kind)
-            row = _row(f"walk: {kind}", step_plan.request, a, kinds == kind, mu, int(np.sum(kinds == kind)))
+            row = _row(f"{what}: {kind}", step_plan.request, a, kinds == kind, mu, int(np.sum(kinds == kind)))
             row.rest_rate = float(max(np.abs(samples.velocities[:, 0]).max(), np.abs(samples.velocities[:, -1]).max()))
             row.rest_acc = float(max(np.abs(samples.accelerations[:, 0]).max(),
                                      np.abs(samples.accelerations[:, -1]).max()))
             rows.append(row)
-        progress(f"[audit] walk {gait} {speed:.3f} x {step:.3f} ({time.monotonic() - t0:.0f} s): "
+        progress(f"[audit] walk {label} ({time.monotonic() - t0:.0f} s): "
                  f"{[r.failures() for r in rows[-len(set(kinds)):]]}")
     return rows
 

@@ -159,8 +159,9 @@ def cmd_audit(args: argparse.Namespace) -> int:
     from .audit_study import markdown, run_audit, write
 
     rows = run_audit(args.entries, args.walks, args.rate, args.seed,
-                     progress=lambda s: print(s, file=sys.stderr, flush=True))
-    command = f"biped-planner audit --entries {args.entries} --walks {args.walks} --seed {args.seed}"
+                     progress=lambda s: print(s, file=sys.stderr, flush=True), study_walks=args.study_walks)
+    command = (f"biped-planner audit --entries {args.entries} --walks {args.walks} --seed {args.seed}"
+               + (" --study-walks" if args.study_walks else ""))
     if args.out:
         print(f"wrote {write(rows, Path(args.out), command + f' --out {args.out}')}")
     else:
@@ -176,6 +177,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     au.add_argument("--rate", type=float, default=1000.0, help="sample rate (Hz)")
     au.add_argument("--seed", type=int, default=0)
     au.add_argument("--out", default=None, help="write audit.md and audit.json here (e.g. docs/audit)")
+    au.add_argument("--study-walks", action="store_true", help="and docs/walking.md's walks, both gaits")
     au.add_argument("--bag", action="append", default=[], metavar="BAG",
                     help="audit this recorded plan or walk bag instead (repeatable); exit 1 when one fails")
     au.set_defaults(func=cmd_audit)
