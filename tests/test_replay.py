@@ -488,7 +488,9 @@ def test_qos_overrides_reach_real_readers_in_other_processes(bag, tmp_path):
     path, times = bag
     overrides = tmp_path / "qos.yaml"
     overrides.write_text(f"/joint_states: {{reliability: best_effort}}\n{LATCHED_TOPIC}: {{durability: volatile}}\n")
-    rate, wait_s = 2.0, 3.0
+    # The replay waits the whole wait_s (the overridden topics never match both readers): 6 s, as 3 s missed a reader
+    # process's discovery once in 8 runs on an idle machine.
+    rate, wait_s = 2.0, 6.0
     # The reliable /joint_states reader never fills (nor, best effort, may the others): each subscriber stops 1 s after
     # the last message it got.
     subs = Subscribers(tmp_path, len(times), variants=("reliable_1000", "best_effort_10"), timeout=60.0, idle=1.0)

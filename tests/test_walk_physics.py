@@ -212,3 +212,16 @@ def test_audit_of_a_recorded_plan_bag_passes_and_fails_on_a_wrong_effort(plan, t
     assert "within every criterion" in capsys.readouterr().out
     assert audit_bags([str(bag(tmp_path / "wrong", 2.0))]) == 1
     assert "inverse dynamics effort" in capsys.readouterr().out
+
+
+def test_a_random_walk_inside_the_region_meets_every_audit_criterion_at_1_khz():
+    """The audit study's walk property in a tiny configuration (`biped-planner audit --walks N` is the full set): a
+    seeded random one-segment walk from standing to standing inside the region, planned the node's way, every 1 kHz
+    sample and step kind within every criterion of analysis/audit_study (efforts, CoP, ZMP of the motion, friction,
+    ground, rest at both ends)."""
+    from biped_planner.analysis.audit_study import run_audit
+
+    rows = run_audit(0, 1, seed=43, progress=lambda _: None)
+    assert {r.what for r in rows} == {"walk: initiation", "walk: periodic", "walk: termination"}, rows
+    assert all(r.samples > 100 for r in rows)
+    assert not [r.failures() for r in rows if r.failures()], rows
