@@ -108,3 +108,31 @@ def test_a_tiny_closed_loop_re_plans_at_a_toe_off_and_walks_on(planner, replanne
     # at the actual toe-off: the rear foot unloaded, within the window after the planned one
     assert 0.0 <= e.t_measured_s - walk.steps[0].plan.period_s <= ReplanConfig().window_s[1]
     assert run.walked, run.stop_reason
+
+
+def test_a_two_phase_re_plan_tries_the_uniform_first_mesh_first_and_falls_back(planner, replanned, monkeypatch):
+    """walk.replan_uniform_mesh_first: a two-phase re-plan's first attempt is on the uniform first mesh (its
+    latency: docs/benchmark.md, lever 17), the target plan's refined mesh next; without the gait listed, the
+    refined mesh comes first. Every attempt refused here, so the last refusal is raised."""
+    from biped_planner.core.errors import SolverFailedError
+    from biped_planner.core.transcription import Mesh
+
+    _, state, walk = replanned
+    uniform = Mesh.uniform(planner.base_counts("two_phase/transition")).counts
+    meshes: list[tuple[int, ...]] = []
+
+    def refuse(request, **kwargs):
+        meshes.append(kwargs["mesh"].counts)
+        raise SolverFailedError(f"refused attempt {len(meshes)}")
+
+    monkeypatch.setattr(planner, "plan", refuse)
+    with pytest.raises(SolverFailedError, match="refused attempt 4"):
+        replan_step(planner, walk, 1, state)
+    with_uniform_first = list(meshes)
+    assert len(with_uniform_first) == 4 and with_uniform_first[0] == uniform, with_uniform_first
+    meshes.clear()
+    walk_params = replace(planner.params.walk, replan_uniform_mesh_first=())
+    monkeypatch.setattr(planner, "params", replace(planner.params, walk=walk_params))
+    with pytest.raises(SolverFailedError, match="refused attempt 3"):
+        replan_step(planner, walk, 1, state)
+    assert meshes == with_uniform_first[1:]  # the same attempts, without the uniform one in front

@@ -231,6 +231,11 @@ class WalkParams:
         ("initiation", 1500), ("termination", 1000), ("transition", 200))
     # ... and gives up (status Stalled) after this many iterations without progress (core.planner._Run.stalled).
     transient_stall_iterations: int = 25
+    # Gaits whose re-plan from a measured state (core.state.replan_step) tries the uniform first mesh before the
+    # target plan's refined one: two-phase re-plans pass the gate there in 22-24 iterations, 0.40-0.82 s against
+    # 27-37 iterations, 0.82-1.69 s on (40, 30); three-phase ones miss the landing cone on uniform meshes (7.8 mm
+    # at 20 intervals, 5.4 mm at 30: the swing needs the target's 60), so they keep the target's mesh first.
+    replan_uniform_mesh_first: tuple[str, ...] = ("two_phase",)
 
     def transient_iteration_cap(self, kind: str) -> int | None:
         """The iteration cap of a transient step of this kind (initiation, transition, termination)."""
@@ -441,6 +446,11 @@ def _walk_params(d: dict) -> WalkParams:
             raise ConfigError("walk.max_transient_iterations maps initiation / transition / termination to a "
                               f"positive iteration count, got {caps!r}")
         d["max_transient_iterations"] = tuple(sorted(caps.items()))
+    if "replan_uniform_mesh_first" in d:
+        gaits = d["replan_uniform_mesh_first"] or []
+        if not isinstance(gaits, list) or any(not isinstance(g, str) for g in gaits):
+            raise ConfigError(f"walk.replan_uniform_mesh_first is a list of gait names, got {gaits!r}")
+        d["replan_uniform_mesh_first"] = tuple(gaits)
     walk = WalkParams(**d)
     if walk.stand_duration_s[0] <= 0 or walk.termination_stand_duration_s[0] <= 0 or walk.max_stop_step_length_m <= 0 \
             or walk.max_segments < 1 or walk.max_steps_per_segment < 1 or walk.transient_stall_iterations < 1 \

@@ -493,9 +493,12 @@ def replan_step(planner, walk, step: int, state: ModelState, cancel=None):
                            s.plan.request.landing_distance_m, state.start_state, end)
     t0 = time.perf_counter()
     plan, last = None, None
-    for guess_source, mesh in ((target, transient_mesh(planner, r.gait_type, target, target)),
-                               (None, transient_mesh(planner, r.gait_type, None, target)),
-                               (None, Mesh.uniform(planner.base_counts(r.gait_type)))):
+    uniform = Mesh.uniform(planner.base_counts(r.gait_type))
+    attempts = [(target, transient_mesh(planner, r.gait_type, target, target)),
+                (None, transient_mesh(planner, r.gait_type, None, target)), (None, uniform)]
+    if base.gait_type in planner.params.walk.replan_uniform_mesh_first:
+        attempts.insert(0, (target, uniform))  # fewer intervals: the re-plan's latency (walk.replan_uniform_mesh_first)
+    for guess_source, mesh in attempts:
         try:
             plan = planner.plan(r, guess=transient_guess(guess_source, target), cancel=cancel, check_reachable=False,
                                 mesh=mesh, max_iterations=planner.params.walk.transient_iteration_cap("transition"),

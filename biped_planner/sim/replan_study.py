@@ -54,21 +54,38 @@ class Variant:
 
 
 def default_variants() -> list[Variant]:
-    """The matrix run here: Kp x torso mass x push (contact nominal, no noise), then contact models, noise and push
-    sizes at Kp 800, torso nominal, 5 N s; then the second engine, PyBullet, on the first block (Kp x torso mass x
-    push)."""
-    out = [Variant(kp, m, push_n_s=push) for kp in (800.0, 1600.0) for m in (0.9, 1.0, 1.1) for push in (0.0, 5.0)]
-    bullet = [dataclasses.replace(v, engine="pybullet") for v in out]
+    """The matrix run here: Kp 400 / 800 / 1600 x torso mass x push (contact nominal, no noise); then contact
+    models (sphere 4 and 5 mm, time constant 2 and 8 ms, elliptic cone), noise (the issue's 1 mrad / 10 mrad/s and
+    2 mrad / 50 mrad/s) and push sizes at Kp 800, torso nominal, 5 N s; then the second engine, PyBullet, on the
+    Kp 800 / 1600 block, Kp 400 at the nominal torso, and noise and a 10 N s push at Kp 800."""
+    block = [Variant(kp, m, push_n_s=push) for kp in (800.0, 1600.0) for m in (0.9, 1.0, 1.1) for push in (0.0, 5.0)]
+    weak = [v for v in gain_mass_push_variants() if v.kp_n_m_rad == 400.0]
     base = Variant(800.0, 1.0, push_n_s=5.0)
-    out += [dataclasses.replace(base, sphere_radius_m=0.004), dataclasses.replace(base, contact_time_constant_s=0.008),
-            dataclasses.replace(base, cone="elliptic"),
-            dataclasses.replace(base, noise_position_rad=0.002, noise_velocity_rad_s=0.05)]
-    out += [dataclasses.replace(base, push_n_s=f) for f in (3.0, 10.0, 15.0)]
-    return out + bullet
+    contact = [dataclasses.replace(base, sphere_radius_m=r) for r in (0.004, 0.005)]
+    contact += [dataclasses.replace(base, contact_time_constant_s=t) for t in (0.002, 0.008)]
+    contact += [dataclasses.replace(base, cone="elliptic")]
+    noise = [dataclasses.replace(base, noise_position_rad=p, noise_velocity_rad_s=v)
+             for p, v in ((0.001, 0.01), (0.002, 0.05))]
+    pushes = [dataclasses.replace(base, push_n_s=f) for f in (3.0, 10.0, 15.0)]
+    bullet = [dataclasses.replace(v, engine="pybullet") for v in block]
+    bullet += [Variant(400.0, 1.0, push_n_s=push, engine="pybullet") for push in (0.0, 5.0)]
+    bullet += [dataclasses.replace(base, engine="pybullet", noise_position_rad=0.001, noise_velocity_rad_s=0.01),
+               dataclasses.replace(base, engine="pybullet", push_n_s=10.0)]
+    return block + weak + contact + noise + pushes + bullet
 
 
-STUDY_WALKS: tuple[tuple[str, str, tuple[tuple[float, float, int], ...]], ...] = (
-    ("two_phase", "paper case", ((0.5119, 0.4095, 3),)),
+def gain_mass_push_variants() -> list[Variant]:
+    """Kp 400 / 800 / 1600 x torso mass 0.9 / 1 / 1.1 x push 0 / 5 N s, MuJoCo, contact nominal, no noise."""
+    return [Variant(kp, m, push_n_s=push) for kp in (400.0, 800.0, 1600.0) for m in (0.9, 1.0, 1.1)
+            for push in (0.0, 5.0)]
+
+
+VARIANT_SETS = {"full": default_variants, "gain x mass x push": gain_mass_push_variants}
+# (gait, label, segments, variant set): the two-phase walk on the whole matrix, the three-phase one on its first
+# block (its re-plans take 2-16 s: docs/benchmark.md, re-planning).
+STUDY_WALKS: tuple[tuple[str, str, tuple[tuple[float, float, int], ...], str], ...] = (
+    ("two_phase", "paper case", ((0.5119, 0.4095, 3),), "full"),
+    ("three_phase", "paper case", ((0.5119, 0.4095, 3),), "gain x mass x push"),
 )
 PUSH_STEP = 2  # the push at mid single support of this step ...
 REPLAN_STEPS = (3,)  # ... and the re-plan at the toe-off that starts this one (the walk's last periodic step)
@@ -86,15 +103,14 @@ def run_study(out: Path, walks=STUDY_WALKS, variants: list[Variant] | None = Non
     planner = Planner()
     periodic = _library_periodic(planner)
     rate_hz = planner.params.walk.sample_rate_hz if rate_hz is None else rate_hz
-    variants = default_variants() if variants is None else variants
     rows: list[dict[str, Any]] = []
-    for gait, label, segments in walks:
+    for gait, label, segments, variant_set in walks:
         progress(f"[closed-loop-study] planning {gait} {label}")
         t0 = time.perf_counter()
         walk = plan_walk(planner, WalkRequest(gait, tuple(WalkSegment(*s) for s in segments)), periodic=periodic)
         plan_s = time.perf_counter() - t0
         replanner = Replanner(planner, periodic)
-        for v in variants:
+        for v in VARIANT_SETS[variant_set]() if variants is None else variants:
             cfg = SimConfig(kp_n_m_rad=v.kp_n_m_rad, kd_inertia_kg_m2=KD_INERTIA_KG_M2, rate_hz=rate_hz,
                             torso_mass_scale=v.torso_mass_scale, sphere_radius_m=v.sphere_radius_m,
                             contact_time_constant_s=v.contact_time_constant_s, engine=v.engine)
@@ -138,19 +154,25 @@ def _library_periodic(planner):
 
 def summary_lines(rows: list[dict[str, Any]]) -> list[str]:
     """'re-planned: N of M runs stood' and 'open loop: N of M' (and the zero-latency bound)."""
-    def count(mode: str, engine: str | None = None) -> tuple[int, int]:
-        runs = [r["runs"][mode] for r in rows if mode in r["runs"]
-                and engine in (None, r["variant"].get("engine", "mujoco"))]
+    def count(mode: str, keep=lambda r: True) -> tuple[int, int]:
+        runs = [r["runs"][mode] for r in rows if mode in r["runs"] and keep(r)]
         return sum(1 for x in runs if x["stood"]), len(runs)
 
-    engines = [e for e in ENGINE_NAMES if any(r["variant"].get("engine", "mujoco") == e for r in rows)]
+    def engine(r: dict[str, Any]) -> str:
+        return r["variant"].get("engine", "mujoco")
+
+    groups = [(ENGINE_NAMES[e], lambda r, e=e: engine(r) == e) for e in ENGINE_NAMES
+              if any(engine(r) == e for r in rows)]
+    gaits = list(dict.fromkeys(r["gait"] for r in rows))
+    groups = (groups if len(groups) > 1 else []) + (
+        [(g.replace("_", "-"), lambda r, g=g: r["gait"] == g) for g in gaits] if len(gaits) > 1 else [])
     lines = []
     for mode, name in (("re-planned, measured latency", "re-planned"), ("re-planned, zero latency",
                                                                          "re-planned with zero latency (the bound)"),
                        ("open loop", "open loop")):
         n, m = count(mode)
-        per = ", ".join(f"{ENGINE_NAMES[e]} {a} of {b}" for e in engines for a, b in [count(mode, e)])
-        lines.append(f"{name}: {n} of {m} runs stood" + (f" ({per})" if len(engines) > 1 else ""))
+        per = ", ".join(f"{label} {a} of {b}" for label, keep in groups for a, b in [count(mode, keep)])
+        lines.append(f"{name}: {n} of {m} runs stood" + (f" ({per})" if per else ""))
     return lines
 
 

@@ -381,6 +381,7 @@ walk:
     transition: 200                    #   termination); a failing transition ran 1115 into the 120 s wall limit
     termination: 1000
   transient_stall_iterations: 25       # ... and after this many iterations without progress (core.planner._Run.stalled)
+  replan_uniform_mesh_first: [two_phase]  # re-plans from a measured state try the uniform first mesh first (docs/benchmark.md, lever 17)
 paper_case:
   step_length_m: 0.4095
   speed_m_s: 0.5119
