@@ -123,7 +123,7 @@ def test_a_two_phase_re_plan_tries_the_uniform_first_mesh_first_and_falls_back(p
 
     def refuse(request, **kwargs):
         meshes.append(kwargs["mesh"].counts)
-        raise SolverFailedError(f"refused attempt {len(meshes)}")
+        raise SolverFailedError(f"refused attempt {len(meshes)}", 0, 0.0)
 
     monkeypatch.setattr(planner, "plan", refuse)
     with pytest.raises(SolverFailedError, match="refused attempt 4"):
