@@ -237,22 +237,50 @@ foot's, as the impact stops the 0.75 kg foot and barely changes the rest) the sa
 (closed_loop/study_joints_policy.json), had 11 of 19 zero-latency re-planned runs stand (three unpushed runs that
 stood open loop fell or swayed after the re-plan) against 6 of 19 open loop.
 
-## Latency: what the planner's real time does
+## Latency, and why the cells fail
 
-Measured here, one transition NLP (what a `step`-mode re-plan solves; the default solver settings): 7.1 s (56
-iterations) and 19.9 s (129) as the first steps of the two `walk`-mode re-plans of the perturbed states above, the
-machine less loaded; 3.2-231.4 s (median 13.5 s, 16 re-plans) for the simulated states of the study's first run
-(closed_loop/study_joints_policy.json), and the range the summary above gives for this run (load average 7-10 on 2
-cores: other engineers' test suites and benchmarks ran beside it). In `walk` mode the remainder's periodic step and
-termination are solved again: 55 s and 70 s for the same two states (termination alone 33-37 s). A step of the paper
-case lasts 0.8 s, so a re-plan answered after 7 s or more arrives 9 steps late or later: after the whole walk (3.6 s
-of walking here, 2.6 s of it after the re-planned toe-off) is over. Such a plan is dropped, as
-joint_trajectory_controller drops a trajectory whose points all lie in the past, and the run is the open-loop run.
-The zero-latency runs are the bound: what re-planning does once a plan takes a fraction of a step. A 0.05 s latency
-(modelled) stood where zero latency stood on the unpushed walk. The planner's speed work (issue 35) is what decides
-whether the measured-latency column can ever differ from the open-loop one. On an idle machine, `biped-planner bench
---replan 10` (docs/benchmark.md, Re-planning from a measured state) measures one re-plan at 1.31-1.99 s two-phase and
-2.15-45.6 s three-phase against a 0.83 s step: none within the step it replaces.
+Figures of this run (the command above, an idle 2-core machine, the planner in the same process).
+
+**Latency.** A two-phase re-plan from an unpushed toe-off state took 0.34-0.67 s (the uniform first mesh first:
+docs/benchmark.md, lever 17) and was taken that long after the toe-off, within the 0.83 s step; those runs ended as
+their zero-latency runs did but at Kp 400 (below). After a 5 N s push the re-plan took 1.0-5.9 s: the transition from
+the pushed state swings the torso back 0.5 rad, fails the gate on the uniform mesh (dynamics residual 0.17-0.93 %,
+unilateral force, clearance) and is refined (70-253 iterations). Answers within 2.6 s (the re-planned walk's length
+from its toe-off) were taken 1.0-2.0 s after the toe-off, in the termination, and those runs went as open loop did
+(the same stop times within 0.07 s); later ones were dropped, as joint_trajectory_controller drops a trajectory whose
+points all lie in the past. Three-phase re-plans all failed (below). So the measured-latency column is the open-loop
+column in 60 of 62 cells (the same outcome, stop times within 0.08 s); in the other two, Kp 400 torso x1.1, the
+re-plan taken 0.38-0.39 s late made it worse (unpushed: stood open loop, off_track at 4.82 s re-planned). The target
+(95 % with the real latency) is out of reach here: the re-plans that matter take 1.2-7x the step they are for.
+
+**The zero-latency bound misses 95 % too.** The cells where even an instant re-plan does not stand, by cause:
+- *Three-phase: no re-plan is feasible* (18 of 18 solver_failed, Infeasible_Problem_Detected or stalled after 7-31 s,
+  so the three-phase columns are the open-loop one). Traced (Kp 1600, torso nominal, no push): the periodic plan's
+  swing foot leaves toe-off turning at -9.53 rad/s and brakes at the 400 rad/s^2 angular-acceleration bound (its
+  first six accelerations are 400.0) onto the -1.0 rad foot-angle bound, reached at the 5th collocation point of
+  the swing. The simulated toe-off state has that foot 9 mrad farther on (-0.896 rad) and turning 0.11 rad/s faster
+  (-9.64 rad/s): stopping it takes 0.116 rad, 0.104 rad is left. IPOPT's last iterate gives up the start's boundary
+  row on that foot (0.005-0.31) and the first collocation row; the planned angles with the measured rates are
+  infeasible, so are the measured angles with the planned rates; the planned state itself plans (47 iterations).
+  (In `bench --replan`, where only rates are off, 9 of 10 plan, slowly.) A plan-side margin on that braking is the
+  lever this points to (below).
+- *Pushes of 10 and 15 N s* (3 cells): no toe-off state in the window: the pushed stance foot rolls on its toe (heel
+  6-45 mm up), refused as inconsistent; a re-plan from there needs a step kind that starts on the toe.
+- *The heavier torso, pushed* (4 cells, both engines, Kp 800 and 1600): the re-planned termination with 10 % more
+  torso mass than the planner knows (The PyBullet falls, below).
+- *Kp 400* (2 of 6 two-phase cells): torso x0.9 unpushed falls open loop (3.85 s) and re-planned (5.02 s; that
+  re-plan took 2.5 s); torso x1.1 unpushed walks but does not come to rest (it stood open loop). 400 N m/rad is near
+  the 310 N m/rad below which the PD cannot hold single support (docs/robustness.md).
+- *A 3 N s push* (1 cell): off_track at 5.00 s as open loop (5.01 s); not traced.
+
+**A plan-side margin, measured once** (a throw-away script: the three-phase paper-case walk planned cold with the
+foot-angle bound at -0.95 rad instead of -1.0, re-planned by the default planner, MuJoCo, torso nominal): the re-plans
+from the simulated toe-offs planned in 4 of 4 (1.1-9.9 s; 0 of 18 above). With zero latency: Kp 800 and 1600
+unpushed stood, as open loop did; pushed 5 N s, Kp 1600 walked to the end without coming to rest (open loop:
+off_track at 3.53 s) and Kp 800 went off_track at 4.95 s (open loop walked to the end). With the measured latency
+every re-plan but the unpushed ones came after the walk's end. The margin makes three-phase re-planning possible;
+whether it pays on the matrix needs the library re-planned with it (not done here: a rebuild of the three-phase
+entries and their walk pieces).
 
 ## The node
 
@@ -311,35 +339,36 @@ engine with a contact model of its own:
   0.34-0.41 rad/s (the landing toe's impact, above): the rigid contact stops it at once.
 - **Cost**: about 1.2 s of wall time per simulated second (MuJoCo 0.25 s), 10 000 PyBullet steps per second.
 
-**The PyBullet falls, and why** (traced with throw-away loops over `simulate_replanned`, the same runs):
-- *Open loop, 5 of 12 fall*, every one pushed: Kp 800 torso x0.9 and x1 (5.07, 5.39 s), Kp 1600 torso x0.9, x1 and
-  x1.1 (3.81, 3.95, 3.69 s); all "off_track" (traced at Kp 800 and 1600, torso x1: the hip 0.2 m behind its planned
-  path). The push at mid single support of step 2 (2.2 s) puts the body 22-23 mm ahead and its torso 0.05-0.06 rad
-  forward at the next heel strike (2.5 s); the time-indexed reference then holds it back, and from the next toe-off
-  on the hip falls behind the plan and the torso tips backwards (-0.10 rad at 3.0 s, -0.28 rad at the stop, Kp 1600
-  torso x1). MuJoCo's pushed runs go the same way (-0.10 rad at 3.0 s), later at Kp 1600 (4.47 s); only Kp 800 torso
-  x1.1 stands in PyBullet (MuJoCo: falls at 5.04 s) and Kp 1600 torso x0.9 in MuJoCo (PyBullet: falls).
-- *Re-planned with zero latency, 2 of 12 fall*: Kp 800 and 1600 with the torso x1.1 and pushed (4.82, 4.39 s,
-  "off_track"; the same two cells fall in MuJoCo, 4.82 and 4.12 s). The re-plan from the pushed toe-off (2.70 s) is
+**The PyBullet falls, and why** (traced with throw-away loops over `simulate_replanned` in the run that added PyBullet;
+the cells and times below are this run's, the Kp 800 / 1600 block of 12):
+- *Open loop, 5 of 12 do not stand*, every one pushed: Kp 800 torso x0.9 (off_track at 5.13 s) and x1 (walked, not
+  still), Kp 1600 torso x0.9, x1 and x1.1 (3.79, 3.92, 3.70 s); "off_track" is the hip 0.2 m behind its planned path.
+  The push at mid single support of step 2 (2.2 s) puts the body 22-23 mm ahead and its torso 0.05-0.06 rad forward
+  at the next heel strike (2.5 s); the time-indexed reference then holds it back, and from the next toe-off on the
+  hip falls behind the plan and the torso tips backwards (-0.10 rad at 3.0 s, -0.28 rad at the stop, Kp 1600 torso
+  x1). MuJoCo's pushed runs go the same way, later at Kp 1600 (walked, not still); only Kp 800 torso x1.1 stands in
+  PyBullet (MuJoCo: falls at 5.07 s).
+- *Re-planned with zero latency, 2 of 12 fall*: Kp 800 and 1600 with the torso x1.1 and pushed (4.82, 4.52 s,
+  "off_track"; the same two cells fall in MuJoCo, 4.83 and 4.13 s). The re-plan from the pushed toe-off (2.70 s) is
   a hard step: its transition swings the torso back to -0.48 / -0.50 rad within 0.2-0.4 s (the original walk: -0.03
   rad), which the PD follows within 0.02-0.06 rad; in the termination (from 3.5 s) the 10 % heavier torso the
   planner does not know takes the robot off the plan, behind it at Kp 800 (hip 0.15 m behind at 4.7 s, torso -0.51
   rad against -0.29 planned) and ahead of it at Kp 1600 (0.17 m ahead at 4.3 s, torso +0.05 against -0.34). Kp 800
   torso x1.1 pushed stood open loop: there the re-plan made it worse.
 - *From the command line*: `biped-planner simulate --replan --engine pybullet --kp 800 --segment 0.5119,0.4095,3
-  --push 5 --latency zero` plans the walk again and gives the study's cell: open loop off_track at 5.39 s,
-  re-planned (8.3 s of planning, taken at the measured toe-off, 2.70 s) stood.
-- *Re-planned with the measured latency = open loop*, 7 of 12: each re-plan took 2.9-31.5 s in this run, the
-  re-planned walk lasts 2.6 s from its toe-off, so every answer came after its own end and was dropped (below).
+  --push 5 --latency zero` plans the walk again and gives the study's cell.
+- *Re-planned with the measured latency = open loop*: the pushed re-plans took 1.2-5.9 s; those under 2.6 s (the
+  re-planned walk's length from its toe-off) were taken 1.2-2.0 s after the toe-off, in the termination, and changed
+  nothing; the others were dropped (Latency, and why the cells fail, above).
 
 ## Not run (future work)
 
-The full matrix of the issue: several walks (both gaits, speed changes), the contact variants and noise at every gain
-and mass, pushes at other phases and backwards, several re-plans per walk, and PyBullet beyond the Kp x torso mass x
-push block (Kp 400, noise, the push sizes; Drake not tried): the time went to the re-plan itself; one walk x 31
-variants x 3 runs fitted. A re-plan at touchdown
-(a DSP-starting transient kind) and re-plans while a pushed stance foot is rolling on its toe (the 10 and 15 N s
-pushes: no toe-off state within 0.2 s of the planned one) need new step kinds in the planner.
+The full product of the issue's matrix (gains x masses x every contact model x noise x pushes x engines, and several
+walks of both gaits with speed changes): here the two-phase paper-case walk takes the gain x mass x push block in both
+engines and each contact model, noise level and push size once at Kp 800, torso nominal, 5 N s; the three-phase walk
+the gain x mass x push block in MuJoCo. Pushes at other phases and backwards, several re-plans per walk, Drake. A
+re-plan at touchdown (a DSP-starting transient kind) and re-plans while a pushed stance foot is rolling on its toe (the
+10 and 15 N s pushes: no toe-off state within 0.2 s of the planned one) need new step kinds in the planner.
 """
 
 
@@ -352,10 +381,13 @@ def markdown(report: dict[str, Any], command: str) -> str:
     lines += [f"- {x}" for x in summary_lines(rows)]
     lat = sorted(e["latency_s"] for r in rows for e in r["runs"]["re-planned, zero latency"]["events"]
                  if e["outcome"] == "planned" or e["outcome"].startswith("planned"))
+    failed = sorted(e["latency_s"] for r in rows for e in r["runs"]["re-planned, zero latency"]["events"]
+                    if e["outcome"].startswith("solver_failed"))
     if lat:
         lines.append(f"- re-plan wall time in this run (one transition NLP each, in-process): {lat[0]:.1f}-"
                      f"{lat[-1]:.1f} s, median {lat[len(lat) // 2]:.1f} s, over {len(lat)} re-plans; a step lasts "
-                     f"{rows[0]['segments'][0][1] / rows[0]['segments'][0][0]:.2f} s")
+                     f"{rows[0]['segments'][0][1] / rows[0]['segments'][0][0]:.2f} s"
+                     + (f"; {len(failed)} re-plans failed after {failed[0]:.1f}-{failed[-1]:.1f} s" if failed else ""))
     lines += ["", "## Runs", "",
               "Walks planned from standing to standing (periodic steps from the gait library), tracked with joint PD "
               "+ "
