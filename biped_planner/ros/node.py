@@ -89,6 +89,7 @@ POLL_S = 0.01  # how often a waiting callback looks at its job
 ABANDON_AFTER_CANCEL_S = 0.15  # a job that does not stop by then (NLP build) is answered CANCELLED anyway
 BAG_GRACE_S = 1.0  # after SIGINT / SIGTERM a bag being written may complete for this long, then it is removed
 DRAIN_S = 1.5  # at shutdown: wait this long at most for callers to be answered
+HANDOFF_S = 2e-4  # after each executor wait: the GIL released for the pool thread that takes the ready entity
 
 class NodeNameInUse(RuntimeError):
     """Another node with this node's name and namespace is in the ROS graph."""
@@ -547,11 +548,16 @@ def main(args: list[str] | None = None) -> None:
     try:
         while not stop.is_set():
             executor.spin_once(timeout_sec=0.05)  # the handlers run between waits: at most 50 ms late
+            # Let a pool thread take the entity just handed out: rclpy's MultiThreadedExecutor reports it ready
+            # (and queues another handler) on every wait until then, and this loop, holding the GIL, queued 760-5,651
+            # handlers a second: the 50 Hz preview played at 3-26 Hz (tests/test_action.py); with this, at most 2.
+            time.sleep(HANDOFF_S)
         t0 = time.monotonic()
         node.get_logger().info("signal received: cancelling, answering callers, shutting down")
         node.request_stop()
         while (node.pending_callers() or node.recording()) and time.monotonic() - t0 < DRAIN_S:
             executor.spin_once(timeout_sec=0.01)
+            time.sleep(HANDOFF_S)
         end = time.monotonic() + 0.15  # let the last responses and results leave
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.01)
