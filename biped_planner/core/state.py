@@ -474,7 +474,8 @@ def replan_step(planner, walk, step: int, state: ModelState, cancel=None):
     `step` ends, at that step's timing, then `walk`'s own steps after it (their plans, already through the gate).
     The same transient NLP plan_walk solves for a start "walking" (core.walk), without re-solving the periodic steps
     and the termination that follow, so the re-planned walk has the same steps and ends at rest as `walk` does.
-    Step `step` must start at toe-off (periodic or transition). Raises what Planner.plan raises."""
+    Step `step` must start at toe-off (periodic or transition). Tries the target plan's meshes, then the uniform
+    first mesh (first of all for the gaits in walk.replan_uniform_mesh_first). Raises what Planner.plan raises."""
     from dataclasses import replace
 
     from .errors import SolverFailedError, VerificationError
