@@ -58,7 +58,7 @@ def default_variants() -> list[Variant]:
     models (sphere 4 and 5 mm, time constant 2 and 8 ms, elliptic cone), noise (the issue's 1 mrad / 10 mrad/s and
     2 mrad / 50 mrad/s) and push sizes at Kp 800, torso nominal, 5 N s; then the second engine, PyBullet, on the
     Kp 800 / 1600 block, Kp 400 at the nominal torso, and noise and a 10 N s push at Kp 800."""
-    block = [Variant(kp, m, push_n_s=push) for kp in (800.0, 1600.0) for m in (0.9, 1.0, 1.1) for push in (0.0, 5.0)]
+    block = [v for v in gain_mass_push_variants() if v.kp_n_m_rad != 400.0]
     weak = [v for v in gain_mass_push_variants() if v.kp_n_m_rad == 400.0]
     base = Variant(800.0, 1.0, push_n_s=5.0)
     contact = [dataclasses.replace(base, sphere_radius_m=r) for r in (0.004, 0.005)]
